@@ -1,0 +1,35 @@
+# Two entry points (see README): `make paper` runs the paper's evaluation, `make test` the tests.
+# Both create .venv and install the pinned versions of requirements/constraints.txt first.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+OUT ?= results/paper
+PIP_INSTALL := $(BIN)/python -m pip install --quiet --disable-pip-version-check -c requirements/constraints.txt
+
+.PHONY: install paper test lint format clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+# torch goes in first, on its own, so that the CPU build pinned in the constraints is the one taken.
+$(VENV)/.installed: $(BIN)/python pyproject.toml requirements/constraints.txt
+	$(PIP_INSTALL) "torch==2.13.0"
+	$(PIP_INSTALL) -e ".[train,test,bench]"
+	touch $@
+
+install: $(VENV)/.installed
+
+paper: install
+	OPENBLAS_NUM_THREADS=1 $(BIN)/nlink-eval paper --out $(OUT)
+
+test: install
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+lint: install
+	$(BIN)/ruff check . && $(BIN)/ruff format --check .
+
+format: install
+	$(BIN)/ruff format . && $(BIN)/ruff check --fix .
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis

@@ -1,0 +1,33 @@
+"""NLinkChain: the CCD / iCCD inverse-kinematics benchmark as Gymnasium environments.
+
+Importing the package registers the environments (Gymnasium 1.x has no plugin entry point):
+
+>>> import gymnasium as gym
+>>> import chain_env
+>>> env = gym.make("NLinkChain-v0", n_links=5, max_step_deg=10)
+>>> env.spec.id in chain_env.ENV_IDS
+True
+
+``gym.make("chain_env:NLinkChain-v0")`` imports the package itself, which is the form to use in
+worker processes (``SubprocVecEnv``).
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from chain_env.envs.nlink_chain import NLinkChainEnv
+
+__version__ = "0.1.0"
+
+ENV_IDS: tuple[str, ...] = ("NLinkChain-v0",)
+
+__all__ = ["ENV_IDS", "NLinkChainEnv", "__version__"]
+
+# The environment does its own truncation at ``max_cycles`` (it depends on ``n_links``), so the
+# registration sets no TimeLimit.
+gymnasium.register(
+    id="NLinkChain-v0",
+    entry_point="chain_env.envs.nlink_chain:NLinkChainEnv",
+    max_episode_steps=None,
+)
