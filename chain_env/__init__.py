@@ -14,9 +14,9 @@ worker processes (``SubprocVecEnv``).
 
 from __future__ import annotations
 
-import gymnasium
+from typing import Any
 
-from chain_env.envs.nlink_chain import NLinkChainEnv
+import gymnasium
 
 __version__ = "0.1.0"
 
@@ -29,5 +29,16 @@ __all__ = ["ENV_IDS", "NLinkChainEnv", "__version__"]
 gymnasium.register(
     id="NLinkChain-v0",
     entry_point="chain_env.envs.nlink_chain:NLinkChainEnv",
+    vector_entry_point="chain_env.envs.vector:NLinkChainVectorEnv",
     max_episode_steps=None,
 )
+
+
+def __getattr__(name: str) -> Any:
+    # Lazy, so that ``import chain_env`` (which registrations need) stays cheap and the
+    # kinematics can be used without building an environment.
+    if name == "NLinkChainEnv":
+        from chain_env.envs.nlink_chain import NLinkChainEnv
+
+        return NLinkChainEnv
+    raise AttributeError(f"module 'chain_env' has no attribute {name!r}")
