@@ -1,0 +1,305 @@
+"""Compiled CCD and iCCD kernels (numba): an amortised O(1) update per cycle.
+
+One kernel, :func:`cyclic_kernel`, runs both of the SPEC's schedules (``shared/SPEC.md``, "A
+cycle" and "Joint schedules"); :func:`run_cyclic` is its typed Python front end. The cycle is
+the SPEC's, computed without a transcendental function:
+
+* Joint rotations are kept as unit complex numbers ``z_i = (cos q_i, sin q_i)``; the absolute
+  rotation of link ``i`` is ``z_0 z_1 ... z_i``.
+* During a pass (the schedule walking down from joint ``n-1``) the joints below the current one
+  do not move, so only the end point is tracked, in O(1) per cycle. Joint positions are rebuilt
+  once per pass, from the lowest joint the previous pass moved, out of the unit-complex absolute
+  rotations. The rebuild also resets the tracked end point to the exact chain, so it cannot
+  drift; each ``z_i`` it touches is renormalised (one Newton step, no square root).
+* With ``u = p_n - p_i`` and ``w = t - p_i``: ``delta = atan2(cross(u, w), dot(u, w))`` exceeds
+  the max step exactly when ``dot(u, w) < cos(max_step) |u| |w|``; that test is done on squares
+  (no square root). A clamped update rotates by the precomputed ``(cos, sin)`` of the step; an
+  unclamped one aligns ``u`` with ``w``, so the new end point is ``p_i + w |u| / |w|``. A max
+  step of pi or more never clamps. A zero ``u`` or ``w`` (or ``u`` already along ``w``) does not
+  move the joint.
+* The error test is on the squared distance.
+
+The cost model of the paper (``position_updates = sum (n - i)`` over cycles) is counted here;
+the kernel itself does about the same work for every cycle whatever ``i``. The schedules are
+inlined (``chain_env.schedules`` is the definition; a test ties the two through the optional
+joint trace).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import NamedTuple
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from chain_env.kinematics import FloatArray
+from chain_env.schedules import Schedule, validate_schedule
+
+__all__ = ["CyclicRun", "cyclic_kernel", "run_cyclic", "wrap_angle"]
+
+IntArray = npt.NDArray[np.int64]
+
+
+@numba.njit(cache=True)
+def _rebuild(
+    lengths: FloatArray,
+    zc: FloatArray,
+    zs: FloatArray,
+    ac: FloatArray,
+    a_s: FloatArray,
+    px: FloatArray,
+    py: FloatArray,
+    start: int,
+) -> None:
+    """Recompute absolute rotations and positions of links ``start..n-1`` (and the end point)."""
+    n = lengths.shape[0]
+    for j in range(start, n):
+        # One Newton step towards |z| = 1 keeps the unit complex joints from drifting in length.
+        scale = 0.5 * (3.0 - (zc[j] * zc[j] + zs[j] * zs[j]))
+        zc[j] *= scale
+        zs[j] *= scale
+        if j == 0:
+            ac[0] = zc[0]
+            a_s[0] = zs[0]
+        else:
+            ac[j] = ac[j - 1] * zc[j] - a_s[j - 1] * zs[j]
+            a_s[j] = ac[j - 1] * zs[j] + a_s[j - 1] * zc[j]
+        px[j + 1] = px[j] + lengths[j] * ac[j]
+        py[j + 1] = py[j] + lengths[j] * a_s[j]
+
+
+@numba.njit(cache=True)
+def cyclic_kernel(
+    lengths: FloatArray,
+    zc: FloatArray,
+    zs: FloatArray,
+    tx: float,
+    ty: float,
+    cos_step: float,
+    sin_step: float,
+    clamp: bool,
+    limit_sq: float,
+    max_cycles: int,
+    iccd: bool,
+    trace: IntArray,
+    end: FloatArray,
+) -> tuple[int, int, int, bool]:
+    """Run CCD (``iccd=False``) or iCCD (``iccd=True``) from the joints ``(zc, zs)``.
+
+    Args:
+        lengths: Link lengths, shape ``(n,)``.
+        zc: ``cos q``, shape ``(n,)``; updated in place to the final joints.
+        zs: ``sin q``, shape ``(n,)``; updated in place.
+        tx: Target x.
+        ty: Target y.
+        cos_step: ``cos(max_step)``.
+        sin_step: ``sin(max_step)``.
+        clamp: ``max_step < pi`` (otherwise no update is ever clamped).
+        limit_sq: ``error_limit ** 2``; reached means squared error ``< limit_sq``.
+        max_cycles: The cycle cap.
+        iccd: Which schedule.
+        trace: Empty, or an int64 array of at least ``max_cycles`` entries that receives the joint
+            updated at every cycle (for the tests that tie the inlined schedule to the SPEC's).
+        end: Shape ``(2,)``; receives the kernel's end point.
+
+    Returns:
+        ``(cycles, position_updates, joint_moves, reached)``: ``joint_moves`` counts the cycles
+        that moved their joint (``delta != 0``).
+    """
+    n = lengths.shape[0]
+    ac = np.empty(n)
+    a_s = np.empty(n)
+    px = np.zeros(n + 1)
+    py = np.zeros(n + 1)
+    _rebuild(lengths, zc, zs, ac, a_s, px, py, 0)
+    ex = px[n]
+    ey = py[n]
+    record = trace.shape[0] > 0
+    cos_sq = cos_step * cos_step
+    cycles = 0
+    position_updates = 0
+    moves = 0
+    dx = ex - tx
+    dy = ey - ty
+    reached = dx * dx + dy * dy < limit_sq
+    window = n if not iccd else 1
+    dirty = n  # lowest joint moved since the last rebuild (n: none)
+    while not reached and cycles < max_cycles:
+        if dirty < n:
+            _rebuild(lengths, zc, zs, ac, a_s, px, py, dirty)
+            ex = px[n]
+            ey = py[n]
+            dirty = n
+        # The pass is cut short where the cap falls, so the loop needs no per-cycle cap test.
+        lowest = n - min(window, max_cycles - cycles)
+        for i in range(n - 1, lowest - 1, -1):
+            bx = px[i]
+            by = py[i]
+            ux = ex - bx
+            uy = ey - by
+            wx = tx - bx
+            wy = ty - by
+            uu = ux * ux + uy * uy
+            ww = wx * wx + wy * wy
+            prod = uu * ww
+            d = ux * wx + uy * wy
+            c = ux * wy - uy * wx
+            if prod > 0.0 and (c != 0.0 or d < 0.0):
+                # |delta| > max_step  <=>  d < cos_step |u| |w|, decided on squares.
+                if not clamp:
+                    clamped = False
+                elif cos_step >= 0.0:
+                    clamped = d < 0.0 or d * d < cos_sq * prod
+                else:
+                    clamped = d < 0.0 and d * d > cos_sq * prod
+                if clamped:
+                    rc = cos_step
+                    rs = math.copysign(sin_step, c)
+                    ex = bx + rc * ux - rs * uy
+                    ey = by + rs * ux + rc * uy
+                else:
+                    # 1 / |w| depends only on the fixed joint, not on the moving end point, so
+                    # the CPU computes it off the cycle-to-cycle dependency chain.
+                    inv_w = 1.0 / math.sqrt(ww)
+                    norm_u = math.sqrt(uu)
+                    k = norm_u * inv_w
+                    ex = bx + wx * k
+                    ey = by + wy * k
+                    inv = inv_w / norm_u  # 1 / (|u| |w|)
+                    rc = d * inv
+                    rs = c * inv
+                zci = zc[i]
+                zc[i] = zci * rc - zs[i] * rs
+                zs[i] = zci * rs + zs[i] * rc
+                dirty = i
+                moves += 1
+            cycles += 1
+            position_updates += n - i
+            if record:
+                trace[cycles - 1] = i
+            dx = ex - tx
+            dy = ey - ty
+            if dx * dx + dy * dy < limit_sq:
+                reached = True
+                break
+        if iccd:
+            window = window + 1 if window < n else 1
+    end[0] = ex
+    end[1] = ey
+    return cycles, position_updates, moves, reached
+
+
+class CyclicRun(NamedTuple):
+    """The raw outcome of :func:`run_cyclic`.
+
+    Attributes:
+        q: Final joint angles [rad] in ``(-pi, pi]``, shape ``(n,)``.
+        end_point: The kernel's tracked end point, shape ``(2,)``.
+        cycles: Cycles run.
+        position_updates: The paper's cost model ``sum (n - i)``.
+        joint_moves: Cycles whose joint moved (``delta != 0``).
+        reached: The kernel's own test (squared error under the squared limit).
+        joints: The joint of every cycle (``record=True``), else ``None``.
+        time_s: Wall time of the kernel call [s].
+    """
+
+    q: FloatArray
+    end_point: FloatArray
+    cycles: int
+    position_updates: int
+    joint_moves: int
+    reached: bool
+    joints: IntArray | None
+    time_s: float
+
+
+def wrap_angle(q: npt.ArrayLike) -> FloatArray:
+    """Wrap angles [rad] into ``(-pi, pi]`` (the convention of every solver's returned ``q``)."""
+    q = np.asarray(q, dtype=np.float64)
+    wrapped = np.pi - (np.pi - q) % (2.0 * np.pi)
+    return wrapped
+
+
+_compiled = False
+
+
+def _ensure_compiled() -> None:
+    # Compile (or load from numba's cache) outside the timed region, once per process.
+    global _compiled
+    if not _compiled:
+        end = np.empty(2)
+        cyclic_kernel(
+            np.ones(1), np.ones(1), np.zeros(1), 0.5, 0.5, 1.0, 0.0, True, 1e-4, 1, False,
+            np.empty(0, dtype=np.int64), end,
+        )  # fmt: skip
+        _compiled = True
+
+
+def run_cyclic(
+    schedule: Schedule,
+    link_lengths: npt.ArrayLike,
+    q0: npt.ArrayLike,
+    target: npt.ArrayLike,
+    max_step: float,
+    error_limit: float,
+    max_cycles: int,
+    *,
+    record: bool = False,
+) -> CyclicRun:
+    """Run the compiled CCD or iCCD kernel on one target.
+
+    Inputs are taken as already validated (see :func:`baselines.solve.solve`, the public entry);
+    only the schedule and the array shapes are checked here.
+
+    Args:
+        schedule: ``"ccd"`` or ``"iccd"``.
+        link_lengths: Shape ``(n,)``.
+        q0: Start angles [rad], shape ``(n,)``.
+        target: Shape ``(2,)``.
+        max_step: Max step per cycle [rad], > 0.
+        error_limit: Reached means error ``< error_limit``.
+        max_cycles: Cycle cap, >= 0.
+        record: Also return the joint updated at every cycle.
+
+    Returns:
+        A :class:`CyclicRun`.
+
+    Raises:
+        ValueError: On an unknown schedule or mismatched shapes.
+    """
+    iccd = validate_schedule(schedule) == "iccd"
+    lengths = np.ascontiguousarray(link_lengths, dtype=np.float64)
+    q_start = np.asarray(q0, dtype=np.float64)
+    t = np.asarray(target, dtype=np.float64)
+    if lengths.ndim != 1 or q_start.shape != lengths.shape or t.shape != (2,):
+        raise ValueError(
+            f"link_lengths {lengths.shape}, q0 {q_start.shape} and target {t.shape} must have "
+            "shapes (n,), (n,) and (2,)"
+        )
+    cap = int(max_cycles)
+    zc = np.cos(q_start)
+    zs = np.sin(q_start)
+    trace = np.zeros(cap if record else 0, dtype=np.int64)
+    end = np.empty(2)
+    clamp = float(max_step) < math.pi
+    _ensure_compiled()
+    start = time.perf_counter()
+    cycles, position_updates, moves, reached = cyclic_kernel(
+        lengths, zc, zs, float(t[0]), float(t[1]), math.cos(max_step), math.sin(max_step),
+        clamp, float(error_limit) ** 2, cap, iccd, trace, end,
+    )  # fmt: skip
+    elapsed = time.perf_counter() - start
+    q = wrap_angle(np.arctan2(zs, zc))
+    return CyclicRun(
+        q=q,
+        end_point=end,
+        cycles=int(cycles),
+        position_updates=int(position_updates),
+        joint_moves=int(moves),
+        reached=bool(reached),
+        joints=trace[:cycles].copy() if record else None,
+        time_s=elapsed,
+    )

@@ -1,0 +1,403 @@
+"""One entry point for every solver: :func:`solve` (one target) and :func:`solve_path`.
+
+Methods (:data:`METHODS`):
+
+* ``"ccd"``, ``"iccd"``: the SPEC's cyclic solvers, in the compiled kernel of
+  :mod:`baselines.kernels`.
+* ``"jt"``, ``"dls"``: Jacobian transpose and damped least squares (:mod:`baselines.jacobian`);
+  every step moves all joints, each by at most the max step.
+* ``"fabrik"``: unconstrained FABRIK (:mod:`baselines.fabrik`), its pose turned into the
+  single-joint moves that reach it under the step limit.
+* ``"two_joint"``: the analytic two-joint plan of :mod:`baselines.two_joint`.
+
+Semantics shared by all methods (``shared/SPEC.md``, "A cycle" and "What is reported"):
+
+* The error is checked once before the first cycle: a start already within the limit takes 0
+  cycles and is reached. After that it is checked after every cycle (step).
+* The cap is ``max_cycles`` cycles (steps) per solve, per waypoint on a path, ``10000 * n``
+  by default. Hitting it means not reached.
+* ``final_error`` is recomputed by forward kinematics of the returned ``q``, and
+  ``reached = final_error < error_limit`` always holds. (In the rare case where a solver's own
+  running error was a rounding error under the limit while forward kinematics is not, the
+  result honestly says not reached with fewer cycles than the cap.)
+* The returned ``q`` is wrapped to ``(-pi, pi]``.
+* ``time_s`` is the wall time of the solver proper (the compiled kernel, the FABRIK iterations,
+  the two-joint plan), without input validation and the result's shape metrics; numba
+  compilation is done before the clock starts.
+* Unreachable targets are accepted (with a warning): the solve runs to its cap and reports
+  ``reached=False`` (unless the end point gets within the limit of a target just out of reach).
+  Only malformed input raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from baselines.kernels import run_cyclic
+from baselines.result import SolveResult, shape_metrics
+from chain_env import task
+from chain_env.kinematics import (
+    FloatArray,
+    end_point,
+    validate_angles,
+    validate_link_lengths,
+    validate_point,
+)
+
+__all__ = ["DEFAULT_CYCLES_PER_LINK", "METHODS", "solve", "solve_path"]
+
+METHODS: tuple[str, ...] = ("ccd", "iccd", "jt", "dls", "fabrik", "two_joint")
+DEFAULT_CYCLES_PER_LINK = 10_000  # SPEC: the cap is 10000 * n cycles per solve (per waypoint)
+
+# Extra counters that describe a choice rather than count work: a path keeps the last
+# waypoint's value instead of summing them.
+_LAST_VALUE_KEYS = frozenset({"second_joint", "elbow", "damping", "max_iterations"})
+
+
+class _Outcome(NamedTuple):
+    """What a method runner returns for one target."""
+
+    q: FloatArray
+    cycles: int
+    joint_updates: int
+    position_updates: int
+    time_s: float
+    extra: dict[str, Any]
+
+
+Runner = Callable[[FloatArray, FloatArray, FloatArray, float, float, int], _Outcome]
+
+
+def _cyclic_runner(schedule: str) -> Runner:
+    def run(
+        lengths: FloatArray,
+        q0: FloatArray,
+        target: FloatArray,
+        max_step: float,
+        error_limit: float,
+        max_cycles: int,
+    ) -> _Outcome:
+        out = run_cyclic(schedule, lengths, q0, target, max_step, error_limit, max_cycles)  # type: ignore[arg-type]
+        # SPEC: joint updates equal cycles for CCD and iCCD; joint_moves is what an environment
+        # counting only non-zero deltas would report.
+        return _Outcome(
+            out.q,
+            out.cycles,
+            out.cycles,
+            out.position_updates,
+            out.time_s,
+            {"joint_moves": out.joint_moves},
+        )
+
+    return run
+
+
+def _jacobian_runner(mode: str) -> Runner:
+    def run(
+        lengths: FloatArray,
+        q0: FloatArray,
+        target: FloatArray,
+        max_step: float,
+        error_limit: float,
+        max_cycles: int,
+    ) -> _Outcome:
+        from baselines.jacobian import run_jacobian
+
+        out = run_jacobian(mode, lengths, q0, target, max_step, error_limit, max_cycles)  # type: ignore[arg-type]
+        extra: dict[str, Any] = {}
+        if mode == "dls":
+            extra["damping"] = out.damping
+        return _Outcome(
+            out.q, out.steps, out.joint_updates, out.position_updates, out.time_s, extra
+        )
+
+    return run
+
+
+def _fabrik_runner(
+    lengths: FloatArray,
+    q0: FloatArray,
+    target: FloatArray,
+    max_step: float,
+    error_limit: float,
+    max_cycles: int,
+) -> _Outcome:
+    from baselines.fabrik import run_fabrik
+
+    out = run_fabrik(lengths, q0, target, max_step, error_limit)
+    return _Outcome(
+        out.q,
+        out.cycles,
+        out.joint_updates,
+        out.position_updates,
+        out.time_s,
+        {"iterations": out.iterations, "max_iterations": out.max_iterations},
+    )
+
+
+def _two_joint_runner(
+    lengths: FloatArray,
+    q0: FloatArray,
+    target: FloatArray,
+    max_step: float,
+    error_limit: float,
+    max_cycles: int,
+) -> _Outcome:
+    from baselines.two_joint import plan_two_joint
+
+    out = plan_two_joint(lengths, q0, target, max_step, error_limit)
+    return _Outcome(
+        out.q,
+        out.cycles,
+        out.joint_updates,
+        out.position_updates,
+        out.time_s,
+        {"second_joint": out.second_joint, "elbow": out.elbow},
+    )
+
+
+_RUNNERS: dict[str, Runner] = {
+    "ccd": _cyclic_runner("ccd"),
+    "iccd": _cyclic_runner("iccd"),
+    "jt": _jacobian_runner("jt"),
+    "dls": _jacobian_runner("dls"),
+    "fabrik": _fabrik_runner,
+    "two_joint": _two_joint_runner,
+}
+
+
+def _check_method(method: object) -> str:
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    return method
+
+
+def _check_positive(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    number = float(value)
+    if not math.isfinite(number) or number <= 0.0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return number
+
+
+def _check_cap(max_cycles: object, n_links: int) -> int:
+    if max_cycles is None:
+        return DEFAULT_CYCLES_PER_LINK * n_links
+    if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)):
+        raise ValueError(f"max_cycles must be an integer >= 1 or None, got {max_cycles!r}")
+    if max_cycles < 1:
+        raise ValueError(f"max_cycles must be an integer >= 1 or None, got {max_cycles!r}")
+    return int(max_cycles)
+
+
+def _check_target(target: object, lengths: FloatArray) -> FloatArray:
+    if isinstance(target, (int, np.integer)) and not isinstance(target, bool):
+        return task.paper_point(int(target), lengths)
+    if isinstance(target, bool):
+        raise ValueError(
+            f"target must be a paper point 1, 2 or 3 or an (x, y) pair, got {target!r}"
+        )
+    return validate_point(target, "target")
+
+
+def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
+    for point in np.atleast_2d(points):
+        try:
+            task.check_reachable(point, lengths)
+        except ValueError as exc:
+            warnings.warn(
+                f"{exc}; solving anyway: it is reported as not reached unless the end point "
+                "gets within error_limit",
+                stacklevel=3,
+            )
+            return
+
+
+def _prepare(
+    method: object,
+    n_links: int,
+    max_step_deg: object,
+    error_limit: object,
+    max_cycles: object,
+    q0: object,
+    link_lengths: object,
+) -> tuple[str, FloatArray, FloatArray, float, float, int]:
+    name = _check_method(method)
+    lengths = validate_link_lengths(n_links, link_lengths)
+    step_deg = _check_positive(max_step_deg, "max_step_deg")
+    limit = _check_positive(error_limit, "error_limit")
+    cap = _check_cap(max_cycles, lengths.shape[0])
+    start = (
+        np.zeros(lengths.shape[0]) if q0 is None else validate_angles(q0, lengths.shape[0], "q0")
+    )
+    return name, lengths, start, math.radians(step_deg), limit, cap
+
+
+def _solve_sequence(
+    method: str,
+    lengths: FloatArray,
+    q0: FloatArray,
+    waypoints: FloatArray,
+    max_step: float,
+    error_limit: float,
+    max_cycles: int,
+) -> SolveResult:
+    runner = _RUNNERS[method]
+    q = q0
+    cycles = joint_updates = position_updates = 0
+    time_s = 0.0
+    extra: dict[str, Any] = {}
+    reached_count = 0
+    final_error = float("nan")
+    for waypoint in waypoints:
+        out = runner(lengths, q, waypoint, max_step, error_limit, max_cycles)
+        q = out.q
+        cycles += out.cycles
+        joint_updates += out.joint_updates
+        position_updates += out.position_updates
+        time_s += out.time_s
+        for key, value in out.extra.items():
+            numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if numeric and key not in _LAST_VALUE_KEYS and key in extra:
+                extra[key] += value
+            else:
+                extra[key] = value
+        final_error = float(np.hypot(*(end_point(q, lengths) - waypoint)))
+        if not final_error < error_limit:
+            break
+        reached_count += 1
+    shape = shape_metrics(q, lengths)
+    return SolveResult(
+        method=method,
+        reached=reached_count == waypoints.shape[0],
+        cycles=int(cycles),
+        final_error=final_error,
+        q=q,
+        joint_updates=int(joint_updates),
+        position_updates=int(position_updates),
+        time_s=time_s,
+        total_bend=shape.total_bend,
+        max_bend=shape.max_bend,
+        crossings=shape.crossings,
+        error_limit=error_limit,
+        max_cycles=max_cycles,
+        waypoints=int(waypoints.shape[0]),
+        waypoints_reached=reached_count,
+        extra=extra,
+    )
+
+
+def solve(
+    method: str,
+    n_links: int,
+    target: int | npt.ArrayLike,
+    max_step_deg: float,
+    *,
+    error_limit: float = 0.01,
+    max_cycles: int | None = None,
+    q0: npt.ArrayLike | None = None,
+    link_lengths: npt.ArrayLike | None = None,
+) -> SolveResult:
+    """Solve one target with ``method``, starting from ``q0`` (straight chain by default).
+
+    >>> r = solve("ccd", 10, 1, 10.0)
+    >>> r.reached, r.cycles, r.cycles == r.joint_updates
+    (True, 41, True)
+
+    Args:
+        method: One of :data:`METHODS`.
+        n_links: Number of links, >= 1.
+        target: A paper point index 1, 2 or 3 (:func:`chain_env.task.paper_point`) or an
+            ``(x, y)`` pair. An unreachable pair is accepted, with a warning, and reported as not
+            reached after the cap.
+        max_step_deg: Max step of one joint in one cycle [deg], > 0 (180 or more never clamps).
+        error_limit: Reached means error ``< error_limit``; > 0.
+        max_cycles: Cycle (step) cap; ``None`` for ``10000 * n_links``.
+        q0: Start angles [rad], shape ``(n_links,)``; ``None`` for the straight chain.
+        link_lengths: ``None`` for unit links, a scalar, or ``n_links`` positive lengths.
+
+    Returns:
+        A :class:`~baselines.result.SolveResult` with ``waypoints = 1``.
+
+    Raises:
+        ValueError: On an unknown method or a malformed argument (named in the message).
+    """
+    name, lengths, start, step, limit, cap = _prepare(
+        method, n_links, max_step_deg, error_limit, max_cycles, q0, link_lengths
+    )
+    point = _check_target(target, lengths)
+    _warn_unreachable(point, lengths)
+    return _solve_sequence(name, lengths, start, point[None, :], step, limit, cap)
+
+
+def solve_path(
+    method: str,
+    n_links: int,
+    path: int | npt.ArrayLike,
+    max_step_deg: float,
+    *,
+    error_limit: float = 0.01,
+    max_cycles: int | None = None,
+    q0: npt.ArrayLike | None = None,
+    link_lengths: npt.ArrayLike | None = None,
+    spacing: float = task.DEFAULT_PATH_SPACING,
+) -> SolveResult:
+    """Solve the waypoints of ``path`` in order, the chain keeping its configuration.
+
+    Each waypoint is solved like :func:`solve`, with its own cap of ``max_cycles`` and its
+    schedule started afresh; cycles, joint updates, position updates and time are summed. The
+    solve stops at the first waypoint that is not reached: ``reached`` is then ``False``,
+    ``waypoints_reached`` counts the waypoints reached before it, ``final_error`` is the error
+    to that waypoint and ``q`` the configuration it was left in. On success ``final_error`` is
+    the error to the last waypoint. Numeric ``extra`` counters are summed over waypoints.
+
+    >>> r = solve_path("iccd", 10, 1, 10.0)
+    >>> r.reached, r.waypoints == r.waypoints_reached == 15
+    (True, True)
+
+    Args:
+        method: One of :data:`METHODS`.
+        n_links: Number of links, >= 1.
+        path: A paper path index 1, 2 or 3 (:func:`chain_env.task.paper_path`, waypoints every
+            ``spacing`` link lengths) or waypoints of shape ``(m, 2)``, ``m >= 1``.
+        max_step_deg: Max step of one joint in one cycle [deg], > 0.
+        error_limit: Reached means error ``< error_limit`` at every waypoint.
+        max_cycles: Cap per waypoint; ``None`` for ``10000 * n_links``.
+        q0: Start angles [rad]; ``None`` for the straight chain.
+        link_lengths: ``None`` for unit links, a scalar, or ``n_links`` positive lengths.
+        spacing: Waypoint spacing of a paper path [link lengths]; ignored for an array path.
+
+    Returns:
+        A :class:`~baselines.result.SolveResult`.
+
+    Raises:
+        ValueError: On an unknown method or a malformed argument (named in the message).
+    """
+    name, lengths, start, step, limit, cap = _prepare(
+        method, n_links, max_step_deg, error_limit, max_cycles, q0, link_lengths
+    )
+    if isinstance(path, (int, np.integer)) and not isinstance(path, bool):
+        waypoints = task.paper_path(int(path), lengths, spacing)
+    else:
+        if isinstance(path, (bool, str)):
+            raise ValueError(f"path must be 1, 2, 3 or an (m, 2) array of waypoints, got {path!r}")
+        try:
+            waypoints = np.array(path, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"path must be an (m, 2) array of waypoints, got {path!r}") from exc
+        if waypoints.ndim != 2 or waypoints.shape[1] != 2 or waypoints.shape[0] < 1:
+            raise ValueError(
+                f"path must be an (m, 2) array of waypoints with m >= 1, got shape "
+                f"{waypoints.shape}"
+            )
+        if not np.isfinite(waypoints).all():
+            raise ValueError(f"path waypoints must be finite, got {waypoints.tolist()}")
+        _warn_unreachable(waypoints, lengths)
+    return _solve_sequence(name, lengths, start, waypoints, step, limit, cap)

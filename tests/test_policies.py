@@ -1,0 +1,127 @@
+"""The classical policies driven through NLinkChain-v0 replay ``solve`` exactly."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import chain_env  # noqa: F401  (registers NLinkChain-v0)
+from baselines import CCDPolicy, DLSPolicy, ICCDPolicy, JacobianTransposePolicy, solve
+from baselines.kernels import wrap_angle
+
+POLICIES = {"ccd": CCDPolicy, "iccd": ICCDPolicy, "jt": JacobianTransposePolicy, "dls": DLSPolicy}
+
+
+def drive(env: gym.Env, policy: Any, options: dict | None = None) -> tuple[int, bool, np.ndarray]:
+    obs, info = env.reset(seed=0, options=options)
+    terminated = bool(info["is_success"])
+    truncated = False
+    while not (terminated or truncated):
+        action, _ = policy.predict(obs, deterministic=True)
+        assert action.dtype == np.float64
+        assert np.all(np.abs(action) <= 1.0)
+        obs, _, terminated, truncated, info = env.step(action)
+    return info["cycles"], terminated, env.unwrapped.q
+
+
+CYCLIC_CASES = [
+    # (n, max_step_deg, target)
+    (1, 10.0, (0.0, -1.0)),
+    (2, 45.0, (0.3, 1.2)),
+    (5, 1.0, "point1"),
+    (6, 100.0, "point3"),
+    (8, 10.0, "point2"),
+    (10, 180.0, "point3"),
+    (12, 10.0, (-3.0, -4.0)),
+    (20, 10.0, "point1"),
+    (25, 100.0, "point2"),
+    (30, 1.0, "point2"),
+    (30, 10.0, "point3"),
+    (50, 10.0, "point1"),
+]
+
+
+def _solve_target(target: Any, n: int) -> Any:
+    return int(target[-1]) if isinstance(target, str) else target
+
+
+@pytest.mark.parametrize("method", ["ccd", "iccd"])
+@pytest.mark.parametrize("mode", ["cyclic", "joints"])
+@pytest.mark.parametrize(("n", "step", "target"), CYCLIC_CASES)
+def test_cyclic_policies_replay_solve(
+    method: str, mode: str, n: int, step: float, target: Any
+) -> None:
+    schedule = method if mode == "cyclic" else "ccd"
+    env = gym.make(
+        "NLinkChain-v0", n_links=n, max_step_deg=step, target=target, action_mode=mode,
+        schedule=schedule,
+    )  # fmt: skip
+    cycles, reached, q = drive(env, POLICIES[method](env))
+    expected = solve(method, n, _solve_target(target, n), step)
+    assert (cycles, reached) == (expected.cycles, expected.reached)
+    assert expected.reached
+    assert np.abs(wrap_angle(q - expected.q)).max() < 1e-9
+    # One joint per cycle; a cycle whose delta rounds to exactly 0 moves nothing.
+    assert env.unwrapped.joint_updates <= expected.joint_updates == expected.cycles
+
+
+@pytest.mark.parametrize("method", ["ccd", "iccd"])
+def test_cyclic_policies_from_random_starts_and_caps(method: str) -> None:
+    rng = np.random.default_rng(21)
+    lengths = rng.uniform(0.5, 1.5, 7)
+    env = gym.make(
+        "NLinkChain-v0", n_links=7, link_lengths=lengths, max_step_deg=5.0, target="random",
+        start="random", action_mode="cyclic", schedule=method, max_cycles=150,
+    )  # fmt: skip
+    policy = POLICIES[method](env)
+    for episode in range(4):
+        obs, _ = env.reset(seed=episode)
+        q0, target = env.unwrapped.q, env.unwrapped.target
+        cycles, reached, q = drive(env, policy, {"q": q0, "target": target})
+        expected = solve(
+            method, 7, target, 5.0, q0=q0, link_lengths=lengths, max_cycles=150
+        )
+        assert (cycles, reached) == (expected.cycles, expected.reached)
+        assert np.abs(wrap_angle(q - expected.q)).max() < 1e-9
+
+
+@pytest.mark.parametrize("method", ["jt", "dls"])
+@pytest.mark.parametrize(("n", "step", "target"), [(3, 10.0, (1.0, 1.5)), (10, 1.0, "point2"),
+                                                   (20, 10.0, "point3"), (50, 100.0, "point1")])  # fmt: skip
+def test_jacobian_policies_replay_solve(method: str, n: int, step: float, target: Any) -> None:
+    env = gym.make("NLinkChain-v0", n_links=n, max_step_deg=step, target=target)
+    cycles, reached, q = drive(env, POLICIES[method](env))
+    expected = solve(method, n, _solve_target(target, n), step)
+    assert (cycles, reached) == (expected.cycles, expected.reached)
+    assert np.abs(wrap_angle(q - expected.q)).max() < 1e-9
+    assert env.unwrapped.joint_updates == expected.joint_updates
+
+
+def test_predict_shapes_and_state() -> None:
+    env = gym.make("NLinkChain-v0", n_links=4, target="point1", action_mode="cyclic")
+    policy = CCDPolicy(env)
+    obs, _ = env.reset(seed=0)
+    action, state = policy.predict(obs)
+    assert action.shape == (1,) and state is None
+    batch, state = policy.predict(obs[None, :], state="keep", episode_start=np.array([True]))
+    assert batch.shape == (1, 1) and state == "keep"
+    np.testing.assert_array_equal(batch[0], action)
+    with pytest.raises(ValueError, match="observation"):
+        policy.predict(np.zeros(3))
+    joints = gym.make("NLinkChain-v0", n_links=4, target="point1")
+    obs, _ = joints.reset(seed=0)
+    action, _ = ICCDPolicy(joints).predict(obs)
+    assert action.shape == (4,) and np.count_nonzero(action) == 1 and action[3] != 0
+
+
+def test_policy_binding_errors() -> None:
+    cyclic_ccd = gym.make("NLinkChain-v0", n_links=4, action_mode="cyclic", schedule="ccd")
+    with pytest.raises(ValueError, match="schedule"):
+        ICCDPolicy(cyclic_ccd)
+    with pytest.raises(ValueError, match="action_mode"):
+        JacobianTransposePolicy(cyclic_ccd)
+    with pytest.raises(ValueError, match="NLinkChain"):
+        CCDPolicy(gym.make("CartPole-v1"))

@@ -1,0 +1,49 @@
+"""``nlink-train``: the training command line (``nlink-train ppo ...``).
+
+Each subcommand hands its remaining arguments to the ``main(argv)`` of its module, so
+``nlink-train ppo --help`` and ``python -m train.ppo --help`` show the same flags.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+__all__ = ["main"]
+
+SUBCOMMANDS: dict[str, str] = {
+    "ppo": "train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD",
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch ``nlink-train <algo> ...`` to the algorithm's script.
+
+    Returns:
+        The exit status of the subcommand; 2 for an unknown or missing subcommand.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(
+        prog="nlink-train",
+        description="Train RL comparators on NLinkChain-v0.",
+        epilog="Run 'nlink-train <algo> --help' for the flags of one algorithm.",
+    )
+    parser.add_argument(
+        "algo",
+        choices=sorted(SUBCOMMANDS),
+        help="; ".join(f"{k}: {v}" for k, v in SUBCOMMANDS.items()),
+    )
+    if not argv or argv[0] in ("-h", "--help"):
+        parser.parse_args(argv)  # prints help (exit 0) or the missing-argument error (exit 2)
+    algo = parser.parse_args(argv[:1]).algo
+    if algo == "ppo":
+        from train import ppo
+
+        return ppo.main(argv[1:], prog="nlink-train ppo")
+    parser.error(f"unknown algorithm {algo!r}")  # pragma: no cover - choices catch it first
+    return 2  # pragma: no cover
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
