@@ -70,7 +70,6 @@ __all__ = [
 ]
 
 RESULTS_NAME = "results.csv"
-REPORT_NAME = "report.md"
 DEFAULT_PAPER_OUT = Path("results/paper")
 DEFAULT_POLICIES_OUT = Path("results/policies")
 
@@ -111,7 +110,7 @@ def solve_key(key: Key) -> ResultRow:
         ValueError: On an unknown task (and whatever the solver raises on bad input).
     """
     method, task, index, step, n_links = key
-    # Imported here so that this module (the CLI, ``--help``) loads without the solvers.
+    # Imported in the worker: the report and the CLI code do not depend on the solvers.
     from baselines.solve import solve, solve_path
 
     _warm_up(method)
@@ -705,7 +704,10 @@ def _add_paper_parser(subparsers: Any) -> None:
         type=_positive_int,
         default=1,
         metavar="K",
-        help="solver processes (spawn); 1 solves in this process (default: 1)",
+        help=(
+            "solver processes (spawn); 1 solves in this process (default: 1). With several, "
+            "the solves' times are measured while they share the cores"
+        ),
     )
     parser.add_argument(
         "--resume",

@@ -426,6 +426,12 @@ def load_paper_times() -> tuple[PaperTime, ...]:
 class Grid:
     """What one evaluation covers (and so what the report's tables lay out).
 
+    >>> grid = Grid(n_values=(10, 20), steps=(1.0, 10.0))
+    >>> len(grid.keys())  # 2 methods x 2 tasks x 3 x 2 x 2 + 4 comparators x 3 x 2 x 2 + 2 x 3
+    102
+    >>> grid.keys()[-1]
+    ('iccd', 'shape', 2, 180.0, 100)
+
     Attributes:
         n_values: Chain sizes, the tables' columns.
         steps: Max steps [deg] of the paper grid.
@@ -810,16 +816,22 @@ def _time_model(data: _Data) -> list[str]:
         body,
     )
     lines.append("")
-    r_c, s_c = _log_spread(paper_t, cyc)
-    r_p, s_p = _log_spread(paper_t, pos)
-    if math.isfinite(s_c) and math.isfinite(s_p):
+    _, s_c = _log_spread(paper_t, cyc)
+    _, s_p = _log_spread(paper_t, pos)
+    _, o_c = _log_spread(ours_t, cyc)
+    _, o_p = _log_spread(ours_t, pos)
+    if all(math.isfinite(v) for v in (s_c, s_p, o_c, o_p)):
         better = "position updates" if s_p < s_c else "cycles"
+        ours = "cycles" if o_c < o_p else "position updates"
         lines.append(
             f"The paper's times follow our **{better}** more closely (spread {min(s_c, s_p):.3f} "
-            f"against {max(s_c, s_p):.3f}). Our wall times come from the compiled kernel with "
-            "an amortised O(1) update per cycle (positions rebuilt once per pass), so they "
-            "follow cycles, whatever joint a cycle moves; the position updates are the paper's "
-            "cost model (it recomputes joints i+1..n after updating joint i)."
+            f"against {max(s_c, s_p):.3f}), though neither count predicts them to better than "
+            f"a factor of {10 ** min(s_c, s_p):.1f} either way (MATLAB overheads, its own "
+            "counter). The position updates are the paper's cost model (it recomputes joints "
+            "i+1..n after updating joint i). Our wall times follow our **"
+            f"{ours}** (spread {min(o_c, o_p):.3f} against {max(o_c, o_p):.3f}): they come from "
+            "the compiled kernel with an amortised O(1) update per cycle (positions rebuilt "
+            "once per pass), where a cycle costs the same whatever joint it moves."
         )
     else:
         lines.append("Too few cells to fit a time model.")
@@ -1080,11 +1092,21 @@ def _claims(data: _Data, shape_facts: Mapping[str, Any]) -> list[str]:
             )
             ccd_row, iccd_row = shapes.get(("ccd", 1.0)), shapes.get(("iccd", 1.0))
             if ccd_row is not None and iccd_row is not None and ccd_row.cycles and iccd_row.cycles:
+                ccd_pc = ccd_row.position_updates / ccd_row.cycles
+                iccd_pc = iccd_row.position_updates / iccd_row.cycles
+                paper_ratio = (paper_iccd.time_s / 32500) / (paper_ccd.time_s / 8207)
                 lines.append(
-                    f"Ours: {ccd_row.position_updates / ccd_row.cycles:.1f} (CCD) and "
-                    f"{iccd_row.position_updates / iccd_row.cycles:.1f} (iCCD) position updates "
-                    f"per cycle, and {1e9 * ccd_row.time_s / ccd_row.cycles:.0f} ns and "
-                    f"{1e9 * iccd_row.time_s / iccd_row.cycles:.0f} ns of wall time per cycle."
+                    f"Ours: {ccd_pc:.1f} (CCD) and {iccd_pc:.1f} (iCCD) position updates per "
+                    f"cycle, and {1e9 * ccd_row.time_s / ccd_row.cycles:.0f} ns and "
+                    f"{1e9 * iccd_row.time_s / iccd_row.cycles:.0f} ns of wall time per cycle. "
+                    f"The paper's time per cycle of iCCD is {paper_ratio:.1f} times CCD's, where "
+                    f"the position-update model predicts {iccd_pc / ccd_pc:.2f}: "
+                    + (
+                        "the section-4 counts do not fit the paper's own table times under that "
+                        "model."
+                        if (paper_ratio > 1.0) != (iccd_pc / ccd_pc > 1.0)
+                        else "the section-4 counts fit the model's direction."
+                    )
                 )
         lines.append("")
     else:
@@ -1131,9 +1153,10 @@ def _comparators(data: _Data) -> list[str]:
             fewer = _Tally()
             for i, n in cells:
                 if method != "ccd":
+                    # Joint updates, not cycles: a JT / DLS step moves every joint.
                     fewer.add(
-                        _cost(data.row(method, "point", i, step, n), "cycles"),
-                        _cost(data.row("ccd", "point", i, step, n), "cycles"),
+                        _cost(data.row(method, "point", i, step, n), "joint_updates"),
+                        _cost(data.row("ccd", "point", i, step, n), "joint_updates"),
                     )
             body.append(
                 [
@@ -1160,7 +1183,7 @@ def _comparators(data: _Data) -> list[str]:
             "median cycles",
             "median joint updates",
             "median time [µs]",
-            "cycles vs CCD: fewer / more / tie",
+            "joint updates vs CCD: fewer / more / tie",
         ],
         body,
     )

@@ -666,7 +666,9 @@ class KinematicFeatures(BaseFeaturesExtractor):
         n = self.n_links
         obs = observations
         theta = torch.cumsum(torch.atan2(obs[:, n : 2 * n], obs[:, :n]), dim=1)
-        links = self.scaled_lengths * torch.stack((torch.cos(theta), torch.sin(theta)), dim=-1)
+        links = self.scaled_lengths[:, None] * torch.stack(
+            (torch.cos(theta), torch.sin(theta)), dim=-1
+        )
         tips = torch.cumsum(links, dim=1)  # p_1 .. p_n over L
         joints = tips - links  # p_0 .. p_{n-1} over L
         u = tips[:, -1:, :] - joints

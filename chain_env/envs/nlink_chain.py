@@ -82,6 +82,7 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
     one policy input scale fits every chain. ``j`` is the joint the next step moves and ``p_j``
     its position; the last two rows are ``(1, 0)`` where ``p_n = p_j`` or ``t = p_j``. The layout
     is :func:`chain_env.task.build_observation`'s: ``2n + 8`` entries, ``3n + 10`` in cyclic mode.
+    Unit ``L``: a length divided by ``L``; unit ``1``: dimensionless.
 
     | Index        | Observation                                   | Min | Max | Unit | Modes  |
     |--------------|-----------------------------------------------|-----|-----|------|--------|
@@ -548,7 +549,7 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
     def _coerce_action(self, action: Any) -> npt.NDArray[np.float64] | npt.NDArray[np.float32]:
         """The slow path of :meth:`step`: any real array or nested list, else ValueError."""
         if isinstance(action, np.ndarray):
-            array = action
+            array = np.asarray(action)  # a subclass (masked, matrix) as a plain view
         elif isinstance(action, (list, tuple)):
             try:
                 array = np.asarray(action)

@@ -54,7 +54,7 @@ the step that terminates it.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium
@@ -68,7 +68,10 @@ from numba import njit
 from chain_env import schedules, task
 from chain_env.kinematics import FloatArray, forward_kinematics, reach_limits, validate_angles
 
-__all__ = ["PER_ENV_ATTRIBUTES", "NLinkChainVectorEnv"]
+__all__ = ["PER_ENV_ATTRIBUTES", "NLinkChainVectorEnv", "TargetSampler"]
+
+TargetSampler = Callable[[np.random.Generator, FloatArray, FloatArray], "npt.ArrayLike | None"]
+"""``sampler(rng, end_point, link_lengths) -> target or None`` (see ``set_target_sampler``)."""
 
 # Read-only properties that hold one value per sub-env (first axis ``num_envs``); the SB3
 # adapter splits them by sub-env in ``get_attr``.
@@ -116,7 +119,7 @@ def _clip(value: float, low: float, high: float) -> float:  # pragma: no cover -
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _observe_row(
     obs: np.ndarray,
-    F: np.ndarray,  # noqa: N803 - the packed state (see above)
+    F: np.ndarray,
     r: int,
     n: int,
     total: float,
@@ -162,13 +165,13 @@ def _observe_row(
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _links_from(
-    F: np.ndarray,  # noqa: N803
+    F: np.ndarray,
     r: int,
     n: int,
     j: int,
     lengths: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """Recompute ``theta_i`` and ``p_{i+1}`` for ``i >= j`` from the stored ``theta_{j-1}``, ``p_j``.
+    """Recompute ``theta_i`` and ``p_{i+1}`` for ``i >= j`` from the stored ``theta_{j-1}, p_j``.
 
     The sums run in :func:`chain_env.kinematics.forward_kinematics`'s order (``theta_0 = q_0``,
     ``theta_i = theta_{i-1} + q_i``; ``p_1 = step_0``, ``p_{i+1} = p_i + step_i``), so the result
@@ -196,8 +199,8 @@ def _links_from(
 @njit(cache=True, nogil=True, error_model="numpy")
 def _forward_rows(
     rows: np.ndarray,
-    F: np.ndarray,  # noqa: N803
-    I: np.ndarray,  # noqa: N803, E741
+    F: np.ndarray,
+    I: np.ndarray,  # noqa: E741
     lengths: np.ndarray,
     cyclic: bool,
     fp: np.ndarray,
@@ -222,9 +225,9 @@ def _forward_rows(
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _finish_row(
-    F: np.ndarray,  # noqa: N803
-    I: np.ndarray,  # noqa: N803, E741
-    B: np.ndarray,  # noqa: N803
+    F: np.ndarray,
+    I: np.ndarray,  # noqa: E741
+    B: np.ndarray,
     obs: np.ndarray,
     r: int,
     n: int,
@@ -244,9 +247,9 @@ def _finish_row(
 @njit(cache=True, nogil=True, error_model="numpy")
 def _step_joints(
     actions: np.ndarray,
-    F: np.ndarray,  # noqa: N803
-    I: np.ndarray,  # noqa: N803, E741
-    B: np.ndarray,  # noqa: N803
+    F: np.ndarray,
+    I: np.ndarray,  # noqa: E741
+    B: np.ndarray,
     lengths: np.ndarray,
     fp: np.ndarray,
     ip: np.ndarray,
@@ -276,9 +279,9 @@ def _step_joints(
 @njit(cache=True, nogil=True, error_model="numpy")
 def _step_cyclic(
     actions: np.ndarray,
-    F: np.ndarray,  # noqa: N803
-    I: np.ndarray,  # noqa: N803, E741
-    B: np.ndarray,  # noqa: N803
+    F: np.ndarray,
+    I: np.ndarray,  # noqa: E741
+    B: np.ndarray,
     lengths: np.ndarray,
     table: np.ndarray,
     fp: np.ndarray,
@@ -478,6 +481,7 @@ class NLinkChainVectorEnv(VectorEnv):
         self._obs = np.zeros((m, self.single_observation_space.shape[0]), dtype=np.float32)
         self._all_true = np.ones(m, dtype=np.bool_)
         self._rngs: list[np.random.Generator | None] = [None] * m
+        self._sampler: TargetSampler | None = None
         self._has_reset = False
 
     # --- read-only properties (the single env's, batched) ------------------------------------
@@ -632,7 +636,15 @@ class NLinkChainVectorEnv(VectorEnv):
         restart = np.flatnonzero(flags[:, _SKIP]) if next_step else None
         if self._cyclic:
             _step_cyclic(
-                a, self._F, self._I, flags, self._lengths, self._table, self._fp, self._ip, self._obs
+                a,
+                self._F,
+                self._I,
+                flags,
+                self._lengths,
+                self._table,
+                self._fp,
+                self._ip,
+                self._obs,
             )
         else:
             _step_joints(a, self._F, self._I, flags, self._lengths, self._fp, self._ip, self._obs)
@@ -656,6 +668,24 @@ class NLinkChainVectorEnv(VectorEnv):
         info = self._info(None)
         info.update(final)
         return self._obs.copy(), rewards, terminated, truncated, info
+
+    def set_target_sampler(self, sampler: TargetSampler | None) -> None:
+        """Draw each episode's target with ``sampler`` (a training aid, e.g. a curriculum).
+
+        At every reset (explicit or automatic) of a sub-env whose target the reset options do
+        not give, after the sub-env's own draws (target, then ``q``), the target becomes
+        ``sampler(rng, end_point, link_lengths)``: ``rng`` is that sub-env's generator (so seeded
+        resets stay reproducible), ``end_point`` the start configuration's ``p_n`` (shape
+        ``(2,)``). A ``None`` result keeps the env's own target; any other must be reachable.
+        This is the draw order of a wrapper that resets a single env, redraws the target from
+        its ``np_random`` and resets again with both as options. ``None`` removes the sampler.
+
+        Raises:
+            ValueError: If ``sampler`` is neither callable nor ``None``.
+        """
+        if sampler is not None and not callable(sampler):
+            raise ValueError(f"sampler must be callable or None, got {sampler!r}")
+        self._sampler = sampler
 
     def render(self) -> tuple[npt.NDArray[np.uint8], ...] | None:
         """One ``rgb_array`` frame per sub-env (``None`` without a render mode)."""
@@ -763,6 +793,13 @@ class NLinkChainVectorEnv(VectorEnv):
                 self._q[k] = task.sample_angles(rng, self._n)
             else:
                 self._q[k] = 0.0
+            if self._sampler is not None and targets is None:
+                end = forward_kinematics(self._q[k], self._lengths)[-1]
+                drawn = self._sampler(rng, end, self._lengths.copy())
+                if drawn is not None:
+                    self._target[k] = task.check_reachable(
+                        drawn, self._lengths, name="sampled target"
+                    )
         self._I[rows] = 0
         self._I[rows, _NEXT] = self._table[0]
         _forward_rows(
@@ -790,8 +827,7 @@ class NLinkChainVectorEnv(VectorEnv):
         if not finite.all():
             bad = np.flatnonzero(~finite.all(axis=1))
             raise ValueError(
-                f"actions must be finite; sub-env(s) {bad.tolist()[:10]} got "
-                f"{a[bad[:10]].tolist()}"
+                f"actions must be finite; sub-env(s) {bad.tolist()[:10]} got {a[bad[:10]].tolist()}"
             )
         return a
 

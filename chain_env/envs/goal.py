@@ -1,0 +1,168 @@
+"""``NLinkChainGoal-v0``: the chain task with goal-conditioned dict observations (for HER).
+
+:class:`NLinkChainGoalEnv` is :class:`~chain_env.envs.nlink_chain.NLinkChainEnv` (a subclass:
+the same constructor kwargs and validation, dynamics, termination, truncation, info and
+read-only properties) with the observation split the way SB3's ``HerReplayBuffer`` and
+Gymnasium-Robotics' ``GoalEnv`` expect:
+
+==================  ===========================================================  ============
+key                 content                                                      shape
+==================  ===========================================================  ============
+``observation``     the single env's observation without its target-dependent    ``2n + 2``
+                    rows: ``cos q``, ``sin q``, ``p_n / L`` and, in cyclic mode,  (``3n + 2``
+                    the one-hot of the next joint                                 cyclic)
+``achieved_goal``   end point ``p_n / L``                                        ``2``
+``desired_goal``    target ``t / L``                                             ``2``
+==================  ===========================================================  ============
+
+All float32, with the single env's bounds. The rows left out (``t / L``, the offset, the fine
+offset and, in cyclic mode, the angle to the target about the next joint) are functions of the
+goal; HER relabels the goal of stored transitions, so no goal may hide in ``observation``.
+
+Reward
+    :meth:`compute_reward` is batched over leading axes and is the step reward:
+    ``task.compute_reward(L * |achieved_goal - desired_goal|, L, eps, reward_type)``. The
+    distance comes from the float32 goals, as HER recomputes it; it differs from the float64
+    error by float32 rounding (``~1e-7 L``), so within that margin of ``error_limit`` the reward
+    and ``info["is_success"]`` (and termination, both from the exact error) can disagree.
+    ``reward_type`` defaults to ``"sparse"`` (0 on success, -1 otherwise), HER's usual choice.
+
+HER needs short episodes: pass a small ``max_cycles`` (e.g. ``max_cycles=50``); the default
+is the single env's ``10000 n``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import numpy as np
+import numpy.typing as npt
+from gymnasium import spaces
+
+from chain_env import task
+from chain_env.envs.nlink_chain import NLinkChainEnv
+
+__all__ = ["NLinkChainGoalEnv", "goal_observation_indices"]
+
+GoalObs = dict[str, npt.NDArray[np.float32]]
+
+
+def goal_observation_indices(n_links: int, cyclic: bool) -> npt.NDArray[np.int64]:
+    """Rows of the single env's observation that form the goal env's ``observation``.
+
+    ``[0, 2n + 2)`` (``cos q``, ``sin q``, ``p_n / L``) and, in cyclic mode, the one-hot rows
+    ``[2n + 8, 3n + 8)``.
+    """
+    rows = np.arange(2 * n_links + 2)
+    if cyclic:
+        rows = np.concatenate((rows, np.arange(2 * n_links + 8, 3 * n_links + 8)))
+    return rows
+
+
+class NLinkChainGoalEnv(NLinkChainEnv):
+    """The chain task with ``observation``/``achieved_goal``/``desired_goal`` dict observations.
+
+    See the module docstring for the layout and the reward; every argument is the single
+    env's (:class:`~chain_env.envs.nlink_chain.NLinkChainEnv`), with ``reward_type``
+    defaulting to ``"sparse"``.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import chain_env
+        >>> env = gym.make("NLinkChainGoal-v0", n_links=3, max_cycles=50)
+        >>> obs, info = env.reset(seed=0)
+        >>> sorted(obs), obs["observation"].shape
+        (['achieved_goal', 'desired_goal', 'observation'], (8,))
+        >>> float(env.unwrapped.compute_reward(obs["achieved_goal"], obs["achieved_goal"], info))
+        0.0
+    """
+
+    def __init__(
+        self,
+        n_links: int = 10,
+        link_lengths: Any = None,
+        max_step_deg: float = 10.0,
+        error_limit: float = 0.01,
+        max_cycles: int | None = None,
+        target: str | Any = "random",
+        start: str = "straight",
+        action_mode: str = "joints",
+        schedule: str = "ccd",
+        reward_type: str = "sparse",
+        render_mode: str | None = None,
+    ) -> None:
+        super().__init__(
+            n_links=n_links,
+            link_lengths=link_lengths,
+            max_step_deg=max_step_deg,
+            error_limit=error_limit,
+            max_cycles=max_cycles,
+            target=target,
+            start=start,
+            action_mode=action_mode,
+            schedule=schedule,
+            reward_type=reward_type,
+            render_mode=render_mode,
+        )
+        n = self.n_links
+        cyclic = self.action_mode == "cyclic"
+        self._rows = goal_observation_indices(n, cyclic)
+        low, high = task.observation_bounds(n, cyclic)
+        goal = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "observation": spaces.Box(low[self._rows], high[self._rows], dtype=np.float32),
+                "achieved_goal": goal,
+                "desired_goal": goal,
+            }
+        )
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[GoalObs, dict[str, Any]]:  # type: ignore[override]
+        """Reset as the single env does (same options); see ``NLinkChainEnv.reset``."""
+        flat, info = super().reset(seed=seed, options=options)
+        return self._split(flat), info
+
+    def step(
+        self, action: npt.NDArray[np.floating]
+    ) -> tuple[GoalObs, SupportsFloat, bool, bool, dict[str, Any]]:  # type: ignore[override]
+        """Step as the single env does; the reward is :meth:`compute_reward` of the goals."""
+        flat, _, terminated, truncated, info = super().step(action)
+        obs = self._split(flat)
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info))
+        return obs, reward, terminated, truncated, info
+
+    def compute_reward(
+        self, achieved_goal: npt.ArrayLike, desired_goal: npt.ArrayLike, info: Any
+    ) -> npt.NDArray[np.float64]:
+        """The step reward for goals ``(..., 2)`` (in units of ``L``), batched.
+
+        Args:
+            achieved_goal: End points ``p_n / L``, shape ``(..., 2)``.
+            desired_goal: Targets ``t / L``, shape ``(..., 2)``.
+            info: Unused (the reward is a function of the goals); HER passes the infos.
+
+        Returns:
+            float64, shape ``(...)``.
+
+        Raises:
+            ValueError: If the goals' last axis is not 2 or their shapes do not broadcast.
+        """
+        a = np.asarray(achieved_goal, dtype=np.float64)
+        g = np.asarray(desired_goal, dtype=np.float64)
+        if a.shape[-1:] != (2,) or g.shape[-1:] != (2,):
+            raise ValueError(
+                f"goals must have a last axis of 2, got shapes {a.shape} and {g.shape}"
+            )
+        d = a - g
+        distance = self.total_length * np.hypot(d[..., 0], d[..., 1])
+        return task.compute_reward(distance, self.total_length, self.error_limit, self.reward_type)
+
+    def _split(self, flat: npt.NDArray[np.float32]) -> GoalObs:
+        n = self.n_links
+        return {
+            "observation": flat[self._rows],
+            "achieved_goal": flat[2 * n : 2 * n + 2].copy(),
+            "desired_goal": flat[2 * n + 2 : 2 * n + 4].copy(),
+        }
