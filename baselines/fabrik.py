@@ -1,13 +1,14 @@
-"""FABRIK comparator (Aristidou and Lasenby, "FABRIK: a fast, iterative solver for the inverse
-kinematics problem", Graphical Models 73(5), 2011), unconstrained, planar.
+"""The FABRIK comparator: unconstrained, planar, its pose counted in single-joint moves.
 
-FABRIK works on joint positions, not on joint angles, and knows no max step. It is run for
-its own solve time and iteration count; its final pose is then turned into the benchmark's
-currency: the single-joint moves that take the start configuration ``q0`` to FABRIK's angles
-``q`` under the step limit, ``cycles = sum_i ceil(|wrap(q_i - q0_i)| / max_step)`` (each joint
-moved once, in as few max-step moves as its total turn needs; the order does not change the
-final pose), and ``position_updates = sum_i (n - i) ceil(...)`` (the paper's cost model).
-Whether it is reached is decided by forward kinematics of the final ``q``.
+FABRIK is Aristidou and Lasenby's "FABRIK: a fast, iterative solver for the inverse kinematics
+problem" (Graphical Models 73(5), 2011). It works on joint positions, not on joint angles, and
+knows no max step. It is run for its own solve time and iteration count; its final pose is
+then turned into the benchmark's currency: the single-joint moves that take the start
+configuration ``q0`` to FABRIK's angles ``q`` under the step limit,
+``cycles = sum_i ceil(|wrap(q_i - q0_i)| / max_step)`` (each joint moved once, in as few
+max-step moves as its total turn needs; the order does not change the final pose), and
+``position_updates = sum_i (n - i) ceil(...)`` (the paper's cost model). Whether it is reached
+is decided by forward kinematics of the final ``q``.
 
 One iteration is a forward pass (end point put on the target, back to the base) and a backward
 pass (base put back on the origin, out to the end). The tolerance is the error limit: the

@@ -155,7 +155,7 @@ def _drive(
 def main(argv: list[str] | None = None) -> None:
     """Print cycles per second and ratios (see the module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--targets", type=int, default=40, help="random targets per case")
+    parser.add_argument("--targets", type=int, default=20, help="random targets per case")
     parser.add_argument("--repeat", type=int, default=3, help="best of this many timings")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)

@@ -101,7 +101,9 @@ def test_jt_step_is_buss_alpha_times_gradient() -> None:
     jac = np.stack([-(e[1] - p[:-1, 1]), e[0] - p[:-1, 0]])  # shape (2, n)
     g = jac.T @ r
     alpha = (g @ g) / np.sum((jac @ g) ** 2)
-    np.testing.assert_allclose(jacobian_delta("jt", lengths, q, target, 10.0), alpha * g, rtol=1e-12)
+    np.testing.assert_allclose(
+        jacobian_delta("jt", lengths, q, target, 10.0), alpha * g, rtol=1e-12
+    )
 
 
 def test_dls_step_formula_and_default_damping() -> None:

@@ -78,19 +78,24 @@ def test_cyclic_policies_from_random_starts_and_caps(method: str) -> None:
     )  # fmt: skip
     policy = POLICIES[method](env)
     for episode in range(4):
-        obs, _ = env.reset(seed=episode)
+        env.reset(seed=episode)
         q0, target = env.unwrapped.q, env.unwrapped.target
         cycles, reached, q = drive(env, policy, {"q": q0, "target": target})
-        expected = solve(
-            method, 7, target, 5.0, q0=q0, link_lengths=lengths, max_cycles=150
-        )
+        expected = solve(method, 7, target, 5.0, q0=q0, link_lengths=lengths, max_cycles=150)
         assert (cycles, reached) == (expected.cycles, expected.reached)
         assert np.abs(wrap_angle(q - expected.q)).max() < 1e-9
 
 
+JACOBIAN_CASES = [
+    (3, 10.0, (1.0, 1.5)),
+    (10, 1.0, "point2"),
+    (20, 10.0, "point3"),
+    (50, 100.0, "point1"),
+]
+
+
 @pytest.mark.parametrize("method", ["jt", "dls"])
-@pytest.mark.parametrize(("n", "step", "target"), [(3, 10.0, (1.0, 1.5)), (10, 1.0, "point2"),
-                                                   (20, 10.0, "point3"), (50, 100.0, "point1")])  # fmt: skip
+@pytest.mark.parametrize(("n", "step", "target"), JACOBIAN_CASES)
 def test_jacobian_policies_replay_solve(method: str, n: int, step: float, target: Any) -> None:
     env = gym.make("NLinkChain-v0", n_links=n, max_step_deg=step, target=target)
     cycles, reached, q = drive(env, POLICIES[method](env))

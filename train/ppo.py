@@ -47,7 +47,7 @@ import numpy.typing as npt
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from chain_env import task
-from chain_env.kinematics import end_point, reach_limits
+from chain_env.kinematics import reach_limits
 
 __all__ = [
     "ENV_IDS",
@@ -76,6 +76,7 @@ VECNORM_FILE = "vecnormalize.pkl"
 CONFIG_FILE = "config.json"
 EVAL_CSV = "eval.csv"
 EVAL_MD = "eval.md"
+EPISODES_CSV = "episodes.csv"
 BENCHMARK_CYCLES_PER_LINK = 10_000  # SPEC, "A cycle": the cap per solve is 10000 n
 
 EnvId = Literal["NLinkChain-v0"]
@@ -736,7 +737,7 @@ def train(args: Args) -> Path:
     if (run_dir / MODEL_FILE).exists() and not args.overwrite:
         raise ValueError(f"run directory {run_dir} already holds a model; pass --overwrite")
     run_dir.mkdir(parents=True, exist_ok=True)
-    for stale in (MODEL_FILE, VECNORM_FILE, EVAL_CSV, EVAL_MD):
+    for stale in (MODEL_FILE, VECNORM_FILE, EVAL_CSV, EVAL_MD, EPISODES_CSV):
         (run_dir / stale).unlink(missing_ok=True)
     seed_everything(args.seed, args.torch_threads)
     _write_config(run_dir, args, {"status": "training"})
@@ -852,13 +853,28 @@ class PPOPolicy:
         episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[npt.NDArray[np.float32], Any]:
-        """Actions for a batch (or one) of raw observations; deterministic by default."""
-        return self.model.predict(
-            self.normalize(observation),
-            state=state,
-            episode_start=episode_start,
-            deterministic=deterministic,
-        )
+        """Actions for one raw observation or a batch; deterministic by default.
+
+        The same computation as SB3's ``model.predict`` (the policy's ``_predict``, then a clip
+        to the action bounds) without its per-call conversions, which dominate the cost of an
+        evaluation that calls it once per cycle. ``state`` and ``episode_start`` are accepted
+        for SB3's signature and ignored (the policy has no memory).
+        """
+        import torch
+
+        obs = self.normalize(observation)
+        shape = self.observation_space.shape
+        single = obs.shape == shape
+        if not single and obs.shape[1:] != shape:
+            raise ValueError(
+                f"observation must have shape {shape} or (batch, *{shape}), got {obs.shape}"
+            )
+        with torch.no_grad():
+            batch = torch.as_tensor(obs.reshape(-1, *shape))
+            actions = self.model.policy._predict(batch, deterministic=deterministic).numpy()
+        space = self.action_space
+        actions = np.clip(actions.reshape(-1, *space.shape), space.low, space.high)
+        return (actions[0] if single else actions), None
 
 
 def load_policy(path: str | Path) -> PPOPolicy:
@@ -904,148 +920,81 @@ def load_policy(path: str | Path) -> PPOPolicy:
 # --- evaluation -------------------------------------------------------------------------------
 
 EVAL_COLUMNS: tuple[str, ...] = (
-    "method",
+    "policy",
     "action_mode",
+    "schedule",
     "episodes",
-    "reached",
+    "successes",
     "success_rate",
     "cycles_median",
     "cycles_p90",
     "joint_updates_median",
-    "joint_updates_p90",
     "final_error_median",
-    "final_error_p90",
+    "max_cycles",
 )
 
 
-@dataclass(frozen=True)
-class Episode:
-    """One evaluation episode: where the chain starts and where it must go.
+def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One table row (:data:`EVAL_COLUMNS`) from the episode rows of one policy.
 
-    Attributes:
-        target: Shape ``(2,)``.
-        q: Start angles [rad], shape ``(n,)``.
+    Follows ``nlink-eval policies``: cycle percentiles over the successful episodes only,
+    joint updates and final error as medians over all episodes.
+
+    Raises:
+        ValueError: If ``rows`` is empty or mixes policies.
     """
-
-    target: npt.NDArray[np.float64]
-    q: npt.NDArray[np.float64]
-
-
-def eval_episodes(
-    n_links: int, episodes: int, seed: int, start: StartName = "straight"
-) -> list[Episode]:
-    """Seeded random reachable targets (uniform over the annulus) and start configurations.
-
-    All targets are drawn first, then the starts, from ``numpy.random.default_rng(seed)``, so
-    the targets do not depend on ``start``.
-    """
-    rng = np.random.default_rng(seed)
-    lengths = np.ones(n_links)
-    targets = task.sample_targets(rng, lengths, size=episodes)
-    if start == "random":
-        qs = task.sample_angles(rng, n_links, size=episodes)
-    else:
-        qs = np.zeros((episodes, n_links))
-    return [Episode(np.array(t), np.array(q)) for t, q in zip(targets, qs, strict=True)]
-
-
-def rollout(
-    policy: Any,
-    env_kwargs: dict[str, Any],
-    episodes: Sequence[Episode],
-    env_id: str = "NLinkChain-v0",
-) -> list[dict[str, Any]]:
-    """Run ``policy`` on each episode until it terminates or hits the env's ``max_cycles``.
-
-    The episodes run in lockstep on one env each, so the policy acts on a batch per step.
-
-    Returns:
-        One dict per episode: ``reached``, ``cycles``, ``joint_updates``, ``final_error``.
-    """
-    envs = [gymnasium.make(env_id, **env_kwargs).unwrapped for _ in episodes]
-    obs = []
-    for env, ep in zip(envs, episodes, strict=True):
-        o, _ = env.reset(options={"target": ep.target, "q": ep.q})
-        obs.append(o)
-    observations = np.stack(obs)
-    rows: list[dict[str, Any] | None] = [None] * len(envs)
-    active = list(range(len(envs)))
-    while active:
-        actions, _ = policy.predict(observations[active], deterministic=True)
-        still = []
-        for k, i in enumerate(active):
-            o, _, terminated, truncated, info = envs[i].step(actions[k])
-            observations[i] = o
-            if terminated or truncated:
-                rows[i] = {
-                    "reached": bool(info["is_success"]),
-                    "cycles": int(info["cycles"]),
-                    "joint_updates": int(info["joint_updates"]),
-                    "final_error": float(info["error"]),
-                }
-            else:
-                still.append(i)
-        active = still
-    for env in envs:
-        env.close()
-    return [r for r in rows if r is not None]
-
-
-def summarize(method: str, action_mode: str, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """One table row (:data:`EVAL_COLUMNS`) from per-episode results.
-
-    Cycles and joint updates are taken over all episodes (a failed one counts the cap), so the
-    percentiles describe the cost of the whole episode set.
-    """
-    cycles = np.array([r["cycles"] for r in rows], dtype=np.float64)
-    updates = np.array([r["joint_updates"] for r in rows], dtype=np.float64)
-    errors = np.array([r["final_error"] for r in rows], dtype=np.float64)
-    reached = int(sum(bool(r["reached"]) for r in rows))
+    if not rows:
+        raise ValueError("summarize needs at least one episode row")
+    names = {r["policy"] for r in rows}
+    if len(names) != 1:
+        raise ValueError(f"summarize takes the rows of one policy, got {sorted(names)}")
+    ok = [r for r in rows if r["success"]]
+    cycles = np.array([r["cycles"] for r in ok], dtype=np.float64)
+    first = rows[0]
     return {
-        "method": method,
-        "action_mode": action_mode,
+        "policy": first["policy"],
+        "action_mode": first["action_mode"],
+        "schedule": first["schedule"],
         "episodes": len(rows),
-        "reached": reached,
-        "success_rate": reached / len(rows) if rows else math.nan,
-        "cycles_median": float(np.median(cycles)),
-        "cycles_p90": float(np.percentile(cycles, 90)),
-        "joint_updates_median": float(np.median(updates)),
-        "joint_updates_p90": float(np.percentile(updates, 90)),
-        "final_error_median": float(np.median(errors)),
-        "final_error_p90": float(np.percentile(errors, 90)),
+        "successes": len(ok),
+        "success_rate": len(ok) / len(rows),
+        "cycles_median": float(np.median(cycles)) if ok else math.nan,
+        "cycles_p90": float(np.percentile(cycles, 90)) if ok else math.nan,
+        "joint_updates_median": float(np.median([r["joint_updates"] for r in rows])),
+        "final_error_median": float(np.median([r["final_error"] for r in rows])),
+        "max_cycles": int(first["max_cycles"]),
     }
 
 
-def solver_rows(
-    method: ScheduleName,
-    n_links: int,
-    max_step_deg: float,
-    error_limit: float,
+def evaluate_policies(
+    policy: PPOPolicy,
+    args: Args,
+    episodes: int,
+    seed: int,
     max_cycles: int,
-    episodes: Sequence[Episode],
+    start: StartName = "straight",
 ) -> list[dict[str, Any]]:
-    """CCD or iCCD (the compiled SPEC solvers) on the same episodes and cap.
+    """PPO, CCD and iCCD on the same seeded episodes, through ``nlink-eval``'s loop.
 
-    Joint updates equal cycles for both (SPEC, "What is reported").
+    Episode ``e`` is ``reset(seed=seed + e)`` of ``NLinkChain-v0`` with random targets and the
+    given start (:func:`baselines.evaluate.evaluate_policy`), so the episodes are those of
+    ``nlink-eval policies --seed SEED``. PPO acts in its training mode; CCD and iCCD run in
+    cyclic mode with their own schedule (``CCDPolicy``, ``ICCDPolicy``).
+
+    Returns:
+        The episode rows of every policy (``baselines.evaluate.POLICY_COLUMNS``).
     """
-    from baselines.kernels import run_cyclic
+    from baselines.evaluate import evaluate_policy
+    from baselines.policies import CCDPolicy, ICCDPolicy
 
-    lengths = np.ones(n_links)
-    rows = []
-    for ep in episodes:
-        run = run_cyclic(
-            method, lengths, ep.q, ep.target, math.radians(max_step_deg), error_limit, max_cycles
-        )
-        # The reported error is recomputed by forward kinematics, as the env does.
-        error = float(np.hypot(*(end_point(run.q, lengths) - ep.target)))
-        rows.append(
-            {
-                "reached": error < error_limit,
-                "cycles": run.cycles,
-                "joint_updates": run.cycles,
-                "final_error": error,
-            }
-        )
+    common = {"n_links": args.n_links, "max_step_deg": args.max_step_deg, "start": start}
+    ppo_kwargs = dict(
+        common, action_mode=args.action_mode, schedule=args.schedule, reward_type=args.reward_type
+    )
+    rows = evaluate_policy(policy, ppo_kwargs, episodes, seed, max_cycles, name="PPO")
+    for name, factory, schedule in (("CCD", CCDPolicy, "ccd"), ("iCCD", ICCDPolicy, "iccd")):
+        kwargs = dict(common, action_mode="cyclic", schedule=schedule)
+        rows += evaluate_policy(factory, kwargs, episodes, seed, max_cycles, name=name)
     return rows
 
 
@@ -1058,77 +1007,82 @@ def evaluate_run(
 ) -> list[dict[str, Any]]:
     """Evaluate a saved run against CCD and iCCD on the same seeded episodes.
 
-    The policy acts in the mode it was trained in, under the benchmark cap (or ``max_cycles``);
-    writes ``eval.csv`` and ``eval.md`` into ``run_dir`` (see :data:`EVAL_COLUMNS`). The
-    run's ``config.json`` supplies the defaults of every argument.
+    The run's ``config.json`` supplies the defaults of every argument (``eval_episodes``,
+    ``eval_seed``, ``eval_start`` and the benchmark cap ``10000 n`` or ``eval_max_cycles``).
+    Writes ``episodes.csv`` (one row per policy and episode), ``eval.csv`` (one row per
+    policy, :data:`EVAL_COLUMNS`) and ``eval.md`` into ``run_dir``.
 
     Warning:
         The model is unpickled (see :func:`load_policy`): evaluate only runs you trust.
 
     Returns:
-        The table rows: PPO, CCD, iCCD.
+        The summary rows: PPO, CCD, iCCD.
+
+    Raises:
+        ValueError: If ``run_dir`` holds no run.
     """
     directory = Path(run_dir)
-    config = json.loads((directory / CONFIG_FILE).read_text())
-    saved = dict(config["args"])
+    config_path = directory / CONFIG_FILE
+    if not config_path.is_file():
+        raise ValueError(f"no {CONFIG_FILE} in {str(directory)!r}: not a run directory")
+    saved = dict(json.loads(config_path.read_text())["args"])
     saved["net_arch"] = tuple(saved["net_arch"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the saved config was checked when it was written
         args = Args(**saved)
     n_episodes = args.eval_episodes if episodes is None else episodes
+    eval_seed = args.eval_seed if seed is None else seed
+    eval_start = args.eval_start if start is None else start
     cap = args.benchmark_max_cycles if max_cycles is None else max_cycles
-    eps = eval_episodes(
-        args.n_links,
-        n_episodes,
-        args.eval_seed if seed is None else seed,
-        args.eval_start if start is None else start,
-    )
     policy = load_policy(directory / MODEL_FILE)
-    env_kwargs = args.env_kwargs(cap, "random", "straight")
-    error_limit = 0.01
-    table = [
-        summarize("ppo", args.action_mode, rollout(policy, env_kwargs, eps, args.env_id)),
-        summarize(
-            "ccd",
-            "cyclic",
-            solver_rows("ccd", args.n_links, args.max_step_deg, error_limit, cap, eps),
-        ),
-        summarize(
-            "iccd",
-            "cyclic",
-            solver_rows("iccd", args.n_links, args.max_step_deg, error_limit, cap, eps),
-        ),
-    ]
-    _write_table(directory, table, args, n_episodes, cap)
+    rows = evaluate_policies(policy, args, n_episodes, eval_seed, cap, eval_start)
+    names = list(dict.fromkeys(r["policy"] for r in rows))
+    table = [summarize([r for r in rows if r["policy"] == name]) for name in names]
+    _write_tables(directory, rows, table, args, eval_seed, eval_start)
     return table
 
 
-def _write_table(
-    directory: Path, table: Sequence[dict[str, Any]], args: Args, episodes: int, cap: int
+def _write_tables(
+    directory: Path,
+    rows: Sequence[dict[str, Any]],
+    table: Sequence[dict[str, Any]],
+    args: Args,
+    seed: int,
+    start: str,
 ) -> None:
     import csv
 
+    from baselines.evaluate import POLICY_COLUMNS
+
+    with (directory / EPISODES_CSV).open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(POLICY_COLUMNS), extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
     with (directory / EVAL_CSV).open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(EVAL_COLUMNS))
         writer.writeheader()
         writer.writerows(table)
+    episodes = table[0]["episodes"]
+    cap = table[0]["max_cycles"]
     header = (
-        f"PPO vs CCD/iCCD on NLinkChain-v0: n = {args.n_links}, max step {args.max_step_deg:g} "
-        f"deg, {episodes} random reachable targets (seed {args.eval_seed}, start "
-        f"{args.eval_start}), error limit 0.01, cap {cap} cycles; PPO trained in "
-        f"'{args.action_mode}' mode for {args.total_timesteps} timesteps.\n\n"
+        f"# PPO vs CCD and iCCD on NLinkChain-v0\n\n"
+        f"n = {args.n_links}, max step {args.max_step_deg:g} deg, {episodes} episodes "
+        f"(reset seeds {seed}..{seed + episodes - 1}, random reachable targets, start "
+        f"{start}), success = error < 0.01 within {cap} cycles. PPO trained in "
+        f"'{args.action_mode}' mode for {args.total_timesteps} timesteps (seed {args.seed}, "
+        f"features '{args.features}'). Cycle percentiles are over the successful episodes.\n\n"
     )
     lines = [
-        "| method | mode | success | cycles median | cycles p90 | joint updates median "
-        "| joint updates p90 | final error median | final error p90 |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| policy | mode | success | median cycles | p90 cycles | median joint updates "
+        "| median final error |",
+        "|---|---|---:|---:|---:|---:|---:|",
     ]
     for row in table:
         lines.append(
-            f"| {row['method']} | {row['action_mode']} | {100 * row['success_rate']:.1f} % "
+            f"| {row['policy']} | {row['action_mode']} | {row['successes']} / "
+            f"{row['episodes']} ({100 * row['success_rate']:.0f} %) "
             f"| {row['cycles_median']:.0f} | {row['cycles_p90']:.0f} "
-            f"| {row['joint_updates_median']:.0f} | {row['joint_updates_p90']:.0f} "
-            f"| {row['final_error_median']:.2e} | {row['final_error_p90']:.2e} |"
+            f"| {row['joint_updates_median']:.0f} | {row['final_error_median']:.3g} |"
         )
     (directory / EVAL_MD).write_text(header + "\n".join(lines) + "\n")
 
