@@ -20,9 +20,9 @@ import gymnasium
 
 __version__ = "0.1.0"
 
-ENV_IDS: tuple[str, ...] = ("NLinkChain-v0",)
+ENV_IDS: tuple[str, ...] = ("NLinkChain-v0", "NLinkChainGoal-v0")
 
-__all__ = ["ENV_IDS", "NLinkChainEnv", "__version__"]
+__all__ = ["ENV_IDS", "NLinkChainEnv", "NLinkChainGoalEnv", "NLinkChainVectorEnv", "__version__"]
 
 # The environment does its own truncation at ``max_cycles`` (it depends on ``n_links``), so the
 # registration sets no TimeLimit.
@@ -32,13 +32,26 @@ gymnasium.register(
     vector_entry_point="chain_env.envs.vector:NLinkChainVectorEnv",
     max_episode_steps=None,
 )
+# Dict observations for HER (``observation``, ``achieved_goal``, ``desired_goal``); the same
+# dynamics and self-truncation as NLinkChain-v0.
+gymnasium.register(
+    id="NLinkChainGoal-v0",
+    entry_point="chain_env.envs.goal:NLinkChainGoalEnv",
+    max_episode_steps=None,
+)
+
+_LAZY = {
+    "NLinkChainEnv": "chain_env.envs.nlink_chain",
+    "NLinkChainVectorEnv": "chain_env.envs.vector",
+    "NLinkChainGoalEnv": "chain_env.envs.goal",
+}
 
 
 def __getattr__(name: str) -> Any:
     # Lazy, so that ``import chain_env`` (which registrations need) stays cheap and the
     # kinematics can be used without building an environment.
-    if name == "NLinkChainEnv":
-        from chain_env.envs.nlink_chain import NLinkChainEnv
+    if name in _LAZY:
+        import importlib
 
-        return NLinkChainEnv
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'chain_env' has no attribute {name!r}")

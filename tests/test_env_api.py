@@ -174,7 +174,8 @@ def test_long_random_rollouts_stay_in_space_and_finite(env_id: str, kwargs: dict
             action = np.zeros_like(action)
         obs, reward, terminated, truncated, info = env.step(action)
         assert obs in space, obs
-        assert np.isfinite(obs).all()
+        parts = obs.values() if isinstance(obs, dict) else [obs]
+        assert all(np.isfinite(part).all() for part in parts)
         assert type(reward) is float and np.isfinite(reward)
         assert type(terminated) is bool and type(truncated) is bool
         assert not (terminated and truncated)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import warnings
 from typing import Any
 
 import numpy as np
@@ -145,8 +146,11 @@ def test_vec_monitor_and_ppo_log_success_rate() -> None:
     assert any("rollout/ep_rew_mean" in r for r in records)
     # evaluate_policy sees the monitored adapter (no "not wrapped with Monitor" warning).
     eval_env = make_sb3_vec_env(num_envs=2, seed=1, n_links=3, max_cycles=16, action_mode="cyclic")
-    mean, _ = evaluate_policy(model, VecNormalize(eval_env, training=False), n_eval_episodes=4)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        mean, _ = evaluate_policy(model, VecNormalize(eval_env, training=False), n_eval_episodes=4)
     assert np.isfinite(mean)
+    assert not [w for w in caught if "Monitor" in str(w.message)]
 
 
 def test_vec_monitor_episode_info_has_success() -> None:

@@ -33,6 +33,7 @@ import json
 import math
 import random
 import sys
+import textwrap
 import time
 import typing
 import warnings
@@ -56,7 +57,10 @@ __all__ = [
     "KinematicFeatures",
     "PPOPolicy",
     "TargetCurriculum",
+    "TrainedRun",
     "build_parser",
+    "evaluate_batched",
+    "evaluate_policies",
     "evaluate_run",
     "load_policy",
     "main",
@@ -138,8 +142,8 @@ class Args:
     """Minibatch size of the PPO update."""
     n_epochs: int = 10
     """Passes over each rollout buffer per update."""
-    gamma: float = 0.99
-    """Discount factor."""
+    gamma: float = 0.8
+    """Discount factor (short: the greedy error decrease is near-optimal; see docs/ppo.md)."""
     gae_lambda: float = 0.95
     """GAE lambda."""
     clip_range: float = 0.2
@@ -152,7 +156,7 @@ class Args:
     """Gradient-norm clip."""
     target_kl: float | None = None
     """Stop an update's epochs early beyond this approximate KL (None: never)."""
-    features: FeatureName = "raw"
+    features: FeatureName = "kinematic"
     """Policy input: the env observation ('raw') or it plus per-joint kinematic features."""
     net_arch: tuple[int, ...] = (128, 128)
     """Hidden layer sizes of the policy and value networks (separate networks)."""
@@ -160,8 +164,8 @@ class Args:
     """Hidden activation of the networks."""
     log_std_init: float = -1.0
     """Initial log standard deviation of the Gaussian policy (in action units)."""
-    normalize: bool = True
-    """Normalise observations with VecNormalize (statistics saved as vecnormalize.pkl)."""
+    normalize: bool = False
+    """Normalise observations with VecNormalize (saved as vecnormalize.pkl; raw features only)."""
     normalize_reward: bool = False
     """Also scale rewards by VecNormalize's running return statistics (training only)."""
     torch_threads: int = 1
@@ -339,7 +343,7 @@ def field_docs(cls: type) -> dict[str, str]:
     Raises:
         ValueError: If a field has no docstring (every flag needs help text).
     """
-    tree = ast.parse(inspect.getsource(cls))
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
     body = tree.body[0].body  # type: ignore[attr-defined]
     docs: dict[str, str] = {}
     for node, following in itertools.pairwise(body):
@@ -721,8 +725,23 @@ def _write_config(run_dir: Path, args: Args, extra: dict[str, Any]) -> None:
     (run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
 
 
-def train(args: Args) -> Path:
-    """Train PPO as configured and save the run; returns the run directory.
+@dataclass(frozen=True)
+class TrainedRun:
+    """What :func:`train` returns.
+
+    Attributes:
+        run_dir: The run directory (``model.zip``, ``config.json``, ...).
+        model: The trained SB3 ``PPO`` model, still in memory.
+        policy: ``model`` with its frozen observation statistics, as :func:`load_policy` gives.
+    """
+
+    run_dir: Path
+    model: Any
+    policy: PPOPolicy
+
+
+def train(args: Args) -> TrainedRun:
+    """Train PPO as configured and save the run.
 
     Writes ``model.zip``, ``vecnormalize.pkl`` (when ``normalize`` or ``normalize_reward``)
     and ``config.json`` (the arguments, derived caps, library versions, training time).
@@ -732,6 +751,7 @@ def train(args: Args) -> Path:
     """
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
 
     run_dir = run_dir_for(args)
     if (run_dir / MODEL_FILE).exists() and not args.overwrite:
@@ -778,6 +798,7 @@ def train(args: Args) -> Path:
     model.save(run_dir / MODEL_FILE)
     if args.normalize or args.normalize_reward:
         venv.save(str(run_dir / VECNORM_FILE))
+    vecnormalize = venv if isinstance(venv, VecNormalize) else None
     venv.close()
     _write_config(
         run_dir,
@@ -789,7 +810,7 @@ def train(args: Args) -> Path:
             "train_fps": round(model.num_timesteps / wall, 1) if wall > 0 else None,
         },
     )
-    return run_dir
+    return TrainedRun(run_dir, model, PPOPolicy(model, vecnormalize))
 
 
 def _policy_kwargs(args: Args, arch: list[int], activation: Any) -> dict[str, Any]:
@@ -966,6 +987,83 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def evaluate_batched(
+    policy: Any,
+    env_kwargs: dict[str, Any],
+    episodes: int,
+    seed: int,
+    max_cycles: int | None,
+    *,
+    name: str = "PPO",
+) -> list[dict[str, Any]]:
+    """:func:`baselines.evaluate.evaluate_policy` with the episodes run in lockstep.
+
+    Same episodes (``reset(seed=seed + e)`` of ``NLinkChain-v0`` with ``env_kwargs``), same stop
+    rule and the same row keys, but one ``policy.predict`` on the batch of unfinished episodes
+    per step instead of one per episode and step: a network's per-call cost dominates an
+    evaluation whose failed episodes run to the ``10000 n`` cap. A batched forward pass may
+    round differently from a one-row pass (``~1e-7`` in the action), so individual
+    trajectories can differ from the sequential loop in the last digits; a row-wise policy gives
+    identical rows. ``time_s`` is the episode's share of the lockstep wall time.
+
+    Raises:
+        ValueError: On ``episodes < 1`` or ``max_cycles`` in ``env_kwargs``.
+    """
+    _check_int("episodes", episodes, minimum=1)
+    _check_int("seed", seed, minimum=0)
+    if "max_cycles" in env_kwargs:
+        raise ValueError("pass the cap as max_cycles, not in env_kwargs")
+    kwargs = dict(env_kwargs)
+    if max_cycles is not None:
+        kwargs["max_cycles"] = max_cycles
+    envs = [gymnasium.make("NLinkChain-v0", **kwargs) for _ in range(episodes)]
+    try:
+        first = [env.reset(seed=seed + e) for e, env in enumerate(envs)]
+        obs = np.stack([o for o, _ in first])
+        bases = [env.unwrapped for env in envs]
+        targets = [b.target for b in bases]
+        returns = np.zeros(episodes)
+        elapsed = np.zeros(episodes)
+        infos: list[dict[str, Any]] = [info for _, info in first]
+        active = list(range(episodes))
+        while active:
+            tic = time.perf_counter()
+            actions, _ = policy.predict(obs[active], deterministic=True)
+            still = []
+            for k, e in enumerate(active):
+                o, reward, terminated, truncated, infos[e] = envs[e].step(actions[k])
+                obs[e] = o
+                returns[e] += float(reward)
+                if not (terminated or truncated):
+                    still.append(e)
+            elapsed[active] += (time.perf_counter() - tic) / len(active)
+            active = still
+        return [
+            {
+                "policy": name,
+                "episode": e,
+                "seed": seed + e,
+                "success": bool(infos[e]["is_success"]),
+                "cycles": int(infos[e]["cycles"]),
+                "joint_updates": int(infos[e]["joint_updates"]),
+                "final_error": float(infos[e]["error"]),
+                "episode_return": float(returns[e]),
+                "time_s": float(elapsed[e]),
+                "target_x": float(targets[e][0]),
+                "target_y": float(targets[e][1]),
+                "n_links": int(bases[e].n_links),
+                "max_step_deg": math.degrees(bases[e].max_step),
+                "action_mode": str(bases[e].action_mode),
+                "schedule": str(bases[e].schedule),
+                "max_cycles": int(bases[e].max_cycles),
+            }
+            for e in range(episodes)
+        ]
+    finally:
+        for env in envs:
+            env.close()
+
+
 def evaluate_policies(
     policy: PPOPolicy,
     args: Args,
@@ -974,12 +1072,12 @@ def evaluate_policies(
     max_cycles: int,
     start: StartName = "straight",
 ) -> list[dict[str, Any]]:
-    """PPO, CCD and iCCD on the same seeded episodes, through ``nlink-eval``'s loop.
+    """PPO, CCD and iCCD on the same seeded episodes, those of ``nlink-eval policies``.
 
     Episode ``e`` is ``reset(seed=seed + e)`` of ``NLinkChain-v0`` with random targets and the
-    given start (:func:`baselines.evaluate.evaluate_policy`), so the episodes are those of
-    ``nlink-eval policies --seed SEED``. PPO acts in its training mode; CCD and iCCD run in
-    cyclic mode with their own schedule (``CCDPolicy``, ``ICCDPolicy``).
+    given start. PPO acts in its training mode through :func:`evaluate_batched`; CCD and iCCD
+    run in cyclic mode with their own schedule (``CCDPolicy``, ``ICCDPolicy``) through
+    :func:`baselines.evaluate.evaluate_policy`.
 
     Returns:
         The episode rows of every policy (``baselines.evaluate.POLICY_COLUMNS``).
@@ -991,7 +1089,7 @@ def evaluate_policies(
     ppo_kwargs = dict(
         common, action_mode=args.action_mode, schedule=args.schedule, reward_type=args.reward_type
     )
-    rows = evaluate_policy(policy, ppo_kwargs, episodes, seed, max_cycles, name="PPO")
+    rows = evaluate_batched(policy, ppo_kwargs, episodes, seed, max_cycles, name="PPO")
     for name, factory, schedule in (("CCD", CCDPolicy, "ccd"), ("iCCD", ICCDPolicy, "iccd")):
         kwargs = dict(common, action_mode="cyclic", schedule=schedule)
         rows += evaluate_policy(factory, kwargs, episodes, seed, max_cycles, name=name)
@@ -1095,7 +1193,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> in
     """
     args = parse_args(argv, prog)
     try:
-        run_dir = train(args)
+        run_dir = train(args).run_dir
     except ValueError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2

@@ -117,21 +117,26 @@ def _clip(value: float, low: float, high: float) -> float:  # pragma: no cover -
 
 
 @njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _observe_row(
+def _store_observation(
     obs: np.ndarray,
-    F: np.ndarray,
     r: int,
     n: int,
+    x: float,
+    y: float,
+    tx: float,
+    ty: float,
     total: float,
     fine: float,
     next_joint: int,
+    pivot_x: float,
+    pivot_y: float,
 ) -> float:  # pragma: no cover - compiled
-    """Rows ``2n ..`` of sub-env ``r``'s observation from its positions; returns the error."""
+    """Rows ``2n ..`` of sub-env ``r``'s observation (end ``x, y``); returns the error.
+
+    Only scalars and ``obs`` go in: inlined helpers that take the packed state arrays cost
+    reference counting in the hot loop (measured: about 40 % of the step).
+    """
     base = 2 * n
-    x = F[r, 3 * n]
-    y = F[r, 4 * n + 1]
-    tx = F[r, 4 * n + 2]
-    ty = F[r, 4 * n + 3]
     dx = tx - x
     dy = ty - y
     obs[r, base] = _clip(x / total, -1.0, 1.0)
@@ -143,8 +148,6 @@ def _observe_row(
     obs[r, base + 6] = math.tanh(dx / fine)
     obs[r, base + 7] = math.tanh(dy / fine)
     if next_joint >= 0:
-        pivot_x = F[r, 2 * n + next_joint]
-        pivot_y = F[r, 3 * n + 1 + next_joint]
         ux = x - pivot_x
         uy = y - pivot_y
         wx = tx - pivot_x
@@ -158,42 +161,7 @@ def _observe_row(
         else:
             obs[r, 3 * n + 8] = 1.0
             obs[r, 3 * n + 9] = cross
-    error = math.hypot(dx, dy)
-    F[r, 4 * n + 4] = error
-    return error
-
-
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _links_from(
-    F: np.ndarray,
-    r: int,
-    n: int,
-    j: int,
-    lengths: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """Recompute ``theta_i`` and ``p_{i+1}`` for ``i >= j`` from the stored ``theta_{j-1}, p_j``.
-
-    The sums run in :func:`chain_env.kinematics.forward_kinematics`'s order (``theta_0 = q_0``,
-    ``theta_i = theta_{i-1} + q_i``; ``p_1 = step_0``, ``p_{i+1} = p_i + step_i``), so the result
-    is bit-identical to a full forward pass.
-    """
-    th = F[r, j] if j == 0 else F[r, n + j - 1] + F[r, j]
-    x = F[r, 2 * n + j]
-    y = F[r, 3 * n + 1 + j]
-    for i in range(j, n):
-        if i > j:
-            th = th + F[r, i]
-        F[r, n + i] = th
-        sx = lengths[i] * math.cos(th)
-        sy = lengths[i] * math.sin(th)
-        if i == 0:
-            x = sx
-            y = sy
-        else:
-            x += sx
-            y += sy
-        F[r, 2 * n + i + 1] = x
-        F[r, 3 * n + 2 + i] = y
+    return math.hypot(dx, dy)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -206,42 +174,45 @@ def _forward_rows(
     fp: np.ndarray,
     obs: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """Full forward kinematics and observation of the sub-envs ``rows`` (after a reset)."""
+    """Full forward kinematics and observation of the sub-envs ``rows`` (after a reset).
+
+    The sums run in :func:`chain_env.kinematics.forward_kinematics`'s order (``theta_0 = q_0``,
+    ``theta_i = theta_{i-1} + q_i``; ``p_1 = step_0``, ``p_{i+1} = p_i + step_i``), as in the
+    single env, so that every later incremental step continues from bit-identical values.
+    """
     n = lengths.shape[0]
     for k in range(rows.shape[0]):
         r = rows[k]
         F[r, 2 * n] = 0.0
         F[r, 3 * n + 1] = 0.0
-        _links_from(F, r, n, 0, lengths)
+        th = 0.0
+        x = 0.0
+        y = 0.0
         for i in range(n):
-            obs[r, i] = math.cos(F[r, i])
-            obs[r, n + i] = math.sin(F[r, i])
+            qi = F[r, i]
+            th = qi if i == 0 else th + qi
+            F[r, n + i] = th
+            sx = lengths[i] * math.cos(th)
+            sy = lengths[i] * math.sin(th)
+            if i == 0:
+                x = sx
+                y = sy
+            else:
+                x += sx
+                y += sy
+            F[r, 2 * n + i + 1] = x
+            F[r, 3 * n + 2 + i] = y
+            obs[r, i] = math.cos(qi)
+            obs[r, n + i] = math.sin(qi)
         j = I[r, _NEXT] if cyclic else -1
         if cyclic:
             for i in range(n):
                 obs[r, 2 * n + 8 + i] = 1.0 if i == j else 0.0
-        _observe_row(obs, F, r, n, fp[1], fp[2], j)
-
-
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _finish_row(
-    F: np.ndarray,
-    I: np.ndarray,  # noqa: E741
-    B: np.ndarray,
-    obs: np.ndarray,
-    r: int,
-    n: int,
-    fp: np.ndarray,
-    ip: np.ndarray,
-    next_joint: int,
-) -> None:  # pragma: no cover - compiled
-    """Count the cycle, observe, set the flags (the single env's rules)."""
-    c = I[r, _CYC] + 1
-    I[r, _CYC] = c
-    e = _observe_row(obs, F, r, n, fp[1], fp[2], next_joint)
-    done = e < fp[3]
-    B[r, _TERM] = done
-    B[r, _TRUNC] = (not done and c >= ip[0]) or c >= ip[1]
+        pivot_x = F[r, 2 * n + j] if cyclic else 0.0
+        pivot_y = F[r, 3 * n + 1 + j] if cyclic else 0.0
+        F[r, 4 * n + 4] = _store_observation(
+            obs, r, n, x, y, F[r, 4 * n + 2], F[r, 4 * n + 3], fp[1], fp[2], j, pivot_x, pivot_y
+        )
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -255,13 +226,20 @@ def _step_joints(
     ip: np.ndarray,
     obs: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """One joints-mode step of every sub-env not skipped: ``q_i += clip(a_i, -1, 1) max_step``."""
+    """One joints-mode step of every sub-env not skipped: ``q_i += clip(a_i, -1, 1) max_step``.
+
+    Then the full forward pass of :func:`_forward_rows` (the same sums) and the single env's
+    termination and truncation rules.
+    """
     n_envs, n = actions.shape
     max_step = fp[0]
     for r in range(n_envs):
         if B[r, _SKIP]:
             continue
         moved = 0
+        th = 0.0
+        x = 0.0
+        y = 0.0
         for i in range(n):
             delta = _clip(actions[r, i], -1.0, 1.0) * max_step
             if delta != 0.0:
@@ -270,10 +248,28 @@ def _step_joints(
             qi = F[r, i]
             obs[r, i] = math.cos(qi)
             obs[r, n + i] = math.sin(qi)
+            th = qi if i == 0 else th + qi
+            sx = lengths[i] * math.cos(th)
+            sy = lengths[i] * math.sin(th)
+            if i == 0:
+                x = sx
+                y = sy
+            else:
+                x += sx
+                y += sy
+        # Joints mode needs no inner joint position, only the end point (and theta is unused).
+        F[r, 3 * n] = x
+        F[r, 4 * n + 1] = y
         I[r, _UPD] += moved
-        if moved:
-            _links_from(F, r, n, 0, lengths)
-        _finish_row(F, I, B, obs, r, n, fp, ip, -1)
+        c = I[r, _CYC] + 1
+        I[r, _CYC] = c
+        e = _store_observation(
+            obs, r, n, x, y, F[r, 4 * n + 2], F[r, 4 * n + 3], fp[1], fp[2], -1, 0.0, 0.0
+        )
+        F[r, 4 * n + 4] = e
+        done = e < fp[3]
+        B[r, _TERM] = done
+        B[r, _TRUNC] = (not done and c >= ip[0]) or c >= ip[1]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -291,7 +287,8 @@ def _step_cyclic(
     """One cyclic-mode step of every sub-env not skipped: only the scheduled joint moves.
 
     Angles and positions below the moved joint ``j`` do not change, so only links ``j .. n-1``
-    are recomputed (:func:`_links_from`), bit-identical to a full forward pass.
+    are recomputed, from the stored ``theta_{j-1}`` and ``p_j`` with :func:`_forward_rows`'s
+    sums: bit-identical to a full forward pass, without its cost for the links below ``j``.
     """
     n_envs = actions.shape[0]
     n = lengths.shape[0]
@@ -309,7 +306,23 @@ def _step_cyclic(
             qj = F[r, j]
             obs[r, j] = math.cos(qj)
             obs[r, n + j] = math.sin(qj)
-            _links_from(F, r, n, j, lengths)
+            th = qj if j == 0 else F[r, n + j - 1] + qj
+            x = F[r, 2 * n + j]
+            y = F[r, 3 * n + 1 + j]
+            for i in range(j, n):
+                if i > j:
+                    th = th + F[r, i]
+                F[r, n + i] = th
+                sx = lengths[i] * math.cos(th)
+                sy = lengths[i] * math.sin(th)
+                if i == 0:
+                    x = sx
+                    y = sy
+                else:
+                    x += sx
+                    y += sy
+                F[r, 2 * n + i + 1] = x
+                F[r, 3 * n + 2 + i] = y
         # A wrapping phase counter instead of ``cycles % period``: an integer division per
         # step costs as much as the rest of the bookkeeping together.
         p = I[r, _PHASE] + 1
@@ -320,10 +333,26 @@ def _step_cyclic(
         I[r, _NEXT] = nj
         obs[r, hot + j] = 0.0
         obs[r, hot + nj] = 1.0
-        _finish_row(F, I, B, obs, r, n, fp, ip, nj)
-
-
-# --- the environment ------------------------------------------------------------------------
+        c = I[r, _CYC] + 1
+        I[r, _CYC] = c
+        e = _store_observation(
+            obs,
+            r,
+            n,
+            F[r, 3 * n],
+            F[r, 4 * n + 1],
+            F[r, 4 * n + 2],
+            F[r, 4 * n + 3],
+            fp[1],
+            fp[2],
+            nj,
+            F[r, 2 * n + nj],
+            F[r, 3 * n + 1 + nj],
+        )
+        F[r, 4 * n + 4] = e
+        done = e < fp[3]
+        B[r, _TERM] = done
+        B[r, _TRUNC] = (not done and c >= ip[0]) or c >= ip[1]
 
 
 def _check_positive_int(name: str, value: Any) -> int:
@@ -600,8 +629,8 @@ class NLinkChainVectorEnv(VectorEnv):
         rows = np.flatnonzero(mask)
         targets = self._parse_row_option(opts.get("target"), rows, 2, "target")
         angles = self._parse_row_option(opts.get("q"), rows, self._n, "q")
-        if isinstance(seed, int) and not isinstance(seed, bool) and mask.all():
-            super().reset(seed=seed)
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and mask.all():
+            super().reset(seed=int(seed))  # the vector env's own np_random, as VectorEnv does
         self._reset_rows(rows, seeds, targets, angles)
         self._B[rows] = False
         self._has_reset = True
