@@ -256,4 +256,3 @@ def count_link_crossings(positions: npt.ArrayLike) -> int:
         (d3 > eps) & (d4 < -eps) | (d3 < -eps) & (d4 > eps)
     )
     return int(np.count_nonzero(proper))
-

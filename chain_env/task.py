@@ -101,8 +101,10 @@ def straight_path(start: npt.ArrayLike, goal: npt.ArrayLike, spacing: float) -> 
 def paper_path(
     index: int, link_lengths: npt.ArrayLike, spacing: float = DEFAULT_PATH_SPACING
 ) -> FloatArray:
-    """Waypoints of the paper's path ``index``: from the straight chain's end ``(L, 0)`` to
-    :func:`paper_point` ``index`` (SPEC: ``m = ceil(length / 0.5)`` equal steps).
+    """Waypoints of the paper's path ``index``, from ``(L, 0)`` to :func:`paper_point` ``index``.
+
+    ``(L, 0)`` is the straight chain's end; the segment is cut into ``m = ceil(length /
+    spacing)`` equal steps (SPEC, spacing 0.5).
 
     Returns:
         Shape ``(m, 2)``.
@@ -275,9 +277,7 @@ def build_observation(
         dot = u[..., 0] * w[..., 0] + u[..., 1] * w[..., 1]
         norm = np.hypot(cross, dot)
         safe = np.where(norm > 0.0, norm, 1.0)
-        parts.append(
-            np.stack((np.where(norm > 0.0, dot / safe, 1.0), cross / safe), axis=-1)
-        )
+        parts.append(np.stack((np.where(norm > 0.0, dot / safe, 1.0), cross / safe), axis=-1))
     obs = np.concatenate(parts, axis=-1)
     # Rounding can push |p_n| / L a hair past 1; keep the observation inside its Box.
     n = q.shape[-1]
