@@ -285,10 +285,22 @@ def test_native_and_dummy_backends_train_the_same_model(tmp_path: Path) -> None:
         torch.testing.assert_close(a, b, rtol=0, atol=0)
 
 
-def test_curriculum_trains_on_both_backends(tmp_path: Path) -> None:
+def test_curriculum_trains_on_both_backends_and_grows(tmp_path: Path) -> None:
     for backend in ("native", "dummy"):
-        args = tiny_args(tmp_path / backend, "--vec-backend", backend, "--curriculum", "distance")
-        assert (ppo.train(args).run_dir / "model.zip").is_file()
+        args = tiny_args(
+            tmp_path / backend,
+            "--vec-backend", backend,
+            "--curriculum", "distance",
+            "--curriculum-start", "0.2",
+            "--curriculum-fraction", "0.5",
+            "--total-timesteps", "256",
+        )  # fmt: skip
+        run = ppo.train(args)
+        assert (run.run_dir / "model.zip").is_file()
+        if backend == "dummy":
+            # Two rollouts: the second starts at half the budget, where the radius is full.
+            radii = run.model.get_env().get_attr("radius_fraction")
+            assert radii == [2.0] * args.num_envs
 
 
 def test_nlink_train_ppo_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -311,7 +323,7 @@ def test_nlink_train_ppo_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert config["args"]["net_arch"] == [16, 16]
     assert config["status"] == "trained"
     assert config["timesteps"] >= 128
-    assert config["train_max_cycles"] == 20 * 3
+    assert config["train_max_cycles"] == 50 * 3
     assert config["eval_max_cycles"] == 60
     with (run_dir / "eval.csv").open() as fh:
         table = list(csv.DictReader(fh))

@@ -122,7 +122,7 @@ class Args:
     """Initial curriculum radius as a fraction of the total length L."""
     curriculum_fraction: float = 0.5
     """Fraction of total_timesteps over which the curriculum radius grows to 2 L (all targets)."""
-    train_cycles_per_link: int = 20
+    train_cycles_per_link: int = 50
     """Training episode horizon in cycles per link (max_cycles = this * n_links)."""
     total_timesteps: int = 1_000_000
     """Environment steps to train for (summed over the parallel environments)."""
@@ -604,12 +604,8 @@ def make_train_env(args: Args) -> Any:
 
 
 def _make_native_vec_env(args: Args, kwargs: dict[str, Any]) -> Any:
-    try:
-        from train import sb3_vec
-    except ImportError as exc:  # the adapter is an optional part of the tree until it lands
-        raise ValueError(
-            f"vec_backend 'native' needs train.sb3_vec ({exc}); use --vec-backend dummy"
-        ) from exc
+    from train import sb3_vec
+
     return sb3_vec.make_sb3_vec_env(
         args.env_id,
         num_envs=args.num_envs,
