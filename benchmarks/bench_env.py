@@ -3,9 +3,9 @@
 Prints, for n = 10 links (``--n-links``) in both action modes, the step rate through
 ``gymnasium.make`` (OrderEnforcing + PassiveEnvChecker) and on the unwrapped env, each as a
 ratio to CartPole-v1 measured the same way in the same process, plus the rate of the compiled
-kernel alone (what bounds the Python step). Actions are drawn beforehand; an episode that ends
-is reset inside the timed loop, as a training loop would. Every figure is the median of
-``--repeats`` runs of ``--steps`` steps.
+kernel alone (``chain_env._fast.step_single``, what bounds the Python step). Actions are drawn
+beforehand; an episode that ends is reset inside the timed loop, as a training loop would.
+Every figure is the median of ``--repeats`` runs of ``--steps`` steps.
 
 Usage::
 
@@ -16,6 +16,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from collections.abc import Sequence
@@ -43,20 +44,16 @@ def steps_per_second(env: Any, actions: Sequence[Any], repeats: int, seed: int =
 
 
 def kernel_steps_per_second(env: Any, actions: Sequence[Any], repeats: int) -> float:
-    """Median rate of the compiled step kernel alone (with its fresh observation array)."""
+    """Median rate of the compiled step kernel alone (on a copy of the env's state)."""
     raw = env.unwrapped
     raw.reset(seed=0)
-    state, n, size = raw._state.copy(), raw.n_links, raw._obs_size
-    cyclic = raw.action_mode == "cyclic"
+    state, ints = raw._state.copy(), raw._istate.copy()
+    params, scratch, obs = raw._params, raw._scratch.copy(), raw._obs.copy()
     rates = []
     for _ in range(repeats):
         start = time.perf_counter()
-        if cyclic:
-            for action in actions:
-                _fast.step_cyclic(state, n, action, n - 1, n - 2, np.empty(size, np.float32))
-        else:
-            for action in actions:
-                _fast.step_joints(state, n, action, np.empty(size, np.float32))
+        for action in actions:
+            _fast.step_single(state, ints, params, scratch, action, obs)
         rates.append(len(actions) / (time.perf_counter() - start))
     return statistics.median(rates)
 
@@ -89,7 +86,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
             env, actions, args.repeats
         )
 
-    print(f"n_links={args.n_links}, {args.steps} steps x {args.repeats} runs (median)")
+    print(
+        f"n_links={args.n_links}, {args.steps} steps x {args.repeats} runs (median); "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
     print(f"{'':34s} {'steps/s':>10s} {'us/step':>8s} {'ratio to CartPole':>18s}")
     for name, rate in rates.items():
         kind = "make" if name.endswith("make") else "unwrapped"

@@ -17,6 +17,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from collections.abc import Sequence
@@ -58,7 +59,10 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     rng = np.random.default_rng(0)
     modes = [("joints", "ccd"), ("cyclic", "ccd"), ("cyclic", "iccd")]
-    print(f"n_links={args.n_links}; sub-env steps/s, median of {args.repeats} x {args.seconds} s")
+    print(
+        f"n_links={args.n_links}; sub-env steps/s, median of {args.repeats} x {args.seconds} s; "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
     print(f"{'num_envs':>8}  {'mode':<13} {'NLinkChain':>12} {'CartPole':>12} {'ratio':>7}")
     for num_envs in args.num_envs:
         cartpole = CartPoleVectorEnv(num_envs)

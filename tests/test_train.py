@@ -80,6 +80,14 @@ def test_flags_parse_to_typed_fields() -> None:
     assert ppo.parse_args(["--eval-max-cycles", "77"]).eval_max_cycles == 77
 
 
+def test_training_horizon_defaults_per_mode() -> None:
+    assert Args(n_links=4).train_max_cycles == 200
+    assert Args(n_links=4, action_mode="cyclic").train_max_cycles == 400
+    assert Args(n_links=4, train_cycles_per_link=7).train_max_cycles == 28
+    with pytest.raises(ValueError, match="train_cycles_per_link"):
+        Args(train_cycles_per_link=0)
+
+
 @pytest.mark.parametrize(
     ("argv", "needle"),
     [
@@ -227,6 +235,9 @@ def test_kinematic_features_are_the_chain_geometry(mode: str) -> None:
         offset = (env.target - p[-1]) / scale
         jt = (u[:, 0] * offset[1] - u[:, 1] * offset[0]) / scale
         np.testing.assert_allclose(feats[size + 4 * n : size + 5 * n], jt, atol=1e-6)
+        fine = np.tanh((env.target - p[-1]) / (10 * env.error_limit))
+        jt_fine = (u[:, 0] * fine[1] - u[:, 1] * fine[0]) / scale
+        np.testing.assert_allclose(feats[size + 5 * n :], jt_fine, atol=1e-5)
 
 
 def test_kinematic_features_refuse_a_wrong_chain() -> None:

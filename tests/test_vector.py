@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import pickle
+from copy import deepcopy
 from typing import Any
 
 import gymnasium as gym
@@ -272,18 +274,28 @@ def test_make_vec_returns_native_env_with_time_limit() -> None:
             assert_same(a, b)
 
 
-def test_fast_observation_matches_build_observation() -> None:
-    """The compiled observation is task.build_observation's, within one float32 ulp.
+def ulps32(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance in float32 units in the last place (sign-magnitude order mapped to integers)."""
+    ia = a.view(np.int32).astype(np.int64)
+    ib = b.view(np.int32).astype(np.int64)
+    ia = np.where(ia < 0, -(ia & 0x7FFFFFFF), ia)
+    ib = np.where(ib < 0, -(ib & 0x7FFFFFFF), ib)
+    return np.abs(ia - ib)
 
-    Both compute the same float64 values except ``tanh`` (the C library's in the kernel, as in
-    the single env; numpy's own SIMD one in build_observation): only the fine-offset rows may
-    differ, by at most one float32 ulp.
+
+def test_fast_observation_matches_build_observation() -> None:
+    """The compiled observation is task.build_observation's of the exact state, within 1 ulp.
+
+    The kernels' sin/cos/tanh and end point differ from numpy's and from forward kinematics by
+    a few float64 ulp (chain_env/_fast.py), so after the one rounding to float32 an entry is
+    bit for bit the reference's almost always, and one float32 ulp off at most.
     """
     for mode in ("joints", "cyclic"):
         n = 7
         venv = NLinkChainVectorEnv(64, n_links=n, action_mode=mode, start="random")
         venv.reset(seed=1)
         rng = np.random.default_rng(4)
+        identical = total = 0
         for _ in range(60):
             obs, *_, info = venv.step(mixed_actions(rng, venv, p_random=0.5))
             positions = forward_kinematics(venv.q, venv.link_lengths)
@@ -293,33 +305,138 @@ def test_fast_observation_matches_build_observation() -> None:
             ref = task.build_observation(
                 venv.q, positions[:, n], venv.target, venv.total_length, 0.01, joint, pivot
             )
-            fine = slice(2 * n + 6, 2 * n + 8)
-            rest = np.ones(ref.shape[1], dtype=bool)
-            rest[fine] = False
-            assert obs[:, rest].tobytes() == ref[:, rest].tobytes()
-            ulps = np.abs(obs[:, fine].view(np.int32) - ref[:, fine].view(np.int32))
-            assert ulps.max() <= 1
+            assert ulps32(obs, ref).max() <= 1
+            identical += int(np.sum(obs == ref))
+            total += obs.size
+        assert identical >= 0.999 * total, (identical, total)
 
 
-def test_incremental_state_is_forward_kinematics_bit_for_bit() -> None:
-    """Cyclic steps recompute links j..n-1 only; the state equals a full forward pass."""
-    for schedule in ("ccd", "iccd"):
-        venv = NLinkChainVectorEnv(
-            16,
-            n_links=8,
-            action_mode="cyclic",
-            schedule=schedule,
-            start="random",
-            link_lengths=np.linspace(0.5, 1.5, 8),
-        )
-        venv.reset(seed=2)
-        rng = np.random.default_rng(5)
-        for _ in range(100):
-            venv.step(rng.uniform(-1.2, 1.2, (16, 1)))
-            positions = forward_kinematics(venv.q, venv.link_lengths)
-            assert venv.end_point.tobytes() == positions[:, -1].tobytes()
-            error = np.hypot(*(venv.target - positions[:, -1]).T)
-            assert venv.error.tobytes() == error.tobytes()
+@pytest.mark.parametrize(
+    ("mode", "schedule"), [("cyclic", "ccd"), ("cyclic", "iccd"), ("joints", "ccd")]
+)
+def test_end_point_tracks_forward_kinematics_over_1e5_steps(mode: str, schedule: str) -> None:
+    """No drift: the end point stays within 1e-12 of forward kinematics of q; q is exact.
+
+    Cyclic steps rotate the end point about the moved joint and rebuild the positions once per
+    pass; joints steps chain complex products. q itself is the exact running sum of the
+    clipped, scaled actions (the same float64 additions as the SPEC's ``q_i += delta``).
+    """
+    lengths = np.linspace(0.5, 1.5, 8)
+    num_envs = 8
+    venv = NLinkChainVectorEnv(
+        num_envs,
+        n_links=8,
+        action_mode=mode,
+        schedule=schedule,
+        start="random",
+        link_lengths=lengths,
+        max_cycles=10**9,
+        autoreset_mode=AutoresetMode.DISABLED,  # one episode of 1e5 steps per sub-env
+    )
+    venv.reset(seed=2)
+    q = venv.q
+    rows = np.arange(num_envs)
+    rng = np.random.default_rng(5)
+    n_steps = 100_000 if mode == "cyclic" else 20_000
+    worst = 0.0
+    for k in range(n_steps):
+        actions = rng.uniform(-1.2, 1.2, venv.action_space.shape)
+        delta = np.clip(actions, -1.0, 1.0) * venv.max_step
+        if mode == "cyclic":
+            joint = venv.next_joint
+            q[rows, joint] = np.where(
+                delta[:, 0] != 0.0, q[rows, joint] + delta[:, 0], q[rows, joint]
+            )
+        else:
+            q = np.where(delta != 0.0, q + delta, q)
+        venv.step(actions)
+        if k % 97 == 0 or k == n_steps - 1:
+            assert venv.q.tobytes() == q.tobytes()
+            end = forward_kinematics(q, lengths)[:, -1]
+            worst = max(worst, float(np.abs(venv.end_point - end).max()))
+            np.testing.assert_allclose(
+                venv.error, np.hypot(*(venv.target - end).T), rtol=0, atol=1e-12
+            )
+    assert worst < 1e-12, worst
+    assert venv.cycles.tolist() == [n_steps] * num_envs
+
+
+@pytest.mark.parametrize("schedule", ["ccd", "iccd"])
+@pytest.mark.parametrize("n_links", [1, 2, 5, 7])
+def test_next_joint_follows_the_schedule_across_resets(schedule: str, n_links: int) -> None:
+    """The kernel's schedule (inlined) is schedules.joint_at's, also after masked resets."""
+    venv = NLinkChainVectorEnv(
+        4,
+        n_links=n_links,
+        action_mode="cyclic",
+        schedule=schedule,
+        max_cycles=10**6,
+        autoreset_mode=AutoresetMode.DISABLED,
+    )
+    _, info = venv.reset(seed=0)
+    rng = np.random.default_rng(n_links)
+    for t in range(3 * n_links * (n_links + 1) + 5):
+        expected = [chain_env.schedules.joint_at(schedule, int(c), n_links) for c in info["cycles"]]
+        assert info["next_joint"].tolist() == expected == venv.next_joint.tolist()
+        if t % 7 == 3:  # restart some sub-envs: their schedule starts again at joint n - 1
+            mask = rng.random(4) < 0.5
+            mask[t % 4] = True
+            _, info = venv.reset(options={"reset_mask": mask})
+            continue
+        *_, info = venv.step(rng.uniform(-1, 1, (4, 1)))
+
+
+def exact_positions(q: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Joint positions from products of the exact unit rotations ``e^{i q_k}``.
+
+    ``forward_kinematics`` sums the angles first, which loses bits once they are huge; this
+    keeps each ``q_k`` exact (numpy's cos/sin of it), as the kernels do.
+    """
+    directions = np.cumprod(np.cos(q) + 1j * np.sin(q), axis=-1)
+    points = np.cumsum(lengths * directions, axis=-1)
+    points = np.concatenate((np.zeros((*q.shape[:-1], 1)), points), axis=-1)
+    return np.stack((points.real, points.imag), axis=-1)
+
+
+@pytest.mark.parametrize("mode", ["joints", "cyclic"])
+def test_huge_angles_use_the_c_library(mode: str) -> None:
+    """Beyond 1e6 rad the kernels' sincos falls back to the C library: still exact."""
+    q0 = np.array([2.5e6, -3.7e7, 0.25, 1e12])
+    lengths = np.ones(4)
+    venv = NLinkChainVectorEnv(2, n_links=4, action_mode=mode, max_step_deg=1.0)
+    obs, _ = venv.reset(seed=0, options={"q": q0})
+    for _ in range(5):
+        obs, *_ = venv.step(np.full(venv.action_space.shape, 0.5))
+    q = venv.q
+    positions = exact_positions(q, lengths)
+    joint = venv.next_joint
+    ref = task.build_observation(
+        q,
+        positions[:, -1],
+        venv.target,
+        4.0,
+        0.01,
+        joint,
+        None if joint is None else positions[np.arange(2), joint],
+    )
+    assert ulps32(obs, ref).max() <= 1
+    np.testing.assert_allclose(venv.end_point, positions[:, -1], rtol=0, atol=1e-12)
+
+
+def test_pickle_round_trip_mid_episode() -> None:
+    """A pickled vector env (a pending NEXT_STEP reset included) continues identically."""
+    venv = NLinkChainVectorEnv(3, n_links=4, action_mode="cyclic", max_cycles=6, start="random")
+    venv.reset(seed=5)
+    rng = np.random.default_rng(6)
+    for _ in range(6):  # the sixth step truncates: the next one resets
+        venv.step(rng.uniform(-1, 1, (3, 1)))
+    twin = pickle.loads(pickle.dumps(venv))
+    copy = deepcopy(venv)
+    for _ in range(10):
+        actions = rng.uniform(-1, 1, (3, 1))
+        ours = venv.step(actions)
+        assert_same(ours, twin.step(actions))
+        assert_same(ours, copy.step(actions))
 
 
 def test_seeding_lists_and_continuation() -> None:

@@ -10,11 +10,16 @@ What a run does, top to bottom:
    shared 2-core machines collapse under torch's OpenMP spinning otherwise);
 3. build the training vector env (the native batched env through ``train.sb3_vec`` or SB3's
    ``DummyVecEnv`` of single envs), with the short training horizon, the optional target
-   curriculum (:class:`TargetCurriculum`) and ``VecNormalize`` of the observations;
-4. train SB3 ``PPO`` and write ``DIR/model.zip``, ``DIR/vecnormalize.pkl`` and ``DIR/config.json``
-   into the run directory ``DIR = out_dir/<env_id>__ppo__<seed>``;
-5. evaluate the policy, CCD and iCCD on the same seeded random episodes under the benchmark's
-   cycle cap (``10000 n``) and write ``DIR/eval.csv`` and ``DIR/eval.md``.
+   curriculum (:class:`TargetCurriculum`) and, if asked, ``VecNormalize`` of the observations;
+4. train SB3 ``PPO`` (by default on :class:`KinematicFeatures` of the observation, inside the
+   policy) and write ``DIR/model.zip``, ``DIR/config.json`` and, with ``--normalize``,
+   ``DIR/vecnormalize.pkl`` into the run directory ``DIR = out_dir/<env_id>__ppo__<seed>``;
+5. evaluate the policy, CCD and iCCD on the same seeded random episodes (those of
+   ``nlink-eval policies``) under the benchmark's cycle cap (``10000 n``) and write
+   ``DIR/episodes.csv``, ``DIR/eval.csv`` and ``DIR/eval.md``.
+
+The defaults are the configuration that learns (``docs/ppo.md``): gamma 0.8, kinematic
+features, a training horizon of 50 n cycles (joints mode) or 100 n (cyclic mode).
 
 Loading a trained model (:func:`load_policy`) only ever reads a path the caller gives.
 **Warning:** SB3's ``model.zip`` and ``vecnormalize.pkl`` are unpickled on load (SB3 stores
@@ -82,6 +87,8 @@ EVAL_CSV = "eval.csv"
 EVAL_MD = "eval.md"
 EPISODES_CSV = "episodes.csv"
 BENCHMARK_CYCLES_PER_LINK = 10_000  # SPEC, "A cycle": the cap per solve is 10000 n
+# Training horizons per link (docs/ppo.md): 20 n left too little time for the final approach.
+DEFAULT_TRAIN_CYCLES_PER_LINK = {"joints": 50, "cyclic": 100}
 
 EnvId = Literal["NLinkChain-v0"]
 ActionMode = Literal["joints", "cyclic"]
@@ -122,8 +129,8 @@ class Args:
     """Initial curriculum radius as a fraction of the total length L."""
     curriculum_fraction: float = 0.5
     """Fraction of total_timesteps over which the curriculum radius grows to 2 L (all targets)."""
-    train_cycles_per_link: int = 50
-    """Training episode horizon in cycles per link (max_cycles = this * n_links)."""
+    train_cycles_per_link: int | None = None
+    """Training horizon in cycles per link, max_cycles = this * n (None: 50 joints, 100 cyclic)."""
     total_timesteps: int = 1_000_000
     """Environment steps to train for (summed over the parallel environments)."""
     num_envs: int = 16
@@ -207,7 +214,6 @@ class Args:
                 raise ValueError(f"{f.name} must be one of {choices}, got {value!r}")
         positive_ints = (
             "n_links",
-            "train_cycles_per_link",
             "total_timesteps",
             "num_envs",
             "n_steps",
@@ -223,6 +229,8 @@ class Args:
         _check_int("verbose", self.verbose, minimum=0)
         if self.eval_max_cycles is not None:
             _check_int("eval_max_cycles", self.eval_max_cycles, minimum=1)
+        if self.train_cycles_per_link is not None:
+            _check_int("train_cycles_per_link", self.train_cycles_per_link, minimum=1)
         if not self.net_arch or any(
             isinstance(h, bool) or not isinstance(h, (int, np.integer)) or h < 1
             for h in self.net_arch
@@ -276,8 +284,15 @@ class Args:
 
     @property
     def train_max_cycles(self) -> int:
-        """Training episode cap in cycles (short: the benchmark cap is for evaluation)."""
-        return self.train_cycles_per_link * self.n_links
+        """Training episode cap in cycles (short: the benchmark cap is for evaluation).
+
+        The default horizon per link is 50 cycles in joints mode and 100 in cyclic mode, where
+        CCD itself needs a few hundred cycles on the slowest targets (docs/ppo.md).
+        """
+        per_link = self.train_cycles_per_link
+        if per_link is None:
+            per_link = DEFAULT_TRAIN_CYCLES_PER_LINK[self.action_mode]
+        return per_link * self.n_links
 
     @property
     def benchmark_max_cycles(self) -> int:

@@ -83,8 +83,8 @@ class SB3VecEnv(VecEnv):
             if mask is not None:
                 options = {**options, "reset_mask": mask}
             obs, info = self.venv.reset(seed=seeds, options=options or None)
-            rows = range(self.num_envs) if mask is None else np.flatnonzero(mask).tolist()
-            for k, entry in zip(rows, self._info_dicts(info, rows), strict=True):
+            rows = list(range(self.num_envs)) if mask is None else np.flatnonzero(mask).tolist()
+            for k, entry in zip(rows, self._info_dicts(info, rows, None), strict=True):
                 infos[k] = entry
         self.reset_infos = infos
         self._reset_seeds()
@@ -102,21 +102,18 @@ class SB3VecEnv(VecEnv):
         actions, self._actions = self._actions, None
         obs, rewards, terminated, truncated, info = self.venv.step(actions)
         dones = terminated | truncated
-        rows = range(self.num_envs)
+        timeouts = (truncated & ~terminated).tolist()
+        infos = self._info_dicts(info, None, timeouts)
         if dones.any():
             ended = np.flatnonzero(dones).tolist()
-            final_info = info["final_info"]
-            infos = self._info_dicts(info, rows)
-            final = self._info_dicts(final_info, ended)
+            final = self._info_dicts(info["final_info"], ended, [timeouts[k] for k in ended])
             for k, entry in zip(ended, final, strict=True):
-                self.reset_infos[k] = infos[k]  # the new episode's first info
+                # The new episode's first info (as DummyVecEnv's reset_infos: no timeout key).
+                first = infos[k]
+                del first["TimeLimit.truncated"]
+                self.reset_infos[k] = first
                 entry["terminal_observation"] = info["final_obs"][k]
                 infos[k] = entry
-        else:
-            infos = self._info_dicts(info, rows)
-        timeouts = (truncated & ~terminated).tolist()
-        for entry, timeout in zip(infos, timeouts, strict=True):
-            entry["TimeLimit.truncated"] = timeout
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
@@ -185,33 +182,38 @@ class SB3VecEnv(VecEnv):
 
     # --- internals -------------------------------------------------------------------------------
 
-    def _info_dicts(self, info: dict[str, Any], rows: Iterable[int]) -> list[dict[str, Any]]:
-        """The single env's info dicts of ``rows`` from the vector env's dict of arrays."""
-        rows = list(rows)
-        error = info["error"][rows].tolist()
-        success = info["is_success"][rows].tolist()
-        cycles = info["cycles"][rows].tolist()
-        updates = info["joint_updates"][rows].tolist()
-        ends = list(info["end_point"][rows])
-        if self._cyclic:
-            joints = info["next_joint"][rows].tolist()
-            return [
-                {
-                    "error": e,
-                    "is_success": s,
-                    "cycles": c,
-                    "joint_updates": u,
-                    "end_point": p,
-                    "next_joint": j,
-                }
-                for e, s, c, u, p, j in zip(
-                    error, success, cycles, updates, ends, joints, strict=True
-                )
-            ]
-        return [
+    def _info_dicts(
+        self, info: dict[str, Any], rows: list[int] | None, timeouts: list[bool] | None
+    ) -> list[dict[str, Any]]:
+        """The single env's info dicts of ``rows`` (``None``: all) from the dict of arrays.
+
+        With ``timeouts`` (one per row), each dict also gets ``TimeLimit.truncated``. This is
+        the adapter's main cost per sub-env (a dict literal per sub-env is the fastest way to
+        build them, about 0.2 us each).
+        """
+
+        def column(key: str) -> list[Any]:
+            values = info[key] if rows is None else info[key][rows]
+            return list(values) if key == "end_point" else values.tolist()
+
+        dicts = [
             {"error": e, "is_success": s, "cycles": c, "joint_updates": u, "end_point": p}
-            for e, s, c, u, p in zip(error, success, cycles, updates, ends, strict=True)
+            for e, s, c, u, p in zip(
+                column("error"),
+                column("is_success"),
+                column("cycles"),
+                column("joint_updates"),
+                column("end_point"),
+                strict=True,
+            )
         ]
+        if self._cyclic:
+            for entry, joint in zip(dicts, column("next_joint"), strict=True):
+                entry["next_joint"] = joint
+        if timeouts is not None:
+            for entry, timeout in zip(dicts, timeouts, strict=True):
+                entry["TimeLimit.truncated"] = timeout
+        return dicts
 
     def _option_groups(
         self, options: list[dict[str, Any]]

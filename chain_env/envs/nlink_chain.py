@@ -267,14 +267,23 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
         self._log_scale = math.log1p(2.0 * total / eps)
         self._obs_size = task.observation_size(n, self._cyclic)
         self._action_shape = (1,) if self._cyclic else (n,)
-        self._end = _fast.end_slice(n)
-        self._target_slice = _fast.target_slice(n)
+        # Rows of the kernels' state (chain_env._fast), which holds this env as its one column.
+        self._end = slice(7 * n + _fast.END, 7 * n + _fast.END + 2)
+        self._target_slice = slice(7 * n + _fast.TARGET, 7 * n + _fast.TARGET + 2)
 
         self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
         low, high = task.observation_bounds(n, self._cyclic)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
 
-        self._state = _fast.new_state(lengths, eps, self._max_step)
+        self._params = _fast.new_params(
+            lengths, self._max_step, eps, self._cyclic, schedule == "iccd"
+        )
+        self._state = np.zeros((_fast.float_rows(n), 1), dtype=np.float64)
+        self._istate = np.zeros((_fast.INT_ROWS, 1), dtype=np.int64)
+        self._scratch = np.zeros((_fast.scratch_rows(n), 1), dtype=np.float64)
+        self._obs = np.zeros((1, self._obs_size), dtype=np.float32)
+        self._obs_row = self._obs[0]  # the kernels update it; step() returns a copy
+        self._column0 = np.zeros(1, dtype=np.int64)  # reset_rows() of column 0: this env
         self._ready = False  # no step before the first reset
         self._ended = False  # the episode has terminated or been truncated
         self._warned_after_end = False
@@ -319,13 +328,14 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
         else:
             q = np.zeros(n)
         state = self._state
-        state[:n] = q
-        state[self._target_slice] = target
+        state[:n, 0] = q
+        state[self._target_slice, 0] = target
         self._cycles = 0
         self._joint_updates = 0
         self._next_joint = joint_at(self._schedule, 0, n) if self._cyclic else -1
-        obs = np.empty(self._obs_size, dtype=np.float32)
-        self._error = _fast.forward_into(state, n, self._next_joint, obs)
+        _fast.reset_rows(state, self._istate, self._params, self._scratch, self._obs, self._column0)
+        self._error = float(state[7 * n + _fast.ERROR, 0])
+        obs = self._obs_row.copy()
         self._ready = True
         self._ended = False
         self._warned_after_end = False
@@ -366,22 +376,17 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
             raise ValueError(
                 f"action must have shape {self._action_shape}, got shape {action.shape}"
             )
-        n = self._n
-        obs = np.empty(self._obs_size, dtype=np.float32)
-        cycles = self._cycles + 1
-        if self._cyclic:
-            upcoming = joint_at(self._schedule, cycles, n)
-            moved, error = _fast.step_cyclic(
-                self._state, n, action, self._next_joint, upcoming, obs
-            )
-        else:
-            upcoming = -1
-            moved, error = _fast.step_joints(self._state, n, action, obs)
-        if moved < 0:
+        updates, error, upcoming = _fast.step_single(
+            self._state, self._istate, self._params, self._scratch, action, self._obs
+        )
+        if updates < 0:
             raise ValueError(f"action must be finite, got {np.asarray(action).tolist()}")
+        obs = self._obs_row.copy()
+        cycles = self._cycles + 1
         self._cycles = cycles
-        self._joint_updates += moved
-        self._next_joint = upcoming
+        self._joint_updates = updates
+        if self._cyclic:
+            self._next_joint = upcoming
         self._error = error
         terminated = error < self._error_limit
         truncated = not terminated and cycles >= self._max_cycles
@@ -407,8 +412,8 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
             return None
         self._require_reset()
         frame = render_frame(
-            forward_kinematics(self._state[: self._n], self._lengths),
-            self._state[self._target_slice],
+            forward_kinematics(self._state[: self._n, 0], self._lengths),
+            self._state[self._target_slice, 0],
             self._error_limit,
             reach=reach_limits(self._lengths),
         )
@@ -430,6 +435,10 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
         state = self.__dict__.copy()
         state["_window"] = None
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._obs_row = self._obs[0]  # pickle copies views: bind it to the kernels' array again
 
     # ------------------------------------------------------------------ read-only state
 
@@ -482,19 +491,19 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
     def q(self) -> FloatArray:
         """Joint angles [rad], unwrapped, shape ``(n,)`` float64 (a copy)."""
         self._require_reset()
-        return self._state[: self._n].copy()
+        return self._state[: self._n, 0].copy()
 
     @property
     def target(self) -> FloatArray:
         """This episode's target, shape ``(2,)`` (a copy)."""
         self._require_reset()
-        return self._state[self._target_slice].copy()
+        return self._state[self._target_slice, 0].copy()
 
     @property
     def end_point(self) -> FloatArray:
         """End point ``p_n``, shape ``(2,)`` (a copy)."""
         self._require_reset()
-        return self._state[self._end].copy()
+        return self._state[self._end, 0].copy()
 
     @property
     def error(self) -> float:
@@ -565,8 +574,8 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
         if array.dtype.kind not in "fiu":
             raise ValueError(f"action must hold real numbers, got dtype {array.dtype} ({action!r})")
         if array.dtype == _F32 or array.dtype == _F64:
-            return array  # a list that numpy read as float64, or a byte-swapped view
-        return array.astype(np.float64)
+            return array  # a list that numpy read as float64, or a subclass
+        return array.astype(np.float64)  # integers, float16, byte-swapped floats
 
     def _reward(self, error: float, reached: bool) -> float:
         """``float(task.compute_reward(error, L, eps, reward_type))``, bit for bit."""
@@ -585,7 +594,7 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
             "is_success": reached,
             "cycles": self._cycles,
             "joint_updates": self._joint_updates,
-            "end_point": self._state[self._end].copy(),
+            "end_point": self._state[self._end, 0].copy(),
         }
         if self._cyclic:
             info["next_joint"] = self._next_joint

@@ -4,25 +4,25 @@
 registered ``vector_entry_point``). Every sub-env follows the single environment's contract
 (:class:`chain_env.envs.nlink_chain.NLinkChainEnv`): the same constructor kwargs and
 validation, the same spaces, reward, termination, truncation, observation and info keys. The
-whole batch is advanced by one compiled loop (numba, compiled on first use and cached); no
-Python loop runs over the sub-envs in :meth:`step` (resets draw from each sub-env's own
-generator, so they loop over the sub-envs that reset).
+whole batch is advanced by one compiled call (:func:`chain_env._fast.step_batch`, numba,
+compiled on first use and cached); no Python loop runs over the sub-envs in :meth:`step`
+(resets draw from each sub-env's own generator, so they loop over the sub-envs that reset).
 
 Equivalence with the single env, bit for bit
     Sub-env ``k`` behaves exactly like a single env reset with seed ``seed + k`` and fed the
-    same actions: the same float64 operations in the same order (forward kinematics as the
-    sequential sums of :func:`chain_env.kinematics.forward_kinematics`, ``cos``/``sin``/
-    ``hypot``/``tanh`` from the C library, the reward from :func:`chain_env.task.compute_reward`),
-    so observations, rewards, flags and infos are identical, across episode boundaries.
+    same actions, by construction: the single env runs the same kernels
+    (:mod:`chain_env._fast`) on a batch of one, and a sub-env's results depend only on its own
+    state and action; the reward is :func:`chain_env.task.compute_reward`'s, bit for bit. So
+    observations, rewards, flags and infos are identical, across episode boundaries.
     ``tests/test_vector.py`` checks it against ``N`` single envs and against Gymnasium's
     ``SyncVectorEnv`` of single envs in every autoreset mode.
 
 Cost per sub-env step
-    ``"joints"`` mode moves every joint, so it needs the full forward kinematics, O(n).
-    ``"cyclic"`` mode moves joint ``j`` only: the angles and positions below ``j`` are kept from
-    the previous step and only links ``j .. n-1`` are recomputed (the same sums, so nothing
-    drifts from the single env). That is ``n - j`` links per step: ``(n + 1) / 2`` on average
-    for CCD, ``(n + 2) / 3`` for iCCD.
+    The kernels' stages are loops over the sub-envs (structure-of-arrays state), which LLVM
+    vectorises. ``"joints"`` mode moves every joint: ``n`` vectorised ``sincos`` and the link
+    directions as complex products, O(n). ``"cyclic"`` mode moves joint ``j`` only: one
+    ``sincos`` and a rotation of the end point about ``p_j``, with the joint positions rebuilt
+    once per pass, amortised O(1) (see :mod:`chain_env._fast`).
 
 Autoreset (``autoreset_mode``, default ``NEXT_STEP`` as in ``CartPoleVectorEnv``)
     * ``NEXT_STEP``: the step after a sub-env terminated or truncated resets it (its action is
@@ -63,9 +63,8 @@ import numpy.typing as npt
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from numba import njit
 
-from chain_env import schedules, task
+from chain_env import _fast, task
 from chain_env.kinematics import FloatArray, forward_kinematics, reach_limits, validate_angles
 
 __all__ = ["PER_ENV_ATTRIBUTES", "NLinkChainVectorEnv", "TargetSampler"]
@@ -86,273 +85,8 @@ PER_ENV_ATTRIBUTES: tuple[str, ...] = (
 )
 _OPTION_KEYS = frozenset({"target", "q", "reset_mask"})
 _INFO_KEYS = ("error", "is_success", "cycles", "joint_updates", "end_point", "next_joint")
-
-
-# --- compiled kernels -----------------------------------------------------------------------
-#
-# They mirror the single environment's float64 arithmetic operation for operation (see the
-# module docstring); the equivalence tests are what ties the two together. numba's dispatch
-# cost grows with every argument, so the per-env state is packed into three row-major arrays
-# (one row per sub-env, which also keeps a sub-env's state in one cache line or two):
-#
-#   F (float64, (num_envs, 4n + 5)): q [0, n), theta = cumsum(q) [n, 2n), joint x [2n, 3n+1),
-#       joint y [3n+1, 4n+2) (p_0 .. p_n), target x, y at 4n+2, 4n+3, error at 4n+4.
-#   I (int64, (num_envs, 4)): cycles, phase (cycles mod the schedule period), joint updates,
-#       next joint.
-#   B (bool, (num_envs, 3)): skip this step (NEXT_STEP autoreset), terminated, truncated.
-#
-# fp = (max_step, L, FINE_SCALE * eps, eps), ip = (max_cycles, time limit).
-
-_CYC, _PHASE, _UPD, _NEXT = 0, 1, 2, 3
-_SKIP, _TERM, _TRUNC = 0, 1, 2
-
-
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _clip(value: float, low: float, high: float) -> float:  # pragma: no cover - compiled
-    if value < low:
-        return low
-    if value > high:
-        return high
-    return value
-
-
-@njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _store_observation(
-    obs: np.ndarray,
-    r: int,
-    n: int,
-    x: float,
-    y: float,
-    tx: float,
-    ty: float,
-    total: float,
-    fine: float,
-    next_joint: int,
-    pivot_x: float,
-    pivot_y: float,
-) -> float:  # pragma: no cover - compiled
-    """Rows ``2n ..`` of sub-env ``r``'s observation (end ``x, y``); returns the error.
-
-    Only scalars and ``obs`` go in: inlined helpers that take the packed state arrays cost
-    reference counting in the hot loop (measured: about 40 % of the step).
-    """
-    base = 2 * n
-    dx = tx - x
-    dy = ty - y
-    obs[r, base] = _clip(x / total, -1.0, 1.0)
-    obs[r, base + 1] = _clip(y / total, -1.0, 1.0)
-    obs[r, base + 2] = _clip(tx / total, -1.0, 1.0)
-    obs[r, base + 3] = _clip(ty / total, -1.0, 1.0)
-    obs[r, base + 4] = _clip(dx / total, -2.0, 2.0)
-    obs[r, base + 5] = _clip(dy / total, -2.0, 2.0)
-    obs[r, base + 6] = math.tanh(dx / fine)
-    obs[r, base + 7] = math.tanh(dy / fine)
-    if next_joint >= 0:
-        ux = x - pivot_x
-        uy = y - pivot_y
-        wx = tx - pivot_x
-        wy = ty - pivot_y
-        cross = ux * wy - uy * wx
-        dot = ux * wx + uy * wy
-        norm = math.hypot(cross, dot)
-        if norm > 0.0:
-            obs[r, 3 * n + 8] = dot / norm
-            obs[r, 3 * n + 9] = cross / norm
-        else:
-            obs[r, 3 * n + 8] = 1.0
-            obs[r, 3 * n + 9] = cross
-    return math.hypot(dx, dy)
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _forward_rows(
-    rows: np.ndarray,
-    F: np.ndarray,
-    I: np.ndarray,  # noqa: E741
-    lengths: np.ndarray,
-    cyclic: bool,
-    fp: np.ndarray,
-    obs: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """Full forward kinematics and observation of the sub-envs ``rows`` (after a reset).
-
-    The sums run in :func:`chain_env.kinematics.forward_kinematics`'s order (``theta_0 = q_0``,
-    ``theta_i = theta_{i-1} + q_i``; ``p_1 = step_0``, ``p_{i+1} = p_i + step_i``), as in the
-    single env, so that every later incremental step continues from bit-identical values.
-    """
-    n = lengths.shape[0]
-    for k in range(rows.shape[0]):
-        r = rows[k]
-        F[r, 2 * n] = 0.0
-        F[r, 3 * n + 1] = 0.0
-        th = 0.0
-        x = 0.0
-        y = 0.0
-        for i in range(n):
-            qi = F[r, i]
-            th = qi if i == 0 else th + qi
-            F[r, n + i] = th
-            sx = lengths[i] * math.cos(th)
-            sy = lengths[i] * math.sin(th)
-            if i == 0:
-                x = sx
-                y = sy
-            else:
-                x += sx
-                y += sy
-            F[r, 2 * n + i + 1] = x
-            F[r, 3 * n + 2 + i] = y
-            obs[r, i] = math.cos(qi)
-            obs[r, n + i] = math.sin(qi)
-        j = I[r, _NEXT] if cyclic else -1
-        if cyclic:
-            for i in range(n):
-                obs[r, 2 * n + 8 + i] = 1.0 if i == j else 0.0
-        pivot_x = F[r, 2 * n + j] if cyclic else 0.0
-        pivot_y = F[r, 3 * n + 1 + j] if cyclic else 0.0
-        F[r, 4 * n + 4] = _store_observation(
-            obs, r, n, x, y, F[r, 4 * n + 2], F[r, 4 * n + 3], fp[1], fp[2], j, pivot_x, pivot_y
-        )
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _step_joints(
-    actions: np.ndarray,
-    F: np.ndarray,
-    I: np.ndarray,  # noqa: E741
-    B: np.ndarray,
-    lengths: np.ndarray,
-    fp: np.ndarray,
-    ip: np.ndarray,
-    obs: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """One joints-mode step of every sub-env not skipped: ``q_i += clip(a_i, -1, 1) max_step``.
-
-    Then the full forward pass of :func:`_forward_rows` (the same sums) and the single env's
-    termination and truncation rules.
-    """
-    n_envs, n = actions.shape
-    max_step = fp[0]
-    for r in range(n_envs):
-        if B[r, _SKIP]:
-            continue
-        moved = 0
-        th = 0.0
-        x = 0.0
-        y = 0.0
-        for i in range(n):
-            delta = _clip(actions[r, i], -1.0, 1.0) * max_step
-            if delta != 0.0:
-                F[r, i] += delta
-                moved += 1
-            qi = F[r, i]
-            obs[r, i] = math.cos(qi)
-            obs[r, n + i] = math.sin(qi)
-            th = qi if i == 0 else th + qi
-            sx = lengths[i] * math.cos(th)
-            sy = lengths[i] * math.sin(th)
-            if i == 0:
-                x = sx
-                y = sy
-            else:
-                x += sx
-                y += sy
-        # Joints mode needs no inner joint position, only the end point (and theta is unused).
-        F[r, 3 * n] = x
-        F[r, 4 * n + 1] = y
-        I[r, _UPD] += moved
-        c = I[r, _CYC] + 1
-        I[r, _CYC] = c
-        e = _store_observation(
-            obs, r, n, x, y, F[r, 4 * n + 2], F[r, 4 * n + 3], fp[1], fp[2], -1, 0.0, 0.0
-        )
-        F[r, 4 * n + 4] = e
-        done = e < fp[3]
-        B[r, _TERM] = done
-        B[r, _TRUNC] = (not done and c >= ip[0]) or c >= ip[1]
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _step_cyclic(
-    actions: np.ndarray,
-    F: np.ndarray,
-    I: np.ndarray,  # noqa: E741
-    B: np.ndarray,
-    lengths: np.ndarray,
-    table: np.ndarray,
-    fp: np.ndarray,
-    ip: np.ndarray,
-    obs: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """One cyclic-mode step of every sub-env not skipped: only the scheduled joint moves.
-
-    Angles and positions below the moved joint ``j`` do not change, so only links ``j .. n-1``
-    are recomputed, from the stored ``theta_{j-1}`` and ``p_j`` with :func:`_forward_rows`'s
-    sums: bit-identical to a full forward pass, without its cost for the links below ``j``.
-    """
-    n_envs = actions.shape[0]
-    n = lengths.shape[0]
-    period = table.shape[0]
-    hot = 2 * n + 8
-    max_step = fp[0]
-    for r in range(n_envs):
-        if B[r, _SKIP]:
-            continue
-        j = I[r, _NEXT]
-        delta = _clip(actions[r, 0], -1.0, 1.0) * max_step
-        if delta != 0.0:
-            F[r, j] += delta
-            I[r, _UPD] += 1
-            qj = F[r, j]
-            obs[r, j] = math.cos(qj)
-            obs[r, n + j] = math.sin(qj)
-            th = qj if j == 0 else F[r, n + j - 1] + qj
-            x = F[r, 2 * n + j]
-            y = F[r, 3 * n + 1 + j]
-            for i in range(j, n):
-                if i > j:
-                    th = th + F[r, i]
-                F[r, n + i] = th
-                sx = lengths[i] * math.cos(th)
-                sy = lengths[i] * math.sin(th)
-                if i == 0:
-                    x = sx
-                    y = sy
-                else:
-                    x += sx
-                    y += sy
-                F[r, 2 * n + i + 1] = x
-                F[r, 3 * n + 2 + i] = y
-        # A wrapping phase counter instead of ``cycles % period``: an integer division per
-        # step costs as much as the rest of the bookkeeping together.
-        p = I[r, _PHASE] + 1
-        if p == period:
-            p = 0
-        I[r, _PHASE] = p
-        nj = table[p]
-        I[r, _NEXT] = nj
-        obs[r, hot + j] = 0.0
-        obs[r, hot + nj] = 1.0
-        c = I[r, _CYC] + 1
-        I[r, _CYC] = c
-        e = _store_observation(
-            obs,
-            r,
-            n,
-            F[r, 3 * n],
-            F[r, 4 * n + 1],
-            F[r, 4 * n + 2],
-            F[r, 4 * n + 3],
-            fp[1],
-            fp[2],
-            nj,
-            F[r, 2 * n + nj],
-            F[r, 3 * n + 1 + nj],
-        )
-        F[r, 4 * n + 4] = e
-        done = e < fp[3]
-        B[r, _TERM] = done
-        B[r, _TRUNC] = (not done and c >= ip[0]) or c >= ip[1]
+_F32 = np.dtype(np.float32)
+_F64 = np.dtype(np.float64)
 
 
 def _check_positive_int(name: str, value: Any) -> int:
@@ -466,7 +200,8 @@ class NLinkChainVectorEnv(VectorEnv):
         self._total = float(proto.total_length)
         self._max_step = float(proto.max_step)
         self._eps = float(proto.error_limit)
-        self._fine = task.FINE_SCALE * self._eps
+        # compute_reward's normaliser, computed the same way so rewards match it bit for bit.
+        self._log_scale = math.log1p(2.0 * self._total / self._eps)
         self._max_cycles = int(proto.max_cycles)
         self._action_mode = proto.action_mode
         self._schedule = proto.schedule
@@ -488,27 +223,21 @@ class NLinkChainVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
         n, m = self._n, self.num_envs
-        period = n if self._schedule == "ccd" else n * (n + 1) // 2
-        self._table = np.ascontiguousarray(
-            schedules.joint_sequence(self._schedule, n, period), dtype=np.int64
-        )
         self._time_limit = (
             np.iinfo(np.int64).max if self.max_episode_steps is None else self.max_episode_steps
         )
-        self._fp = np.array([self._max_step, self._total, self._fine, self._eps], dtype=np.float64)
-        self._ip = np.array([self._max_cycles, self._time_limit], dtype=np.int64)
-        self._F = np.zeros((m, 4 * n + 5), dtype=np.float64)
-        self._I = np.zeros((m, 4), dtype=np.int64)
-        self._I[:, _NEXT] = self._table[0]
-        self._B = np.zeros((m, 3), dtype=np.bool_)
-        # Named views into the packed state (see the kernels' comment).
-        self._q = self._F[:, :n]
-        self._target = self._F[:, 4 * n + 2 : 4 * n + 4]
-        self._error = self._F[:, 4 * n + 4]
-        self._end_x = self._F[:, 3 * n]
-        self._end_y = self._F[:, 4 * n + 1]
+        # The kernels' state, one column per sub-env (chain_env._fast's layout).
+        self._P = _fast.new_params(
+            self._lengths, self._max_step, self._eps, self._cyclic, self._schedule == "iccd"
+        )
+        self._F = np.zeros((_fast.float_rows(n), m), dtype=np.float64)
+        self._I = np.zeros((_fast.INT_ROWS, m), dtype=np.int64)
+        self._I[_fast.NEXT] = n - 1
+        self._W = np.zeros((_fast.scratch_rows(n), m), dtype=np.float64)
+        self._bind_views()
         self._obs = np.zeros((m, self.single_observation_space.shape[0]), dtype=np.float32)
-        self._all_true = np.ones(m, dtype=np.bool_)
+        self._pending = False  # NEXT_STEP: some sub-envs reset at the next step
+        self._info_keys = _INFO_KEYS if self._cyclic else _INFO_KEYS[:-1]
         self._rngs: list[np.random.Generator | None] = [None] * m
         self._sampler: TargetSampler | None = None
         self._has_reset = False
@@ -563,17 +292,17 @@ class NLinkChainVectorEnv(VectorEnv):
     @property
     def q(self) -> FloatArray:
         """Joint angles (unwrapped) [rad], shape ``(num_envs, n)`` (a copy)."""
-        return self._q.copy()
+        return self._q.T.copy()
 
     @property
     def target(self) -> FloatArray:
         """Targets, shape ``(num_envs, 2)`` (a copy)."""
-        return self._target.copy()
+        return self._target.T.copy()
 
     @property
     def end_point(self) -> FloatArray:
         """End points ``p_n``, shape ``(num_envs, 2)`` (a copy)."""
-        return np.stack((self._end_x, self._end_y), axis=-1)
+        return self._end.T.copy()
 
     @property
     def error(self) -> FloatArray:
@@ -583,17 +312,17 @@ class NLinkChainVectorEnv(VectorEnv):
     @property
     def cycles(self) -> npt.NDArray[np.int64]:
         """Steps since each sub-env's reset, shape ``(num_envs,)`` (a copy)."""
-        return self._I[:, _CYC].copy()
+        return self._I[_fast.CYCLES].copy()
 
     @property
     def joint_updates(self) -> npt.NDArray[np.int64]:
         """Joint changes since each sub-env's reset, shape ``(num_envs,)`` (a copy)."""
-        return self._I[:, _UPD].copy()
+        return self._I[_fast.UPDATES].copy()
 
     @property
     def next_joint(self) -> npt.NDArray[np.int64] | None:
         """The joint each sub-env's next step moves (cyclic mode), else ``None``."""
-        return self._I[:, _NEXT].copy() if self._cyclic else None
+        return self._I[_fast.NEXT].copy() if self._cyclic else None
 
     # --- Gymnasium API -------------------------------------------------------------------------
 
@@ -631,8 +360,7 @@ class NLinkChainVectorEnv(VectorEnv):
         angles = self._parse_row_option(opts.get("q"), rows, self._n, "q")
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and mask.all():
             super().reset(seed=int(seed))  # the vector env's own np_random, as VectorEnv does
-        self._reset_rows(rows, seeds, targets, angles)
-        self._B[rows] = False
+        self._reset_rows(rows, seeds, targets, angles)  # clears their pending NEXT_STEP reset
         self._has_reset = True
         return self._obs.copy(), self._info(None if mask.all() else mask)
 
@@ -660,41 +388,61 @@ class NLinkChainVectorEnv(VectorEnv):
         """
         self._require_reset()
         a = self._validate_actions(actions)
-        next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
-        flags = self._B
-        restart = np.flatnonzero(flags[:, _SKIP]) if next_step else None
-        if self._cyclic:
-            _step_cyclic(
-                a,
-                self._F,
-                self._I,
-                flags,
-                self._lengths,
-                self._table,
-                self._fp,
-                self._ip,
-                self._obs,
+        m = self.num_envs
+        # Sub-envs that ended at the last step (NEXT_STEP): the kernel skips them (their flags
+        # come out False), then they are reset here.
+        restart = np.flatnonzero(self._I[_fast.SKIP]) if self._pending else None
+        keys = self._info_keys
+        flags = np.empty((3 + len(keys), m), dtype=np.bool_)  # fresh outputs of the kernel
+        values = np.empty(3 * m, dtype=np.float64)
+        counters = np.empty((3, m), dtype=np.int64)
+        bad = _fast.step_batch(
+            self._F,
+            self._I,
+            self._P,
+            self._W,
+            a,
+            self._obs,
+            flags,
+            values,
+            counters,
+            self._max_cycles,
+            self._time_limit,
+        )
+        if bad >= 0:
+            rows = np.flatnonzero(~np.isfinite(a).all(axis=1))[:10]
+            raise ValueError(
+                f"actions must be finite; sub-env(s) {rows.tolist()} got {a[rows].tolist()}"
             )
-        else:
-            _step_joints(a, self._F, self._I, flags, self._lengths, self._fp, self._ip, self._obs)
-        rewards = task.compute_reward(self._error, self._total, self._eps, self._reward_type)
-        terminated = flags[:, _TERM].copy()
-        truncated = flags[:, _TRUNC].copy()
-        done = terminated | truncated
+        terminated, truncated = flags[0], flags[1]
+        info = {
+            "error": values[:m],
+            "is_success": flags[2],
+            "cycles": counters[0],
+            "joint_updates": counters[1],
+            "end_point": values[m:].reshape(m, 2),
+        }
+        if self._cyclic:
+            info["next_joint"] = counters[2]
+        rewards = self._rewards(flags[2])
         if restart is not None and restart.size:
             self._reset_rows(restart, None, None, None)
+            self._refresh_info(info, restart)
             rewards[restart] = 0.0
-            terminated[restart] = False
-            truncated[restart] = False
-            done[restart] = False
+        self._pending = False
+        done = terminated | truncated
         final: dict[str, Any] = {}
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
-            ended = np.flatnonzero(done)
-            final = self._final_entries(ended)
-            self._reset_rows(ended, None, None, None)
-        if next_step:
-            flags[:, _SKIP] = done
-        info = self._info(None)
+        if done.any():
+            if self.autoreset_mode == AutoresetMode.SAME_STEP:
+                ended = np.flatnonzero(done)
+                final = self._final_entries(ended, info)
+                self._reset_rows(ended, None, None, None)
+                self._refresh_info(info, ended)
+            elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                self._I[_fast.SKIP, done] = 1
+                self._pending = True
+        for k, key in enumerate(keys):
+            info[f"_{key}"] = flags[3 + k]
         info.update(final)
         return self._obs.copy(), rewards, terminated, truncated, info
 
@@ -725,13 +473,25 @@ class NLinkChainVectorEnv(VectorEnv):
 
         self._require_reset()
         reach = reach_limits(self._lengths)
-        positions = forward_kinematics(self._q, self._lengths)
+        positions = forward_kinematics(self.q, self._lengths)
+        targets = self.target
         return tuple(
-            render_frame(positions[k], self._target[k], self._eps, reach)
-            for k in range(self.num_envs)
+            render_frame(positions[k], targets[k], self._eps, reach) for k in range(self.num_envs)
         )
 
     # --- internals -----------------------------------------------------------------------------
+
+    def _bind_views(self) -> None:
+        """Named ``(rows, num_envs)`` views of the kernels' state ``F``."""
+        n = self._n
+        self._q = self._F[:n]
+        self._target = self._F[7 * n + _fast.TARGET : 7 * n + _fast.TARGET + 2]
+        self._end = self._F[7 * n + _fast.END : 7 * n + _fast.END + 2]
+        self._error = self._F[7 * n + _fast.ERROR]
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._bind_views()  # pickle copies views: bind them to the state again
 
     def _require_reset(self) -> None:
         if not self._has_reset:
@@ -811,86 +571,118 @@ class NLinkChainVectorEnv(VectorEnv):
                 rng, _ = seeding.np_random(seed)
                 self._rngs[k] = rng
             if targets is not None:
-                self._target[k] = targets[i]
+                target = targets[i]
             elif self._fixed_target is None:
-                self._target[k] = task.sample_targets(rng, self._lengths)
+                target = task.sample_targets(rng, self._lengths)
             else:
-                self._target[k] = self._fixed_target
+                target = self._fixed_target
             if angles is not None:
-                self._q[k] = angles[i]
+                q = angles[i]
             elif self._random_start:
-                self._q[k] = task.sample_angles(rng, self._n)
+                q = task.sample_angles(rng, self._n)
             else:
-                self._q[k] = 0.0
+                q = np.zeros(self._n)
             if self._sampler is not None and targets is None:
-                end = forward_kinematics(self._q[k], self._lengths)[-1]
+                end = forward_kinematics(q, self._lengths)[-1]
                 drawn = self._sampler(rng, end, self._lengths.copy())
                 if drawn is not None:
-                    self._target[k] = task.check_reachable(
-                        drawn, self._lengths, name="sampled target"
-                    )
-        self._I[rows] = 0
-        self._I[rows, _NEXT] = self._table[0]
-        _forward_rows(
-            np.ascontiguousarray(rows, dtype=np.int64),
+                    target = task.check_reachable(drawn, self._lengths, name="sampled target")
+            self._target[:, k] = target
+            self._q[:, k] = q
+        _fast.reset_rows(
             self._F,
             self._I,
-            self._lengths,
-            self._cyclic,
-            self._fp,
+            self._P,
+            self._W,
             self._obs,
+            np.ascontiguousarray(rows, dtype=np.int64),
         )
 
-    def _validate_actions(self, actions: Any) -> FloatArray:
+    def _validate_actions(self, actions: Any) -> npt.NDArray[np.floating]:
+        """The actions as a C-contiguous float32 or float64 array (the kernel checks NaN/inf)."""
         shape = self.action_space.shape
-        try:
-            arr = np.asarray(actions)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"actions must be an array of shape {shape}, got {actions!r}") from exc
+        if type(actions) is np.ndarray:
+            arr = actions
+        else:
+            try:
+                arr = np.asarray(actions)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(
+                    f"actions must be an array of shape {shape}, got {actions!r}"
+                ) from exc
         if arr.dtype.kind not in "iuf":
             raise ValueError(f"actions must be real numbers, got dtype {arr.dtype}")
         if arr.shape != shape:
             raise ValueError(f"actions must have shape {shape}, got shape {arr.shape}")
-        a = np.ascontiguousarray(arr, dtype=np.float64)
-        finite = np.isfinite(a)
-        if not finite.all():
-            bad = np.flatnonzero(~finite.all(axis=1))
-            raise ValueError(
-                f"actions must be finite; sub-env(s) {bad.tolist()[:10]} got {a[bad[:10]].tolist()}"
-            )
-        return a
+        if arr.dtype != _F32 and arr.dtype != _F64:  # integers, float16, byte-swapped
+            return arr.astype(np.float64)
+        # float32 stays float32 (read in float64 by the kernel); a strided view is copied.
+        return arr if arr.flags.c_contiguous else arr.copy(order="C")
+
+    def _rewards(self, reached: npt.NDArray[np.bool_]) -> FloatArray:
+        """``task.compute_reward(error, L, eps, reward_type)`` bit for bit, in place.
+
+        ``reached`` is ``error < eps`` (the terminated flags; rows that are reset right after
+        get 0 anyway).
+        """
+        if self._reward_type == "log":
+            rewards = np.divide(self._error, self._eps)
+            np.log1p(rewards, out=rewards)
+            # -log1p(x) / c == log1p(x) / -c exactly (IEEE negation and division).
+            np.divide(rewards, -self._log_scale, out=rewards)
+        elif self._reward_type == "dense":
+            rewards = np.divide(self._error, -self._total)
+        else:
+            return np.where(reached, 0.0, -1.0)
+        np.copyto(rewards, task.SUCCESS_BONUS, where=reached)
+        return rewards
 
     def _info(self, mask: npt.NDArray[np.bool_] | None) -> dict[str, Any]:
-        """Gymnasium's dict-of-arrays info, masks ``_key`` (all ``True`` or ``mask``)."""
+        """Gymnasium's dict-of-arrays info from the state, masks ``_key`` (all or ``mask``)."""
         error = self._error.copy()
         values: dict[str, Any] = {
             "error": error,
             "is_success": error < self._eps,
-            "cycles": self._I[:, _CYC].copy(),
-            "joint_updates": self._I[:, _UPD].copy(),
-            "end_point": np.stack((self._end_x, self._end_y), axis=-1),
+            "cycles": self._I[_fast.CYCLES].copy(),
+            "joint_updates": self._I[_fast.UPDATES].copy(),
+            "end_point": self._end.T.copy(),
         }
         if self._cyclic:
-            values["next_joint"] = self._I[:, _NEXT].copy()
-        present = self._all_true if mask is None else mask
+            values["next_joint"] = self._I[_fast.NEXT].copy()
+        # One fresh block for all the masks (each key gets its own row).
+        present = np.empty((len(values), self.num_envs), dtype=np.bool_)
+        present[:] = True if mask is None else mask
         info: dict[str, Any] = {}
-        for key, value in values.items():
+        for k, (key, value) in enumerate(values.items()):
             info[key] = value
-            info[f"_{key}"] = present.copy()
+            info[f"_{key}"] = present[k]
         return info
 
-    def _final_entries(self, ended: npt.NDArray[np.int64]) -> dict[str, Any]:
+    def _refresh_info(self, info: dict[str, Any], rows: npt.NDArray[np.int64]) -> None:
+        """Overwrite the step's info values of sub-envs ``rows`` (just reset) from the state."""
+        error = self._error[rows]
+        info["error"][rows] = error
+        info["is_success"][rows] = error < self._eps
+        info["cycles"][rows] = self._I[_fast.CYCLES, rows]
+        info["joint_updates"][rows] = self._I[_fast.UPDATES, rows]
+        info["end_point"][rows] = self._end[:, rows].T
+        if self._cyclic:
+            info["next_joint"][rows] = self._I[_fast.NEXT, rows]
+
+    def _final_entries(self, ended: npt.NDArray[np.int64], info: dict[str, Any]) -> dict[str, Any]:
         """``final_obs``/``final_info`` of the sub-envs ``ended`` (before they are reset)."""
         mask = np.zeros(self.num_envs, dtype=np.bool_)
         mask[ended] = True
         final_obs = np.full(self.num_envs, None, dtype=object)
         for k in ended.tolist():
             final_obs[k] = self._obs[k].copy()
-        final_info = self._info(mask)
-        # As SyncVectorEnv builds it: zeros where a sub-env did not end.
-        for key in _INFO_KEYS:
-            if key in final_info:
-                final_info[key][~mask] = 0
+        final_info: dict[str, Any] = {}
+        for key in self._info_keys:
+            # As SyncVectorEnv builds it: zeros where a sub-env did not end.
+            value = info[key].copy()
+            value[~mask] = 0
+            final_info[key] = value
+            final_info[f"_{key}"] = mask.copy()
         return {
             "final_obs": final_obs,
             "_final_obs": mask.copy(),
