@@ -609,6 +609,12 @@ def run_policies(
         raise ValueError(f"action_mode must be 'joints' or 'cyclic', got {action_mode!r}")
     if ppo is not None and not Path(ppo).is_file():
         raise ValueError(f"PPO model {str(ppo)!r} is not a file")
+    if ppo is not None and (Path(ppo).parent / "vecnormalize.pkl").is_file():
+        # The zip alone would see unnormalised observations and be evaluated wrongly.
+        raise ValueError(
+            f"PPO model {str(ppo)!r} was trained with VecNormalize (vecnormalize.pkl beside it); "
+            "evaluate it with train.ppo.evaluate_run(run_dir), which restores the statistics"
+        )
     if ppo_schedule not in ("ccd", "iccd"):
         raise ValueError(f"ppo_schedule must be 'ccd' or 'iccd', got {ppo_schedule!r}")
     base_kwargs = {"n_links": n_links, "max_step_deg": max_step_deg, "action_mode": action_mode}

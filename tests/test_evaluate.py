@@ -17,6 +17,7 @@ from baselines.evaluate import (
     evaluate_policy,
     main,
     prepare_results,
+    run_policies,
 )
 from baselines.report import CSV_COLUMNS, ResultRow, read_results
 from baselines.solve import solve
@@ -280,3 +281,13 @@ def test_policies_command_writes_csv_and_markdown(tmp_path, capsys):
         assert f"| {name} | {ok} / 3 (" in text
     assert "over the successful episodes only" in text
     assert str(out / "policies.md") in capsys.readouterr().out
+
+
+def test_policies_refuses_a_model_trained_with_vecnormalize(tmp_path):
+    # The zip alone would be fed unnormalised observations: refuse rather than mis-evaluate.
+    model = tmp_path / "model.zip"
+    model.write_bytes(b"")
+    (tmp_path / "vecnormalize.pkl").write_bytes(b"")
+    with pytest.raises(ValueError, match="VecNormalize"):
+        run_policies(5, 10.0, 1, 0, ppo=model, out=tmp_path / "out")
+    assert not (tmp_path / "out").exists()
