@@ -13,6 +13,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from chain_env import _fast, task
+from chain_env.envs._settings import ChainSettings
 from chain_env.kinematics import (
     FloatArray,
     forward_kinematics,
@@ -45,7 +46,7 @@ def _positive_finite(name: str, value: Any) -> float:
     return number
 
 
-class NLinkChainEnv(gym.Env[ObsType, ActType]):
+class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
     r"""Reach a target with the end point of a planar chain of ``n`` revolute joints.
 
     ## Description
@@ -441,51 +442,6 @@ class NLinkChainEnv(gym.Env[ObsType, ActType]):
         self._obs_row = self._obs[0]  # pickle copies views: bind it to the kernels' array again
 
     # ------------------------------------------------------------------ read-only state
-
-    @property
-    def n_links(self) -> int:
-        """Number of links and joints ``n``."""
-        return self._n
-
-    @property
-    def link_lengths(self) -> FloatArray:
-        """Link lengths, shape ``(n,)`` (a copy)."""
-        return self._lengths.copy()
-
-    @property
-    def total_length(self) -> float:
-        """``L``, the sum of the link lengths."""
-        return self._total
-
-    @property
-    def max_step(self) -> float:
-        """Largest joint change per step [rad]."""
-        return self._max_step
-
-    @property
-    def error_limit(self) -> float:
-        """Success radius ``eps``: reached means ``error < error_limit``."""
-        return self._error_limit
-
-    @property
-    def max_cycles(self) -> int:
-        """Steps after which an episode that has not terminated is truncated."""
-        return self._max_cycles
-
-    @property
-    def action_mode(self) -> str:
-        """``"joints"`` or ``"cyclic"``."""
-        return self._action_mode
-
-    @property
-    def schedule(self) -> str:
-        """Joint order of cyclic mode, ``"ccd"`` or ``"iccd"``."""
-        return self._schedule
-
-    @property
-    def reward_type(self) -> str:
-        """``"log"``, ``"dense"`` or ``"sparse"``."""
-        return self._reward_type
 
     @property
     def q(self) -> FloatArray:

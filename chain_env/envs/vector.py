@@ -65,6 +65,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from chain_env import _fast, task
+from chain_env.envs._settings import ChainSettings
 from chain_env.kinematics import FloatArray, forward_kinematics, reach_limits, validate_angles
 
 __all__ = ["PER_ENV_ATTRIBUTES", "NLinkChainVectorEnv", "TargetSampler"]
@@ -95,7 +96,7 @@ def _check_positive_int(name: str, value: Any) -> int:
     return int(value)
 
 
-class NLinkChainVectorEnv(VectorEnv):
+class NLinkChainVectorEnv(ChainSettings, VectorEnv):
     """``num_envs`` independent ``NLinkChain-v0`` chains stepped in one batched computation.
 
     See the module docstring for the equivalence with the single env, the autoreset modes, the
@@ -199,9 +200,9 @@ class NLinkChainVectorEnv(VectorEnv):
         self._lengths = np.ascontiguousarray(proto.link_lengths, dtype=np.float64)
         self._total = float(proto.total_length)
         self._max_step = float(proto.max_step)
-        self._eps = float(proto.error_limit)
+        self._error_limit = float(proto.error_limit)
         # compute_reward's normaliser, computed the same way so rewards match it bit for bit.
-        self._log_scale = math.log1p(2.0 * self._total / self._eps)
+        self._log_scale = math.log1p(2.0 * self._total / self._error_limit)
         self._max_cycles = int(proto.max_cycles)
         self._action_mode = proto.action_mode
         self._schedule = proto.schedule
@@ -228,7 +229,7 @@ class NLinkChainVectorEnv(VectorEnv):
         )
         # The kernels' state, one column per sub-env (chain_env._fast's layout).
         self._P = _fast.new_params(
-            self._lengths, self._max_step, self._eps, self._cyclic, self._schedule == "iccd"
+            self._lengths, self._max_step, self._error_limit, self._cyclic, self._schedule == "iccd"
         )
         self._F = np.zeros((_fast.float_rows(n), m), dtype=np.float64)
         self._I = np.zeros((_fast.INT_ROWS, m), dtype=np.int64)
@@ -243,51 +244,6 @@ class NLinkChainVectorEnv(VectorEnv):
         self._has_reset = False
 
     # --- read-only properties (the single env's, batched) ------------------------------------
-
-    @property
-    def n_links(self) -> int:
-        """Number of links (and joints) ``n``."""
-        return self._n
-
-    @property
-    def link_lengths(self) -> FloatArray:
-        """Link lengths, shape ``(n,)`` (a copy)."""
-        return self._lengths.copy()
-
-    @property
-    def total_length(self) -> float:
-        """Sum of the link lengths ``L``."""
-        return self._total
-
-    @property
-    def max_step(self) -> float:
-        """Largest joint change per step [rad]."""
-        return self._max_step
-
-    @property
-    def error_limit(self) -> float:
-        """Success threshold on the error (strict)."""
-        return self._eps
-
-    @property
-    def max_cycles(self) -> int:
-        """Steps after which an unfinished episode is truncated."""
-        return self._max_cycles
-
-    @property
-    def action_mode(self) -> str:
-        """``"joints"`` or ``"cyclic"``."""
-        return self._action_mode
-
-    @property
-    def schedule(self) -> str:
-        """Joint schedule of cyclic mode, ``"ccd"`` or ``"iccd"``."""
-        return self._schedule
-
-    @property
-    def reward_type(self) -> str:
-        """Reward function (:func:`chain_env.task.compute_reward`)."""
-        return self._reward_type
 
     @property
     def q(self) -> FloatArray:
@@ -476,7 +432,8 @@ class NLinkChainVectorEnv(VectorEnv):
         positions = forward_kinematics(self.q, self._lengths)
         targets = self.target
         return tuple(
-            render_frame(positions[k], targets[k], self._eps, reach) for k in range(self.num_envs)
+            render_frame(positions[k], targets[k], self._error_limit, reach)
+            for k in range(self.num_envs)
         )
 
     # --- internals -----------------------------------------------------------------------------
@@ -626,7 +583,7 @@ class NLinkChainVectorEnv(VectorEnv):
         get 0 anyway).
         """
         if self._reward_type == "log":
-            rewards = np.divide(self._error, self._eps)
+            rewards = np.divide(self._error, self._error_limit)
             np.log1p(rewards, out=rewards)
             # -log1p(x) / c == log1p(x) / -c exactly (IEEE negation and division).
             np.divide(rewards, -self._log_scale, out=rewards)
@@ -642,7 +599,7 @@ class NLinkChainVectorEnv(VectorEnv):
         error = self._error.copy()
         values: dict[str, Any] = {
             "error": error,
-            "is_success": error < self._eps,
+            "is_success": error < self._error_limit,
             "cycles": self._I[_fast.CYCLES].copy(),
             "joint_updates": self._I[_fast.UPDATES].copy(),
             "end_point": self._end.T.copy(),
@@ -662,7 +619,7 @@ class NLinkChainVectorEnv(VectorEnv):
         """Overwrite the step's info values of sub-envs ``rows`` (just reset) from the state."""
         error = self._error[rows]
         info["error"][rows] = error
-        info["is_success"][rows] = error < self._eps
+        info["is_success"][rows] = error < self._error_limit
         info["cycles"][rows] = self._I[_fast.CYCLES, rows]
         info["joint_updates"][rows] = self._I[_fast.UPDATES, rows]
         info["end_point"][rows] = self._end[:, rows].T
