@@ -48,6 +48,7 @@ from chain_env.kinematics import (
     validate_angles,
     validate_link_lengths,
     validate_point,
+    validate_positive,
 )
 
 __all__ = ["DEFAULT_CYCLES_PER_LINK", "METHODS", "solve", "solve_path"]
@@ -178,15 +179,6 @@ def _check_method(method: object) -> str:
     return method
 
 
-def _check_positive(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number) or number <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return number
-
-
 def _check_cap(max_cycles: object, n_links: int) -> int:
     if max_cycles is None:
         return DEFAULT_CYCLES_PER_LINK * n_links
@@ -231,8 +223,8 @@ def _prepare(
 ) -> tuple[str, FloatArray, FloatArray, float, float, int]:
     name = _check_method(method)
     lengths = validate_link_lengths(n_links, link_lengths)
-    step_deg = _check_positive(max_step_deg, "max_step_deg")
-    limit = _check_positive(error_limit, "error_limit")
+    step_deg = validate_positive("max_step_deg", max_step_deg)
+    limit = validate_positive("error_limit", error_limit)
     cap = _check_cap(max_cycles, lengths.shape[0])
     start = (
         np.zeros(lengths.shape[0]) if q0 is None else validate_angles(q0, lengths.shape[0], "q0")

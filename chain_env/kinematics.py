@@ -19,6 +19,7 @@ the bad value; legal but suspicious input warns through :func:`warnings.warn`. N
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -38,6 +39,7 @@ __all__ = [
     "validate_angles",
     "validate_link_lengths",
     "validate_point",
+    "validate_positive",
     "wrap_to_pi",
 ]
 
@@ -81,6 +83,20 @@ def validate_link_lengths(n_links: int, link_lengths: Any = None) -> FloatArray:
             f"{np.flatnonzero(bad).tolist()}"
         )
     return lengths
+
+
+def validate_positive(name: str, value: Any) -> float:
+    """Return ``value`` as a float if it is a real number, finite and > 0.
+
+    Raises:
+        ValueError: Naming ``name`` and the value otherwise (bools are not numbers here).
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    number = float(value)
+    if not (math.isfinite(number) and number > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return number
 
 
 def validate_angles(q: Any, n_links: int, name: str = "q") -> FloatArray:

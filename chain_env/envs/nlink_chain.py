@@ -20,6 +20,7 @@ from chain_env.kinematics import (
     reach_limits,
     validate_angles,
     validate_link_lengths,
+    validate_positive,
 )
 from chain_env.rendering import HumanWindow, render_frame
 from chain_env.schedules import joint_at, validate_schedule
@@ -34,16 +35,6 @@ _F64 = np.dtype(np.float64)
 
 ObsType = npt.NDArray[np.float32]
 ActType = npt.NDArray[np.floating]
-
-
-def _positive_finite(name: str, value: Any) -> float:
-    """``value`` as a float if it is a real number, finite and > 0, else ValueError."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    number = float(value)
-    if not (math.isfinite(number) and number > 0.0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return number
 
 
 class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
@@ -202,14 +193,14 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
     ) -> None:
         lengths = validate_link_lengths(n_links, link_lengths)
         n = int(n_links)
-        step_deg = _positive_finite("max_step_deg", max_step_deg)
+        step_deg = validate_positive("max_step_deg", max_step_deg)
         if step_deg > 180.0:
             warnings.warn(
                 f"max_step_deg={max_step_deg!r} exceeds 180: a joint can then overshoot a half "
                 "turn in one step",
                 stacklevel=2,
             )
-        eps = _positive_finite("error_limit", error_limit)
+        eps = validate_positive("error_limit", error_limit)
         total = float(lengths.sum())
         if eps >= total:
             warnings.warn(
