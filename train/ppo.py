@@ -1093,7 +1093,7 @@ def evaluate_policies(
     Returns:
         The episode rows of every policy (``baselines.evaluate.POLICY_COLUMNS``).
     """
-    from baselines.evaluate import evaluate_policy
+    from baselines.policy_eval import evaluate_policy
     from baselines.policies import CCDPolicy, ICCDPolicy
 
     common = {"n_links": args.n_links, "max_step_deg": args.max_step_deg, "start": start}
@@ -1161,7 +1161,7 @@ def _write_tables(
 ) -> None:
     import csv
 
-    from baselines.evaluate import POLICY_COLUMNS
+    from baselines.policy_eval import POLICY_COLUMNS
 
     with (directory / EPISODES_CSV).open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(POLICY_COLUMNS), extrasaction="ignore")

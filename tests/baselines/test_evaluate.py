@@ -23,7 +23,7 @@ from baselines.report import CSV_COLUMNS, ResultRow, read_results
 from baselines.solve import solve
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 LABELS = {"ccd": "CCD", "iccd": "iCCD"}
 
 

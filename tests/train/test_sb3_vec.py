@@ -19,7 +19,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
-from test_vector import ccd_actions  # tests/ is on sys.path (no __init__.py: rootdir import)
+from tests.chain_env.test_vector import ccd_actions
 
 from chain_env.envs.nlink_chain import NLinkChainEnv
 from chain_env.envs.vector import NLinkChainVectorEnv

@@ -18,7 +18,7 @@ import pytest
 import torch
 
 import chain_env  # noqa: F401  (registers NLinkChain-v0)
-from baselines.evaluate import POLICY_COLUMNS, evaluate_policy
+from baselines.policy_eval import POLICY_COLUMNS, evaluate_policy
 from chain_env.kinematics import forward_kinematics, signed_angle
 from train import cli, ppo
 from train.ppo import Args
