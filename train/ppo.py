@@ -1093,8 +1093,8 @@ def evaluate_policies(
     Returns:
         The episode rows of every policy (``baselines.evaluate.POLICY_COLUMNS``).
     """
-    from baselines.policy_eval import evaluate_policy
     from baselines.policies import CCDPolicy, ICCDPolicy
+    from baselines.policy_eval import evaluate_policy
 
     common = {"n_links": args.n_links, "max_step_deg": args.max_step_deg, "start": start}
     ppo_kwargs = dict(

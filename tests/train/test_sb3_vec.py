@@ -19,10 +19,10 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
-from tests.chain_env.test_vector import ccd_actions
 
 from chain_env.envs.nlink_chain import NLinkChainEnv
 from chain_env.envs.vector import NLinkChainVectorEnv
+from tests.chain_env.test_vector import ccd_actions
 from train import SB3VecEnv, make_sb3_vec_env
 from train.sb3_vec import DistanceCurriculum
 
