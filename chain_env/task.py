@@ -22,7 +22,8 @@ PAPER_POINTS: tuple[int, ...] = (1, 2, 3)
 PAPER_PATHS: tuple[int, ...] = (1, 2, 3)
 TARGET_NAMES: tuple[str, ...] = ("point1", "point2", "point3", "random")
 START_NAMES: tuple[str, ...] = ("straight", "random")
-DEFAULT_PATH_SPACING = 0.5  # [link lengths] waypoint spacing on the paper's paths (ours)
+from chain_env.constants import DEFAULT_PATH_SPACING  # re-exported: paths live here
+
 REWARD_TYPES: tuple[str, ...] = ("log", "dense", "sparse")
 SUCCESS_BONUS = 1.0  # reward of the step that reaches the target ("log" and "dense")
 FINE_SCALE = 10.0  # fine offset features saturate beyond FINE_SCALE * error_limit
