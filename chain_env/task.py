@@ -16,14 +16,13 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
+from chain_env.constants import DEFAULT_PATH_SPACING  # re-exported beside the paths
 from chain_env.kinematics import FloatArray, reach_limits, validate_point
 
 PAPER_POINTS: tuple[int, ...] = (1, 2, 3)
 PAPER_PATHS: tuple[int, ...] = (1, 2, 3)
 TARGET_NAMES: tuple[str, ...] = ("point1", "point2", "point3", "random")
 START_NAMES: tuple[str, ...] = ("straight", "random")
-from chain_env.constants import DEFAULT_PATH_SPACING  # re-exported: paths live here
-
 REWARD_TYPES: tuple[str, ...] = ("log", "dense", "sparse")
 SUCCESS_BONUS = 1.0  # reward of the step that reaches the target ("log" and "dense")
 FINE_SCALE = 10.0  # fine offset features saturate beyond FINE_SCALE * error_limit
