@@ -27,7 +27,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from baselines.kernels import wrap_angle
+from chain_env.kinematics import wrap_angle
 from chain_env.kinematics import FloatArray, forward_kinematics
 
 __all__ = ["FABRIK_MAX_ITERATIONS", "FabrikRun", "fabrik_kernel", "moves_to", "run_fabrik"]

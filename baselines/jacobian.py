@@ -32,7 +32,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from baselines.kernels import wrap_angle
+from chain_env.kinematics import wrap_angle
 from chain_env.kinematics import FloatArray
 
 __all__ = ["DLS_DAMPING", "JacobianRun", "jacobian_delta", "jacobian_kernel", "run_jacobian"]

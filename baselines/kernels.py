@@ -1,8 +1,8 @@
 """Compiled CCD and iCCD kernels (numba): an amortised O(1) update per cycle.
 
-One kernel, :func:`cyclic_kernel`, runs both of the SPEC's schedules (``shared/SPEC.md``, "A
+One kernel, :func:`cyclic_kernel`, runs both joint schedules (``docs/semantics.md``, "A
 cycle" and "Joint schedules"); :func:`run_cyclic` is its typed Python front end. The cycle is
-the SPEC's, computed without a transcendental function:
+the contract's, computed without a transcendental function:
 
 * Joint rotations are kept as unit complex numbers ``z_i = (cos q_i, sin q_i)``; the absolute
   rotation of link ``i`` is ``z_0 z_1 ... z_i``.
@@ -35,10 +35,10 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from chain_env.kinematics import FloatArray
+from chain_env.kinematics import FloatArray, wrap_angle
 from chain_env.schedules import Schedule, validate_schedule
 
-__all__ = ["CyclicRun", "cyclic_kernel", "run_cyclic", "wrap_angle"]
+__all__ = ["CyclicRun", "cyclic_kernel", "run_cyclic"]
 
 IntArray = npt.NDArray[np.int64]
 
@@ -102,7 +102,8 @@ def cyclic_kernel(
         max_cycles: The cycle cap.
         iccd: Which schedule.
         trace: Empty, or an int64 array of at least ``max_cycles`` entries that receives the joint
-            updated at every cycle (for the tests that tie the inlined schedule to the SPEC's).
+            updated at every cycle (for the tests that tie the inlined schedule to
+            :mod:`chain_env.schedules`).
         end: Shape ``(2,)``; receives the kernel's end point.
 
     Returns:
@@ -214,13 +215,6 @@ class CyclicRun(NamedTuple):
     reached: bool
     joints: IntArray | None
     time_s: float
-
-
-def wrap_angle(q: npt.ArrayLike) -> FloatArray:
-    """Wrap angles [rad] into ``(-pi, pi]`` (the convention of every solver's returned ``q``)."""
-    q = np.asarray(q, dtype=np.float64)
-    wrapped = np.pi - (np.pi - q) % (2.0 * np.pi)
-    return wrapped
 
 
 _compiled = False

@@ -10,11 +10,12 @@ observation gives one action, a batch of one (``(1, obs_dim)``, a one-env ``VecE
 ``(1, action_dim)``. The actions are float64, which the environment keeps (a float32 cast would
 change the trajectory).
 
-* :class:`CCDPolicy`, :class:`ICCDPolicy`: the SPEC's cycle for the joint the schedule names at
-  the environment's current cycle count, ``action = delta / max_step``. In cyclic mode the
-  environment moves that joint (its schedule must be the policy's); in joints mode the action is
-  zero except at that joint. Driven through the environment they give the cycles, reached flag
-  and final ``q`` (modulo 2 pi) of :func:`baselines.solve` on the same episode.
+* :class:`CCDPolicy`, :class:`ICCDPolicy`: the CCD cycle (``docs/semantics.md``) for the joint
+  the schedule names at the environment's current cycle count, ``action = delta / max_step``.
+  In cyclic mode the environment moves that joint (its schedule must be the policy's); in
+  joints mode the action is zero except at that joint. Driven through the environment they give
+  the cycles, reached flag and final ``q`` (modulo 2 pi) of :func:`baselines.solve` on the same
+  episode.
 * :class:`JacobianTransposePolicy`, :class:`DLSPolicy` (joints mode only): the clipped step of
   :func:`baselines.jacobian.jacobian_delta` over ``max_step``.
 """
@@ -116,7 +117,7 @@ class _CyclicPolicy(_ChainPolicy):
         joint = joint_at(self.schedule, env.cycles, n)
         positions = forward_kinematics(joint_q, env.link_lengths)
         target = env.target
-        # The SPEC's cycle: turn joint `joint` towards the target, by at most the max step.
+        # The CCD cycle: turn joint `joint` towards the target, by at most the max step.
         step = env.max_step
         angle = float(signed_angle(positions[n] - positions[joint], target - positions[joint]))
         delta = min(max(angle, -step), step)

@@ -1,6 +1,6 @@
 """What every solve reports: :class:`SolveResult`, the shape metrics and the paper's cost model.
 
-``shared/SPEC.md``, "What is reported for every solve": cycles, reached, final error, wall time,
+``docs/semantics.md``, "What every solve reports": cycles, reached, final error, wall time,
 joint updates, the paper's position updates ``sum over cycles of (n - i)`` and the shape of the
 chain after the solve (total absolute bend ``sum |q_i|`` for ``i >= 1``, the largest ``|q_i|``
 and the number of crossing pairs of non-adjacent links).
@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from chain_env.kinematics import FloatArray, count_link_crossings, forward_kinematics, wrap_to_pi
+from chain_env.kinematics import FloatArray, count_link_crossings, forward_kinematics, wrap_angle
 
 __all__ = ["ShapeMetrics", "SolveResult", "position_updates_for", "shape_metrics"]
 
@@ -25,7 +25,7 @@ class ShapeMetrics:
     """The chain's shape after a solve (paper section 4, "twist").
 
     Attributes:
-        total_bend: ``sum |q_i|`` over ``i >= 1`` [rad], angles wrapped to ``[-pi, pi)``.
+        total_bend: ``sum |q_i|`` over ``i >= 1`` [rad], angles wrapped to ``(-pi, pi]``.
         max_bend: The largest ``|q_i|`` over ``i >= 1`` [rad] (0 for one link).
         crossings: Pairs of non-adjacent links that cross.
     """
@@ -41,7 +41,7 @@ def shape_metrics(q: npt.ArrayLike, link_lengths: npt.ArrayLike | None = None) -
     The base angle ``q_0`` only orients the chain, so it is left out of the bends.
     """
     angles = np.asarray(q, dtype=np.float64)
-    bends = np.abs(wrap_to_pi(angles[1:]))
+    bends = np.abs(wrap_angle(angles[1:]))
     return ShapeMetrics(
         total_bend=float(bends.sum()),
         max_bend=float(bends.max()) if bends.size else 0.0,

@@ -2,7 +2,7 @@
 
 Methods (:data:`METHODS`):
 
-* ``"ccd"``, ``"iccd"``: the SPEC's cyclic solvers, in the compiled kernel of
+* ``"ccd"``, ``"iccd"``: the benchmark's cyclic solvers, in the compiled kernel of
   :mod:`baselines.kernels`.
 * ``"jt"``, ``"dls"``: Jacobian transpose and damped least squares (:mod:`baselines.jacobian`);
   every step moves all joints, each by at most the max step.
@@ -10,12 +10,13 @@ Methods (:data:`METHODS`):
   single-joint moves that reach it under the step limit.
 * ``"two_joint"``: the analytic two-joint plan of :mod:`baselines.two_joint`.
 
-Semantics shared by all methods (``shared/SPEC.md``, "A cycle" and "What is reported"):
+Semantics shared by all methods (``docs/semantics.md``, "A cycle" and "What every solve
+reports"):
 
 * The error is checked once before the first cycle: a start already within the limit takes 0
   cycles and is reached. After that it is checked after every cycle (step).
 * The cap is ``max_cycles`` cycles (steps) per solve, per waypoint on a path, ``10000 * n``
-  by default. Hitting it means not reached.
+  by default (:data:`chain_env.constants.MAX_CYCLES_PER_LINK`). Hitting it means not reached.
 * ``final_error`` is recomputed by forward kinematics of the returned ``q``, and
   ``reached = final_error < error_limit`` always holds. (In the rare case where a solver's own
   running error was a rounding error under the limit while forward kinematics is not, the
@@ -31,7 +32,6 @@ Semantics shared by all methods (``shared/SPEC.md``, "A cycle" and "What is repo
 
 from __future__ import annotations
 
-import math
 import warnings
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -42,19 +42,13 @@ import numpy.typing as npt
 from baselines.kernels import run_cyclic
 from baselines.result import SolveResult, shape_metrics
 from chain_env import task
-from chain_env.kinematics import (
-    FloatArray,
-    end_point,
-    validate_angles,
-    validate_link_lengths,
-    validate_point,
-    validate_positive,
-)
+from chain_env.config import ChainConfig
+from chain_env.constants import DEFAULT_PATH_SPACING
+from chain_env.kinematics import FloatArray, end_point, validate_angles, validate_point
 
-__all__ = ["DEFAULT_CYCLES_PER_LINK", "METHODS", "solve", "solve_path"]
+__all__ = ["METHODS", "solve", "solve_path"]
 
 METHODS: tuple[str, ...] = ("ccd", "iccd", "jt", "dls", "fabrik", "two_joint")
-DEFAULT_CYCLES_PER_LINK = 10_000  # SPEC: the cap is 10000 * n cycles per solve (per waypoint)
 
 # Extra counters that describe a choice rather than count work: a path keeps the last
 # waypoint's value instead of summing them.
@@ -85,8 +79,8 @@ def _cyclic_runner(schedule: str) -> Runner:
         max_cycles: int,
     ) -> _Outcome:
         out = run_cyclic(schedule, lengths, q0, target, max_step, error_limit, max_cycles)  # type: ignore[arg-type]
-        # SPEC: joint updates equal cycles for CCD and iCCD; joint_moves is what an environment
-        # counting only non-zero deltas would report.
+        # The contract: joint updates equal cycles for CCD and iCCD; joint_moves is what an
+        # environment counting only non-zero deltas would report.
         return _Outcome(
             out.q,
             out.cycles,
@@ -179,16 +173,6 @@ def _check_method(method: object) -> str:
     return method
 
 
-def _check_cap(max_cycles: object, n_links: int) -> int:
-    if max_cycles is None:
-        return DEFAULT_CYCLES_PER_LINK * n_links
-    if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)):
-        raise ValueError(f"max_cycles must be an integer >= 1 or None, got {max_cycles!r}")
-    if max_cycles < 1:
-        raise ValueError(f"max_cycles must be an integer >= 1 or None, got {max_cycles!r}")
-    return int(max_cycles)
-
-
 def _check_target(target: object, lengths: FloatArray) -> FloatArray:
     if isinstance(target, (int, np.integer)) and not isinstance(target, bool):
         return task.paper_point(int(target), lengths)
@@ -214,22 +198,34 @@ def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
 
 def _prepare(
     method: object,
-    n_links: int,
+    n_links: object,
     max_step_deg: object,
     error_limit: object,
     max_cycles: object,
     q0: object,
     link_lengths: object,
+    config: object,
 ) -> tuple[str, FloatArray, FloatArray, float, float, int]:
+    """The validated ``(method, lengths, q0, max step [rad], error limit, cap)`` of a solve.
+
+    The chain's settings go through :class:`~chain_env.config.ChainConfig`, the validation
+    every environment uses; those given as arguments replace the ones of ``config``.
+    """
     name = _check_method(method)
-    lengths = validate_link_lengths(n_links, link_lengths)
-    step_deg = validate_positive("max_step_deg", max_step_deg)
-    limit = validate_positive("error_limit", error_limit)
-    cap = _check_cap(max_cycles, lengths.shape[0])
-    start = (
-        np.zeros(lengths.shape[0]) if q0 is None else validate_angles(q0, lengths.shape[0], "q0")
-    )
-    return name, lengths, start, math.radians(step_deg), limit, cap
+    given = {
+        "n_links": n_links,
+        "link_lengths": link_lengths,
+        "max_step_deg": max_step_deg,
+        "error_limit": error_limit,
+        "max_cycles": max_cycles,
+    }
+    settings = {key: value for key, value in given.items() if value is not None}
+    if config is None and ("n_links" not in settings or "max_step_deg" not in settings):
+        raise ValueError("n_links and max_step_deg are required unless a config is given")
+    chain = ChainConfig.from_settings(config, **settings)  # type: ignore[arg-type]
+    n = chain.n_links
+    start = np.zeros(n) if q0 is None else validate_angles(q0, n, "q0")
+    return name, chain.lengths, start, chain.max_step, chain.error_limit, chain.cycle_cap
 
 
 def _solve_sequence(
@@ -288,14 +284,15 @@ def _solve_sequence(
 
 def solve(
     method: str,
-    n_links: int,
-    target: int | npt.ArrayLike,
-    max_step_deg: float,
+    n_links: int | None = None,
+    target: int | npt.ArrayLike | None = None,
+    max_step_deg: float | None = None,
     *,
-    error_limit: float = 0.01,
+    error_limit: float | None = None,
     max_cycles: int | None = None,
     q0: npt.ArrayLike | None = None,
     link_lengths: npt.ArrayLike | None = None,
+    config: ChainConfig | None = None,
 ) -> SolveResult:
     """Solve one target with ``method``, starting from ``q0`` (straight chain by default).
 
@@ -310,10 +307,14 @@ def solve(
             ``(x, y)`` pair. An unreachable pair is accepted, with a warning, and reported as not
             reached after the cap.
         max_step_deg: Max step of one joint in one cycle [deg], > 0 (180 or more never clamps).
-        error_limit: Reached means error ``< error_limit``; > 0.
+        error_limit: Reached means error ``< error_limit``; > 0; ``None`` for 0.01.
         max_cycles: Cycle (step) cap; ``None`` for ``10000 * n_links``.
         q0: Start angles [rad], shape ``(n_links,)``; ``None`` for the straight chain.
         link_lengths: ``None`` for unit links, a scalar, or ``n_links`` positive lengths.
+        config: The chain's settings as one :class:`~chain_env.config.ChainConfig` (e.g. an
+            environment's ``config``); ``n_links`` and ``max_step_deg`` may then be left out,
+            and the chain arguments given replace its values. Its env-only fields (target,
+            start, action mode, schedule, reward) are not used.
 
     Returns:
         A :class:`~baselines.result.SolveResult` with ``waypoints = 1``.
@@ -322,8 +323,10 @@ def solve(
         ValueError: On an unknown method or a malformed argument (named in the message).
     """
     name, lengths, start, step, limit, cap = _prepare(
-        method, n_links, max_step_deg, error_limit, max_cycles, q0, link_lengths
+        method, n_links, max_step_deg, error_limit, max_cycles, q0, link_lengths, config
     )
+    if target is None:
+        raise ValueError("target is required: a paper point 1, 2 or 3 or an (x, y) pair")
     point = _check_target(target, lengths)
     _warn_unreachable(point, lengths)
     return _solve_sequence(name, lengths, start, point[None, :], step, limit, cap)
@@ -331,15 +334,16 @@ def solve(
 
 def solve_path(
     method: str,
-    n_links: int,
-    path: int | npt.ArrayLike,
-    max_step_deg: float,
+    n_links: int | None = None,
+    path: int | npt.ArrayLike | None = None,
+    max_step_deg: float | None = None,
     *,
-    error_limit: float = 0.01,
+    error_limit: float | None = None,
     max_cycles: int | None = None,
     q0: npt.ArrayLike | None = None,
     link_lengths: npt.ArrayLike | None = None,
-    spacing: float = task.DEFAULT_PATH_SPACING,
+    spacing: float = DEFAULT_PATH_SPACING,
+    config: ChainConfig | None = None,
 ) -> SolveResult:
     """Solve the waypoints of ``path`` in order, the chain keeping its configuration.
 
@@ -360,11 +364,12 @@ def solve_path(
         path: A paper path index 1, 2 or 3 (:func:`chain_env.task.paper_path`, waypoints every
             ``spacing`` link lengths) or waypoints of shape ``(m, 2)``, ``m >= 1``.
         max_step_deg: Max step of one joint in one cycle [deg], > 0.
-        error_limit: Reached means error ``< error_limit`` at every waypoint.
+        error_limit: Reached means error ``< error_limit`` at every waypoint; ``None`` for 0.01.
         max_cycles: Cap per waypoint; ``None`` for ``10000 * n_links``.
         q0: Start angles [rad]; ``None`` for the straight chain.
         link_lengths: ``None`` for unit links, a scalar, or ``n_links`` positive lengths.
         spacing: Waypoint spacing of a paper path [link lengths]; ignored for an array path.
+        config: As in :func:`solve`.
 
     Returns:
         A :class:`~baselines.result.SolveResult`.
@@ -373,8 +378,10 @@ def solve_path(
         ValueError: On an unknown method or a malformed argument (named in the message).
     """
     name, lengths, start, step, limit, cap = _prepare(
-        method, n_links, max_step_deg, error_limit, max_cycles, q0, link_lengths
+        method, n_links, max_step_deg, error_limit, max_cycles, q0, link_lengths, config
     )
+    if path is None:
+        raise ValueError("path is required: a paper path 1, 2 or 3 or (m, 2) waypoints")
     if isinstance(path, (int, np.integer)) and not isinstance(path, bool):
         waypoints = task.paper_path(int(path), lengths, spacing)
     else:

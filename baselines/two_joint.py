@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from baselines.fabrik import moves_to
-from baselines.kernels import wrap_angle
+from chain_env.kinematics import wrap_angle
 from chain_env.kinematics import FloatArray, end_point
 
 __all__ = ["TwoJointPlan", "balanced_joints", "plan_two_joint"]

@@ -1,6 +1,6 @@
 """Planar serial-chain kinematics: pure numpy, batched, no Gymnasium.
 
-Conventions (``shared/SPEC.md``, "The chain"):
+Conventions (``docs/semantics.md``, "The chain"):
 
 * ``n`` revolute joints, joint ``i`` at ``p_i``, link ``i`` from ``p_i`` to ``p_{i+1}`` with
   length ``l_i``; ``p_0`` is the origin.
@@ -37,10 +37,11 @@ __all__ = [
     "rotate_about",
     "signed_angle",
     "validate_angles",
+    "validate_count",
     "validate_link_lengths",
     "validate_point",
     "validate_positive",
-    "wrap_to_pi",
+    "wrap_angle",
 ]
 
 
@@ -97,6 +98,17 @@ def validate_positive(name: str, value: Any) -> float:
     if not (math.isfinite(number) and number > 0.0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
     return number
+
+
+def validate_count(name: str, value: Any, minimum: int = 1) -> int:
+    """Return ``value`` as an int if it is an integer >= ``minimum`` (bools are not).
+
+    Raises:
+        ValueError: Naming ``name`` and the value otherwise.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
 
 
 def validate_angles(q: Any, n_links: int, name: str = "q") -> FloatArray:
@@ -178,7 +190,7 @@ def end_point(q: npt.ArrayLike, link_lengths: npt.ArrayLike | None = None) -> Fl
 def signed_angle(u: npt.ArrayLike, w: npt.ArrayLike) -> FloatArray:
     """Signed angle from ``u`` to ``w``, ``atan2(cross(u, w), dot(u, w))``, in ``(-pi, pi]``.
 
-    It is 0 where ``u`` or ``w`` is the zero vector (SPEC, "A cycle", step 2), which
+    It is 0 where ``u`` or ``w`` is the zero vector (``docs/semantics.md``, "A cycle"), which
     ``atan2(0, 0) = 0`` gives without a special case.
 
     Args:
@@ -214,9 +226,16 @@ def rotate_about(points: npt.ArrayLike, pivot: npt.ArrayLike, angle: npt.ArrayLi
     return pivot + np.stack((c * d[..., 0] - s * d[..., 1], s * d[..., 0] + c * d[..., 1]), axis=-1)
 
 
-def wrap_to_pi(q: npt.ArrayLike) -> FloatArray:
-    """Wrap angles [rad] into ``[-pi, pi)``."""
-    return (np.asarray(q, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi
+def wrap_angle(q: npt.ArrayLike) -> FloatArray:
+    """Wrap angles [rad] into ``(-pi, pi]``, the range of :func:`signed_angle` (``atan2``).
+
+    The one wrap of the project: every solver's returned ``q`` and every angle difference.
+
+    >>> wrap_angle([np.pi, -np.pi, 3 * np.pi]).tolist() == [np.pi] * 3
+    True
+    """
+    q = np.asarray(q, dtype=np.float64)
+    return np.pi - (np.pi - q) % (2.0 * np.pi)
 
 
 def reach_limits(link_lengths: npt.ArrayLike) -> tuple[float, float]:

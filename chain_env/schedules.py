@@ -1,6 +1,6 @@
-"""The SPEC's joint schedules: which joint the ``k``-th cycle of a solve updates.
+"""The joint schedules: which joint the ``k``-th cycle of a solve updates.
 
-``shared/SPEC.md``, "Joint schedules":
+``docs/semantics.md``, "Joint schedules":
 
 * **CCD** visits joints ``n-1, n-2, ..., 0`` and then starts again from ``n-1``.
 * **iCCD** runs passes over a growing window of the last joints: pass 1 visits ``n-1``, pass 2

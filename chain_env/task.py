@@ -1,9 +1,9 @@
 """The reaching task: paper targets and paths, target sampling, reward, success, observation.
 
-This module is the one definition of the paper's points and paths (``shared/SPEC.md``,
-"Paper targets") and of the task side of the environment (reward, success, observation
-layout). It knows no Gymnasium; the single and the vector environment both call it, and the
-environment hands it its RNG.
+This module is the one definition of the paper's points and paths (``docs/semantics.md``,
+"The paper's tasks") and of the task side of the environment (success, observation layout;
+the reward is :mod:`chain_env.reward`'s, re-exported here). It knows no Gymnasium; the
+single and the vector environment both call it, and the environment hands it its RNG.
 
 Every ``build_*``/``compute_*`` function is batched over leading axes.
 """
@@ -18,13 +18,12 @@ import numpy.typing as npt
 
 from chain_env.constants import DEFAULT_PATH_SPACING  # re-exported beside the paths
 from chain_env.kinematics import FloatArray, reach_limits, validate_point
+from chain_env.reward import REWARD_TYPES, SUCCESS_BONUS, compute_reward  # re-exported
 
 PAPER_POINTS: tuple[int, ...] = (1, 2, 3)
 PAPER_PATHS: tuple[int, ...] = (1, 2, 3)
 TARGET_NAMES: tuple[str, ...] = ("point1", "point2", "point3", "random")
 START_NAMES: tuple[str, ...] = ("straight", "random")
-REWARD_TYPES: tuple[str, ...] = ("log", "dense", "sparse")
-SUCCESS_BONUS = 1.0  # reward of the step that reaches the target ("log" and "dense")
 FINE_SCALE = 10.0  # fine offset features saturate beyond FINE_SCALE * error_limit
 # Relative tolerance on the outer radius: the paper's start (L, 0) is the straight chain,
 # so a target at exactly |t| = L must count as reachable despite rounding.
@@ -104,7 +103,7 @@ def paper_path(
     """Waypoints of the paper's path ``index``, from ``(L, 0)`` to :func:`paper_point` ``index``.
 
     ``(L, 0)`` is the straight chain's end; the segment is cut into ``m = ceil(length /
-    spacing)`` equal steps (SPEC, spacing 0.5).
+    spacing)`` equal steps (spacing ``chain_env.constants.DEFAULT_PATH_SPACING``).
 
     Returns:
         Shape ``(m, 2)``.
@@ -165,37 +164,8 @@ def sample_angles(rng: np.random.Generator, n_links: int, size: int | None = Non
 
 
 def is_success(error: npt.ArrayLike, error_limit: float) -> npt.NDArray[np.bool_]:
-    """Reached means ``error < error_limit`` (strict; SPEC, "The chain")."""
+    """Reached means ``error < error_limit`` (strict; ``docs/semantics.md``, "The chain")."""
     return np.asarray(error) < error_limit
-
-
-def compute_reward(
-    error: npt.ArrayLike, total_length: float, error_limit: float, reward_type: RewardType = "log"
-) -> FloatArray:
-    """Step reward as a function of the error after the step.
-
-    With ``e`` the error, ``eps`` the error limit and ``L`` the total length:
-
-    * ``"log"`` (default): ``1`` if ``e < eps`` else ``-log(1 + e / eps) / log(1 + 2 L / eps)``,
-      in ``[-1, 0)``. Dense and scale-free: every halving of the error pays about the same, so
-      the last few hundredths before the 0.01 limit still carry signal, where ``-e / L`` would be
-      flat; the success bonus and the negative step reward both reward finishing in few cycles.
-    * ``"dense"``: ``1`` if ``e < eps`` else ``-e / L`` (``|e| <= 2 L``).
-    * ``"sparse"``: ``0`` if ``e < eps`` else ``-1`` (panda-gym style, for HER).
-
-    Returns:
-        float64 array of the shape of ``error``.
-    """
-    e = np.asarray(error, dtype=np.float64)
-    success = e < error_limit
-    if reward_type == "log":
-        penalty = -np.log1p(e / error_limit) / math.log1p(2.0 * total_length / error_limit)
-        return np.where(success, SUCCESS_BONUS, penalty)
-    if reward_type == "dense":
-        return np.where(success, SUCCESS_BONUS, -e / total_length)
-    if reward_type == "sparse":
-        return np.where(success, 0.0, -1.0)
-    raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
 
 
 def observation_size(n_links: int, cyclic: bool) -> int:
@@ -240,7 +210,7 @@ def build_observation(
     ==============  ==========================================================  =====  ====
 
     ``p_i`` is the next joint's position; the last two rows are ``(1, 0)`` where either vector
-    is zero (the SPEC's ``delta = 0``).
+    is zero (where the CCD update's ``delta`` is 0).
 
     Args:
         q: Shape ``(..., n)`` [rad].

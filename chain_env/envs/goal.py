@@ -40,6 +40,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from chain_env import task
+from chain_env.config import ChainConfig
 from chain_env.envs.nlink_chain import NLinkChainEnv
 
 __all__ = ["NLinkChainGoalEnv", "goal_observation_indices"]
@@ -79,31 +80,12 @@ class NLinkChainGoalEnv(NLinkChainEnv):
 
     def __init__(
         self,
-        n_links: int = 10,
-        link_lengths: Any = None,
-        max_step_deg: float = 10.0,
-        error_limit: float = 0.01,
-        max_cycles: int | None = None,
-        target: str | Any = "random",
-        start: str = "straight",
-        action_mode: str = "joints",
-        schedule: str = "ccd",
-        reward_type: str = "sparse",
+        config: ChainConfig | None = None,
+        *,
         render_mode: str | None = None,
+        **settings: Any,
     ) -> None:
-        super().__init__(
-            n_links=n_links,
-            link_lengths=link_lengths,
-            max_step_deg=max_step_deg,
-            error_limit=error_limit,
-            max_cycles=max_cycles,
-            target=target,
-            start=start,
-            action_mode=action_mode,
-            schedule=schedule,
-            reward_type=reward_type,
-            render_mode=render_mode,
-        )
+        super().__init__(config, render_mode=render_mode, **settings)
         n = self.n_links
         cyclic = self.action_mode == "cyclic"
         self._rows = goal_observation_indices(n, cyclic)
@@ -116,6 +98,13 @@ class NLinkChainGoalEnv(NLinkChainEnv):
                 "desired_goal": goal,
             }
         )
+
+    @staticmethod
+    def _default_settings(config: ChainConfig | None, settings: dict[str, Any]) -> dict[str, Any]:
+        # HER's usual reward, unless the caller chose one (in the settings or in ``config``).
+        if config is None and "reward_type" not in settings:
+            return {**settings, "reward_type": "sparse"}
+        return settings
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

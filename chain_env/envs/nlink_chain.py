@@ -12,24 +12,16 @@ import numpy.typing as npt
 from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
-from chain_env import _fast, task
+from chain_env import _state, _step, task
+from chain_env.config import ACTION_MODES, ChainConfig
 from chain_env.envs._settings import ChainSettings
-from chain_env.kinematics import (
-    FloatArray,
-    forward_kinematics,
-    reach_limits,
-    validate_angles,
-    validate_link_lengths,
-    validate_positive,
-)
+from chain_env.kinematics import FloatArray, forward_kinematics, reach_limits, validate_angles
 from chain_env.rendering import HumanWindow, render_frame
-from chain_env.schedules import joint_at, validate_schedule
+from chain_env.schedules import joint_at
 
 __all__ = ["ACTION_MODES", "NLinkChainEnv"]
 
-ACTION_MODES: tuple[str, ...] = ("joints", "cyclic")
 RESET_OPTIONS: frozenset[str] = frozenset({"target", "q"})
-MAX_CYCLES_PER_LINK = 10_000  # SPEC's cycle cap per solve: 10000 * n
 _F32 = np.dtype(np.float32)
 _F64 = np.dtype(np.float64)
 
@@ -48,7 +40,8 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
     ``p_{i+1}``, ``p_0`` the origin) must bring its end point ``p_n`` within ``error_limit`` of a
     target ``t``. Joint angles ``q_i`` are relative to the previous link; link ``i`` points along
     ``theta_i = q_0 + ... + q_i``. Each step changes joint angles by at most ``max_step``, the
-    paper's max step (1, 10 or 100 degrees in its grid). The rules are those of ``SPEC.md``.
+    paper's max step (1, 10 or 100 degrees in its grid). The rules are those of the project's
+    ``docs/semantics.md``.
 
     There are two action modes. In ``"joints"`` mode every joint may move at each step (like
     panda-gym's joint control). In ``"cyclic"`` mode one step is one of the paper's cycles: only
@@ -132,6 +125,7 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
 
     | Parameter      | Type          | Default      | Description                             |
     |----------------|---------------|--------------|-----------------------------------------|
+    | `config`       | ChainConfig   | `None`       | all the settings below as one object    |
     | `n_links`      | int           | `10`         | number of links (and joints), >= 1      |
     | `link_lengths` | float, seq    | `None`       | lengths > 0, one or `n`; `None`: all 1  |
     | `max_step_deg` | float         | `10.0`       | max joint change per step [deg], > 0    |
@@ -151,7 +145,9 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
     180, ``error_limit >= L`` and a ``schedule`` other than ``"ccd"`` in joints mode are legal but
     warn.
 
-    Every invalid argument raises ``ValueError`` naming the bad value.
+    The settings from ``n_links`` to ``reward_type`` are the fields of
+    :class:`chain_env.config.ChainConfig`, which validates them; given beside ``config``, they
+    replace its values. Every invalid argument raises ``ValueError`` naming the bad value.
 
     ## Version History
 
@@ -179,101 +175,51 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
 
     def __init__(
         self,
-        n_links: int = 10,
-        link_lengths: Any = None,
-        max_step_deg: float = 10.0,
-        error_limit: float = 0.01,
-        max_cycles: int | None = None,
-        target: str | Any = "random",
-        start: str = "straight",
-        action_mode: str = "joints",
-        schedule: str = "ccd",
-        reward_type: str = "log",
+        config: ChainConfig | None = None,
+        *,
         render_mode: str | None = None,
+        **settings: Any,
     ) -> None:
-        lengths = validate_link_lengths(n_links, link_lengths)
-        n = int(n_links)
-        step_deg = validate_positive("max_step_deg", max_step_deg)
-        if step_deg > 180.0:
-            warnings.warn(
-                f"max_step_deg={max_step_deg!r} exceeds 180: a joint can then overshoot a half "
-                "turn in one step",
-                stacklevel=2,
-            )
-        eps = validate_positive("error_limit", error_limit)
-        total = float(lengths.sum())
-        if eps >= total:
-            warnings.warn(
-                f"error_limit={error_limit!r} is not below the total length {total:g}: "
-                "almost every target counts as reached",
-                stacklevel=2,
-            )
-        if max_cycles is None:
-            cap = MAX_CYCLES_PER_LINK * n
-        elif isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)):
-            raise ValueError(f"max_cycles must be an integer >= 1 or None, got {max_cycles!r}")
-        elif max_cycles < 1:
-            raise ValueError(f"max_cycles must be an integer >= 1 or None, got {max_cycles!r}")
-        else:
-            cap = int(max_cycles)
-        if isinstance(target, str):
-            if target not in task.TARGET_NAMES:
-                raise ValueError(
-                    f"target must be one of {task.TARGET_NAMES} or (x, y), got {target!r}"
-                )
-            fixed = None if target == "random" else task.paper_point(int(target[-1]), lengths)
-        else:
-            fixed = task.check_reachable(target, lengths, name="target")
-        if not isinstance(start, str) or start not in task.START_NAMES:
-            raise ValueError(f"start must be one of {task.START_NAMES}, got {start!r}")
-        if not isinstance(action_mode, str) or action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
-        schedule = validate_schedule(schedule)
-        if action_mode == "joints" and schedule != "ccd":
-            warnings.warn(
-                f"schedule={schedule!r} has no effect with action_mode='joints'", stacklevel=2
-            )
-        if not isinstance(reward_type, str) or reward_type not in task.REWARD_TYPES:
-            raise ValueError(f"reward_type must be one of {task.REWARD_TYPES}, got {reward_type!r}")
+        """Build the environment from a :class:`~chain_env.config.ChainConfig` and/or settings.
+
+        Args:
+            config: The settings as one object; ``None`` for the defaults.
+            render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
+            **settings: :class:`~chain_env.config.ChainConfig` fields (the Arguments table),
+                replacing those of ``config``.
+
+        Raises:
+            ValueError: On an unknown setting or an invalid value (named in the message).
+        """
+        config = ChainConfig.from_settings(config, **self._default_settings(config, settings))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
-
         self.render_mode = render_mode
+        self._config = config
+        n = config.n_links
+        # Hot values of step(), read from the config once.
         self._n = n
-        self._lengths = lengths
-        self._lengths.setflags(write=False)
-        self._total = total
-        self._max_step = math.radians(step_deg)
-        self._error_limit = eps
-        self._max_cycles = cap
-        self._fixed_target = fixed
-        self._random_start = start == "random"
-        self._action_mode = action_mode
-        self._cyclic = action_mode == "cyclic"
-        self._schedule = schedule
-        self._reward_type = reward_type
-        # compute_reward's own normaliser, computed the same way so rewards match it bit for bit.
-        self._log_scale = math.log1p(2.0 * total / eps)
-        self._obs_size = task.observation_size(n, self._cyclic)
+        self._lengths = config.lengths
+        self._error_limit = config.error_limit
+        self._max_cycles = config.cycle_cap
+        self._fixed_target = config.fixed_target
+        self._random_start = config.random_start
+        self._cyclic = config.cyclic
         self._action_shape = (1,) if self._cyclic else (n,)
-        # Rows of the kernels' state (chain_env._fast), which holds this env as its one column.
-        self._end = slice(7 * n + _fast.END, 7 * n + _fast.END + 2)
-        self._target_slice = slice(7 * n + _fast.TARGET, 7 * n + _fast.TARGET + 2)
+        # Rows of the kernels' state (chain_env._state), which holds this env as its one column.
+        self._end = slice(7 * n + _state.END, 7 * n + _state.END + 2)
+        self._target_slice = slice(7 * n + _state.TARGET, 7 * n + _state.TARGET + 2)
 
         self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
         low, high = task.observation_bounds(n, self._cyclic)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
 
-        self._params = _fast.new_params(
-            lengths, self._max_step, eps, self._cyclic, schedule == "iccd"
-        )
-        self._state = np.zeros((_fast.float_rows(n), 1), dtype=np.float64)
-        self._istate = np.zeros((_fast.INT_ROWS, 1), dtype=np.int64)
-        self._scratch = np.zeros((_fast.scratch_rows(n), 1), dtype=np.float64)
-        self._obs = np.zeros((1, self._obs_size), dtype=np.float32)
+        self._params = _state.new_params(config)
+        self._state, self._counters, self._scratch = _state.new_state(n, 1)
+        self._obs = np.zeros((1, task.observation_size(n, self._cyclic)), dtype=np.float32)
         self._obs_row = self._obs[0]  # the kernels update it; step() returns a copy
         self._column0 = np.zeros(1, dtype=np.int64)  # reset_rows() of column 0: this env
         self._ready = False  # no step before the first reset
@@ -284,6 +230,11 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
         self._next_joint = -1
         self._error = math.nan
         self._window: HumanWindow | None = None
+
+    @staticmethod
+    def _default_settings(config: ChainConfig | None, settings: dict[str, Any]) -> dict[str, Any]:
+        """The settings to apply over ``config`` (a subclass may change a default here)."""
+        return settings
 
     # ------------------------------------------------------------------ Gymnasium API
 
@@ -324,9 +275,11 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
         state[self._target_slice, 0] = target
         self._cycles = 0
         self._joint_updates = 0
-        self._next_joint = joint_at(self._schedule, 0, n) if self._cyclic else -1
-        _fast.reset_rows(state, self._istate, self._params, self._scratch, self._obs, self._column0)
-        self._error = float(state[7 * n + _fast.ERROR, 0])
+        self._next_joint = joint_at(self._config.schedule, 0, n) if self._cyclic else -1
+        _step.reset_rows(
+            state, self._counters, self._params, self._scratch, self._obs, self._column0
+        )
+        self._error = float(state[7 * n + _state.ERROR, 0])
         obs = self._obs_row.copy()
         self._ready = True
         self._ended = False
@@ -368,8 +321,8 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
             raise ValueError(
                 f"action must have shape {self._action_shape}, got shape {action.shape}"
             )
-        updates, error, upcoming = _fast.step_single(
-            self._state, self._istate, self._params, self._scratch, action, self._obs
+        updates, error, upcoming, reward = _step.step_single(
+            self._state, self._counters, self._params, self._scratch, action, self._obs
         )
         if updates < 0:
             raise ValueError(f"action must be finite, got {np.asarray(action).tolist()}")
@@ -385,7 +338,7 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
         self._ended = terminated or truncated
         if self.render_mode == "human":
             self.render()
-        return obs, self._reward(error, terminated), terminated, truncated, self._info(terminated)
+        return obs, reward, terminated, truncated, self._info(terminated)
 
     def render(self) -> npt.NDArray[np.uint8] | None:
         """The current frame (``"rgb_array"``), or show it in the window (``"human"``).
@@ -523,17 +476,6 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
         if array.dtype == _F32 or array.dtype == _F64:
             return array  # a list that numpy read as float64, or a subclass
         return array.astype(np.float64)  # integers, float16, byte-swapped floats
-
-    def _reward(self, error: float, reached: bool) -> float:
-        """``float(task.compute_reward(error, L, eps, reward_type))``, bit for bit."""
-        if self._reward_type == "log":
-            if reached:
-                return task.SUCCESS_BONUS
-            # np.log1p, not math.log1p: numpy's SIMD log1p can differ in the last bit.
-            return float(-np.log1p(error / self._error_limit) / self._log_scale)
-        if self._reward_type == "dense":
-            return task.SUCCESS_BONUS if reached else -error / self._total
-        return 0.0 if reached else -1.0
 
     def _info(self, reached: bool) -> dict[str, Any]:
         info: dict[str, Any] = {

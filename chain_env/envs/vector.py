@@ -2,17 +2,17 @@
 
 ``gymnasium.make_vec("NLinkChain-v0", num_envs=1024, n_links=10)`` returns this class (it is the
 registered ``vector_entry_point``). Every sub-env follows the single environment's contract
-(:class:`chain_env.envs.nlink_chain.NLinkChainEnv`): the same constructor kwargs and
-validation, the same spaces, reward, termination, truncation, observation and info keys. The
-whole batch is advanced by one compiled call (:func:`chain_env._fast.step_batch`, numba,
+(:class:`chain_env.envs.nlink_chain.NLinkChainEnv`): the same settings object and
+validation (:class:`chain_env.config.ChainConfig`), the same spaces, reward, termination, truncation, observation and info keys. The
+whole batch is advanced by one compiled call (:func:`chain_env._step.step_batch`, numba,
 compiled on first use and cached); no Python loop runs over the sub-envs in :meth:`step`
 (resets draw from each sub-env's own generator, so they loop over the sub-envs that reset).
 
 Equivalence with the single env, bit for bit
     Sub-env ``k`` behaves exactly like a single env reset with seed ``seed + k`` and fed the
     same actions, by construction: the single env runs the same kernels
-    (:mod:`chain_env._fast`) on a batch of one, and a sub-env's results depend only on its own
-    state and action; the reward is :func:`chain_env.task.compute_reward`'s, bit for bit. So
+    (:mod:`chain_env._step`) on a batch of one, and a sub-env's results depend only on its own
+    state and action; the reward is :func:`chain_env.reward.step_reward`, in the kernel. So
     observations, rewards, flags and infos are identical, across episode boundaries.
     ``tests/test_vector.py`` checks it against ``N`` single envs and against Gymnasium's
     ``SyncVectorEnv`` of single envs in every autoreset mode.
@@ -22,7 +22,7 @@ Cost per sub-env step
     vectorises. ``"joints"`` mode moves every joint: ``n`` vectorised ``sincos`` and the link
     directions as complex products, O(n). ``"cyclic"`` mode moves joint ``j`` only: one
     ``sincos`` and a rotation of the end point about ``p_j``, with the joint positions rebuilt
-    once per pass, amortised O(1) (see :mod:`chain_env._fast`).
+    once per pass, amortised O(1) (see :mod:`chain_env._step`).
 
 Autoreset (``autoreset_mode``, default ``NEXT_STEP`` as in ``CartPoleVectorEnv``)
     * ``NEXT_STEP``: the step after a sub-env terminated or truncated resets it (its action is
@@ -53,20 +53,27 @@ the step that terminates it.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium
 import numpy as np
 import numpy.typing as npt
+from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from chain_env import _fast, task
+from chain_env import _state, _step, task
+from chain_env.config import ChainConfig
 from chain_env.envs._settings import ChainSettings
-from chain_env.kinematics import FloatArray, forward_kinematics, reach_limits, validate_angles
+from chain_env.kinematics import (
+    FloatArray,
+    forward_kinematics,
+    reach_limits,
+    validate_angles,
+    validate_count,
+)
 
 __all__ = ["PER_ENV_ATTRIBUTES", "NLinkChainVectorEnv", "TargetSampler"]
 
@@ -90,12 +97,6 @@ _F32 = np.dtype(np.float32)
 _F64 = np.dtype(np.float64)
 
 
-def _check_positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
-
-
 class NLinkChainVectorEnv(ChainSettings, VectorEnv):
     """``num_envs`` independent ``NLinkChain-v0`` chains stepped in one batched computation.
 
@@ -116,21 +117,14 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
 
     Args:
         num_envs: Number of sub-envs, >= 1.
-        n_links: See the single env (all the keyword arguments up to ``render_mode`` are its
-            own, validated by it, with the same defaults).
-        link_lengths: As the single env.
-        max_step_deg: As the single env.
-        error_limit: As the single env.
-        max_cycles: As the single env.
-        target: As the single env.
-        start: As the single env.
-        action_mode: As the single env.
-        schedule: As the single env.
-        reward_type: As the single env.
+        config: The settings of every sub-env, a :class:`~chain_env.config.ChainConfig`
+            (``None``: the defaults), as in the single env.
         render_mode: ``None`` or ``"rgb_array"`` (:meth:`render` returns one frame per sub-env).
         max_episode_steps: ``None`` or an extra truncation limit (``TimeLimit`` semantics).
         autoreset_mode: An :class:`~gymnasium.vector.AutoresetMode` or its value
             (``"NextStep"``, ``"SameStep"``, ``"Disabled"``).
+        **settings: :class:`~chain_env.config.ChainConfig` fields replacing those of
+            ``config`` (the single env's keyword arguments, with the same defaults).
 
     Raises:
         ValueError: On any invalid argument (naming it).
@@ -145,24 +139,15 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
+        config: ChainConfig | None = None,
         *,
-        n_links: int = 10,
-        link_lengths: npt.ArrayLike | None = None,
-        max_step_deg: float = 10.0,
-        error_limit: float = 0.01,
-        max_cycles: int | None = None,
-        target: str | npt.ArrayLike = "random",
-        start: str = "straight",
-        action_mode: str = "joints",
-        schedule: str = "ccd",
-        reward_type: str = "log",
         render_mode: str | None = None,
         max_episode_steps: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **settings: Any,
     ) -> None:
-        from chain_env.envs.nlink_chain import NLinkChainEnv
-
-        self.num_envs = _check_positive_int("num_envs", num_envs)
+        self.num_envs = validate_count("num_envs", num_envs)
+        config = ChainConfig.from_settings(config, **settings)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(
                 f"render_mode of the vector env must be None or 'rgb_array', got {render_mode!r}"
@@ -170,7 +155,7 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
         self.max_episode_steps = (
             None
             if max_episode_steps is None
-            else _check_positive_int("max_episode_steps", max_episode_steps)
+            else validate_count("max_episode_steps", max_episode_steps)
         )
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
@@ -179,62 +164,33 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
                 f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
                 f"got {autoreset_mode!r}"
             ) from exc
-        # The single env validates every shared kwarg and defines the spaces and the derived
-        # settings; one prototype keeps the two from ever disagreeing on them.
-        proto = NLinkChainEnv(
-            n_links=n_links,
-            link_lengths=link_lengths,
-            max_step_deg=max_step_deg,
-            error_limit=error_limit,
-            max_cycles=max_cycles,
-            target=target,
-            start=start,
-            action_mode=action_mode,
-            schedule=schedule,
-            reward_type=reward_type,
-            render_mode=None,
-        )
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
-        self._n = proto.n_links
-        self._lengths = np.ascontiguousarray(proto.link_lengths, dtype=np.float64)
-        self._total = float(proto.total_length)
-        self._max_step = float(proto.max_step)
-        self._error_limit = float(proto.error_limit)
-        # compute_reward's normaliser, computed the same way so rewards match it bit for bit.
-        self._log_scale = math.log1p(2.0 * self._total / self._error_limit)
-        self._max_cycles = int(proto.max_cycles)
-        self._action_mode = proto.action_mode
-        self._schedule = proto.schedule
-        self._reward_type = proto.reward_type
-        self._cyclic = self._action_mode == "cyclic"
-        # The prototype has validated ``target``; this only resolves it (as the single env does).
-        if isinstance(target, str):
-            self._fixed_target = (
-                None if target == "random" else task.paper_point(int(target[-1]), self._lengths)
-            )
-        else:
-            self._fixed_target = task.check_reachable(target, self._lengths)
-        self._random_start = start == "random"
-        proto.close()
+        self._config = config
+        self._n = n = config.n_links
+        self._lengths = config.lengths
+        self._error_limit = config.error_limit
+        self._max_cycles = config.cycle_cap
+        self._cyclic = config.cyclic
+        self._fixed_target = config.fixed_target
+        self._random_start = config.random_start
 
-        self.single_observation_space = proto.observation_space
-        self.single_action_space = proto.action_space
+        self.single_action_space = spaces.Box(
+            -1.0, 1.0, (1,) if self._cyclic else (n,), dtype=np.float32
+        )
+        low, high = task.observation_bounds(n, self._cyclic)
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
-        n, m = self._n, self.num_envs
+        m = self.num_envs
         self._time_limit = (
             np.iinfo(np.int64).max if self.max_episode_steps is None else self.max_episode_steps
         )
-        # The kernels' state, one column per sub-env (chain_env._fast's layout).
-        self._P = _fast.new_params(
-            self._lengths, self._max_step, self._error_limit, self._cyclic, self._schedule == "iccd"
-        )
-        self._F = np.zeros((_fast.float_rows(n), m), dtype=np.float64)
-        self._I = np.zeros((_fast.INT_ROWS, m), dtype=np.int64)
-        self._I[_fast.NEXT] = n - 1
-        self._W = np.zeros((_fast.scratch_rows(n), m), dtype=np.float64)
+        # The kernels' state, one column per sub-env (chain_env._state's layout).
+        self._params = _state.new_params(config)
+        self._state, self._counters, self._scratch = _state.new_state(n, m)
+        self._counters[_state.NEXT] = n - 1
         self._bind_views()
         self._obs = np.zeros((m, self.single_observation_space.shape[0]), dtype=np.float32)
         self._pending = False  # NEXT_STEP: some sub-envs reset at the next step
@@ -268,17 +224,17 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
     @property
     def cycles(self) -> npt.NDArray[np.int64]:
         """Steps since each sub-env's reset, shape ``(num_envs,)`` (a copy)."""
-        return self._I[_fast.CYCLES].copy()
+        return self._counters[_state.CYCLES].copy()
 
     @property
     def joint_updates(self) -> npt.NDArray[np.int64]:
         """Joint changes since each sub-env's reset, shape ``(num_envs,)`` (a copy)."""
-        return self._I[_fast.UPDATES].copy()
+        return self._counters[_state.UPDATES].copy()
 
     @property
     def next_joint(self) -> npt.NDArray[np.int64] | None:
         """The joint each sub-env's next step moves (cyclic mode), else ``None``."""
-        return self._I[_fast.NEXT].copy() if self._cyclic else None
+        return self._counters[_state.NEXT].copy() if self._cyclic else None
 
     # --- Gymnasium API -------------------------------------------------------------------------
 
@@ -347,21 +303,21 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
         m = self.num_envs
         # Sub-envs that ended at the last step (NEXT_STEP): the kernel skips them (their flags
         # come out False), then they are reset here.
-        restart = np.flatnonzero(self._I[_fast.SKIP]) if self._pending else None
+        restart = np.flatnonzero(self._counters[_state.SKIP]) if self._pending else None
         keys = self._info_keys
         flags = np.empty((3 + len(keys), m), dtype=np.bool_)  # fresh outputs of the kernel
-        values = np.empty(3 * m, dtype=np.float64)
-        counters = np.empty((3, m), dtype=np.int64)
-        bad = _fast.step_batch(
-            self._F,
-            self._I,
-            self._P,
-            self._W,
+        values = np.empty(4 * m, dtype=np.float64)
+        counts = np.empty((3, m), dtype=np.int64)
+        bad = _step.step_batch(
+            self._state,
+            self._counters,
+            self._params,
+            self._scratch,
             a,
             self._obs,
             flags,
             values,
-            counters,
+            counts,
             self._max_cycles,
             self._time_limit,
         )
@@ -371,20 +327,19 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
                 f"actions must be finite; sub-env(s) {rows.tolist()} got {a[rows].tolist()}"
             )
         terminated, truncated = flags[0], flags[1]
+        rewards = values[:m]
         info = {
-            "error": values[:m],
+            "error": values[m : 2 * m],
             "is_success": flags[2],
-            "cycles": counters[0],
-            "joint_updates": counters[1],
-            "end_point": values[m:].reshape(m, 2),
+            "cycles": counts[0],
+            "joint_updates": counts[1],
+            "end_point": values[2 * m :].reshape(m, 2),
         }
         if self._cyclic:
-            info["next_joint"] = counters[2]
-        rewards = self._rewards(flags[2])
+            info["next_joint"] = counts[2]
         if restart is not None and restart.size:
             self._reset_rows(restart, None, None, None)
-            self._refresh_info(info, restart)
-            rewards[restart] = 0.0
+            self._refresh_info(info, restart)  # their rewards are 0 (skipped by the kernel)
         self._pending = False
         done = terminated | truncated
         final: dict[str, Any] = {}
@@ -395,7 +350,7 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
                 self._reset_rows(ended, None, None, None)
                 self._refresh_info(info, ended)
             elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
-                self._I[_fast.SKIP, done] = 1
+                self._counters[_state.SKIP, done] = 1
                 self._pending = True
         for k, key in enumerate(keys):
             info[f"_{key}"] = flags[3 + k]
@@ -441,10 +396,10 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
     def _bind_views(self) -> None:
         """Named ``(rows, num_envs)`` views of the kernels' state ``F``."""
         n = self._n
-        self._q = self._F[:n]
-        self._target = self._F[7 * n + _fast.TARGET : 7 * n + _fast.TARGET + 2]
-        self._end = self._F[7 * n + _fast.END : 7 * n + _fast.END + 2]
-        self._error = self._F[7 * n + _fast.ERROR]
+        self._q = self._state[:n]
+        self._target = self._state[7 * n + _state.TARGET : 7 * n + _state.TARGET + 2]
+        self._end = self._state[7 * n + _state.END : 7 * n + _state.END + 2]
+        self._error = self._state[7 * n + _state.ERROR]
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -546,11 +501,11 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
                     target = task.check_reachable(drawn, self._lengths, name="sampled target")
             self._target[:, k] = target
             self._q[:, k] = q
-        _fast.reset_rows(
-            self._F,
-            self._I,
-            self._P,
-            self._W,
+        _step.reset_rows(
+            self._state,
+            self._counters,
+            self._params,
+            self._scratch,
             self._obs,
             np.ascontiguousarray(rows, dtype=np.int64),
         )
@@ -576,36 +531,18 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
         # float32 stays float32 (read in float64 by the kernel); a strided view is copied.
         return arr if arr.flags.c_contiguous else arr.copy(order="C")
 
-    def _rewards(self, reached: npt.NDArray[np.bool_]) -> FloatArray:
-        """``task.compute_reward(error, L, eps, reward_type)`` bit for bit, in place.
-
-        ``reached`` is ``error < eps`` (the terminated flags; rows that are reset right after
-        get 0 anyway).
-        """
-        if self._reward_type == "log":
-            rewards = np.divide(self._error, self._error_limit)
-            np.log1p(rewards, out=rewards)
-            # -log1p(x) / c == log1p(x) / -c exactly (IEEE negation and division).
-            np.divide(rewards, -self._log_scale, out=rewards)
-        elif self._reward_type == "dense":
-            rewards = np.divide(self._error, -self._total)
-        else:
-            return np.where(reached, 0.0, -1.0)
-        np.copyto(rewards, task.SUCCESS_BONUS, where=reached)
-        return rewards
-
     def _info(self, mask: npt.NDArray[np.bool_] | None) -> dict[str, Any]:
         """Gymnasium's dict-of-arrays info from the state, masks ``_key`` (all or ``mask``)."""
         error = self._error.copy()
         values: dict[str, Any] = {
             "error": error,
             "is_success": error < self._error_limit,
-            "cycles": self._I[_fast.CYCLES].copy(),
-            "joint_updates": self._I[_fast.UPDATES].copy(),
+            "cycles": self._counters[_state.CYCLES].copy(),
+            "joint_updates": self._counters[_state.UPDATES].copy(),
             "end_point": self._end.T.copy(),
         }
         if self._cyclic:
-            values["next_joint"] = self._I[_fast.NEXT].copy()
+            values["next_joint"] = self._counters[_state.NEXT].copy()
         # One fresh block for all the masks (each key gets its own row).
         present = np.empty((len(values), self.num_envs), dtype=np.bool_)
         present[:] = True if mask is None else mask
@@ -620,11 +557,11 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
         error = self._error[rows]
         info["error"][rows] = error
         info["is_success"][rows] = error < self._error_limit
-        info["cycles"][rows] = self._I[_fast.CYCLES, rows]
-        info["joint_updates"][rows] = self._I[_fast.UPDATES, rows]
+        info["cycles"][rows] = self._counters[_state.CYCLES, rows]
+        info["joint_updates"][rows] = self._counters[_state.UPDATES, rows]
         info["end_point"][rows] = self._end[:, rows].T
         if self._cyclic:
-            info["next_joint"][rows] = self._I[_fast.NEXT, rows]
+            info["next_joint"][rows] = self._counters[_state.NEXT, rows]
 
     def _final_entries(self, ended: npt.NDArray[np.int64], info: dict[str, Any]) -> dict[str, Any]:
         """``final_obs``/``final_info`` of the sub-envs ``ended`` (before they are reset)."""
@@ -650,6 +587,6 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
     def __repr__(self) -> str:
         return (
             f"NLinkChainVectorEnv(num_envs={self.num_envs}, n_links={self._n}, "
-            f"action_mode={self._action_mode!r}, schedule={self._schedule!r}, "
+            f"action_mode={self.action_mode!r}, schedule={self.schedule!r}, "
             f"autoreset_mode={self.autoreset_mode.value!r})"
         )

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from baselines.kernels import run_cyclic, wrap_angle
+from baselines.kernels import run_cyclic
+from chain_env.kinematics import wrap_angle
 from baselines.result import position_updates_for
 from chain_env.kinematics import forward_kinematics, signed_angle
 from chain_env.schedules import joint_at, joint_sequence
@@ -144,13 +145,6 @@ def test_half_turn_takes_the_positive_sign() -> None:
     # u and w opposite: atan2(+0, -1) = +pi, so the clamped step is +max_step (SPEC convention).
     run = run_cyclic("ccd", np.ones(1), np.zeros(1), np.array([-1.0, 0.0]), 0.25, 1e-6, 1)
     assert run.q[0] == pytest.approx(0.25, abs=1e-15)
-
-
-def test_wrap_angle_range() -> None:
-    q = wrap_angle(np.array([-np.pi, np.pi, 3 * np.pi, -3 * np.pi + 1e-3, 0.0, 7.0]))
-    assert np.all(q > -np.pi) and np.all(q <= np.pi)
-    assert q[0] == pytest.approx(np.pi) and q[1] == pytest.approx(np.pi)
-    assert q[5] == pytest.approx(7.0 - 2 * np.pi)
 
 
 def test_bad_schedule_and_shapes() -> None:

@@ -10,7 +10,7 @@ import pytest
 
 import chain_env  # noqa: F401  (registers NLinkChain-v0)
 from baselines import CCDPolicy, DLSPolicy, ICCDPolicy, JacobianTransposePolicy, solve
-from baselines.kernels import wrap_angle
+from chain_env.kinematics import wrap_angle
 
 POLICIES = {"ccd": CCDPolicy, "iccd": ICCDPolicy, "jt": JacobianTransposePolicy, "dls": DLSPolicy}
 

@@ -11,8 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from baselines import METHODS, SolveResult, solve, solve_path
-from baselines.kernels import wrap_angle
-from chain_env.kinematics import end_point, forward_kinematics
+from chain_env.config import ChainConfig
+from chain_env.kinematics import end_point, forward_kinematics, wrap_angle
 from chain_env.schedules import joint_at
 from chain_env.task import paper_path, paper_point
 
@@ -27,8 +27,43 @@ def fk_error(result: SolveResult, target: np.ndarray, lengths: np.ndarray | None
     return float(np.hypot(*(forward_kinematics(result.q, lengths)[-1] - target)))
 
 
-def test_methods_tuple() -> None:
-    assert METHODS == ("ccd", "iccd", "jt", "dls", "fabrik", "two_joint")
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_solves_and_reports_itself(method: str) -> None:
+    # Every name in METHODS is dispatched to a solver that reaches an easy target and reports
+    # its own name, an honest flag (error recomputed by FK) and costs within the cap.
+    target = np.array([3.0, 2.0])
+    r = solve(method, 5, target, 10.0)
+    assert r.method == method
+    assert r.reached and r.final_error < 0.01
+    assert fk_error(r, target) == pytest.approx(r.final_error, abs=1e-12)
+    assert 1 <= r.cycles <= r.max_cycles == 50_000
+    assert r.joint_updates >= r.cycles if method in ("jt", "dls") else r.joint_updates >= 1
+
+
+def test_unknown_method_is_named() -> None:
+    with pytest.raises(ValueError, match="'newton'"):
+        solve("newton", 5, 1, 10.0)
+
+
+def test_config_gives_the_chain_settings() -> None:
+    # A ChainConfig (an environment's settings) instead of the arguments; the arguments given
+    # beside it replace its values, as in the environments.
+    config = ChainConfig(n_links=12, max_step_deg=5.0, link_lengths=0.5, max_cycles=77)
+    by_config = solve("ccd", target=1, config=config)
+    by_args = solve("ccd", 12, 1, 5.0, link_lengths=0.5, max_cycles=77)
+    assert (by_config.cycles, by_config.reached, by_config.max_cycles) == (
+        by_args.cycles,
+        by_args.reached,
+        77,
+    )
+    np.testing.assert_array_equal(by_config.q, by_args.q)
+    assert solve("ccd", target=1, config=config, max_cycles=5).max_cycles == 5
+    with pytest.raises(ValueError, match="n_links and max_step_deg are required"):
+        solve("ccd", target=1)
+    with pytest.raises(ValueError, match="config must be a ChainConfig"):
+        solve("ccd", target=1, config={"n_links": 3})  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="target is required"):
+        solve("ccd", 3, max_step_deg=10.0)
 
 
 # --- Known answers computed by hand -------------------------------------------------------------

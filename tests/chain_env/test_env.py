@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import doctest
 import inspect
 import math
@@ -19,6 +20,7 @@ from gymnasium.utils import seeding
 
 import chain_env
 from chain_env import kinematics, schedules, task
+from chain_env.config import ChainConfig
 from chain_env.envs import nlink_chain
 from chain_env.envs.nlink_chain import NLinkChainEnv
 
@@ -40,8 +42,8 @@ def snapshot(env: NLinkChainEnv) -> tuple[Any, ...]:
         env.joint_updates,
         env.next_joint,
         pickle.dumps(env.np_random.bit_generator.state),
-        env._state.tobytes(),  # the kernels' state (chain_env._fast): floats, counters, obs
-        env._istate.tobytes(),
+        env._state.tobytes(),  # the kernels' state (chain_env._state): floats, counters, obs
+        env._counters.tobytes(),
         env._obs.tobytes(),
     )
 
@@ -128,7 +130,7 @@ def test_observation_table_matches_code(n: int, cyclic: bool) -> None:
 @pytest.mark.parametrize("n", [1, 4, 10])
 def test_action_table_matches_code(n: int) -> None:
     rows = {row[0]: row for row in _table("Action Space")}
-    assert set(rows) == set(nlink_chain.ACTION_MODES)
+    assert set(rows) == set(chain_env.config.ACTION_MODES)
     for mode, (_, num, _meaning, lo, hi, unit) in rows.items():
         space = NLinkChainEnv(n_links=n, action_mode=mode).action_space
         assert space.shape == (len(_index_range(num, n)),)
@@ -141,10 +143,15 @@ def test_action_table_matches_code(n: int) -> None:
 def test_arguments_table_matches_signature() -> None:
     rows = _table("Arguments")
     params = inspect.signature(NLinkChainEnv.__init__).parameters
+    settings = {f.name: f.default for f in dataclasses.fields(ChainConfig)}
     documented = {row[0].strip("`"): row[2].strip("`") for row in rows}
-    assert list(documented) == [p for p in params if p != "self"]
+    # config, then the ChainConfig fields (the **settings), then render_mode.
+    assert list(documented) == ["config", *settings, "render_mode"]
+    assert [p for p in params if p != "self"] == ["config", "render_mode", "settings"]
+    defaults = {**settings, "config": params["config"].default}
+    defaults["render_mode"] = params["render_mode"].default
     for name, default in documented.items():
-        assert ast.literal_eval(default) == params[name].default, name
+        assert ast.literal_eval(default) == defaults[name], name
 
 
 def test_render_modes_and_version_are_documented() -> None:
@@ -543,7 +550,7 @@ def test_step_after_the_end_warns_once_per_episode() -> None:
 
 
 def _ccd_action(env: NLinkChainEnv) -> np.ndarray:
-    """The CCD update of the next joint, as a cyclic action (SPEC "A cycle")."""
+    """The CCD update of the next joint, as a cyclic action (docs/semantics.md, "A cycle")."""
     p = kinematics.forward_kinematics(env.q, env.link_lengths)
     j = env.next_joint
     assert j is not None
@@ -567,7 +574,7 @@ def test_terminated_exactly_when_error_below_limit(schedule: str, k: int) -> Non
             assert reward == task.SUCCESS_BONUS
             break
     assert terminated, "CCD should reach the paper's point on a 5-link chain"
-    # The SPEC's CCD update never increases the error.
+    # The CCD update (docs/semantics.md) never increases the error.
     assert (np.diff(errors) <= 1e-12).all()
 
 
@@ -668,7 +675,7 @@ def test_fast_path_matches_the_reference(n: int, mode: str, schedule: str) -> No
         assert info["error"] == pytest.approx(np.hypot(*(p[-1] - env.target)), abs=1e-12 * n)
         if terminated or truncated:
             env.reset()
-    # Documented in chain_env/_fast.py: within one float32 ulp always, bit for bit normally
+    # Documented in chain_env/_step.py: within one float32 ulp always, bit for bit normally
     # (the kernels' sin/cos/tanh and end point are within a few float64 ulp of the reference).
     assert worst_ulp <= 1
     assert identical >= 0.99 * n_steps
@@ -683,58 +690,6 @@ def test_reset_observation_matches_the_reference() -> None:
             env.q, env.end_point, env.target, 7.0, 0.01, info["next_joint"], p[6]
         )
         assert ulp_distance(obs, reference) <= 1
-
-
-def ulps64(a: float, b: float) -> int:
-    """Distance of two float64 values in units in the last place."""
-    ia, ib = np.array([a, b], dtype=np.float64).view(np.int64).astype(object)
-    ia = -(ia & 0x7FFFFFFFFFFFFFFF) if ia < 0 else ia
-    ib = -(ib & 0x7FFFFFFFFFFFFFFF) if ib < 0 else ib
-    return abs(int(ia) - int(ib))
-
-
-def test_kernel_sincos_is_within_2_ulp_of_the_c_library() -> None:
-    """The kernels' branch-free sin/cos (chain_env._fast._sincos), the C library beyond 1e6."""
-    from chain_env import _fast
-
-    rng = np.random.default_rng(0)
-    k = rng.integers(-600_000, 600_000, 2000).astype(np.float64)
-    xs = np.concatenate(
-        [
-            rng.uniform(-math.pi, math.pi, 3000),
-            rng.uniform(-1e3, 1e3, 2000),
-            rng.uniform(-1e6, 1e6, 2000),
-            k * (math.pi / 2),  # where the reduction cancels most
-            np.nextafter(k * (math.pi / 2), np.inf),
-            [0.0, -0.0, 5e-324, -5e-324, 1e-300, math.pi / 4, 3 * math.pi / 4, 355.0, 1e6],
-            [1e6 + 1.0, -2.5e7, 1e15, -1e300],  # beyond the limit: the C library's own
-        ]
-    )
-    for x in xs.tolist():
-        s, c = _fast._sincos_checked(x)
-        assert ulps64(s, math.sin(x)) <= 2 and ulps64(c, math.cos(x)) <= 2, x
-        if abs(x) <= 1e6:
-            assert (s, c) == _fast._sincos(x)
-    assert math.copysign(1.0, _fast._sincos(-0.0)[0]) == -1.0  # sin(-0) = -0
-
-
-def test_kernel_tanh_is_within_3_ulp_of_the_c_library() -> None:
-    from chain_env import _fast
-
-    rng = np.random.default_rng(1)
-    xs = np.concatenate(
-        [
-            rng.uniform(-3.0, 3.0, 4000),
-            rng.uniform(-40.0, 40.0, 1000),
-            np.geomspace(1e-300, 1.0, 500),
-            -np.geomspace(1e-300, 1.0, 500),
-            np.nextafter(0.625, [-1.0, 2.0]),
-            [0.0, -0.0, 0.625, -0.625, 19.0, 20.0, 25.0, 1e300, -1e300],
-        ]
-    )
-    for x in xs.tolist():
-        assert ulps64(_fast._tanh(x), math.tanh(x)) <= 3, x
-    assert math.copysign(1.0, _fast._tanh(-0.0)) == -1.0
 
 
 # ---------------------------------------------------------------- returned objects

@@ -1,4 +1,4 @@
-"""Properties of the pure kinematics core (``chain_env.kinematics``, SPEC "The chain")."""
+"""Properties of the pure kinematics core (``chain_env.kinematics``, docs/semantics.md "The chain")."""
 
 from __future__ import annotations
 
@@ -137,10 +137,13 @@ def test_signed_angle_is_zero_for_zero_vectors() -> None:
     assert kin.signed_angle([1.0, 0.0], [0.0, -1.0]) == pytest.approx(-math.pi / 2)
 
 
-def test_wrap_to_pi() -> None:
-    q = np.array([0.0, math.pi, -math.pi, 3 * math.pi, 7.0, -7.0])
-    wrapped = kin.wrap_to_pi(q)
-    assert np.all((wrapped >= -math.pi) & (wrapped < math.pi))
+def test_wrap_angle() -> None:
+    q = np.array([0.0, math.pi, -math.pi, 3 * math.pi, 7.0, -7.0, -3 * math.pi + 1e-3])
+    wrapped = kin.wrap_angle(q)
+    # (-pi, pi], the range of atan2: both +pi and -pi map to +pi.
+    assert np.all((wrapped > -math.pi) & (wrapped <= math.pi))
+    assert wrapped[1] == wrapped[2] == math.pi
+    assert wrapped[4] == pytest.approx(7.0 - 2 * math.pi)
     np.testing.assert_allclose(np.cos(wrapped), np.cos(q), atol=1e-12)
     np.testing.assert_allclose(np.sin(wrapped), np.sin(q), atol=1e-12)
 

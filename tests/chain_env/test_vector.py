@@ -287,7 +287,7 @@ def test_fast_observation_matches_build_observation() -> None:
     """The compiled observation is task.build_observation's of the exact state, within 1 ulp.
 
     The kernels' sin/cos/tanh and end point differ from numpy's and from forward kinematics by
-    a few float64 ulp (chain_env/_fast.py), so after the one rounding to float32 an entry is
+    a few float64 ulp (chain_env/_step.py), so after the one rounding to float32 an entry is
     bit for bit the reference's almost always, and one float32 ulp off at most.
     """
     for mode in ("joints", "cyclic"):
@@ -319,7 +319,7 @@ def test_end_point_tracks_forward_kinematics_over_1e5_steps(mode: str, schedule:
 
     Cyclic steps rotate the end point about the moved joint and rebuild the positions once per
     pass; joints steps chain complex products. q itself is the exact running sum of the
-    clipped, scaled actions (the same float64 additions as the SPEC's ``q_i += delta``).
+    clipped, scaled actions (the same float64 additions as the contract's ``q_i += delta``).
     """
     lengths = np.linspace(0.5, 1.5, 8)
     num_envs = 8

@@ -1,0 +1,149 @@
+"""Elementary functions of the compiled step, written so that LLVM vectorises their loops.
+
+The step kernels (:mod:`chain_env._step`) call these inside loops over the chains. The C
+library's ``sin``, ``cos`` and ``tanh`` are calls that stop a loop from vectorising, so these
+are branch-free versions of the classic algorithms, accurate to a few ulp:
+
+* ``sin``/``cos`` (:func:`sincos`): a Cody-Waite reduction by ``pi / 2`` in three parts and
+  fdlibm's kernels, the quadrant chosen by exact arithmetic instead of branches; within 2
+  float64 ulp of the C library for ``|x| <= TRIG_LIMIT`` rad. :func:`sincos_checked` falls back
+  to the C library beyond (the loops do the same in a second, rarely taken pass).
+* ``tanh`` (:func:`tanh`): Cephes' rational form below 0.625, ``1 - 2 / (e^{2|x|} + 1)`` above
+  with a reduced Taylor ``exp``; within 3 ulp.
+* :func:`norm`: ``sqrt(a^2 + b^2)``, ``hypot`` where the squares would under- or overflow.
+* :func:`clip`: selects, not branches.
+
+numba compiles without fast-math (no reassociation, no fused multiply-add), so a vectorised
+loop computes exactly what its scalar remainder computes: the results do not depend on how
+many chains are stepped together. ``tests/chain_env/test_libm.py`` checks each against the C
+library.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["SQ_HIGH", "SQ_LOW", "TRIG_LIMIT", "clip", "norm", "sincos", "sincos_checked", "tanh"]
+
+TRIG_LIMIT = 1.0e6  # [rad] beyond it the 3-part reduction loses bits: use the C library
+_TWO_OVER_PI = 6.36619772367581382433e-01
+_ROUND = 6755399441055744.0  # 1.5 * 2**52: (x + _ROUND) - _ROUND rounds x to an integer
+_PIO2_1 = 1.57079632673412561417e00  # pi / 2 in three parts of 33, 33 and 53 bits (fdlibm)
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624879595063154e-21
+_S1 = -1.66666666666666324348e-01  # fdlibm __kernel_sin
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+_C1 = 4.16666666666666019037e-02  # fdlibm __kernel_cos
+_C2 = -1.38888888888741095749e-03
+_C3 = 2.48015872894767294178e-05
+_C4 = -2.75573143513906633035e-07
+_C5 = 2.08757232129817482790e-09
+_C6 = -1.13596475577881948265e-11
+_INV_LN2 = 1.44269504088896338700e00
+_LN2_HI = 6.93147180369123816490e-01  # ln 2 in two parts (fdlibm), k * _LN2_HI exact
+_LN2_LO = 1.90821492927058770002e-10
+_TANH_SMALL = 0.625  # Cephes tanh: rational form below, exponential form above
+_TP0 = -9.64399179425052238628e-01
+_TP1 = -9.92877231001918586564e01
+_TP2 = -1.61468768441708447952e03
+_TQ0 = 1.12811678491632931402e02
+_TQ1 = 2.23548839060100448583e03
+_TQ2 = 4.84406305325125486048e03
+# sqrt(dx^2 + dy^2) is exact enough (1 ulp) unless the squares under- or overflow.
+SQ_LOW = 1e-280
+SQ_HIGH = 1e280
+
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+@njit(**_JIT)
+def clip(value: float, low: float, high: float) -> float:  # pragma: no cover - compiled
+    # Selects, not branches, so that the loops that use it vectorise; NaN cannot reach here.
+    value = low if value < low else value
+    return high if value > high else value
+
+
+@njit(**_JIT)
+def sincos(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
+    """``(sin x, cos x)`` for ``|x| <= TRIG_LIMIT``, branch-free so that loops vectorise.
+
+    ``k = round(2 x / pi)``, ``r = x - k pi / 2`` in three exact-product steps, fdlibm's
+    kernels on ``|r| <= pi / 4``, then the quadrant ``k mod 4`` chosen by arithmetic that is
+    exact (products with 1, -0.0 and +-1), not by branches. Beyond the limit the result is
+    that of 0 (the callers redo those with the C library), so ``k`` always fits an int64.
+    """
+    x = x if abs(x) <= TRIG_LIMIT else 0.0
+    fn = (x * _TWO_OVER_PI + _ROUND) - _ROUND
+    k = np.int64(fn)
+    r = ((x - fn * _PIO2_1) - fn * _PIO2_2) - fn * _PIO2_3
+    z = r * r
+    ps = r + (z * r) * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    pc_tail = z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    pc = w + (((1.0 - w) - hz) + pc_tail)
+    odd = np.float64(k & 1)
+    # (keep, swap) = (1, -0.0) for even k and (-0.0, 1) for odd k: a + b * (-0.0) == a exactly.
+    swap = (2.0 * odd - 1.0) * odd
+    keep = (1.0 - 2.0 * odd) * (1.0 - odd)
+    s = (ps * keep + pc * swap) * np.float64(1 - (k & 2))
+    c = (pc * keep + ps * swap) * np.float64(1 - ((k + 1) & 2))
+    if x == 0.0:
+        s = x  # sin(-0.0) = -0.0
+    return s, c
+
+
+@njit(**_JIT)
+def sincos_checked(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
+    """:func:`sincos` with the C library's functions beyond ``TRIG_LIMIT`` (scalar use)."""
+    if abs(x) > TRIG_LIMIT:
+        return math.sin(x), math.cos(x)
+    return sincos(x)
+
+
+@njit(**_JIT)
+def tanh(x: float) -> float:  # pragma: no cover - compiled
+    """``tanh x``, branch-free (Cephes' form; ``exp`` by reduction and a Taylor polynomial)."""
+    z = abs(x)
+    t = 2.0 * z
+    t = 40.0 if t > 40.0 else t  # tanh(20) == 1 in float64
+    kf = (t * _INV_LN2 + _ROUND) - _ROUND
+    r = (t - kf * _LN2_HI) - kf * _LN2_LO  # |r| <= ln(2) / 2: degree 13 is exact to 1e-17
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    e = p * np.float64(np.int64(1) << np.int64(kf))  # e^t, 0 <= kf <= 58
+    large = 1.0 - 2.0 / (e + 1.0)
+    large = -large if x < 0.0 else large
+    s = x * x
+    small = x + x * s * (((_TP0 * s + _TP1) * s + _TP2) / (((s + _TQ0) * s + _TQ1) * s + _TQ2))
+    small = x if x == 0.0 else small  # tanh(-0.0) = -0.0
+    return small if z < _TANH_SMALL else large
+
+
+@njit(**_JIT)
+def norm(a: float, b: float) -> float:  # pragma: no cover - compiled
+    """``hypot(a, b)`` (scalar use)."""
+    s = a * a + b * b
+    if SQ_LOW < s < SQ_HIGH:
+        return math.sqrt(s)
+    return math.hypot(a, b)

@@ -1,0 +1,118 @@
+"""The step reward, defined once and compiled: every environment and the batched API call it.
+
+With ``e = |p_n - t|`` the error after the step, ``eps`` the error limit and ``L`` the total
+length:
+
+* ``"log"`` (default): ``1`` if ``e < eps``, else ``-log(1 + e / eps) / log(1 + 2 L / eps)``,
+  in ``[-1, 0)``. Dense and scale-free: every halving of the error pays about the same, so the
+  last hundredths before the limit still carry signal, where ``-e / L`` would be flat; the
+  success bonus and the negative step reward both reward finishing in few cycles.
+* ``"dense"``: ``1`` if ``e < eps``, else ``-e / L`` (``e <= 2 L``).
+* ``"sparse"``: ``0`` if ``e < eps``, else ``-1`` (panda-gym's, for HER).
+
+:func:`step_reward` is the definition (numba, scalar). The compiled step of the single and
+the vector environment call it inside their kernels, and :func:`compute_reward` (batched over
+any shape, used by the goal environment's ``compute_reward`` and by anyone recomputing
+rewards) loops over it, so all of them agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+__all__ = [
+    "REWARD_TYPES",
+    "SUCCESS_BONUS",
+    "compute_reward",
+    "log_scale",
+    "reward_code",
+    "step_reward",
+]
+
+REWARD_TYPES: tuple[str, ...] = ("log", "dense", "sparse")
+SUCCESS_BONUS = 1.0
+"""Reward of the step that reaches the target (``"log"`` and ``"dense"``)."""
+
+LOG, DENSE, SPARSE = range(3)  # codes of REWARD_TYPES in the compiled functions
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+def reward_code(reward_type: object) -> int:
+    """The compiled functions' integer code of ``reward_type``.
+
+    Raises:
+        ValueError: If ``reward_type`` is not one of :data:`REWARD_TYPES`.
+    """
+    if not isinstance(reward_type, str) or reward_type not in REWARD_TYPES:
+        raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {reward_type!r}")
+    return REWARD_TYPES.index(reward_type)
+
+
+@njit(**_JIT)
+def log_scale(total_length: float, error_limit: float) -> float:  # pragma: no cover - compiled
+    """The ``"log"`` reward's normaliser ``log(1 + 2 L / eps)``."""
+    return math.log1p(2.0 * total_length / error_limit)
+
+
+@njit(**_JIT)
+def step_reward(
+    error: float, error_limit: float, total_length: float, scale: float, code: int
+) -> float:  # pragma: no cover - compiled
+    """The reward of a step that leaves the error at ``error`` (module docstring).
+
+    Args:
+        error: ``e = |p_n - t|`` after the step.
+        error_limit: ``eps``.
+        total_length: ``L``.
+        scale: :func:`log_scale` of ``L`` and ``eps``.
+        code: :func:`reward_code` of the reward type.
+    """
+    if error < error_limit:
+        return 0.0 if code == SPARSE else SUCCESS_BONUS
+    if code == LOG:
+        return -math.log1p(error / error_limit) / scale
+    if code == DENSE:
+        return -error / total_length
+    return -1.0
+
+
+@njit(**_JIT)
+def _rewards_into(
+    errors: np.ndarray, out: np.ndarray, error_limit: float, total_length: float, code: int
+) -> None:  # pragma: no cover - compiled
+    scale = log_scale(total_length, error_limit)
+    for k in range(errors.shape[0]):
+        out[k] = step_reward(errors[k], error_limit, total_length, scale, code)
+
+
+def compute_reward(
+    error: npt.ArrayLike, total_length: float, error_limit: float, reward_type: str = "log"
+) -> npt.NDArray[np.float64]:
+    """Step rewards for errors of any shape (batched :func:`step_reward`).
+
+    >>> compute_reward([0.005, 0.01, 1.0], 10.0, 0.01, "dense").tolist()
+    [1.0, -0.001, -0.1]
+
+    Args:
+        error: Errors after the steps, any shape.
+        total_length: ``L``.
+        error_limit: ``eps``.
+        reward_type: One of :data:`REWARD_TYPES`.
+
+    Returns:
+        float64 array of the shape of ``error``.
+
+    Raises:
+        ValueError: On an unknown ``reward_type``.
+    """
+    code = reward_code(reward_type)
+    errors = np.asarray(error, dtype=np.float64)
+    out = np.empty(errors.shape, dtype=np.float64)
+    flat = np.ascontiguousarray(errors).reshape(-1)
+    _rewards_into(flat, out.reshape(-1), float(error_limit), float(total_length), code)
+    return out
