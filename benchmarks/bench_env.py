@@ -3,7 +3,7 @@
 Prints, for n = 10 links (``--n-links``) in both action modes, the step rate through
 ``gymnasium.make`` (OrderEnforcing + PassiveEnvChecker) and on the unwrapped env, each as a
 ratio to CartPole-v1 measured the same way in the same process, plus the rate of the compiled
-kernel alone (``chain_env._fast.step_single``, what bounds the Python step). Actions are drawn
+kernel alone (``chain_env._step.step_single``, what bounds the Python step). Actions are drawn
 beforehand; an episode that ends is reset inside the timed loop, as a training loop would.
 Every figure is the median of ``--repeats`` runs of ``--steps`` steps.
 
@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 import chain_env
-from chain_env import _fast
+from chain_env import _step
 
 
 def steps_per_second(env: Any, actions: Sequence[Any], repeats: int, seed: int = 0) -> float:
@@ -47,13 +47,13 @@ def kernel_steps_per_second(env: Any, actions: Sequence[Any], repeats: int) -> f
     """Median rate of the compiled step kernel alone (on a copy of the env's state)."""
     raw = env.unwrapped
     raw.reset(seed=0)
-    state, ints = raw._state.copy(), raw._istate.copy()
+    state, counters = raw._state.copy(), raw._counters.copy()
     params, scratch, obs = raw._params, raw._scratch.copy(), raw._obs.copy()
     rates = []
     for _ in range(repeats):
         start = time.perf_counter()
         for action in actions:
-            _fast.step_single(state, ints, params, scratch, action, obs)
+            _step.step_single(state, counters, params, scratch, action, obs)
         rates.append(len(actions) / (time.perf_counter() - start))
     return statistics.median(rates)
 

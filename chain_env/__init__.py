@@ -22,7 +22,14 @@ __version__ = "0.1.0"
 
 ENV_IDS: tuple[str, ...] = ("NLinkChain-v0", "NLinkChainGoal-v0")
 
-__all__ = ["ENV_IDS", "NLinkChainEnv", "NLinkChainGoalEnv", "NLinkChainVectorEnv", "__version__"]
+__all__ = [
+    "ENV_IDS",
+    "ChainConfig",
+    "NLinkChainEnv",
+    "NLinkChainGoalEnv",
+    "NLinkChainVectorEnv",
+    "__version__",
+]
 
 # The environment does its own truncation at ``max_cycles`` (it depends on ``n_links``), so the
 # registration sets no TimeLimit.
@@ -41,6 +48,7 @@ gymnasium.register(
 )
 
 _LAZY = {
+    "ChainConfig": "chain_env.config",
     "NLinkChainEnv": "chain_env.envs.nlink_chain",
     "NLinkChainVectorEnv": "chain_env.envs.vector",
     "NLinkChainGoalEnv": "chain_env.envs.goal",

@@ -1,4 +1,4 @@
-"""Properties of the pure kinematics core (``chain_env.kinematics``, docs/semantics.md "The chain")."""
+"""Properties of the pure kinematics core (``chain_env.kinematics``, "The chain")."""
 
 from __future__ import annotations
 

@@ -11,7 +11,7 @@ from chain_env import schedules
 
 
 def _iccd_reference(n: int, n_cycles: int) -> list[int]:
-    """The contract's words, literally: pass k visits n-1 down to n-k; after pass n, pass 1 again."""
+    """The contract's words: pass k visits n-1 down to n-k; after pass n, pass 1 again."""
     order: list[int] = []
     while len(order) < n_cycles:
         for k in range(1, n + 1):

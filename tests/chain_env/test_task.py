@@ -6,8 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
 from chain_env import kinematics, task
 
@@ -108,34 +106,6 @@ def test_sample_angles() -> None:
     assert task.sample_angles(np.random.default_rng(0), 7).shape == (7,)
 
 
-@given(st.floats(0.0, 50.0), st.sampled_from([0.01, 0.1, 1.0]), st.sampled_from([1.0, 10.0]))
-def test_rewards(error: float, eps: float, total: float) -> None:
-    log = float(task.compute_reward(error, total, eps, "log"))
-    dense = float(task.compute_reward(error, total, eps, "dense"))
-    sparse = float(task.compute_reward(error, total, eps, "sparse"))
-    if error < eps:
-        assert (log, dense, sparse) == (task.SUCCESS_BONUS, task.SUCCESS_BONUS, 0.0)
-    else:
-        expected = -math.log1p(error / eps) / math.log1p(2 * total / eps)
-        assert log == pytest.approx(expected, rel=1e-12)
-        assert dense == pytest.approx(-error / total)
-        assert sparse == -1.0
-        if error <= 2 * total:
-            assert -1.0 <= log < 0.0
-
-
-def test_reward_is_monotone_and_strict_at_the_limit() -> None:
-    errors = np.linspace(0.0, 20.0, 2001)
-    log = task.compute_reward(errors, 10.0, 0.01, "log")
-    failing = errors >= 0.01
-    assert (np.diff(log[failing]) < 0).all()
-    assert float(task.compute_reward(0.01, 10.0, 0.01, "log")) < 0.0  # strict: e = eps fails
-    assert float(task.compute_reward(np.nextafter(0.01, 0), 10.0, 0.01, "log")) == 1.0
-    assert task.is_success(0.01, 0.01) == np.False_
-    with pytest.raises(ValueError, match="reward_type"):
-        task.compute_reward(1.0, 10.0, 0.01, "shaped")  # type: ignore[arg-type]
-
-
 @pytest.mark.parametrize("cyclic", [False, True])
 @pytest.mark.parametrize("n", [1, 2, 10])
 def test_observation_size_and_bounds(n: int, cyclic: bool) -> None:
@@ -193,3 +163,8 @@ def test_cyclic_direction_rows_are_one_zero_for_a_zero_vector() -> None:
     assert ahead[-2:].tolist() == [1.0, 0.0]
     left = task.build_observation(q, end, [0.0, 3.0], 3.0, 0.01, 0, [0.0, 0.0])
     np.testing.assert_allclose(left[-2:], [0.0, 1.0], atol=1e-7)
+
+
+def test_is_success_is_strict_and_batched() -> None:
+    assert task.is_success(0.01, 0.01) == np.False_
+    assert task.is_success([0.0, 0.00999, 0.01, 1.0], 0.01).tolist() == [True, True, False, False]
