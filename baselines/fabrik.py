@@ -27,8 +27,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from chain_env.kinematics import wrap_angle
-from chain_env.kinematics import FloatArray, forward_kinematics
+from chain_env.kinematics import FloatArray, forward_kinematics, wrap_angle
 
 __all__ = ["FABRIK_MAX_ITERATIONS", "FabrikRun", "fabrik_kernel", "moves_to", "run_fabrik"]
 

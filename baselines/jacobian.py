@@ -32,8 +32,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from chain_env.kinematics import wrap_angle
-from chain_env.kinematics import FloatArray
+from chain_env.kinematics import FloatArray, wrap_angle
 
 __all__ = ["DLS_DAMPING", "JacobianRun", "jacobian_delta", "jacobian_kernel", "run_jacobian"]
 

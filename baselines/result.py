@@ -41,7 +41,9 @@ def shape_metrics(q: npt.ArrayLike, link_lengths: npt.ArrayLike | None = None) -
     The base angle ``q_0`` only orients the chain, so it is left out of the bends.
     """
     angles = np.asarray(q, dtype=np.float64)
-    bends = np.abs(wrap_angle(angles[1:]))
+    # |wrap(-q)| is |wrap(q)|; of the two roundings this is the one of the bends published by
+    # 0.1.0 (its wrap had the opposite convention), so results stay identical to the last bit.
+    bends = np.abs(wrap_angle(-angles[1:]))
     return ShapeMetrics(
         total_bend=float(bends.sum()),
         max_bend=float(bends.max()) if bends.size else 0.0,

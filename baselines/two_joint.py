@@ -30,8 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from baselines.fabrik import moves_to
-from chain_env.kinematics import wrap_angle
-from chain_env.kinematics import FloatArray, end_point
+from chain_env.kinematics import FloatArray, end_point, wrap_angle
 
 __all__ = ["TwoJointPlan", "balanced_joints", "plan_two_joint"]
 

@@ -1,10 +1,11 @@
 """Cycles per second of the CCD / iCCD kernel against two straightforward implementations.
 
-Three compiled (numba) implementations of the same SPEC cycle solve the same targets:
+Three compiled (numba) implementations of the same cycle (docs/semantics.md) solve the same
+targets:
 
 * ``kernel``: :func:`baselines.kernels.cyclic_kernel`, the amortised O(1) update (unit-complex
   joints, only the end point moves during a pass, no transcendental function per cycle);
-* ``reference``: the SPEC written out, as the paper does it: ``delta = atan2(cross, dot)``,
+* ``reference``: the contract written out, as the paper does it: ``delta = atan2(cross, dot)``,
   clip, ``q_i += delta``, then recompute the positions of joints ``i+1..n`` with ``cos``/``sin``
   (O(n - i) per cycle, the paper's cost model);
 * ``trig``: the O(1) end-point update of the kernel but with ``atan2`` and ``cos``/``sin`` every

@@ -2,7 +2,7 @@
 
 SB3 2.x refuses Gymnasium ``VectorEnv`` objects; :class:`SB3VecEnv` gives it the batched
 :class:`~chain_env.envs.vector.NLinkChainVectorEnv` with SB3's own semantics, those of its
-``DummyVecEnv`` of single envs (``tests/test_sb3_vec.py`` checks the two step for step):
+``DummyVecEnv`` of single envs (``tests/train/test_sb3_vec.py`` checks the two step for step):
 
 * ``reset()`` returns the observations only; the reset infos go to ``reset_infos``. Seeds from
   :meth:`seed` (sub-env ``k`` gets ``seed + k``) and options from :meth:`set_options` (one dict,
@@ -27,7 +27,6 @@ beyond the batched step (about a microsecond per sub-env).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -39,8 +38,9 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from chain_env.envs.vector import PER_ENV_ATTRIBUTES, NLinkChainVectorEnv
+from train.curriculum import DistanceCurriculum
 
-__all__ = ["DistanceCurriculum", "SB3VecEnv", "make_sb3_vec_env"]
+__all__ = ["SB3VecEnv", "make_sb3_vec_env"]
 
 _ENV_IDS = ("NLinkChain-v0",)
 
@@ -257,55 +257,6 @@ class SB3VecEnv(VecEnv):
         return out
 
 
-class DistanceCurriculum:
-    """Targets drawn within ``radius_fraction * L`` of the start end point (a training aid).
-
-    The native counterpart of ``train.ppo.TargetCurriculum`` (same draws from each sub-env's
-    generator, through ``train.ppo.sample_target_near``): installed as the vector env's target
-    sampler, raised by ``env_method("set_radius_fraction", f)``. From ``2 L`` on, the disc
-    covers the whole reachable annulus and the env's own uniform draw is kept.
-
-    Args:
-        radius_fraction: Initial radius as a fraction of ``L``, finite and > 0.
-
-    Raises:
-        ValueError: On a bad ``radius_fraction``.
-    """
-
-    def __init__(self, radius_fraction: float = 0.1) -> None:
-        self.radius_fraction = 0.0
-        self.set_radius_fraction(radius_fraction)
-
-    def set_radius_fraction(self, fraction: float) -> None:
-        """Set the radius to ``fraction * L`` (clipped to ``2 L``).
-
-        Raises:
-            ValueError: If ``fraction`` is not finite and > 0.
-        """
-        if (
-            isinstance(fraction, bool)
-            or not isinstance(fraction, (int, float, np.integer, np.floating))
-            or not math.isfinite(fraction)
-            or fraction <= 0
-        ):
-            raise ValueError(f"radius fraction must be finite and > 0, got {fraction!r}")
-        self.radius_fraction = min(float(fraction), 2.0)
-
-    def __call__(
-        self,
-        rng: np.random.Generator,
-        end_point: npt.NDArray[np.float64],
-        link_lengths: npt.NDArray[np.float64],
-    ) -> npt.NDArray[np.float64] | None:
-        """A target near ``end_point``, or ``None`` (keep the uniform one) from ``2 L`` on."""
-        if self.radius_fraction >= 2.0:
-            return None
-        from train.ppo import sample_target_near
-
-        radius = self.radius_fraction * float(np.sum(link_lengths))
-        return sample_target_near(rng, end_point, radius, link_lengths)
-
-
 def make_sb3_vec_env(
     env_id: str = "NLinkChain-v0",
     num_envs: int = 8,
@@ -321,8 +272,9 @@ def make_sb3_vec_env(
         num_envs: Number of sub-envs.
         seed: Sub-env ``k`` gets ``seed + k`` at the first reset; the action space is seeded
             with ``seed``. ``None``: random.
-        curriculum: ``None``, or the initial radius fraction of a :class:`DistanceCurriculum`
-            (raised through ``env_method("set_radius_fraction", f)``).
+        curriculum: ``None``, or the initial radius fraction of a
+            :class:`train.curriculum.DistanceCurriculum` (raised through
+            ``env_method("set_radius_fraction", f)``).
         monitor: Wrap in ``VecMonitor`` (episode returns and lengths, ``is_success`` kept in
             the episode info), which SB3 needs to log ``rollout/ep_rew_mean`` and
             ``rollout/success_rate``.

@@ -2,11 +2,12 @@
 
 ``gymnasium.make_vec("NLinkChain-v0", num_envs=1024, n_links=10)`` returns this class (it is the
 registered ``vector_entry_point``). Every sub-env follows the single environment's contract
-(:class:`chain_env.envs.nlink_chain.NLinkChainEnv`): the same settings object and
-validation (:class:`chain_env.config.ChainConfig`), the same spaces, reward, termination, truncation, observation and info keys. The
-whole batch is advanced by one compiled call (:func:`chain_env._step.step_batch`, numba,
-compiled on first use and cached); no Python loop runs over the sub-envs in :meth:`step`
-(resets draw from each sub-env's own generator, so they loop over the sub-envs that reset).
+(:class:`chain_env.envs.nlink_chain.NLinkChainEnv`): the same settings object and validation
+(:class:`chain_env.config.ChainConfig`), the same spaces, reward, termination, truncation,
+observation and info keys. The whole batch is advanced by one compiled call
+(:func:`chain_env._step.step_batch`, numba, compiled on first use and cached); no Python loop
+runs over the sub-envs in :meth:`step` (resets draw from each sub-env's own generator, so they
+loop over the sub-envs that reset).
 
 Equivalence with the single env, bit for bit
     Sub-env ``k`` behaves exactly like a single env reset with seed ``seed + k`` and fed the

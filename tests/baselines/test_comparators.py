@@ -10,9 +10,8 @@ import pytest
 from baselines import solve, solve_path
 from baselines.fabrik import moves_to, run_fabrik
 from baselines.jacobian import DLS_DAMPING, jacobian_delta, run_jacobian
-from chain_env.kinematics import wrap_angle
 from baselines.two_joint import balanced_joints, plan_two_joint
-from chain_env.kinematics import forward_kinematics
+from chain_env.kinematics import forward_kinematics, wrap_angle
 from chain_env.task import paper_path, paper_point
 
 COMPARATORS = ("jt", "dls", "fabrik", "two_joint")

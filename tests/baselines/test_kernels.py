@@ -1,4 +1,4 @@
-"""The compiled CCD / iCCD kernel against the SPEC: schedule, cycle, cost model, drift."""
+"""The compiled CCD / iCCD kernel against the contract: schedule, cycle, cost model, drift."""
 
 from __future__ import annotations
 
@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from baselines.kernels import run_cyclic
-from chain_env.kinematics import wrap_angle
 from baselines.result import position_updates_for
-from chain_env.kinematics import forward_kinematics, signed_angle
+from chain_env.kinematics import forward_kinematics, signed_angle, wrap_angle
 from chain_env.schedules import joint_at, joint_sequence
 from chain_env.task import paper_point
 
@@ -24,7 +23,7 @@ def spec_reference(
     error_limit: float,
     max_cycles: int,
 ) -> tuple[np.ndarray, int]:
-    """The SPEC's cycle written out literally: atan2, clip, full forward kinematics each cycle."""
+    """The contract's cycle, literally: atan2, clip, full forward kinematics each cycle."""
     q = np.array(q0, dtype=np.float64)
     n = q.shape[0]
     p = forward_kinematics(q, lengths)
@@ -134,7 +133,7 @@ def test_cost_model_hand_worked() -> None:
 
 
 def test_zero_vector_does_not_move() -> None:
-    # Target on the joint itself: w = 0, so delta = 0 (SPEC step 2); the joint stays put.
+    # Target on the joint itself: w = 0, so delta = 0 ("A cycle", step 2); the joint stays put.
     lengths = np.array([1.0, 1.0])
     run = run_cyclic("ccd", lengths, np.zeros(2), np.array([1.0, 0.0]), 0.5, 1e-6, 1)
     assert run.joint_moves == 0
@@ -142,7 +141,7 @@ def test_zero_vector_does_not_move() -> None:
 
 
 def test_half_turn_takes_the_positive_sign() -> None:
-    # u and w opposite: atan2(+0, -1) = +pi, so the clamped step is +max_step (SPEC convention).
+    # u and w opposite: atan2(+0, -1) = +pi, so the clamped step is +max_step (the contract's).
     run = run_cyclic("ccd", np.ones(1), np.zeros(1), np.array([-1.0, 0.0]), 0.25, 1e-6, 1)
     assert run.q[0] == pytest.approx(0.25, abs=1e-15)
 

@@ -1,4 +1,4 @@
-"""``solve`` and ``solve_path`` for CCD and iCCD: the SPEC's properties and known answers."""
+"""``solve`` and ``solve_path`` for CCD and iCCD: the contract's properties, known answers."""
 
 from __future__ import annotations
 
@@ -132,7 +132,7 @@ def test_paper_points_reached_small_grid() -> None:
                     )
 
 
-# --- SPEC properties -----------------------------------------------------------------------------
+# --- Contract properties--------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("method", CYCLIC)

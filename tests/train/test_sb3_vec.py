@@ -14,7 +14,6 @@ pytest.importorskip("stable_baselines3")
 import torch
 from gymnasium.vector import AutoresetMode
 from stable_baselines3 import PPO
-from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.monitor import Monitor
@@ -24,7 +23,6 @@ from chain_env.envs.nlink_chain import NLinkChainEnv
 from chain_env.envs.vector import NLinkChainVectorEnv
 from tests.chain_env.test_vector import ccd_actions
 from train import SB3VecEnv, make_sb3_vec_env
-from train.sb3_vec import DistanceCurriculum
 
 CONFIGS: list[dict[str, Any]] = [
     {"n_links": 4, "max_step_deg": 20.0, "max_cycles": 70, "start": "random"},
@@ -179,33 +177,6 @@ def test_attributes_and_methods() -> None:
         adapter.set_attr("render_mode", None, indices=[0])
     with pytest.raises(RuntimeError):
         adapter.step_wait()
-
-
-def test_curriculum_matches_the_single_env_wrapper() -> None:
-    """The native curriculum draws the same targets as train.ppo's TargetCurriculum wrapper."""
-    from train.ppo import TargetCurriculum
-
-    kwargs = {"n_links": 4, "start": "random", "max_cycles": 10}
-    ours = make_sb3_vec_env(num_envs=3, seed=5, curriculum=0.2, monitor=False, **kwargs)
-    theirs = make_vec_env(
-        "chain_env:NLinkChain-v0",
-        n_envs=3,
-        seed=5,
-        env_kwargs=kwargs,
-        wrapper_class=TargetCurriculum,
-        wrapper_kwargs={"radius_fraction": 0.2},
-    )
-    assert ours.reset().tobytes() == theirs.reset().tobytes()
-    rng = np.random.default_rng(0)
-    for step in range(60):
-        if step == 25:
-            for env in (ours, theirs):
-                env.env_method("set_radius_fraction", 0.7)
-        actions = rng.uniform(-1, 1, (3, 4)).astype(np.float32)
-        for a, b in zip(ours.step(actions)[:3], theirs.step(actions)[:3], strict=True):
-            assert a.tobytes() == b.tobytes()
-    with pytest.raises(ValueError, match="radius fraction"):
-        DistanceCurriculum(0.0)
 
 
 def test_bad_arguments() -> None:

@@ -1,0 +1,256 @@
+"""``nlink-eval``: the command line of the paper's evaluation and of the policy evaluation.
+
+``nlink-eval paper [--out DIR] [--workers K] [--resume] [--quick]`` runs the paper's grid
+(:data:`baselines.grid.PAPER_GRID`, or :data:`~baselines.grid.QUICK_GRID` with ``--quick``)
+through :func:`baselines.runner.run_paper` and writes
+
+* ``DIR/results.csv``: one row per solve (columns :data:`baselines.results_csv.CSV_COLUMNS`),
+  appended and flushed as each solve finishes, so an interrupted run loses nothing;
+* ``DIR/report.md``: the paper's Tables 1-4 with our numbers, the agreement on reached / not
+  reached, the shape study, the paper's claims against our numbers and the comparators;
+* ``DIR/figures/*.png``: the paper's Fig. 2-8 and a comparator figure.
+
+``nlink-eval policies`` runs the baseline policies (and, if given, an SB3 PPO model) through
+``gymnasium.make("NLinkChain-v0", ...)`` on the same seeded episodes
+(:func:`baselines.policy_eval.run_policies`).
+
+Both commands are also ``python -m baselines.cli``, and :func:`main` takes the same arguments
+from Python.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+import sys
+import warnings
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from baselines.policy_eval import DEFAULT_POLICIES_OUT, PPO_WARNING, run_policies
+from baselines.runner import DEFAULT_PAPER_OUT, RESULTS_NAME, SolveError, run_paper
+from chain_env.constants import MAX_CYCLES_PER_LINK
+
+__all__ = ["build_parser", "main"]
+
+
+def _int_at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse ``type`` accepting integers >= ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = minimum - 1
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
+        return value
+
+    return parse
+
+
+_positive_int = _int_at_least(1)
+_nonnegative_int = _int_at_least(0)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def _add_paper_parser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "paper",
+        help="run the paper's grid and write results.csv, report.md and figures",
+        description=(
+            "Run the grid of Trebuna and Bobovsky (2011): n = 10..100 by 10, max step 1/10/100 "
+            "degrees, CCD and iCCD on points 1-3 and paths 1-3, the comparators (jt, dls, "
+            "fabrik, two_joint) on the points, then the shape study (n = 100, point 2, "
+            "1/90/180 degrees). Writes DIR/results.csv (one row per solve, appended as each "
+            "finishes), DIR/report.md and DIR/figures/*.png."
+        ),
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_PAPER_OUT,
+        metavar="DIR",
+        help=f"output directory (default: {DEFAULT_PAPER_OUT})",
+    )
+    parser.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        metavar="K",
+        help=(
+            "solver processes (spawn); 1 solves in this process (default: 1). With several, "
+            "the solves' times are measured while they share the cores"
+        ),
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help=(
+            "keep the rows of an existing DIR/results.csv and run only the missing solves "
+            "(keyed on method, task, index, max step, n); without it an existing "
+            "results.csv is REPLACED"
+        ),
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a small grid (n = 10, 20; shape study at n = 20) with the same outputs",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(handler=functools.partial(_paper_command, parser))
+
+
+def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {str(args.out)!r} exists and is not a directory")
+    if (args.out / RESULTS_NAME).is_dir():
+        parser.error(f"{args.out / RESULTS_NAME} is a directory, not a results file")
+    try:
+        run = run_paper(
+            args.out,
+            workers=args.workers,
+            resume=args.resume,
+            quick=args.quick,
+            progress=not args.no_progress,
+        )
+    except ValueError as exc:
+        parser.error(str(exc))
+    except SolveError as exc:
+        print(f"nlink-eval paper: {exc}", file=sys.stderr)
+        print("the finished rows are kept; rerun with --resume to continue", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(
+            f"\nnlink-eval paper: interrupted; the finished rows are in "
+            f"{args.out / RESULTS_NAME}; rerun with --resume to continue",
+            file=sys.stderr,
+        )
+        return 130
+    if run.dropped:
+        print(f"dropped {run.dropped} incomplete or duplicate line(s) of the old results.csv")
+    print(
+        f"{run.computed} solves run, {run.resumed} resumed, in {run.wall_s:.1f} s\n"
+        f"results: {run.results}\nreport:  {run.report}\n"
+        f"figures: {len(run.figures)} PNG files in {run.report.parent / 'figures'}"
+    )
+    return 0
+
+
+def _add_policies_parser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "policies",
+        help="run the baseline policies (and a PPO model) on seeded episodes",
+        description=(
+            "Run CCDPolicy, ICCDPolicy (and the comparator policies that fit the action mode) "
+            "and optionally an SB3 PPO model through gymnasium.make('NLinkChain-v0') on the "
+            "same episodes (reset(seed=SEED + e), random targets), up to the cap. Writes "
+            "DIR/policies.csv (one row per policy and episode) and DIR/policies.md."
+        ),
+    )
+    parser.add_argument("--n-links", type=_positive_int, required=True, metavar="N")
+    parser.add_argument("--max-step-deg", type=_positive_float, required=True, metavar="S")
+    parser.add_argument("--episodes", type=_positive_int, required=True, metavar="E")
+    parser.add_argument("--seed", type=_nonnegative_int, required=True, metavar="K")
+    parser.add_argument("--action-mode", choices=("joints", "cyclic"), default="cyclic")
+    parser.add_argument(
+        "--max-cycles",
+        type=_positive_int,
+        default=None,
+        metavar="C",
+        help=f"cap in env steps per episode (default: {MAX_CYCLES_PER_LINK} * n)",
+    )
+    parser.add_argument(
+        "--ppo",
+        type=Path,
+        default=None,
+        metavar="PATH",
+        help=(
+            "an SB3 PPO model.zip to evaluate too. WARNING: SB3 zips are unpickled, which runs "
+            "code: give only a model you trained yourself"
+        ),
+    )
+    parser.add_argument(
+        "--ppo-schedule",
+        choices=("ccd", "iccd"),
+        default="ccd",
+        help="schedule of the PPO model's env in cyclic mode (the one it was trained with)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_POLICIES_OUT,
+        metavar="DIR",
+        help=f"output directory (default: {DEFAULT_POLICIES_OUT})",
+    )
+    parser.set_defaults(handler=functools.partial(_policies_command, parser))
+
+
+def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {str(args.out)!r} exists and is not a directory")
+    if args.ppo is not None:
+        if not args.ppo.is_file():
+            parser.error(f"--ppo {str(args.ppo)!r} is not a file")
+        print(f"warning: {PPO_WARNING}", file=sys.stderr)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="loading an SB3 model")
+            csv_path, md_path, rows = run_policies(
+                args.n_links,
+                args.max_step_deg,
+                args.episodes,
+                args.seed,
+                action_mode=args.action_mode,
+                ppo=args.ppo,
+                ppo_schedule=args.ppo_schedule,
+                out=args.out,
+                max_cycles=args.max_cycles,
+            )
+    except ValueError as exc:
+        parser.error(str(exc))
+    print(f"{len(rows)} episodes\nresults: {csv_path}\nreport:  {md_path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``nlink-eval`` parser: one subparser per command (``paper``, ``policies``)."""
+    parser = argparse.ArgumentParser(
+        prog="nlink-eval",
+        description="Evaluate CCD / iCCD and their comparators: the paper's grid, or policies.",
+    )
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_paper_parser(subparsers)
+    _add_policies_parser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``nlink-eval`` (and ``python -m baselines.cli``).
+
+    Args:
+        argv: Arguments without the program name; ``None`` for ``sys.argv[1:]``.
+
+    Returns:
+        The exit status (bad arguments exit through :meth:`argparse.ArgumentParser.error`,
+        status 2).
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    # Each handler is bound to its own subparser, whose error() names the command.
+    return int(args.handler(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

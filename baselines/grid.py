@@ -1,0 +1,84 @@
+"""What an evaluation covers: :class:`Grid`, the paper's grid and a quick one.
+
+The paper's grid (:data:`PAPER_GRID`, ``baselines/data/paper_times.csv``, the paper's Tables
+1-4): n = 10, 20, ..., 100; max step 1°, 10°, 100°; CCD and iCCD on points 1-3 and paths 1-3;
+the comparators (JT, DLS, FABRIK, two-joint) on the points only; then the paper's section-4
+shape study (n = 100, point 2, 1°, 90°, 180°, CCD and iCCD). :data:`QUICK_GRID` is the same at
+n = 10, 20 with the shape study at n = 20.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from baselines.results_csv import Key, make_key
+
+__all__ = ["PAPER_GRID", "QUICK_GRID", "Grid"]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """What one evaluation covers (and so what the report's tables lay out).
+
+    >>> grid = Grid(n_values=(10, 20), steps=(1.0, 10.0))
+    >>> len(grid.keys())  # 2 methods x 2 tasks x 3 x 2 x 2 + 4 comparators x 3 x 2 x 2 + 2 x 3
+    102
+    >>> grid.keys()[-1]
+    ('iccd', 'shape', 2, 180.0, 100)
+
+    Attributes:
+        n_values: Chain sizes, the tables' columns.
+        steps: Max steps [deg] of the paper grid.
+        indices: Paper points (and paths).
+        methods: The paper's methods, on points and paths.
+        comparators: Other solvers, on the points only.
+        shape_n: Chain size of the shape study.
+        shape_index: Paper point of the shape study.
+        shape_steps: Max steps [deg] of the shape study.
+        shape_methods: Methods of the shape study.
+    """
+
+    n_values: tuple[int, ...]
+    steps: tuple[float, ...]
+    indices: tuple[int, ...] = (1, 2, 3)
+    methods: tuple[str, ...] = ("ccd", "iccd")
+    comparators: tuple[str, ...] = ("jt", "dls", "fabrik", "two_joint")
+    shape_n: int = 100
+    shape_index: int = 2
+    shape_steps: tuple[float, ...] = (1.0, 90.0, 180.0)
+    shape_methods: tuple[str, ...] = ("ccd", "iccd")
+
+    def keys(self) -> list[Key]:
+        """Every solve of the grid, in run order.
+
+        The paper's methods on points then paths, the comparators on the points, then the
+        shape study.
+        """
+        keys = [
+            make_key(method, task, index, step, n)
+            for method in self.methods
+            for task in ("point", "path")
+            for index in self.indices
+            for step in self.steps
+            for n in self.n_values
+        ]
+        keys += [
+            make_key(method, "point", index, step, n)
+            for method in self.comparators
+            for index in self.indices
+            for step in self.steps
+            for n in self.n_values
+        ]
+        keys += [
+            make_key(method, "shape", self.shape_index, step, self.shape_n)
+            for method in self.shape_methods
+            for step in self.shape_steps
+        ]
+        return keys
+
+
+PAPER_GRID = Grid(n_values=tuple(range(10, 101, 10)), steps=(1.0, 10.0, 100.0))
+"""The paper's grid (its Tables 1-4) and its shape study (section 4)."""
+
+QUICK_GRID = Grid(n_values=(10, 20), steps=(1.0, 10.0, 100.0), shape_n=20)
+"""A small grid for smoke tests: the same rows, tables and figures at n = 10 and 20."""

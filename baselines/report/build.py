@@ -1,0 +1,121 @@
+"""``report.md``: the sections in order (:func:`build_report`), written with the figures.
+
+The sections: the run, Tables 1-4 and the agreement (:mod:`baselines.report.tables`), the shape
+study and the claims (:mod:`baselines.report.claims`), the comparators, the figures
+(:mod:`baselines.report.figures`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from baselines.grid import Grid
+from baselines.report.claims import claims_section, shape_section
+from baselines.report.data import ReportData
+from baselines.report.figures import make_figures
+from baselines.report.markdown import format_step, method_label
+from baselines.report.paper_data import PAPER_TABLES, PaperTime, load_paper_times
+from baselines.report.tables import agreement_section, comparators_section, paper_table
+from baselines.results_csv import ResultRow
+from chain_env.constants import DEFAULT_ERROR_LIMIT, DEFAULT_PATH_SPACING, MAX_CYCLES_PER_LINK
+
+__all__ = ["build_report", "write_report"]
+
+
+def build_report(
+    rows: Iterable[ResultRow],
+    grid: Grid,
+    paper: Iterable[PaperTime] | None = None,
+    figures: Mapping[str, str] | None = None,
+    run_info: Mapping[str, Any] | None = None,
+) -> str:
+    """The Markdown text of ``report.md``.
+
+    Args:
+        rows: The solves (rows outside ``grid`` are ignored).
+        grid: What the report lays out.
+        paper: The paper's times (default :func:`load_paper_times`).
+        figures: Figure title -> path relative to the report, listed in the figures section.
+        run_info: ``name -> value`` facts about the run, listed at the top.
+
+    Returns:
+        The report.
+    """
+    data = ReportData(rows, load_paper_times() if paper is None else paper, grid)
+    lines = [
+        "# NLinkChain: the paper's evaluation",
+        "",
+        'Trebuna and Bobovsky (2011), "Cyclic Calculation of Inverse Kinematics for n-link '
+        'Serial Mechanism", reproduced under `docs/semantics.md`: unit links, start straight '
+        f"along +x, error limit {DEFAULT_ERROR_LIMIT:g}, a cap of {MAX_CYCLES_PER_LINK} n "
+        "cycles per solve (per waypoint on a path), path waypoints every "
+        f"{DEFAULT_PATH_SPACING:g} link lengths.",
+        "",
+        f"Grid: n = {', '.join(str(n) for n in grid.n_values)}; max step "
+        f"{', '.join(format_step(s) + '°' for s in grid.steps)}; methods "
+        f"{', '.join(method_label(m) for m in grid.methods)} on points and paths 1-3; "
+        f"comparators {', '.join(method_label(m) for m in grid.comparators) or 'none'} on "
+        f"the points; shape study n = {grid.shape_n}, point {grid.shape_index}, "
+        f"{', '.join(format_step(s) + '°' for s in grid.shape_steps)}.",
+        "",
+    ]
+    expected = grid.keys()
+    present = sum(key in data.rows for key in expected)
+    lines.append(f"- solves in the grid: {len(expected)}, with results: {present}")
+    for name, value in (run_info or {}).items():
+        lines.append(f"- {name}: {value}")
+    lines += [
+        "",
+        'Legend: "not reached (N)" = the solve hit the cap after N cycles; † = reached / not '
+        "reached differs from the paper; – = no data. Our times are wall times of one solve on "
+        "this machine (compiled kernel); the paper's are MATLAB times on its computer. Position "
+        "updates are the paper's cost model, the sum of (n - i) over updated joints i.",
+        "",
+        "## Tables 1-4 (the paper's layout)",
+        "",
+    ]
+    for number, method, task, title in PAPER_TABLES:
+        if method in grid.methods:
+            lines += paper_table(data, number, method, task, title)
+            lines.append("")
+    lines += ["## Agreement with the paper on reached / not reached", ""]
+    agreement_lines, _ = agreement_section(data)
+    lines += agreement_lines
+    lines.append("")
+    lines += ["## Shape study (paper section 4)", ""]
+    shape_lines, shape_facts = shape_section(data)
+    lines += shape_lines
+    lines.append("")
+    lines += ["## The paper's claims against our numbers", ""]
+    lines += claims_section(data, shape_facts)
+    lines += ["## Comparators", ""]
+    lines += comparators_section(data)
+    if figures:
+        lines += ["## Figures", ""]
+        for title, path in figures.items():
+            lines += [f"### {title}", "", f"![{title}]({path})", ""]
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_report(
+    out_dir: str | Path,
+    rows: Iterable[ResultRow],
+    grid: Grid,
+    run_info: Mapping[str, Any] | None = None,
+) -> tuple[Path, dict[str, Path]]:
+    """Write ``out_dir/report.md`` and the figures (under ``out_dir/figures``).
+
+    Returns:
+        The report's path and the figures (title -> path).
+    """
+    out = Path(out_dir)
+    rows = list(rows)
+    paper = load_paper_times()
+    figures = make_figures(out / "figures", rows, grid, paper)
+    relative = {title: path.relative_to(out).as_posix() for title, path in figures.items()}
+    text = build_report(rows, grid, paper, relative, run_info)
+    report = out / "report.md"
+    report.write_text(text, encoding="utf-8")
+    return report, figures

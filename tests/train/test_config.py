@@ -1,0 +1,243 @@
+"""``train.config``: the Args dataclass, its validation and derived fields, the tyro CLI."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import itertools
+import json
+import math
+import re
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from chain_env.constants import MAX_CYCLES_PER_LINK
+from train import cli, config
+from train.config import Args, parse_args, read_run_args
+
+
+def field_docstrings() -> dict[str, str]:
+    """The string literal under each field of Args, read from the source (test side only)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(Args)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node, following in itertools.pairwise(body):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(following, ast.Expr)
+            and isinstance(following.value, ast.Constant)
+            and isinstance(following.value.value, str)
+        ):
+            docs[node.target.id] = inspect.cleandoc(following.value.value)
+    return docs
+
+
+def _squash(text: str) -> str:
+    """Text without whitespace and tyro's box drawing, so wrapped help compares to one line."""
+    return re.sub(r"[\s\u2500-\u257f]", "", text)
+
+
+# --- the command line --------------------------------------------------------------------------
+
+
+def test_every_field_has_a_docstring() -> None:
+    docs = field_docstrings()
+    assert sorted(docs) == sorted(f.name for f in dataclasses.fields(Args))
+    assert all(docs.values())
+
+
+def test_help_lists_every_flag_with_its_docstring_and_exits_zero(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["ppo", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    squashed = _squash(out)
+    for name, doc in field_docstrings().items():
+        assert "--" + name.replace("_", "-") in out, name
+        assert _squash(doc) in squashed, name
+    assert "nlink-train ppo" in out
+
+
+def test_defaults_of_the_parser_are_the_dataclass_defaults() -> None:
+    assert parse_args([]) == Args()
+
+
+def test_flags_parse_to_typed_fields() -> None:
+    args = parse_args(
+        ["--net-arch", "32", "8", "--no-normalize", "--target-kl", "none", "--gamma", "0.5"]
+    )
+    assert args.net_arch == (32, 8)
+    assert args.normalize is False
+    assert args.target_kl is None
+    assert args.gamma == 0.5
+    assert parse_args(["--eval-max-cycles", "77"]).eval_max_cycles == 77
+
+
+@pytest.mark.parametrize("spelling", ["none", "None", "NONE"])
+def test_optional_numbers_take_none_in_any_case(spelling: str) -> None:
+    args = parse_args(
+        [
+            "--target-kl", "0.1",
+            "--train-cycles-per-link", "7",
+            "--eval-max-cycles", "9",
+            "--target-kl", spelling,
+            "--train-cycles-per-link", spelling,
+            "--eval-max-cycles", spelling,
+        ]
+    )  # fmt: skip
+    assert (args.target_kl, args.train_cycles_per_link, args.eval_max_cycles) == (None,) * 3
+    args = parse_args(["--target-kl", "0.02", "--train-cycles-per-link", "7"])
+    assert args.target_kl == 0.02 and args.train_cycles_per_link == 7
+
+
+def test_booleans_are_flag_pairs() -> None:
+    for name in ("normalize", "normalize_reward", "tensorboard", "progress_bar", "overwrite"):
+        flag = name.replace("_", "-")
+        extra = ["--features", "raw"] if name == "normalize" else []
+        assert getattr(parse_args([*extra, f"--{flag}"]), name) is True
+        assert getattr(parse_args([f"--{flag}", f"--no-{flag}"]), name) is False
+
+
+def test_the_readme_and_docs_commands_parse() -> None:
+    readme = parse_args(
+        "--n-links 5 --max-step-deg 10 --action-mode cyclic --total-timesteps 1000000 "
+        "--out-dir runs".split()
+    )
+    assert (readme.n_links, readme.action_mode, readme.total_timesteps) == (5, "cyclic", 10**6)
+    joints = parse_args(
+        "--n-links 5 --max-step-deg 10 --action-mode joints --curriculum distance "
+        "--total-timesteps 2000000 --out-dir runs/n5_joints --vec-backend dummy".split()
+    )
+    assert joints.curriculum == "distance" and joints.vec_backend == "dummy"
+    assert parse_args(["--n-links=4"]).n_links == 4
+
+
+def test_training_horizon_defaults_per_mode() -> None:
+    assert Args(n_links=4).train_max_cycles == 200
+    assert Args(n_links=4, action_mode="cyclic").train_max_cycles == 400
+    assert Args(n_links=4, train_cycles_per_link=7).train_max_cycles == 28
+    with pytest.raises(ValueError, match="train_cycles_per_link"):
+        Args(train_cycles_per_link=0)
+
+
+def test_evaluation_cap_is_the_benchmark_cap() -> None:
+    assert Args(n_links=4).benchmark_max_cycles == MAX_CYCLES_PER_LINK * 4
+    assert Args(n_links=4, eval_max_cycles=9).benchmark_max_cycles == 9
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--n-links", "0"], "n_links"),
+        (["--n-links", "two"], "--n-links"),
+        (["--action-mode", "torque"], "--action-mode"),
+        (["--env-id", "pkg.module:Evil"], "--env-id"),
+        (["--gamma", "1.5"], "gamma"),
+        (["--learning-rate", "nan"], "learning_rate"),
+        (["--net-arch", "0"], "net_arch"),
+        (["--batch-size", "99999"], "batch_size"),
+        (["--features", "kinematic", "--normalize"], "normalize"),
+        (["--curriculum", "distance", "--target", "point1"], "curriculum"),
+        (["--target-kl", "nope"], "--target-kl"),
+        (["--normalize", "true"], "true"),
+    ],
+)
+def test_bad_values_exit_with_status_2_naming_them(
+    argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["ppo", *argv])
+    assert exc.value.code == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_unknown_algorithm_exits_with_status_2(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["dqn"])
+    assert exc.value.code == 2
+    assert "dqn" in capsys.readouterr().err
+
+
+def test_args_raise_value_error_naming_the_field() -> None:
+    with pytest.raises(ValueError, match="num_envs"):
+        Args(num_envs=0)
+    with pytest.raises(ValueError, match="schedule"):
+        Args(schedule="random")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="max_step_deg"):
+        Args(max_step_deg=math.inf)
+    with pytest.raises(ValueError, match="normalize"):
+        Args(normalize=1)  # type: ignore[arg-type]
+
+
+def test_rollout_not_a_multiple_of_batch_size_warns() -> None:
+    with pytest.warns(UserWarning, match="batch_size"):
+        Args(num_envs=3, n_steps=100, batch_size=64)
+
+
+def test_json_round_trip(tmp_path: Path) -> None:
+    args = Args(n_links=4, net_arch=(8, 4), target_kl=0.05, out_dir=str(tmp_path))
+    saved = json.loads(json.dumps(args.to_json()))
+    assert saved["net_arch"] == [8, 4]
+    assert Args.from_json(saved) == args
+    with pytest.raises(ValueError, match="unknown"):
+        Args.from_json({**saved, "bogus": 1})
+    (tmp_path / config.CONFIG_FILE).write_text(json.dumps({"args": saved}))
+    assert read_run_args(tmp_path) == args
+    with pytest.raises(ValueError, match="not a run directory"):
+        read_run_args(tmp_path / "missing")
+
+
+def test_module_entry_point_runs() -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "train.ppo", "--help"], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0
+    assert "--total-timesteps" in done.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "train.ppo", "--n-links", "-3"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert bad.returncode == 2
+    assert "n_links" in bad.stderr
+
+
+def test_the_cli_works_without_the_sources() -> None:
+    """Where inspect cannot read the source (a zip import), flags parse; help only loses text."""
+    script = textwrap.dedent(
+        """
+        import contextlib, inspect, io
+
+        def no_source(obj):
+            raise OSError("could not get source code")
+
+        inspect.getsource = inspect.getsourcelines = no_source
+        from train.config import parse_args
+
+        args = parse_args(["--n-links", "4", "--target-kl", "none", "--net-arch", "8", "8"])
+        assert (args.n_links, args.target_kl, args.net_arch) == (4, None, (8, 8)), args
+        out = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(out):
+                parse_args(["--help"])
+        except SystemExit as exc:
+            assert exc.code == 0, exc.code
+        assert "--total-timesteps" in out.getvalue()
+        assert "Number of links" not in out.getvalue()
+        print("ok")
+        """
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "ok"

@@ -1,0 +1,149 @@
+"""The evaluation of a PPO run: its policy, CCD and iCCD on the same seeded episodes.
+
+:func:`evaluate_run` is the last step of ``nlink-train ppo`` (and re-evaluates a saved run):
+it loads the run's policy (:func:`train.policy.load_policy`), runs it in its training mode in
+lockstep and CCD and iCCD in cyclic mode one episode at a time, all on the episodes of
+``nlink-eval policies`` (:mod:`baselines.episodes`), and writes into the run directory
+
+* ``episodes.csv``: one row per policy and episode (:data:`baselines.episodes.EPISODE_COLUMNS`);
+* ``eval.csv``: one summary row per policy (:data:`baselines.episodes.SUMMARY_COLUMNS`);
+* ``eval.md``: the summary as a Markdown table.
+
+**Warning:** the model is unpickled on load: evaluate only runs you trust.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from baselines.episodes import (
+    EPISODE_COLUMNS,
+    SUMMARY_COLUMNS,
+    run_episodes,
+    run_episodes_lockstep,
+    summarize_by_policy,
+)
+from baselines.policies import CCDPolicy, ICCDPolicy
+from chain_env.constants import DEFAULT_ERROR_LIMIT
+from train.config import Args, StartName, read_run_args
+from train.policy import MODEL_FILE, PPOPolicy, load_policy
+
+__all__ = ["EPISODES_CSV", "EVAL_CSV", "EVAL_MD", "evaluate_policies", "evaluate_run"]
+
+EVAL_CSV = "eval.csv"
+EVAL_MD = "eval.md"
+EPISODES_CSV = "episodes.csv"
+
+
+def evaluate_policies(
+    policy: PPOPolicy,
+    args: Args,
+    episodes: int,
+    seed: int,
+    max_cycles: int,
+    start: StartName = "straight",
+) -> list[dict[str, Any]]:
+    """PPO, CCD and iCCD on the same seeded episodes, those of ``nlink-eval policies``.
+
+    Episode ``e`` is ``reset(seed=seed + e)`` of ``NLinkChain-v0`` with random targets and the
+    given start. PPO acts in its training mode through
+    :func:`baselines.episodes.run_episodes_lockstep`; CCD and iCCD run in cyclic mode with
+    their own schedule (``CCDPolicy``, ``ICCDPolicy``) through
+    :func:`baselines.episodes.run_episodes`.
+
+    Returns:
+        The episode rows of every policy (:data:`baselines.episodes.EPISODE_COLUMNS`).
+    """
+    common = {"n_links": args.n_links, "max_step_deg": args.max_step_deg, "start": start}
+    ppo_kwargs = dict(
+        common, action_mode=args.action_mode, schedule=args.schedule, reward_type=args.reward_type
+    )
+    rows = run_episodes_lockstep(policy, ppo_kwargs, episodes, seed, max_cycles, name="PPO")
+    for name, factory, schedule in (("CCD", CCDPolicy, "ccd"), ("iCCD", ICCDPolicy, "iccd")):
+        kwargs = dict(common, action_mode="cyclic", schedule=schedule)
+        rows += run_episodes(factory, kwargs, episodes, seed, max_cycles, name=name)
+    return rows
+
+
+def evaluate_run(
+    run_dir: str | Path,
+    episodes: int | None = None,
+    seed: int | None = None,
+    start: StartName | None = None,
+    max_cycles: int | None = None,
+) -> list[dict[str, Any]]:
+    """Evaluate a saved run against CCD and iCCD on the same seeded episodes.
+
+    The run's ``config.json`` supplies the defaults of every argument (``eval_episodes``,
+    ``eval_seed``, ``eval_start`` and the benchmark cap ``10000 n`` or ``eval_max_cycles``).
+    Writes ``episodes.csv``, ``eval.csv`` and ``eval.md`` into ``run_dir`` (module docstring).
+
+    Warning:
+        The model is unpickled (see :func:`train.policy.load_policy`): evaluate only runs you
+        trust.
+
+    Returns:
+        The summary rows: PPO, CCD, iCCD.
+
+    Raises:
+        ValueError: If ``run_dir`` holds no run.
+    """
+    directory = Path(run_dir)
+    args = read_run_args(directory)
+    n_episodes = args.eval_episodes if episodes is None else episodes
+    eval_seed = args.eval_seed if seed is None else seed
+    eval_start = args.eval_start if start is None else start
+    cap = args.benchmark_max_cycles if max_cycles is None else max_cycles
+    policy = load_policy(directory / MODEL_FILE)
+    rows = evaluate_policies(policy, args, n_episodes, eval_seed, cap, eval_start)
+    table = summarize_by_policy(rows)
+    _write_tables(directory, rows, table, args, eval_seed, eval_start)
+    return table
+
+
+def _write_tables(
+    directory: Path,
+    rows: Sequence[dict[str, Any]],
+    table: Sequence[dict[str, Any]],
+    args: Args,
+    seed: int,
+    start: str,
+) -> None:
+    with (directory / EPISODES_CSV).open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(EPISODE_COLUMNS), extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    with (directory / EVAL_CSV).open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(SUMMARY_COLUMNS))
+        writer.writeheader()
+        writer.writerows(table)
+    (directory / EVAL_MD).write_text(_markdown(table, args, seed, start))
+
+
+def _markdown(table: Sequence[dict[str, Any]], args: Args, seed: int, start: str) -> str:
+    episodes = table[0]["episodes"]
+    cap = table[0]["max_cycles"]
+    header = (
+        f"# PPO vs CCD and iCCD on NLinkChain-v0\n\n"
+        f"n = {args.n_links}, max step {args.max_step_deg:g} deg, {episodes} episodes "
+        f"(reset seeds {seed}..{seed + episodes - 1}, random reachable targets, start "
+        f"{start}), success = error < {DEFAULT_ERROR_LIMIT:g} within {cap} cycles. PPO trained "
+        f"in '{args.action_mode}' mode for {args.total_timesteps} timesteps (seed {args.seed}, "
+        f"features '{args.features}'). Cycle percentiles are over the successful episodes.\n\n"
+    )
+    lines = [
+        "| policy | mode | success | median cycles | p90 cycles | median joint updates "
+        "| median final error |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for row in table:
+        lines.append(
+            f"| {row['policy']} | {row['action_mode']} | {row['successes']} / "
+            f"{row['episodes']} ({100 * row['success_rate']:.0f} %) "
+            f"| {row['cycles_median']:.0f} | {row['cycles_p90']:.0f} "
+            f"| {row['joint_updates_median']:.0f} | {row['final_error_median']:.3g} |"
+        )
+    return header + "\n".join(lines) + "\n"

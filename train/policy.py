@@ -1,0 +1,211 @@
+"""The trained PPO policy: its input features, acting on raw observations, loading a run.
+
+* :class:`KinematicFeatures`: the SB3 features extractor of ``--features kinematic`` (the
+  observation plus per-joint chain geometry), inside the policy so ``model.zip`` alone acts on
+  raw env observations;
+* :class:`PPOPolicy`: a trained model with its frozen observation statistics, with SB3's
+  ``predict`` signature on one observation or a batch;
+* :func:`load_policy`: a :class:`PPOPolicy` from a path the caller gives.
+
+**Warning:** SB3's ``model.zip`` and ``vecnormalize.pkl`` are unpickled on load (SB3 stores the
+policy class and the normalisation statistics with ``cloudpickle``/``pickle``), so loading one
+runs code chosen by whoever wrote the file: load only runs you trust.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+import numpy.typing as npt
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+from chain_env import task
+
+__all__ = ["MODEL_FILE", "VECNORM_FILE", "KinematicFeatures", "PPOPolicy", "load_policy"]
+
+MODEL_FILE = "model.zip"
+"""The SB3 model in a run directory."""
+VECNORM_FILE = "vecnormalize.pkl"
+"""The ``VecNormalize`` statistics in a run directory (``--normalize`` runs only)."""
+
+
+class KinematicFeatures(BaseFeaturesExtractor):
+    """Policy input ``features="kinematic"``: the observation plus per-joint chain geometry.
+
+    A plain MLP learns joints mode slowly because the direction in which each joint moves the
+    end point depends on the joint positions ``p_i``, a product of the observed ``cos q`` and
+    ``sin q`` over the joints below. This extractor recomputes them (forward kinematics of the
+    observed angles, link lengths known to the agent as to CCD) inside the policy and appends,
+    for every joint ``i``, with ``u = (p_n - p_i) / L``, ``w = (t - p_i) / L`` and the observed
+    offsets ``d = (t - p_n) / L`` and fine offset ``f``:
+
+    * ``u`` (2 values): the lever of joint ``i``;
+    * ``cos, sin`` of the angle from ``u`` to ``w`` (the CCD direction of joint ``i``; ``(1, 0)``
+      where ``u`` or ``w`` is zero);
+    * ``cross(u, d)`` and ``cross(u, f)``: the Jacobian-transpose direction ``dq_i`` that
+      reduces the error, coarse and fine.
+
+    It lives inside the SB3 policy, so ``model.zip`` alone acts on raw env observations (any
+    evaluator that calls ``model.predict(obs)`` gets it). It needs the raw observation, hence no
+    ``VecNormalize`` of the observations.
+    """
+
+    def __init__(
+        self,
+        observation_space: gymnasium.spaces.Box,
+        n_links: int,
+        link_lengths: Sequence[float] | None = None,
+    ) -> None:
+        import torch
+
+        obs_dim = int(observation_space.shape[0])
+        n = int(n_links)
+        if obs_dim not in (task.observation_size(n, False), task.observation_size(n, True)):
+            raise ValueError(
+                f"observation of size {obs_dim} does not match n_links={n} in either mode"
+            )
+        super().__init__(observation_space, features_dim=obs_dim + 6 * n)
+        lengths = np.ones(n) if link_lengths is None else np.asarray(link_lengths, float)
+        self.n_links = n
+        self.register_buffer(
+            "scaled_lengths", torch.as_tensor(lengths / lengths.sum(), dtype=torch.float32)
+        )
+
+    def forward(self, observations: Any) -> Any:
+        """Features of a batch of raw observations, shape ``(batch, obs_dim + 6 n)``."""
+        import torch
+
+        n = self.n_links
+        obs = observations
+        theta = torch.cumsum(torch.atan2(obs[:, n : 2 * n], obs[:, :n]), dim=1)
+        links = self.scaled_lengths[:, None] * torch.stack(
+            (torch.cos(theta), torch.sin(theta)), dim=-1
+        )
+        tips = torch.cumsum(links, dim=1)  # p_1 .. p_n over L
+        joints = tips - links  # p_0 .. p_{n-1} over L
+        u = tips[:, -1:, :] - joints
+        w = obs[:, None, 2 * n + 2 : 2 * n + 4] - joints
+        coarse = obs[:, None, 2 * n + 4 : 2 * n + 6]
+        fine = obs[:, None, 2 * n + 6 : 2 * n + 8]
+
+        def cross(a: Any, b: Any) -> Any:
+            return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+        c = cross(u, w)
+        d = (u * w).sum(dim=-1)
+        norm = torch.sqrt(c * c + d * d)
+        zero = norm <= 1e-12
+        safe = torch.where(zero, torch.ones_like(norm), norm)
+        ccd_cos = torch.where(zero, torch.ones_like(norm), d / safe)
+        ccd_sin = torch.where(zero, torch.zeros_like(norm), c / safe)
+        return torch.cat(
+            (obs, u.flatten(1), ccd_cos, ccd_sin, cross(u, coarse), cross(u, fine)), dim=1
+        )
+
+
+class PPOPolicy:
+    """A trained PPO model with its observation statistics, acting on raw env observations.
+
+    ``predict`` follows SB3's signature (``(actions, state)``), so the evaluation treats it like
+    any other policy. Observations are normalised with the statistics frozen at the end of
+    training, exactly as ``VecNormalize`` did during training.
+    """
+
+    def __init__(self, model: Any, vecnormalize: Any | None = None) -> None:
+        self.model = model
+        self.vecnormalize = vecnormalize
+        if vecnormalize is not None:
+            vecnormalize.training = False
+            vecnormalize.norm_reward = False
+
+    @property
+    def observation_space(self) -> gymnasium.spaces.Space:
+        """The observation space the model was trained on."""
+        return self.model.observation_space
+
+    @property
+    def action_space(self) -> gymnasium.spaces.Space:
+        """The action space the model was trained on."""
+        return self.model.action_space
+
+    def normalize(self, observation: npt.ArrayLike) -> npt.NDArray[np.float32]:
+        """Observations as the network saw them in training."""
+        obs = np.asarray(observation, dtype=np.float32)
+        if self.vecnormalize is None or not self.vecnormalize.norm_obs:
+            return obs
+        return self.vecnormalize.normalize_obs(obs)
+
+    def predict(
+        self,
+        observation: npt.ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[npt.NDArray[np.float32], Any]:
+        """Actions for one raw observation or a batch; deterministic by default.
+
+        The same computation as SB3's ``model.predict`` (the policy's ``_predict``, then a clip
+        to the action bounds) without its per-call conversions, which dominate the cost of an
+        evaluation that calls it once per cycle. ``state`` and ``episode_start`` are accepted
+        for SB3's signature and ignored (the policy has no memory).
+        """
+        import torch
+
+        raw = np.asarray(observation, dtype=np.float32)
+        shape = self.observation_space.shape
+        single = raw.shape == shape
+        if not single and raw.shape[1:] != shape:
+            raise ValueError(
+                f"observation must have shape {shape} or (batch, *{shape}), got {raw.shape}"
+            )
+        obs = self.normalize(raw)
+        with torch.no_grad():
+            batch = torch.as_tensor(obs.reshape(-1, *shape))
+            actions = self.model.policy._predict(batch, deterministic=deterministic).numpy()
+        space = self.action_space
+        actions = np.clip(actions.reshape(-1, *space.shape), space.low, space.high)
+        return (actions[0] if single else actions), None
+
+
+def load_policy(path: str | Path) -> PPOPolicy:
+    """Load a trained PPO policy from a path the caller gives (``model.zip`` or its run dir).
+
+    ``vecnormalize.pkl`` is read from the same directory when it exists.
+
+    Warning:
+        SB3 model zips and ``vecnormalize.pkl`` are unpickled (``cloudpickle`` / ``pickle``):
+        loading a file runs code chosen by whoever wrote it. Load only files you trust. The
+        network weights themselves are read by SB3 with ``torch.load(weights_only=True)``.
+
+    Raises:
+        ValueError: If no model file is found at ``path``.
+    """
+    from stable_baselines3 import PPO
+
+    p = Path(path)
+    model_path = p / MODEL_FILE if p.is_dir() else p
+    if not model_path.is_file():
+        raise ValueError(f"no PPO model at {str(path)!r} (expected a model.zip or its run dir)")
+    # custom_objects replaces the pickled schedules: acting needs neither, and it keeps the
+    # unpickling to the policy class SB3 itself stores.
+    model = PPO.load(
+        model_path,
+        device="cpu",
+        custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": 0.2},
+    )
+    vecnormalize = None
+    stats = model_path.parent / VECNORM_FILE
+    if stats.is_file():
+        import pickle
+
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        with stats.open("rb") as fh:
+            vecnormalize = pickle.load(fh)  # trusted files only, see the warning above
+        if not isinstance(vecnormalize, VecNormalize):
+            raise ValueError(f"{stats} does not hold VecNormalize statistics")
+    return PPOPolicy(model, vecnormalize)
