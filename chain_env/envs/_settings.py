@@ -11,10 +11,21 @@ __all__ = ["ChainSettings"]
 class ChainSettings:
     """Read-only properties of a chain's fixed settings, read from its :class:`ChainConfig`.
 
-    The class that mixes it in sets ``_config`` in its constructor.
+    The class that mixes it in calls :meth:`_adopt` in its constructor.
     """
 
     _config: ChainConfig
+
+    def _adopt(self, config: ChainConfig) -> None:
+        """Keep ``config`` and copy the values the step path reads into plain attributes."""
+        self._config = config
+        self._n = config.n_links
+        self._lengths = config.lengths
+        self._error_limit = config.error_limit
+        self._max_cycles = config.cycle_cap
+        self._cyclic = config.cyclic
+        self._fixed_target = config.fixed_target
+        self._random_start = config.random_start
 
     @property
     def config(self) -> ChainConfig:

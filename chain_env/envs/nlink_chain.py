@@ -198,16 +198,8 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
                 f"got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self._config = config
+        self._adopt(config)
         n = config.n_links
-        # Hot values of step(), read from the config once.
-        self._n = n
-        self._lengths = config.lengths
-        self._error_limit = config.error_limit
-        self._max_cycles = config.cycle_cap
-        self._fixed_target = config.fixed_target
-        self._random_start = config.random_start
-        self._cyclic = config.cyclic
         self._action_shape = (1,) if self._cyclic else (n,)
         # Rows of the kernels' state (chain_env._state), which holds this env as its one column.
         self._end = slice(7 * n + _state.END, 7 * n + _state.END + 2)

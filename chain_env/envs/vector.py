@@ -167,14 +167,8 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
             ) from exc
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
-        self._config = config
-        self._n = n = config.n_links
-        self._lengths = config.lengths
-        self._error_limit = config.error_limit
-        self._max_cycles = config.cycle_cap
-        self._cyclic = config.cyclic
-        self._fixed_target = config.fixed_target
-        self._random_start = config.random_start
+        self._adopt(config)
+        n = config.n_links
 
         self.single_action_space = spaces.Box(
             -1.0, 1.0, (1,) if self._cyclic else (n,), dtype=np.float32
