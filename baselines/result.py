@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from chain_env.constants import DEFAULT_ERROR_LIMIT
 from chain_env.kinematics import FloatArray, count_link_crossings, forward_kinematics, wrap_angle
 
 __all__ = ["ShapeMetrics", "SolveResult", "position_updates_for", "shape_metrics"]
@@ -97,7 +98,7 @@ class SolveResult:
     total_bend: float
     max_bend: float
     crossings: int
-    error_limit: float = 0.01
+    error_limit: float = DEFAULT_ERROR_LIMIT
     max_cycles: int = 0
     waypoints: int = 1
     waypoints_reached: int = 0
