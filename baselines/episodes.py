@@ -166,7 +166,9 @@ def run_episodes(
     Episode ``e`` starts with ``reset(seed=seed + e)`` (random targets unless ``env_kwargs``
     fixes one), so every policy given the same ``env_kwargs`` and ``seed`` sees the same
     episodes. It runs until the env terminates (reached) or truncates at ``max_cycles`` env
-    steps (cycles in cyclic mode; steps moving every joint in joints mode).
+    steps (cycles in cyclic mode; steps moving every joint in joints mode). An episode whose
+    reset is already within the error limit (``info["is_success"]``) takes no step: 0 cycles,
+    reached, as :func:`baselines.solve` counts it.
 
     Args:
         policy: An object with SB3's ``predict(obs, state, episode_start, deterministic)``, or a
@@ -199,7 +201,9 @@ def run_episodes(
             target = base.target
             state = None
             episode_start = np.ones((1,), dtype=bool)
-            terminated = truncated = False
+            # A start already within the error limit is reached in 0 cycles, as in solve().
+            terminated = bool(info["is_success"])
+            truncated = False
             total = 0.0
             steps = 0
             start = time.perf_counter()
@@ -255,7 +259,8 @@ def run_episodes_lockstep(
         returns = np.zeros(episodes)
         elapsed = np.zeros(episodes)
         infos: list[dict[str, Any]] = [info for _, info in first]
-        active = list(range(episodes))
+        # A start already within the error limit is reached in 0 cycles, as in solve().
+        active = [e for e in range(episodes) if not infos[e]["is_success"]]
         while active:
             tic = time.perf_counter()
             actions, _ = policy.predict(obs[active], deterministic=True)

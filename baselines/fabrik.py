@@ -7,8 +7,10 @@ then turned into the benchmark's currency: the single-joint moves that take the 
 configuration ``q0`` to FABRIK's angles ``q`` under the step limit,
 ``cycles = sum_i ceil(|wrap(q_i - q0_i)| / max_step)`` (each joint moved once, in as few
 max-step moves as its total turn needs; the order does not change the final pose), and
-``position_updates = sum_i (n - i) ceil(...)`` (the paper's cost model). Whether it is reached
-is decided by forward kinematics of the final ``q``.
+``position_updates = sum_i (n - i) ceil(...)`` (the paper's cost model). Like every method it
+stops at the cycle cap: the moves go in CCD's joint order (:func:`execute_moves`), and a plan
+longer than the cap ends after ``max_cycles`` of them. Whether it is reached is decided by
+forward kinematics of the final ``q``.
 
 One iteration is a forward pass (end point put on the target, back to the base) and a backward
 pass (base put back on the origin, out to the end). The tolerance is the error limit: the
@@ -29,7 +31,14 @@ import numpy.typing as npt
 
 from chain_env.kinematics import FloatArray, forward_kinematics, wrap_angle
 
-__all__ = ["FABRIK_MAX_ITERATIONS", "FabrikRun", "fabrik_kernel", "moves_to", "run_fabrik"]
+__all__ = [
+    "FABRIK_MAX_ITERATIONS",
+    "FabrikRun",
+    "execute_moves",
+    "fabrik_kernel",
+    "moves_to",
+    "run_fabrik",
+]
 
 FABRIK_MAX_ITERATIONS = 10_000  # iteration cap; FABRIK needs tens on the paper's targets
 # Slack in ceil(|turn| / max_step), in steps: a turn of k steps up to rounding is k moves, and a
@@ -101,7 +110,8 @@ class FabrikRun(NamedTuple):
     """The outcome of :func:`run_fabrik`.
 
     Attributes:
-        q: FABRIK's final joint angles [rad] in ``(-pi, pi]``.
+        q: FABRIK's final joint angles [rad] in ``(-pi, pi]``, or where the moves towards them
+            stopped at the cycle cap.
         iterations: FABRIK iterations run.
         max_iterations: The iteration cap used.
         converged: FABRIK's own test on its positions.
@@ -121,18 +131,63 @@ class FabrikRun(NamedTuple):
     time_s: float
 
 
+def _move_counts(q0: FloatArray, q: FloatArray, max_step: float) -> FloatArray:
+    """Max-step moves per joint from ``q0`` to ``q``, as floats (no int64 overflow)."""
+    turn = np.abs(wrap_angle(q - q0))
+    return np.maximum(np.ceil(turn / max_step - _CEIL_SLACK), 0.0)
+
+
 def moves_to(q0: npt.ArrayLike, q: npt.ArrayLike, max_step: float) -> tuple[int, int]:
     """Single-joint moves of at most ``max_step`` that turn ``q0`` into ``q``, and their cost.
 
     Returns:
         ``(cycles, position_updates)``: ``sum ceil(|wrap(q_i - q0_i)| / max_step)`` and the same
-        sum weighted by ``n - i``. Turns within ``1e-9`` steps of a whole number of steps are
-        rounded to it, so rounding noise is not counted as a move.
+        sum weighted by ``n - i`` (Python ints, exact whatever their size). Turns within
+        ``1e-9`` steps of a whole number of steps are rounded to it, so rounding noise is not
+        counted as a move.
     """
-    turn = np.abs(wrap_angle(np.asarray(q, dtype=np.float64) - np.asarray(q0, dtype=np.float64)))
-    moves = np.maximum(np.ceil(turn / max_step - _CEIL_SLACK), 0.0).astype(np.int64)
+    moves = _move_counts(np.asarray(q0, np.float64), np.asarray(q, np.float64), max_step)
     n = moves.shape[0]
-    return int(moves.sum()), int((moves * (n - np.arange(n))).sum())
+    counts = [int(m) for m in moves.tolist()]
+    return sum(counts), sum(c * (n - i) for i, c in enumerate(counts))
+
+
+def execute_moves(
+    q0: npt.ArrayLike, q: npt.ArrayLike, max_step: float, max_cycles: int
+) -> tuple[FloatArray, int, int]:
+    """Carry out the moves from ``q0`` to ``q`` within the cycle cap.
+
+    The moves go joint by joint in CCD's order (``n-1`` down to 0), each joint's turn in moves
+    of ``max_step`` and a last, shorter one. Within the cap the result is ``q`` itself; beyond
+    it the plan stops after ``max_cycles`` moves: the joints done have their planned angle,
+    the one in progress has turned by whole steps, the others are still at ``q0``.
+
+    Returns:
+        ``(q_end, cycles, position_updates)``, ``cycles <= max_cycles``.
+    """
+    start = np.asarray(q0, dtype=np.float64)
+    goal = np.asarray(q, dtype=np.float64)
+    moves = _move_counts(start, goal, max_step)
+    n = moves.shape[0]
+    counts = [int(m) for m in moves.tolist()]
+    total = sum(counts)
+    if total <= max_cycles:
+        return goal.copy(), total, sum(c * (n - i) for i, c in enumerate(counts))
+    end = start.copy()
+    left = max_cycles
+    position_updates = 0
+    for i in range(n - 1, -1, -1):
+        if left == 0:
+            break
+        done = min(counts[i], left)
+        left -= done
+        position_updates += done * (n - i)
+        if done == counts[i]:
+            end[i] = goal[i]
+        else:
+            turn = float(wrap_angle(goal[i] - start[i]))
+            end[i] = start[i] + math.copysign(done * max_step, turn)
+    return wrap_angle(end), max_cycles, position_updates
 
 
 _compiled = False
@@ -152,6 +207,7 @@ def run_fabrik(
     target: npt.ArrayLike,
     max_step: float,
     error_limit: float,
+    max_cycles: int | None = None,
     *,
     max_iterations: int = FABRIK_MAX_ITERATIONS,
 ) -> FabrikRun:
@@ -163,6 +219,7 @@ def run_fabrik(
         target: Shape ``(2,)``.
         max_step: Max step of one joint per move [rad], for the move count.
         error_limit: FABRIK's tolerance.
+        max_cycles: The cycle cap of the moves (:func:`execute_moves`); ``None``: no cap.
         max_iterations: Iteration cap, >= 1.
 
     Returns:
@@ -189,7 +246,10 @@ def run_fabrik(
     theta = np.arctan2(np.diff(py), np.diff(px))
     q = wrap_angle(np.diff(theta, prepend=0.0))
     elapsed = time.perf_counter() - start
-    cycles, position_updates = moves_to(start_q, q, max_step)
+    if max_cycles is None:
+        cycles, position_updates = moves_to(start_q, q, max_step)
+    else:
+        q, cycles, position_updates = execute_moves(start_q, q, max_step, max_cycles)
     return FabrikRun(
         q=q,
         iterations=int(iterations),

@@ -22,8 +22,10 @@ change the trajectory).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
+import gymnasium
 import numpy as np
 import numpy.typing as npt
 
@@ -44,6 +46,12 @@ class _ChainPolicy:
 
     def __init__(self, env: Any) -> None:
         unwrapped = getattr(env, "unwrapped", env)
+        if hasattr(unwrapped, "num_envs"):
+            raise ValueError(
+                f"{type(self).__name__} drives one environment, got the vector env {env!r} "
+                f"({unwrapped.num_envs} sub-envs): make one policy per single env (e.g. the "
+                "sub-envs of a SyncVectorEnv) instead"
+            )
         missing = [name for name in _STATE if not hasattr(type(unwrapped), name)]
         if missing:
             raise ValueError(
@@ -57,7 +65,10 @@ class _ChainPolicy:
             )
         self.env = env
         self._unwrapped = unwrapped
-        self._obs_shape = tuple(env.observation_space.shape)
+        space = env.observation_space
+        # The goal env's dict observation: its "observation" entry gives the shape.
+        self._dict_obs = isinstance(space, gymnasium.spaces.Dict)
+        self._obs_shape = tuple((space["observation"] if self._dict_obs else space).shape)
 
     def _delta(self, joint_q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         raise NotImplementedError  # pragma: no cover
@@ -73,7 +84,8 @@ class _ChainPolicy:
 
         Args:
             observation: The environment's observation, shape ``(obs_dim,)`` or
-                ``(1, obs_dim)``; only its shape is used (see the module docstring).
+                ``(1, obs_dim)`` (the goal env's dict: its ``"observation"`` entry); only its
+                shape is used (see the module docstring).
             state: Recurrent state; returned unchanged (the policy keeps none).
             episode_start: Ignored (the environment's cycle count restarts with the episode).
             deterministic: Ignored (the policy is deterministic).
@@ -84,6 +96,13 @@ class _ChainPolicy:
         Raises:
             ValueError: If the observation's shape is not the environment's (or a batch of one).
         """
+        if self._dict_obs:
+            if not isinstance(observation, Mapping) or "observation" not in observation:
+                raise ValueError(
+                    f"observation must be the goal env's dict (with an 'observation' entry), "
+                    f"got {type(observation).__name__}"
+                )
+            observation = observation["observation"]
         obs_shape = np.shape(observation)
         if obs_shape == self._obs_shape:
             batched = False

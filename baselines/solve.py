@@ -125,7 +125,7 @@ def _fabrik_runner(
 ) -> _Outcome:
     from baselines.fabrik import run_fabrik
 
-    out = run_fabrik(lengths, q0, target, max_step, error_limit)
+    out = run_fabrik(lengths, q0, target, max_step, error_limit, max_cycles)
     return _Outcome(
         out.q,
         out.cycles,
@@ -146,7 +146,7 @@ def _two_joint_runner(
 ) -> _Outcome:
     from baselines.two_joint import plan_two_joint
 
-    out = plan_two_joint(lengths, q0, target, max_step, error_limit)
+    out = plan_two_joint(lengths, q0, target, max_step, error_limit, max_cycles)
     return _Outcome(
         out.q,
         out.cycles,
@@ -175,6 +175,10 @@ def _check_method(method: object) -> str:
 
 def _check_target(target: object, lengths: FloatArray) -> FloatArray:
     if isinstance(target, (int, np.integer)) and not isinstance(target, bool):
+        if target not in task.PAPER_POINTS:
+            raise ValueError(
+                f"target must be a paper point 1, 2 or 3 or an (x, y) pair, got {target!r}"
+            )
         return task.paper_point(int(target), lengths)
     if isinstance(target, bool):
         raise ValueError(
@@ -389,7 +393,7 @@ def solve_path(
             raise ValueError(f"path must be 1, 2, 3 or an (m, 2) array of waypoints, got {path!r}")
         try:
             waypoints = np.array(path, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ValueError(f"path must be an (m, 2) array of waypoints, got {path!r}") from exc
         if waypoints.ndim != 2 or waypoints.shape[1] != 2 or waypoints.shape[0] < 1:
             raise ValueError(

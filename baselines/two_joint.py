@@ -11,8 +11,9 @@ minimising ``|a - b|``: that makes the inner hole ``|t| < |a - b|`` as small as 
 balanced joints are tried). Of the candidate joints and the two elbow solutions
 ``q_k = +-acos((|t|^2 - a^2 - b^2) / (2 a b))`` the plan with the fewest cycles is taken.
 
-**Executing the plan** from ``q0``: each joint is turned from ``q0_j`` to its planned angle in
-single-joint moves of at most the max step, ``cycles = sum_j ceil(|wrap(plan_j - q0_j)| /
+**Executing the plan** from ``q0`` (in CCD's joint order, stopping at the cycle cap like every
+method): each joint is turned from ``q0_j`` to its planned angle in single-joint moves of at
+most the max step, ``cycles = sum_j ceil(|wrap(plan_j - q0_j)| /
 max_step)`` (:func:`baselines.fabrik.moves_to`), which includes straightening the other joints
 when ``q0`` is not straight; position updates follow the paper's cost model. From the straight
 chain it is two joints' worth of moves, a near-optimal count to set CCD's and iCCD's against.
@@ -29,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from baselines.fabrik import moves_to
+from baselines.fabrik import execute_moves, moves_to
 from chain_env.kinematics import FloatArray, end_point, wrap_angle
 
 __all__ = ["TwoJointPlan", "balanced_joints", "plan_two_joint"]
@@ -105,6 +106,7 @@ def plan_two_joint(
     target: npt.ArrayLike,
     max_step: float,
     error_limit: float | None = None,
+    max_cycles: int | None = None,
 ) -> TwoJointPlan:
     """Plan the two-joint solution for ``target`` from ``q0`` and count its moves.
 
@@ -115,6 +117,8 @@ def plan_two_joint(
         max_step: Max step of one joint per move [rad].
         error_limit: If given and the start is already within it, the plan is to stay (0
             cycles, elbow ``"start"``), as every solver checks the error before its first cycle.
+        max_cycles: If given, the plan's moves stop at this cap (in CCD's joint order,
+            :func:`baselines.fabrik.execute_moves`), and ``q`` is where they stopped.
 
     Returns:
         The plan with the fewest cycles (see the module docstring).
@@ -143,6 +147,8 @@ def plan_two_joint(
                 plans.append((*moves_to(start_q, q, max_step), q, k, elbow))
     # Fewest cycles; the first candidate (smaller k, "ccw") wins a tie.
     cycles, position_updates, q, k, elbow = min(plans, key=lambda plan: plan[0])
+    if max_cycles is not None and cycles > max_cycles:
+        q, cycles, position_updates = execute_moves(start_q, q, max_step, max_cycles)
     elapsed = time.perf_counter() - clock
     return TwoJointPlan(
         q=wrap_angle(q),

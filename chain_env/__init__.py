@@ -32,19 +32,22 @@ __all__ = [
 ]
 
 # The environment does its own truncation at ``max_cycles`` (it depends on ``n_links``), so the
-# registration sets no TimeLimit.
+# registration sets no TimeLimit. The entry points wrap the env in ``EnvChecker``: Gymnasium's
+# passive checker without a bug that a refused first reset triggers (chain_env.envs.checker).
 gymnasium.register(
     id="NLinkChain-v0",
-    entry_point="chain_env.envs.nlink_chain:NLinkChainEnv",
+    entry_point="chain_env.envs.checker:make_nlink_chain",
     vector_entry_point="chain_env.envs.vector:NLinkChainVectorEnv",
     max_episode_steps=None,
+    disable_env_checker=True,
 )
 # Dict observations for HER (``observation``, ``achieved_goal``, ``desired_goal``); the same
 # dynamics and self-truncation as NLinkChain-v0.
 gymnasium.register(
     id="NLinkChainGoal-v0",
-    entry_point="chain_env.envs.goal:NLinkChainGoalEnv",
+    entry_point="chain_env.envs.checker:make_nlink_chain_goal",
     max_episode_steps=None,
+    disable_env_checker=True,
 )
 
 _LAZY = {

@@ -22,7 +22,15 @@ from typing import Any
 import numpy as np
 
 from chain_env import task
-from chain_env.constants import DEFAULT_ERROR_LIMIT, DEFAULT_MAX_STEP_DEG, MAX_CYCLES_PER_LINK
+from chain_env.constants import (
+    DEFAULT_ERROR_LIMIT,
+    DEFAULT_MAX_STEP_DEG,
+    MAX_CYCLE_CAP,
+    MAX_CYCLES_PER_LINK,
+    MAX_STEP_DEG_LIMIT,
+    MIN_RELATIVE_ERROR_LIMIT,
+    MIN_STEP_DEG,
+)
 from chain_env.kinematics import (
     FloatArray,
     validate_count,
@@ -47,12 +55,18 @@ class ChainConfig:
     ``None``, ``target`` as a name or an ``(x, y)`` tuple), so that :meth:`replace` re-derives
     everything; the derived values are properties.
 
+    Every number is bounded to what the float64 / int64 arithmetic carries
+    (:mod:`chain_env.constants`; ``docs/decisions.md``, "Numeric bounds").
+
     Attributes:
-        n_links: Number of links (and joints), >= 1.
-        link_lengths: ``None`` for unit links, one length for all, or ``n_links`` lengths > 0.
-        max_step_deg: Largest joint change per step (cycle) [deg], > 0.
-        error_limit: Success radius ``eps``: reached means ``error < error_limit``; > 0.
-        max_cycles: Cycle cap of an episode or solve; ``None`` for ``10000 n`` (the paper's).
+        n_links: Number of links (and joints), in ``[1, MAX_LINKS]`` (100 000).
+        link_lengths: ``None`` for unit links, one length for all, or ``n_links`` lengths, each
+            in ``[1e-9, 1e9]``.
+        max_step_deg: Largest joint change per step (cycle) [deg], in ``[1e-9, 360]``.
+        error_limit: Success radius ``eps``: reached means ``error < error_limit``;
+            ``>= 1e-12 L``.
+        max_cycles: Cycle cap of an episode or solve, in ``[1, 10**12]``; ``None`` for
+            ``10000 n`` (the paper's).
         target: ``"point1"``, ``"point2"``, ``"point3"`` (the paper's), ``"random"`` or a
             reachable ``(x, y)`` (environments only).
         start: ``"straight"`` (``q = 0``) or ``"random"`` (environments only).
@@ -82,12 +96,16 @@ class ChainConfig:
             given = tuple(float(x) for x in lengths)
         self._set("n_links", int(self.n_links))
         self._set("link_lengths", given)
-        step_deg = validate_positive("max_step_deg", self.max_step_deg)
+        step_deg = validate_positive(
+            "max_step_deg", self.max_step_deg, MIN_STEP_DEG, MAX_STEP_DEG_LIMIT
+        )
         self._set("max_step_deg", step_deg)
-        eps = validate_positive("error_limit", self.error_limit)
+        total = float(lengths.sum())
+        eps = validate_positive("error_limit", self.error_limit, MIN_RELATIVE_ERROR_LIMIT * total)
         self._set("error_limit", eps)
         if self.max_cycles is not None:
-            self._set("max_cycles", validate_count("max_cycles", self.max_cycles))
+            cap = validate_count("max_cycles", self.max_cycles, maximum=MAX_CYCLE_CAP)
+            self._set("max_cycles", cap)
         lengths.setflags(write=False)
         self._set("_lengths", lengths)
         self._set("_fixed_target", self._resolve_target(lengths))
@@ -104,9 +122,9 @@ class ChainConfig:
                 "turn in one step",
                 stacklevel=_caller_level(),
             )
-        if eps >= self.total_length:
+        if eps >= total:
             warnings.warn(
-                f"error_limit={eps!r} is not below the total length {self.total_length:g}: "
+                f"error_limit={eps!r} is not below the total length {total:g}: "
                 "almost every target counts as reached",
                 stacklevel=_caller_level(),
             )

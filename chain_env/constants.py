@@ -10,7 +10,15 @@ __all__ = [
     "DEFAULT_ERROR_LIMIT",
     "DEFAULT_MAX_STEP_DEG",
     "DEFAULT_PATH_SPACING",
+    "LINK_LENGTH_RANGE",
     "MAX_CYCLES_PER_LINK",
+    "MAX_CYCLE_CAP",
+    "MAX_LINKS",
+    "MAX_NUM_ENVS",
+    "MAX_STEP_DEG_LIMIT",
+    "MAX_WAYPOINTS",
+    "MIN_RELATIVE_ERROR_LIMIT",
+    "MIN_STEP_DEG",
 ]
 
 DEFAULT_ERROR_LIMIT = 0.01
@@ -24,3 +32,28 @@ DEFAULT_PATH_SPACING = 0.5
 
 DEFAULT_MAX_STEP_DEG = 10.0
 """Default largest joint change per cycle [deg] (the middle of the paper's 1, 10, 100)."""
+
+# --- What the float64 / int64 arithmetic carries (docs/decisions.md, "Numeric bounds") -------
+MAX_LINKS = 100_000
+"""Largest ``n_links`` (the state is ``O(n)`` per chain; the paper's largest is 100)."""
+
+LINK_LENGTH_RANGE = (1e-9, 1e9)
+"""Allowed link lengths: squares and sums of positions stay far from float64's limits."""
+
+MIN_RELATIVE_ERROR_LIMIT = 1e-12
+"""``error_limit >= 1e-12 L``: the reward's ``2 L / eps`` and the fine offset stay finite."""
+
+MAX_STEP_DEG_LIMIT = 360.0
+"""Largest ``max_step_deg``: a full turn (above 180 it is legal but warns)."""
+
+MIN_STEP_DEG = 1e-9
+"""Smallest ``max_step_deg``: a half turn is then 1.8e11 moves, countable in int64."""
+
+MAX_CYCLE_CAP = 10**12
+"""Largest ``max_cycles`` (hours of compiled cycles): counts and ``n`` times them fit int64."""
+
+MAX_WAYPOINTS = 1_000_000
+"""Most waypoints a path may have (``ceil(length / spacing)``)."""
+
+MAX_NUM_ENVS = 2**24
+"""Most sub-envs of one vector env."""

@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from chain_env.constants import LINK_LENGTH_RANGE, MAX_LINKS
+
 FloatArray = npt.NDArray[np.float64]
 
 __all__ = [
@@ -49,27 +51,25 @@ def validate_link_lengths(n_links: int, link_lengths: Any = None) -> FloatArray:
     """Check ``n_links`` and ``link_lengths`` and return the lengths as float64.
 
     Args:
-        n_links: Number of links (and joints), an integer >= 1.
-        link_lengths: ``None`` for unit links, a positive finite scalar for equal links, or a
-            sequence of ``n_links`` positive finite lengths.
+        n_links: Number of links (and joints), an integer in ``[1, MAX_LINKS]``.
+        link_lengths: ``None`` for unit links, one length for all links, or a sequence of
+            ``n_links`` lengths, each in :data:`~chain_env.constants.LINK_LENGTH_RANGE`.
 
     Returns:
         Array of shape ``(n_links,)``, a fresh copy.
 
     Raises:
-        ValueError: If ``n_links`` is not an integer >= 1 or a length is not finite and > 0, or
-            the number of lengths differs from ``n_links``.
+        ValueError: If ``n_links`` is not an integer in range, a length is not finite or out
+            of range, or the number of lengths differs from ``n_links``.
     """
-    if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)):
-        raise ValueError(f"n_links must be an integer >= 1, got {n_links!r}")
-    if n_links < 1:
-        raise ValueError(f"n_links must be an integer >= 1, got {n_links!r}")
-    n = int(n_links)
+    n = validate_count("n_links", n_links, maximum=MAX_LINKS)
     if link_lengths is None:
         return np.ones(n, dtype=np.float64)
+    if isinstance(link_lengths, (bool, str, bytes)):
+        raise ValueError(f"link_lengths must be numbers, got {link_lengths!r}")
     try:
         lengths = np.array(link_lengths, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"link_lengths must be numbers, got {link_lengths!r}") from exc
     if lengths.ndim == 0:
         lengths = np.full(n, float(lengths))
@@ -77,37 +77,56 @@ def validate_link_lengths(n_links: int, link_lengths: Any = None) -> FloatArray:
         raise ValueError(
             f"link_lengths must have shape ({n},) for n_links={n}, got shape {lengths.shape}"
         )
-    bad = ~np.isfinite(lengths) | (lengths <= 0.0)
+    low, high = LINK_LENGTH_RANGE
+    bad = ~np.isfinite(lengths) | (lengths < low) | (lengths > high)
     if bad.any():
         raise ValueError(
-            f"link_lengths must be finite and > 0, got {lengths[bad].tolist()} at index "
-            f"{np.flatnonzero(bad).tolist()}"
+            f"link_lengths must be finite and in [{low:g}, {high:g}], got "
+            f"{lengths[bad][:10].tolist()} at index {np.flatnonzero(bad)[:10].tolist()}"
         )
     return lengths
 
 
-def validate_positive(name: str, value: Any) -> float:
-    """Return ``value`` as a float if it is a real number, finite and > 0.
+def validate_positive(
+    name: str, value: Any, minimum: float | None = None, maximum: float | None = None
+) -> float:
+    """Return ``value`` as a float if it is a real number, finite, > 0 and within the bounds.
 
-    Raises:
-        ValueError: Naming ``name`` and the value otherwise (bools are not numbers here).
-    """
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    number = float(value)
-    if not (math.isfinite(number) and number > 0.0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return number
-
-
-def validate_count(name: str, value: Any, minimum: int = 1) -> int:
-    """Return ``value`` as an int if it is an integer >= ``minimum`` (bools are not).
+    Args:
+        name: The argument's name, for the message.
+        value: The value to check (bools are not numbers here).
+        minimum: Smallest allowed value (inclusive); ``None``: any value > 0.
+        maximum: Largest allowed value (inclusive); ``None``: any finite value.
 
     Raises:
         ValueError: Naming ``name`` and the value otherwise.
     """
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf
+    if not (math.isfinite(number) and number > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    if (minimum is not None and number < minimum) or (maximum is not None and number > maximum):
+        low = "0 (exclusive)" if minimum is None else f"{minimum:g}"
+        high = "any" if maximum is None else f"{maximum:g}"
+        raise ValueError(f"{name} must be in [{low}, {high}], got {value!r}")
+    return number
+
+
+def validate_count(name: str, value: Any, minimum: int = 1, maximum: int | None = None) -> int:
+    """Return ``value`` as an int if it is an integer in ``[minimum, maximum]`` (bools are not).
+
+    Raises:
+        ValueError: Naming ``name`` and the value otherwise.
+    """
+    upper = "" if maximum is None else f" and <= {maximum}"
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer >= {minimum}{upper}, got {value!r}")
+    if value < minimum or (maximum is not None and value > maximum):
+        raise ValueError(f"{name} must be an integer >= {minimum}{upper}, got {value!r}")
     return int(value)
 
 
@@ -119,7 +138,7 @@ def validate_angles(q: Any, n_links: int, name: str = "q") -> FloatArray:
     """
     try:
         angles = np.array(q, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{name} must be {n_links} numbers, got {q!r}") from exc
     if angles.shape != (n_links,):
         raise ValueError(f"{name} must have shape ({n_links},), got shape {angles.shape}")
@@ -138,7 +157,7 @@ def validate_point(point: Any, name: str = "target") -> FloatArray:
         raise ValueError(f"{name} must be an (x, y) pair, got {point!r}")
     try:
         xy = np.array(point, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{name} must be an (x, y) pair, got {point!r}") from exc
     if xy.shape != (2,):
         raise ValueError(f"{name} must be an (x, y) pair of shape (2,), got shape {xy.shape}")

@@ -16,8 +16,11 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from chain_env.constants import DEFAULT_PATH_SPACING  # re-exported beside the paths
-from chain_env.kinematics import FloatArray, reach_limits, validate_point
+from chain_env.constants import (
+    DEFAULT_PATH_SPACING,  # re-exported beside the paths
+    MAX_WAYPOINTS,
+)
+from chain_env.kinematics import FloatArray, reach_limits, validate_point, validate_positive
 from chain_env.reward import REWARD_TYPES, SUCCESS_BONUS, compute_reward  # re-exported
 
 PAPER_POINTS: tuple[int, ...] = (1, 2, 3)
@@ -82,15 +85,20 @@ def straight_path(start: npt.ArrayLike, goal: npt.ArrayLike, spacing: float) -> 
         Shape ``(m, 2)``.
 
     Raises:
-        ValueError: If ``spacing`` is not finite and > 0.
+        ValueError: If ``spacing`` is not a finite number > 0 (bools are not numbers), or so
+            small that the path would have more than ``MAX_WAYPOINTS`` (10**6) waypoints.
     """
-    if not (isinstance(spacing, (int, float, np.floating)) and math.isfinite(spacing)) or (
-        spacing <= 0
-    ):
-        raise ValueError(f"path spacing must be a finite number > 0, got {spacing!r}")
+    step = validate_positive("path spacing", spacing)
     a = np.asarray(start, dtype=np.float64)
     b = np.asarray(goal, dtype=np.float64)
-    m = max(1, math.ceil(float(np.hypot(*(b - a))) / float(spacing)))
+    steps = float(np.hypot(*(b - a))) / step
+    if steps > MAX_WAYPOINTS:
+        raise ValueError(
+            f"path spacing {spacing!r} is too small for a segment of length "
+            f"{float(np.hypot(*(b - a))):g}: it would make {steps:.3g} waypoints "
+            f"(at most {MAX_WAYPOINTS})"
+        )
+    m = max(1, math.ceil(steps))
     j = np.arange(1, m + 1, dtype=np.float64)[:, None]
     waypoints = a + (b - a) * j / m
     waypoints[-1] = b  # exact goal, free of rounding in (b - a) * m / m

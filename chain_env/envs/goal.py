@@ -138,12 +138,24 @@ class NLinkChainGoalEnv(NLinkChainEnv):
         Raises:
             ValueError: If the goals' last axis is not 2 or their shapes do not broadcast.
         """
-        a = np.asarray(achieved_goal, dtype=np.float64)
-        g = np.asarray(desired_goal, dtype=np.float64)
-        if a.shape[-1:] != (2,) or g.shape[-1:] != (2,):
+        goals = {}
+        for name, value in (("achieved_goal", achieved_goal), ("desired_goal", desired_goal)):
+            try:
+                goals[name] = np.asarray(value, dtype=np.float64)
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise ValueError(f"{name} must be numbers, got {value!r}") from exc
+            if goals[name].shape[-1:] != (2,):
+                raise ValueError(
+                    f"{name} must have a last axis of 2, got shape {goals[name].shape}"
+                )
+        a, g = goals["achieved_goal"], goals["desired_goal"]
+        try:
+            np.broadcast_shapes(a.shape, g.shape)
+        except ValueError as exc:
             raise ValueError(
-                f"goals must have a last axis of 2, got shapes {a.shape} and {g.shape}"
-            )
+                f"achieved_goal of shape {a.shape} and desired_goal of shape {g.shape} do not "
+                "broadcast"
+            ) from exc
         d = a - g
         distance = self.total_length * np.hypot(d[..., 0], d[..., 1])
         return task.compute_reward(distance, self.total_length, self.error_limit, self.reward_type)

@@ -454,7 +454,7 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
         elif isinstance(action, (list, tuple)):
             try:
                 array = np.asarray(action)
-            except (TypeError, ValueError) as exc:
+            except (TypeError, ValueError, OverflowError) as exc:
                 raise ValueError(
                     f"action must be an array of real numbers, got {action!r}"
                 ) from exc

@@ -67,6 +67,7 @@ from gymnasium.vector.utils import batch_space
 
 from chain_env import _state, _step, task
 from chain_env.config import ChainConfig
+from chain_env.constants import MAX_CYCLE_CAP, MAX_NUM_ENVS
 from chain_env.envs._settings import ChainSettings
 from chain_env.kinematics import (
     FloatArray,
@@ -147,7 +148,7 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **settings: Any,
     ) -> None:
-        self.num_envs = validate_count("num_envs", num_envs)
+        self.num_envs = validate_count("num_envs", num_envs, maximum=MAX_NUM_ENVS)
         config = ChainConfig.from_settings(config, **settings)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(
@@ -156,7 +157,7 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
         self.max_episode_steps = (
             None
             if max_episode_steps is None
-            else validate_count("max_episode_steps", max_episode_steps)
+            else validate_count("max_episode_steps", max_episode_steps, maximum=MAX_CYCLE_CAP)
         )
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
@@ -446,7 +447,7 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
             return None
         try:
             arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ValueError(f"reset option {name!r} must be numbers, got {value!r}") from exc
         if arr.shape == (width,):
             arr = np.broadcast_to(arr, (self.num_envs, width))
@@ -513,7 +514,7 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
         else:
             try:
                 arr = np.asarray(actions)
-            except (TypeError, ValueError) as exc:
+            except (TypeError, ValueError, OverflowError) as exc:
                 raise ValueError(
                     f"actions must be an array of shape {shape}, got {actions!r}"
                 ) from exc

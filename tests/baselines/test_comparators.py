@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from baselines import solve, solve_path
-from baselines.fabrik import moves_to, run_fabrik
+from baselines import METHODS, solve, solve_path
+from baselines.fabrik import execute_moves, moves_to, run_fabrik
 from baselines.jacobian import DLS_DAMPING, jacobian_delta, run_jacobian
 from baselines.two_joint import balanced_joints, plan_two_joint
-from chain_env.kinematics import forward_kinematics, wrap_angle
+from chain_env.kinematics import end_point, forward_kinematics, wrap_angle
 from chain_env.task import paper_path, paper_point
 
 COMPARATORS = ("jt", "dls", "fabrik", "two_joint")
@@ -238,3 +238,44 @@ def test_comparator_paths_carry_the_configuration(method: str) -> None:
     np.testing.assert_allclose(r.q, q, atol=1e-12)
     if method == "fabrik":
         assert r.extra["iterations"] >= waypoints.shape[0] - 1
+
+
+# --- The cap holds for every method --------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("cap", [1, 5])
+def test_every_method_stops_at_the_cap_and_reports_honestly(method: str, cap: int) -> None:
+    # Point 3 of a 10-link chain takes every method more than 5 cycles at 10 degrees.
+    r = solve(method, 10, 3, 10.0, max_cycles=cap)
+    assert r.cycles <= cap
+    assert not r.reached
+    target = np.array([-5.0, 5.0])
+    assert r.final_error == pytest.approx(float(np.hypot(*(end_point(r.q) - target))), abs=1e-12)
+
+
+@pytest.mark.parametrize("method", ["fabrik", "two_joint"])
+def test_plans_longer_than_the_default_cap_are_cut(method: str) -> None:
+    # At 0.001 degrees the plans need about 180 000 moves; the cap is 10000 n = 100 000.
+    r = solve(method, 10, 3, 0.001)
+    assert (r.reached, r.cycles, r.max_cycles) == (False, 100_000, 100_000)
+    assert r.position_updates <= 10 * r.cycles
+
+
+def test_execute_moves_goes_in_ccd_order_and_stops_at_the_cap() -> None:
+    step = math.radians(10.0)
+    q0 = np.zeros(3)
+    goal = np.array([0.25, -0.6, 0.5])  # 2, 4 and 3 moves: 9 in all
+    q, cycles, updates = execute_moves(q0, goal, step, 100)
+    np.testing.assert_array_equal(q, goal)
+    assert (cycles, updates) == (9, 2 * 3 + 4 * 2 + 3 * 1) == moves_to(q0, goal, step)
+    # Cut after 5 moves: joint 2 done (3 moves), joint 1 turned by 2 whole steps, joint 0 not.
+    q, cycles, updates = execute_moves(q0, goal, step, 5)
+    np.testing.assert_allclose(q, [0.0, -2 * step, 0.5], atol=1e-15)
+    assert (cycles, updates) == (5, 3 * 1 + 2 * 2)
+
+
+def test_move_counts_do_not_overflow() -> None:
+    # A half turn in steps of 1e-9 degrees: 1.8e11 moves per joint, exact as Python ints.
+    cycles, updates = moves_to(np.zeros(2), np.array([math.pi, math.pi]), math.radians(1e-9))
+    assert cycles == 2 * 180_000_000_000 and updates == 3 * 180_000_000_000

@@ -181,3 +181,21 @@ def test_median_and_percentile_of_nothing_are_nan() -> None:
     assert math.isnan(median([])) and math.isnan(percentile([], 90))
     assert median([3, 1, 2]) == 2.0
     assert percentile([0.0, 10.0], 90) == 9.0
+
+
+def test_a_start_on_the_target_takes_zero_cycles_as_in_solve() -> None:
+    # The straight chain's end is (L, 0): a target there is reached before any cycle.
+    from baselines import CCDPolicy, solve
+    from baselines.episodes import run_episodes, run_episodes_lockstep
+
+    kwargs = {"n_links": 4, "target": (4.0, 0.0), "action_mode": "cyclic"}
+    rows = run_episodes(CCDPolicy, kwargs, episodes=2, seed=0, max_cycles=None)
+    assert [(r["success"], r["cycles"]) for r in rows] == [(True, 0), (True, 0)]
+    assert solve("ccd", 4, (4.0, 0.0), 10.0).cycles == 0
+
+    class Zero:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros((len(obs), 1), dtype=np.float32), state
+
+    lockstep = run_episodes_lockstep(Zero(), kwargs, episodes=2, seed=0, max_cycles=None)
+    assert [(r["success"], r["cycles"]) for r in lockstep] == [(True, 0), (True, 0)]

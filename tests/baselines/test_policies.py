@@ -130,3 +130,32 @@ def test_policy_binding_errors() -> None:
         JacobianTransposePolicy(cyclic_ccd)
     with pytest.raises(ValueError, match="NLinkChain"):
         CCDPolicy(gym.make("CartPole-v1"))
+
+
+@pytest.mark.parametrize("policy_class", [CCDPolicy, ICCDPolicy])
+def test_cyclic_policies_drive_the_goal_env(policy_class: type) -> None:
+    # The goal env's dict observation: the policy reads its "observation" entry for the shape
+    # and gives solve's cycles, as on the flat env.
+    env = gym.make(
+        "NLinkChainGoal-v0",
+        n_links=6,
+        action_mode="cyclic",
+        schedule=policy_class.schedule,
+        target="point1",
+    )
+    obs, _ = env.reset(seed=0)
+    policy = policy_class(env)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy.predict(obs)[0])
+        done = terminated or truncated
+    assert info["cycles"] == solve(policy_class.schedule, 6, 1, 10.0).cycles
+    with pytest.raises(ValueError, match="goal env's dict"):
+        policy.predict(obs["observation"])
+
+
+def test_policies_refuse_vector_envs() -> None:
+    for vec in (gym.make_vec("NLinkChain-v0", num_envs=2, n_links=3),):
+        for policy_class in (CCDPolicy, ICCDPolicy, JacobianTransposePolicy, DLSPolicy):
+            with pytest.raises(ValueError, match="drives one environment"):
+                policy_class(vec)

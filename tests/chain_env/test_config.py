@@ -37,6 +37,15 @@ BAD_SETTINGS: list[tuple[dict[str, Any], str]] = [
     ({"action_mode": "torque"}, "action_mode"),
     ({"schedule": "fabrik"}, "schedule"),
     ({"reward_type": "shaped"}, "reward_type"),
+    # What float64 / int64 cannot carry (the audit's cases).
+    ({"error_limit": 1e-310}, "error_limit"),
+    ({"link_lengths": 1e154}, "link_lengths"),
+    ({"max_cycles": 2**63}, "max_cycles"),
+    ({"max_cycles": 10**12 + 1}, "max_cycles"),
+    ({"max_step_deg": 1e-17}, "max_step_deg"),
+    ({"max_step_deg": 361.0}, "max_step_deg"),
+    ({"max_step_deg": 10**400}, "max_step_deg"),
+    ({"n_links": 10**6}, "n_links"),
 ]
 
 

@@ -63,7 +63,7 @@ def ulp_distance(a: np.ndarray, b: np.ndarray) -> int:
 
 def test_registration_entry_point_and_no_time_limit() -> None:
     spec = gym.spec("NLinkChain-v0")
-    assert spec.entry_point == "chain_env.envs.nlink_chain:NLinkChainEnv"
+    assert spec.entry_point == "chain_env.envs.checker:make_nlink_chain"
     assert spec.max_episode_steps is None
     env = gym.make("NLinkChain-v0")
     wrappers = []
@@ -71,6 +71,9 @@ def test_registration_entry_point_and_no_time_limit() -> None:
         wrappers.append(type(env).__name__)
         env = env.env
     assert "TimeLimit" not in wrappers
+    # Gymnasium's checker is applied (as EnvChecker, once), where make puts the stock one.
+    assert wrappers == ["OrderEnforcing", "EnvChecker"]
+    assert isinstance(env, NLinkChainEnv)
     assert chain_env.NLinkChainEnv is NLinkChainEnv
 
 

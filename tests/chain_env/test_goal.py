@@ -80,8 +80,14 @@ def test_compute_reward_is_batched_and_is_the_step_reward(reward_type: str) -> N
     # Broadcast over more leading axes.
     grid = env.compute_reward(np.zeros((3, 5, 2)), np.full((1, 5, 2), 0.5), None)
     assert grid.shape == (3, 5)
-    with pytest.raises(ValueError, match="last axis"):
-        env.compute_reward(np.zeros(3), np.zeros(3), None)
+    with pytest.raises(ValueError, match="achieved_goal must have a last axis of 2"):
+        env.compute_reward(np.zeros(3), np.zeros(2), None)
+    with pytest.raises(ValueError, match="desired_goal must have a last axis of 2"):
+        env.compute_reward(np.zeros(2), np.zeros(3), None)
+    with pytest.raises(ValueError, match=r"shape \(3, 2\) and desired_goal of shape \(4, 2\)"):
+        env.compute_reward(np.zeros((3, 2)), np.zeros((4, 2)), None)
+    with pytest.raises(ValueError, match="desired_goal must be numbers"):
+        env.compute_reward(np.zeros(2), ["a", "b"], None)
 
 
 def test_sparse_reward_and_success_by_default() -> None:

@@ -181,7 +181,13 @@ def test_count_link_crossings() -> None:
         (2, [1.0, float("nan")], "nan"),
         (2, [1.0, float("inf")], "inf"),
         (2, ["a", "b"], "numbers"),
-        (2, 0.0, "> 0"),
+        (2, 0.0, r"in \[1e-09, 1e\+09\]"),
+        (2, 1e154, r"1e\+154"),  # squares of positions would overflow float64
+        (2, 1e-300, "1e-300"),
+        (100_001, None, "n_links must be an integer >= 1 and <= 100000"),
+        (2**70, None, "n_links"),
+        (2, True, "numbers"),
+        (2, [10**400, 1], "numbers"),
     ],
 )
 def test_validate_link_lengths_rejects(n_links: object, lengths: object, match: str) -> None:
