@@ -8,6 +8,13 @@ Importing the package registers the environments (Gymnasium 1.x has no plugin en
 >>> env.spec.id in chain_env.ENV_IDS
 True
 
+The benchmark suite (:data:`SUITE_IDS`, :data:`GOAL_SUITE_IDS`) has fixed settings and a
+training horizon in the spec, for clients that take only an id:
+
+>>> env = gym.make("NLinkChain-n10-cyclic-v0")
+>>> env.spec.max_episode_steps, env.unwrapped.n_links, env.unwrapped.action_mode
+(1000, 10, 'cyclic')
+
 ``gym.make("chain_env:NLinkChain-v0")`` imports the package itself, which is the form to use in
 worker processes (``SubprocVecEnv``).
 """
@@ -16,14 +23,14 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium
+from chain_env.registration import ENV_IDS, GOAL_SUITE_IDS, SUITE_IDS, register_all
 
 __version__ = "0.1.0"
 
-ENV_IDS: tuple[str, ...] = ("NLinkChain-v0", "NLinkChainGoal-v0")
-
 __all__ = [
     "ENV_IDS",
+    "GOAL_SUITE_IDS",
+    "SUITE_IDS",
     "ChainConfig",
     "NLinkChainEnv",
     "NLinkChainGoalEnv",
@@ -31,24 +38,7 @@ __all__ = [
     "__version__",
 ]
 
-# The environment does its own truncation at ``max_cycles`` (it depends on ``n_links``), so the
-# registration sets no TimeLimit. The entry points wrap the env in ``EnvChecker``: Gymnasium's
-# passive checker without a bug that a refused first reset triggers (chain_env.envs.checker).
-gymnasium.register(
-    id="NLinkChain-v0",
-    entry_point="chain_env.envs.checker:make_nlink_chain",
-    vector_entry_point="chain_env.envs.vector:NLinkChainVectorEnv",
-    max_episode_steps=None,
-    disable_env_checker=True,
-)
-# Dict observations for HER (``observation``, ``achieved_goal``, ``desired_goal``); the same
-# dynamics and self-truncation as NLinkChain-v0.
-gymnasium.register(
-    id="NLinkChainGoal-v0",
-    entry_point="chain_env.envs.checker:make_nlink_chain_goal",
-    max_episode_steps=None,
-    disable_env_checker=True,
-)
+register_all()
 
 _LAZY = {
     "ChainConfig": "chain_env.config",

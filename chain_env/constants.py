@@ -10,6 +10,7 @@ __all__ = [
     "DEFAULT_ERROR_LIMIT",
     "DEFAULT_MAX_STEP_DEG",
     "DEFAULT_PATH_SPACING",
+    "GOAL_EPISODE_STEPS",
     "LINK_LENGTH_RANGE",
     "MAX_CYCLES_PER_LINK",
     "MAX_CYCLE_CAP",
@@ -57,3 +58,6 @@ MAX_WAYPOINTS = 1_000_000
 
 MAX_NUM_ENVS = 2**24
 """Most sub-envs of one vector env."""
+
+GOAL_EPISODE_STEPS = 50
+"""Default episode of the goal env for HER (Gymnasium-Robotics' reach tasks use 50 steps)."""

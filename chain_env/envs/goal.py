@@ -27,8 +27,18 @@ Reward
     and ``info["is_success"]`` (and termination, both from the exact error) can disagree.
     ``reward_type`` defaults to ``"sparse"`` (0 on success, -1 otherwise), HER's usual choice.
 
-HER needs short episodes: pass a small ``max_cycles`` (e.g. ``max_cycles=50``); the default
-is the single env's ``10000 n``.
+Episodes
+    HER needs episodes that end: by default the goal env's cap is
+    ``chain_env.constants.GOAL_EPISODE_STEPS`` = 50 steps (as Gymnasium-Robotics' reach
+    tasks), and the registration's ``max_episode_steps`` is the same, so SB3's
+    ``HerReplayBuffer`` works with the default kwargs. Pass ``max_cycles`` (and
+    ``max_episode_steps`` to ``gymnasium.make``) for longer ones. ``compute_terminated`` and
+    ``compute_truncated`` complete Gymnasium-Robotics' ``GoalEnv`` API (batched).
+
+SB3's ``check_env`` and ``HerReplayBuffer`` call ``compute_reward`` on the env they are given;
+Gymnasium 1.x wrappers do not forward it (nor do those around Gymnasium-Robotics' envs), so
+give them ``gymnasium.make(...).unwrapped`` for the check; ``HerReplayBuffer`` reaches the
+method through the VecEnv's ``env_method``, which finds it.
 """
 
 from __future__ import annotations
@@ -41,6 +51,7 @@ from gymnasium import spaces
 
 from chain_env import task
 from chain_env.config import ChainConfig
+from chain_env.constants import GOAL_EPISODE_STEPS
 from chain_env.envs.nlink_chain import NLinkChainEnv
 
 __all__ = ["NLinkChainGoalEnv", "goal_observation_indices"]
@@ -65,17 +76,19 @@ class NLinkChainGoalEnv(NLinkChainEnv):
 
     See the module docstring for the layout and the reward; every argument is the single
     env's (:class:`~chain_env.envs.nlink_chain.NLinkChainEnv`), with ``reward_type``
-    defaulting to ``"sparse"``.
+    defaulting to ``"sparse"`` and ``max_cycles`` to 50 (when no ``config`` is given).
 
     Example:
         >>> import gymnasium as gym
         >>> import chain_env
-        >>> env = gym.make("NLinkChainGoal-v0", n_links=3, max_cycles=50)
+        >>> env = gym.make("NLinkChainGoal-v0", n_links=3)
         >>> obs, info = env.reset(seed=0)
-        >>> sorted(obs), obs["observation"].shape
-        (['achieved_goal', 'desired_goal', 'observation'], (8,))
+        >>> sorted(obs), obs["observation"].shape, env.unwrapped.max_cycles
+        (['achieved_goal', 'desired_goal', 'observation'], (8,), 50)
         >>> float(env.unwrapped.compute_reward(obs["achieved_goal"], obs["achieved_goal"], info))
         0.0
+        >>> env.unwrapped.compute_terminated(obs["achieved_goal"], obs["desired_goal"], info)
+        np.False_
     """
 
     def __init__(
@@ -101,9 +114,10 @@ class NLinkChainGoalEnv(NLinkChainEnv):
 
     @staticmethod
     def _default_settings(config: ChainConfig | None, settings: dict[str, Any]) -> dict[str, Any]:
-        # HER's usual reward, unless the caller chose one (in the settings or in ``config``).
-        if config is None and "reward_type" not in settings:
-            return {**settings, "reward_type": "sparse"}
+        # HER's usual reward and a short episode, unless the caller chose them (in the
+        # settings or in ``config``).
+        if config is None:
+            return {"reward_type": "sparse", "max_cycles": GOAL_EPISODE_STEPS, **settings}
         return settings
 
     def reset(
@@ -138,6 +152,44 @@ class NLinkChainGoalEnv(NLinkChainEnv):
         Raises:
             ValueError: If the goals' last axis is not 2 or their shapes do not broadcast.
         """
+        distance = self._goal_distance(achieved_goal, desired_goal)
+        return task.compute_reward(distance, self.total_length, self.error_limit, self.reward_type)
+
+    def compute_terminated(
+        self, achieved_goal: npt.ArrayLike, desired_goal: npt.ArrayLike, info: Any
+    ) -> npt.NDArray[np.bool_]:
+        """Whether the goals are reached, ``L |achieved - desired| < error_limit``, batched.
+
+        Gymnasium-Robotics' ``GoalEnv`` API; from the float32 goals, as :meth:`compute_reward`
+        (see the module docstring for the margin against the exact error).
+
+        Returns:
+            bool, shape ``(...)``.
+
+        Raises:
+            ValueError: As :meth:`compute_reward`.
+        """
+        return self._goal_distance(achieved_goal, desired_goal) < self.error_limit
+
+    def compute_truncated(
+        self, achieved_goal: npt.ArrayLike, desired_goal: npt.ArrayLike, info: Any
+    ) -> npt.NDArray[np.bool_]:
+        """``False`` for every transition, batched: truncation depends on time, not on goals.
+
+        (The episode is truncated by its cycle cap and the ``TimeLimit`` of the registration.)
+
+        Returns:
+            bool, shape ``(...)``.
+
+        Raises:
+            ValueError: As :meth:`compute_reward`.
+        """
+        return np.zeros(self._goal_distance(achieved_goal, desired_goal).shape, dtype=np.bool_)
+
+    def _goal_distance(
+        self, achieved_goal: npt.ArrayLike, desired_goal: npt.ArrayLike
+    ) -> npt.NDArray[np.float64]:
+        """``L |achieved_goal - desired_goal|``, validated and batched."""
         goals = {}
         for name, value in (("achieved_goal", achieved_goal), ("desired_goal", desired_goal)):
             try:
@@ -157,8 +209,7 @@ class NLinkChainGoalEnv(NLinkChainEnv):
                 "broadcast"
             ) from exc
         d = a - g
-        distance = self.total_length * np.hypot(d[..., 0], d[..., 1])
-        return task.compute_reward(distance, self.total_length, self.error_limit, self.reward_type)
+        return self.total_length * np.hypot(d[..., 0], d[..., 1])
 
     def _split(self, flat: npt.NDArray[np.float32]) -> GoalObs:
         n = self.n_links

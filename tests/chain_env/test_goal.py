@@ -5,10 +5,12 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+import chain_env  # noqa: F401  (registers the ids)
 from chain_env import task
 from chain_env.envs.goal import NLinkChainGoalEnv, goal_observation_indices
 from chain_env.envs.nlink_chain import NLinkChainEnv
@@ -35,7 +37,7 @@ def test_checkers_pass_without_warnings(kwargs: dict[str, Any]) -> None:
 @pytest.mark.parametrize("kwargs", CONFIGS)
 def test_same_episode_as_the_single_env(kwargs: dict[str, Any]) -> None:
     goal_env = NLinkChainGoalEnv(**kwargs)
-    single = NLinkChainEnv(**{"reward_type": "sparse", **kwargs})
+    single = NLinkChainEnv(**{"reward_type": "sparse", "max_cycles": 50, **kwargs})
     n = single.n_links
     cyclic = single.action_mode == "cyclic"
     rows = goal_observation_indices(n, cyclic)
@@ -177,3 +179,52 @@ def test_registered_id_make_render_and_pickle() -> None:
                 raw.reset()[0]["desired_goal"].tobytes()
                 == twin.reset()[0]["desired_goal"].tobytes()
             )
+
+
+@pytest.mark.parametrize("algo", ["SAC", "TD3"])
+def test_her_learns_on_the_default_kwargs(algo: str) -> None:
+    # As given: the id, no kwargs. Episodes end after 50 steps, so HerReplayBuffer can sample
+    # once learning starts at 100 steps; a few hundred steps of gradient updates run.
+    sb3 = pytest.importorskip("stable_baselines3")
+    import torch
+
+    torch.set_num_threads(1)
+    model = getattr(sb3, algo)(
+        "MultiInputPolicy",
+        "NLinkChainGoal-v0",
+        replay_buffer_class=sb3.HerReplayBuffer,
+        learning_starts=100,
+        batch_size=32,
+        policy_kwargs={"net_arch": [32, 32]},
+        seed=0,
+        device="cpu",
+    )
+    model.learn(total_timesteps=300)
+    assert model.num_timesteps == 300
+    # Every finished episode is 50 steps long (the goal env's default cap).
+    lengths = model.replay_buffer.ep_length[: model.replay_buffer.pos].ravel()
+    assert (lengths == 50).sum() >= 200
+
+
+def test_goal_env_api_batched() -> None:
+    env = gym.make("NLinkChainGoal-v0", n_links=3).unwrapped
+    achieved = np.array([[0.5, 0.0], [0.2, 0.2], [0.0, 0.0]])
+    desired = np.array([[0.5, 0.0], [0.2, 0.2 + 0.004 / 3], [0.3, 0.0]])  # L = 3: 0, 0.004, 0.9
+    np.testing.assert_array_equal(env.compute_terminated(achieved, desired, None), [1, 1, 0])
+    np.testing.assert_array_equal(env.compute_truncated(achieved, desired, None), [0, 0, 0])
+    assert env.compute_truncated(achieved, desired, None).dtype == np.bool_
+    np.testing.assert_array_equal(env.compute_reward(achieved, desired, None), [0.0, 0.0, -1.0])
+
+
+def test_sb3_check_env_on_the_unwrapped_goal_env() -> None:
+    # Gymnasium 1.x wrappers (OrderEnforcing, TimeLimit, ...) forward no attribute, so SB3's
+    # checker, which calls compute_reward on the env it is given, needs .unwrapped (as for every
+    # registered GoalEnv); SB3's VecEnv reaches the method itself (env_method).
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = gym.make("NLinkChainGoal-v0")
+    with pytest.raises(AttributeError, match="compute_reward"):
+        env.compute_reward  # noqa: B018
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_checker.check_env(env.unwrapped, warn=True)
+    assert [str(w.message) for w in caught] == []
