@@ -115,3 +115,21 @@ def test_subproc_vec_env_with_the_module_prefixed_id() -> None:
         envs.step(np.zeros((2, 1), np.float32))
     finally:
         envs.close()
+
+
+def test_the_readme_suite_table_is_the_registry() -> None:
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    rows = [
+        [cell.strip() for cell in line.strip("|").split("|")]
+        for line in readme.splitlines()
+        if line.startswith("| `NLinkChain-n")
+    ]
+    assert [row[0].strip("`") for row in rows] == list(chain_env.SUITE_IDS)
+    for env_id, n, mode, step, horizon, cap in rows:
+        spec = gym.spec(env_id.strip("`"))
+        assert int(n) == spec.kwargs["n_links"] and mode == spec.kwargs["action_mode"]
+        assert float(step.rstrip("°")) == spec.kwargs["max_step_deg"]
+        assert int(horizon.replace(" ", "")) == spec.max_episode_steps
+        assert int(cap.replace(" ", "")) == registration.eval_cap(int(n))
