@@ -10,6 +10,11 @@ through :func:`baselines.runner.run_paper` and writes
   reached, the shape study, the paper's claims against our numbers and the comparators;
 * ``DIR/figures/*.png``: the paper's Fig. 2-8 and a comparator figure.
 
+The output directory is checked (created and written to) before any solve, and locked: a
+second ``nlink-eval paper`` on the same ``DIR`` while one runs exits 2. Ctrl-C exits 130 with
+one line saying how many solves were written; ``--resume`` continues. ``--workers`` is capped
+at the available cores (with a warning).
+
 ``nlink-eval policies`` runs the baseline policies (and, if given, an SB3 PPO model) through
 ``gymnasium.make("NLinkChain-v0", ...)`` on the same seeded episodes
 (:func:`baselines.policy_eval.run_policies`).
@@ -21,16 +26,23 @@ from Python.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import math
 import sys
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from baselines.policy_eval import DEFAULT_POLICIES_OUT, PPO_WARNING, run_policies
-from baselines.runner import DEFAULT_PAPER_OUT, RESULTS_NAME, SolveError, run_paper
+from baselines.runner import (
+    DEFAULT_PAPER_OUT,
+    OutputBusyError,
+    PaperInterrupted,
+    SolveError,
+    run_paper,
+)
 from chain_env.constants import MAX_CYCLES_PER_LINK
 
 __all__ = ["build_parser", "main"]
@@ -90,8 +102,9 @@ def _add_paper_parser(subparsers: Any) -> None:
         default=1,
         metavar="K",
         help=(
-            "solver processes (spawn); 1 solves in this process (default: 1). With several, "
-            "the solves' times are measured while they share the cores"
+            "solver processes (spawn); 1 solves in this process (default: 1); at most the "
+            "cores available (more warns and uses that many). With several, the solves' times "
+            "are measured while they share the cores"
         ),
     )
     parser.add_argument(
@@ -112,39 +125,73 @@ def _add_paper_parser(subparsers: Any) -> None:
     parser.set_defaults(handler=functools.partial(_paper_command, parser))
 
 
+@contextlib.contextmanager
+def _warnings_as_lines(prog: str) -> Iterator[None]:
+    """Show warnings as one ``prog: warning: ...`` line on stderr (no source line)."""
+
+    def show(message: Any, category: Any, filename: Any, lineno: Any, *rest: Any) -> None:
+        print(f"{prog}: warning: {message}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
+
+
+_MAX_NOTES = 10
+
+
 def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
-    if args.out.exists() and not args.out.is_dir():
-        parser.error(f"--out {str(args.out)!r} exists and is not a directory")
-    if (args.out / RESULTS_NAME).is_dir():
-        parser.error(f"{args.out / RESULTS_NAME} is a directory, not a results file")
+    prog = "nlink-eval paper"
     try:
-        run = run_paper(
-            args.out,
-            workers=args.workers,
-            resume=args.resume,
-            quick=args.quick,
-            progress=not args.no_progress,
-        )
-    except ValueError as exc:
+        with _warnings_as_lines(prog):
+            run = run_paper(
+                args.out,
+                workers=args.workers,
+                resume=args.resume,
+                quick=args.quick,
+                progress=not args.no_progress,
+            )
+    except ValueError as exc:  # bad arguments or output paths: nothing was solved
         parser.error(str(exc))
+    except OutputBusyError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
     except SolveError as exc:
-        print(f"nlink-eval paper: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         print("the finished rows are kept; rerun with --resume to continue", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(
-            f"\nnlink-eval paper: interrupted; the finished rows are in "
-            f"{args.out / RESULTS_NAME}; rerun with --resume to continue",
-            file=sys.stderr,
-        )
+    except PaperInterrupted as exc:
+        print(f"{prog}: {exc}; rerun with --resume to continue", file=sys.stderr)
         return 130
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted before any solve", file=sys.stderr)
+        return 130
+    except OSError as exc:  # the disk filled up, a file vanished...: no traceback
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        print("the finished rows are kept; rerun with --resume to continue", file=sys.stderr)
+        return 1
     if run.dropped:
-        print(f"dropped {run.dropped} incomplete or duplicate line(s) of the old results.csv")
+        print(
+            f"dropped {run.dropped} line(s) of the old results.csv (the grid's solves among "
+            "them were run again):"
+        )
+        for note in run.dropped_lines[:_MAX_NOTES]:
+            print(f"  {note}")
+        if run.dropped > _MAX_NOTES:
+            print(f"  ... and {run.dropped - _MAX_NOTES} more")
     print(
         f"{run.computed} solves run, {run.resumed} resumed, in {run.wall_s:.1f} s\n"
         f"results: {run.results}\nreport:  {run.report}\n"
         f"figures: {len(run.figures)} PNG files in {run.report.parent / 'figures'}"
     )
+    if run.lost:
+        print(
+            f"{prog}: error: {run.lost} of the {run.computed + run.lost} rows this run wrote "
+            f"are not in {run.results}: another process changed it during the run; rerun "
+            "with --resume to recompute them",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -198,8 +245,6 @@ def _add_policies_parser(subparsers: Any) -> None:
 
 
 def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
-    if args.out.exists() and not args.out.is_dir():
-        parser.error(f"--out {str(args.out)!r} exists and is not a directory")
     if args.ppo is not None:
         if not args.ppo.is_file():
             parser.error(f"--ppo {str(args.ppo)!r} is not a file")

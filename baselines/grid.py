@@ -5,6 +5,11 @@ The paper's grid (:data:`PAPER_GRID`, ``baselines/data/paper_times.csv``, the pa
 the comparators (JT, DLS, FABRIK, two-joint) on the points only; then the paper's section-4
 shape study (n = 100, point 2, 1°, 90°, 180°, CCD and iCCD). :data:`QUICK_GRID` is the same at
 n = 10, 20 with the shape study at n = 20.
+
+A grid also carries the settings every one of its solves runs under (the error limit, the cap
+per link and the paths' waypoint spacing, by default the contract's
+:mod:`chain_env.constants`), so that the runner, the resume check and the report read them
+from one place.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from baselines.results_csv import Key, make_key
+from chain_env.constants import DEFAULT_ERROR_LIMIT, DEFAULT_PATH_SPACING, MAX_CYCLES_PER_LINK
 
 __all__ = ["PAPER_GRID", "QUICK_GRID", "Grid"]
 
@@ -36,6 +42,9 @@ class Grid:
         shape_index: Paper point of the shape study.
         shape_steps: Max steps [deg] of the shape study.
         shape_methods: Methods of the shape study.
+        error_limit: The error limit of every solve.
+        cycles_per_link: The cap per solve (per waypoint on a path) is this times ``n``.
+        path_spacing: Waypoint spacing of the paths [link lengths].
     """
 
     n_values: tuple[int, ...]
@@ -47,6 +56,17 @@ class Grid:
     shape_index: int = 2
     shape_steps: tuple[float, ...] = (1.0, 90.0, 180.0)
     shape_methods: tuple[str, ...] = ("ccd", "iccd")
+    error_limit: float = DEFAULT_ERROR_LIMIT
+    cycles_per_link: int = MAX_CYCLES_PER_LINK
+    path_spacing: float = DEFAULT_PATH_SPACING
+
+    def cap(self, n_links: int) -> int:
+        """The cycle cap of one solve (one waypoint) of ``n_links`` links.
+
+        >>> PAPER_GRID.cap(20)
+        200000
+        """
+        return self.cycles_per_link * int(n_links)
 
     def keys(self) -> list[Key]:
         """Every solve of the grid, in run order.

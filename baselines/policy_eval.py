@@ -83,6 +83,35 @@ def _policies_markdown(rows: Sequence[Mapping[str, Any]], settings: Mapping[str,
     return "\n".join(lines) + "\n"
 
 
+def _check_sb3_zip(path: Path) -> None:
+    """Refuse a file that is not an SB3 model zip before any episode runs.
+
+    An SB3 zip holds ``data`` (the model's settings, a JSON object) and ``policy.pth`` (the
+    network's weights); without them ``PPO.load`` fails with an ``AssertionError``.
+
+    Raises:
+        ValueError: Naming the path and what is missing.
+    """
+    import json
+    import zipfile
+
+    what = f"PPO model {str(path)!r} is not a stable-baselines3 model zip"
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            missing = [name for name in ("data", "policy.pth") if name not in names]
+            if missing:
+                raise ValueError(f"{what}: it has no {' and no '.join(missing)}")
+            try:
+                data = json.loads(archive.read("data").decode("utf-8"))
+            except (UnicodeDecodeError, json.JSONDecodeError):
+                data = None
+            if not isinstance(data, dict):
+                raise ValueError(f"{what}: its 'data' is not a JSON object")
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError) as exc:
+        raise ValueError(f"{what}: {exc}") from None
+
+
 def run_policies(
     n_links: int,
     max_step_deg: float,
@@ -117,7 +146,8 @@ def run_policies(
         The paths of ``policies.csv`` and ``policies.md`` and the rows.
 
     Raises:
-        ValueError: On bad arguments, or a PPO file that does not exist.
+        ValueError: On bad arguments, a PPO file that does not exist or is not an SB3 model
+            zip, or an output directory that cannot be written (all before any episode).
     """
     out_dir = Path(out)
     if out_dir.exists() and not out_dir.is_dir():
@@ -134,6 +164,12 @@ def run_policies(
         )
     if ppo_schedule not in ("ccd", "iccd"):
         raise ValueError(f"ppo_schedule must be 'ccd' or 'iccd', got {ppo_schedule!r}")
+    if ppo is not None:
+        _check_sb3_zip(Path(ppo))
+    # The output is checked (created and written to) before the episodes, not after them.
+    from baselines.runner import prepare_output_dir
+
+    prepare_output_dir(out_dir, files=("policies.csv", "policies.md"))
     base_kwargs = {"n_links": n_links, "max_step_deg": max_step_deg, "action_mode": action_mode}
     cyclic = action_mode == "cyclic"
     rows: list[dict[str, Any]] = []
@@ -145,7 +181,10 @@ def run_policies(
         warnings.warn(PPO_WARNING, stacklevel=2)
         from stable_baselines3 import PPO
 
-        model = PPO.load(str(ppo), device="cpu")
+        try:
+            model = PPO.load(str(ppo), device="cpu")
+        except Exception as exc:  # SB3 asserts on a zip it cannot use
+            raise ValueError(f"PPO model {str(ppo)!r} could not be loaded: {exc!r}") from None
         kwargs = dict(base_kwargs, schedule=ppo_schedule) if cyclic else base_kwargs
         rows += run_episodes(model, kwargs, episodes, seed, max_cycles, name="PPO")
     out_dir.mkdir(parents=True, exist_ok=True)

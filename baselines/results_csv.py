@@ -14,20 +14,29 @@ Shape-study rows (task ``"shape"``) keep their final joint angles in ``q``; othe
 empty, so the figures of the final chains need nothing but ``results.csv``. The two free-form
 columns come last, so that the fixed columns stay aligned for a reader that splits on commas.
 
-Rows are written whole and flushed one by one (:class:`ResultAppender`); :func:`read_results`
-drops a last line cut short by an interrupted run, which ``--resume`` then recomputes.
+The schema also says which values are possible, each rule declared once: every float (and
+every angle of ``q``) is finite (the type's rule, in its :class:`Codec`), a field's range is an
+``Annotated`` :class:`Bounds`, and the rules that tie fields together are :data:`ROW_RULES`.
+:meth:`ResultRow.from_csv` applies them all (:meth:`ResultRow.violations`).
+
+Rows are written whole and flushed one by one (:class:`ResultAppender`). :func:`scan_results`
+reads the file line by line: a last line cut short by an interrupted run, a line that does not
+parse and a row that breaks a rule are dropped one by one, each with its reason, and every
+other row is kept; ``--resume`` then recomputes the solves that were dropped.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
-import io
 import json
+import math
 import os
+import sys
 import types
 import typing
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -39,15 +48,19 @@ from chain_env.constants import DEFAULT_ERROR_LIMIT
 __all__ = [
     "CSV_COLUMNS",
     "KEY_COLUMNS",
+    "ROW_RULES",
     "STEP",
     "TASKS",
+    "Bounds",
     "Choice",
     "Codec",
+    "DroppedLine",
     "Key",
     "ResultAppender",
     "ResultRow",
     "make_key",
     "read_results",
+    "scan_results",
     "write_results",
 ]
 
@@ -80,11 +93,14 @@ class Codec:
         dump: Value -> CSV text.
         load: ``(text, column)`` -> value; raises :class:`ValueError` naming the column.
         coerce: Normalises a value taken from a solve (numpy scalars to Python ones).
+        check: ``(value, column)``: the type's own rule on a parsed value (floats are finite);
+            raises :class:`ValueError` naming the column.
     """
 
     dump: Callable[[Any], str]
     load: Callable[[str, str], Any]
     coerce: Callable[[Any], Any]
+    check: Callable[[Any, str], None] = lambda value, column: None
 
 
 @dataclass(frozen=True)
@@ -92,6 +108,58 @@ class Choice:
     """Marks a ``str`` field (in ``Annotated``) whose values are limited to ``values``."""
 
     values: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Marks a numeric field (in ``Annotated``) whose values lie in ``[low, high]``.
+
+    ``low_open`` / ``high_open`` exclude an end. On a tuple field (``q``) every element must
+    lie in the range; ``None`` (an empty optional column) always passes.
+
+    >>> Bounds(0.0, low_open=True).check(0.5, "x")
+    >>> Bounds(0.0, low_open=True).check(0.0, "x")
+    Traceback (most recent call last):
+    ...
+    ValueError: column 'x': 0.0 is not in (0.0, inf)
+    """
+
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+
+    def __str__(self) -> str:
+        return (
+            f"{'(' if self.low_open else '['}{self.low!r}, {self.high!r}"
+            f"{')' if self.high_open or self.high == math.inf else ']'}"
+        )
+
+    def contains(self, value: float) -> bool:
+        """Whether one number lies in the range."""
+        above = value > self.low if self.low_open else value >= self.low
+        below = value < self.high if self.high_open else value <= self.high
+        return above and below
+
+    def check(self, value: Any, column: str) -> None:
+        """Raise :class:`ValueError` naming ``column`` unless ``value`` lies in the range."""
+        if value is None:
+            return
+        for number in value if isinstance(value, tuple) else (value,):
+            if not self.contains(number):
+                raise ValueError(f"column {column!r}: {number!r} is not in {self}")
+
+
+NON_NEGATIVE = Bounds(0)
+POSITIVE = Bounds(0, low_open=True)
+WRAPPED_ANGLE = Bounds(-math.pi, math.pi, low_open=True)
+"""An angle wrapped to ``(-pi, pi]`` (``chain_env.kinematics.wrap_angle``)."""
+
+
+def _check_finite(value: Any, column: str) -> None:
+    for number in value if isinstance(value, tuple) else (value,):
+        if not math.isfinite(number):
+            raise ValueError(f"column {column!r}: {number!r} is not a finite number")
 
 
 def _parse(kind: type, what: str) -> Callable[[str, str], Any]:
@@ -161,22 +229,31 @@ def _optional(inner: Codec) -> Codec:
         dump=lambda value: "" if value is None else inner.dump(value),
         load=lambda text, column: None if text == "" else inner.load(text, column),
         coerce=lambda value: None if value is None else inner.coerce(value),
+        check=lambda value, column: None if value is None else inner.check(value, column),
     )
 
 
-STEP = Codec(dump=lambda value: f"{float(value):g}", load=_parse(float, "a number"), coerce=float)
+STEP = Codec(
+    dump=lambda value: f"{float(value):g}",
+    load=_parse(float, "a number"),
+    coerce=float,
+    check=_check_finite,
+)
 """The max step's codec (``Annotated[float, STEP]``): ``1``, ``10``, ``100``, not ``1.0``."""
 
 _BY_TYPE: dict[Any, Codec] = {
     str: Codec(dump=str, load=lambda text, column: text, coerce=str),
     int: Codec(dump=lambda v: str(int(v)), load=_parse(int, "an integer"), coerce=int),
-    float: Codec(dump=_dump_float, load=_parse(float, "a number"), coerce=float),
+    float: Codec(
+        dump=_dump_float, load=_parse(float, "a number"), coerce=float, check=_check_finite
+    ),
     bool: Codec(dump=lambda v: str(bool(v)), load=_load_bool, coerce=bool),
     Mapping[str, Any]: Codec(dump=_dump_json, load=_load_json, coerce=dict),
     tuple[float, ...]: Codec(
         dump=lambda v: " ".join(_dump_float(x) for x in v),
         load=_load_floats,
         coerce=lambda v: tuple(float(x) for x in v),
+        check=_check_finite,
     ),
 }
 
@@ -198,6 +275,13 @@ def _codec_for(hint: Any) -> Codec:
     if hint in _BY_TYPE:
         return _BY_TYPE[hint]
     raise TypeError(f"no CSV codec for a field of type {hint!r}")
+
+
+def _bounds_for(hint: Any) -> tuple[Bounds, ...]:
+    """The :class:`Bounds` marks of a field's (resolved) type."""
+    if typing.get_origin(hint) is not Annotated:
+        return ()
+    return tuple(mark for mark in typing.get_args(hint)[1:] if isinstance(mark, Bounds))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -235,28 +319,33 @@ class ResultRow:
         max_cycles: The cycle cap per solve (per waypoint).
         extra: Method-specific counters (JSON object).
         q: Final joint angles [rad] (shape rows), else ``None``.
+
+    Which values are possible is declared once: each type's rule in its :class:`Codec`
+    (floats are finite), each field's range as an ``Annotated`` :class:`Bounds`, and the rules
+    between fields in :data:`ROW_RULES`. :meth:`from_csv` applies them; a row built in code is
+    not checked until :meth:`violations` is asked.
     """
 
     method: str
     task: Annotated[str, Choice(TASKS)]
-    index: int
-    max_step_deg: Annotated[float, STEP]
-    n_links: int
+    index: Annotated[int, Bounds(1, 3)]
+    max_step_deg: Annotated[float, STEP, POSITIVE]
+    n_links: Annotated[int, Bounds(1)]
     reached: bool
-    cycles: int
-    final_error: float
-    time_s: float
-    joint_updates: int
-    position_updates: int
-    total_bend: float
-    max_bend: float
-    crossings: int
-    waypoints: int = 1
-    waypoints_reached: int = 0
-    error_limit: float = DEFAULT_ERROR_LIMIT
-    max_cycles: int = 0
+    cycles: Annotated[int, NON_NEGATIVE]
+    final_error: Annotated[float, NON_NEGATIVE]
+    time_s: Annotated[float, NON_NEGATIVE]
+    joint_updates: Annotated[int, NON_NEGATIVE]
+    position_updates: Annotated[int, NON_NEGATIVE]
+    total_bend: Annotated[float, NON_NEGATIVE]
+    max_bend: Annotated[float, Bounds(0.0, math.pi)]
+    crossings: Annotated[int, NON_NEGATIVE]
+    waypoints: Annotated[int, Bounds(1)] = 1
+    waypoints_reached: Annotated[int, NON_NEGATIVE] = 0
+    error_limit: Annotated[float, POSITIVE] = DEFAULT_ERROR_LIMIT
+    max_cycles: Annotated[int, NON_NEGATIVE] = 0
     extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    q: tuple[float, ...] | None = None
+    q: Annotated[tuple[float, ...] | None, WRAPPED_ANGLE] = None
 
     @property
     def key(self) -> Key:
@@ -289,12 +378,36 @@ class ResultRow:
         """The row as CSV strings keyed by :data:`CSV_COLUMNS`."""
         return {name: codec.dump(getattr(self, name)) for name, codec in _CODECS.items()}
 
+    def violations(self) -> list[str]:
+        """The schema's rules this row breaks (none for a row a solve gave).
+
+        The rule of each field's type and its :class:`Bounds` first (one message per field),
+        then every rule of :data:`ROW_RULES` that fails, by its description.
+        """
+        found: list[str] = []
+        for name, checks in _CHECKS.items():
+            value = getattr(self, name)
+            try:
+                for check in checks:
+                    check(value, name)
+            except (ValueError, TypeError) as exc:
+                found.append(str(exc))
+        if found:  # the rules between fields assume fields that are each possible
+            return found
+        return [text for text, holds in ROW_RULES if not holds(self)]
+
     @classmethod
-    def from_csv(cls, record: Mapping[str, str | None]) -> ResultRow:
+    def from_csv(cls, record: Mapping[str, str | None], *, validate: bool = True) -> ResultRow:
         """Parse one CSV record (as :class:`csv.DictReader` gives it).
 
+        Args:
+            record: Column -> text.
+            validate: Also require the values to be possible (:meth:`violations`); without
+                it only the parse is checked.
+
         Raises:
-            ValueError: On a missing column or a value that does not parse, naming it.
+            ValueError: On a missing column or a value that does not parse, naming it, or a
+                value the schema rules out, naming the rule.
         """
         text: dict[str, str] = {}
         for column in CSV_COLUMNS:
@@ -308,7 +421,12 @@ class ResultRow:
         q, n_links = values["q"], values["n_links"]
         if q is not None and len(q) != n_links:
             raise ValueError(f"column 'q' has {len(q)} angles for n_links={n_links}")
-        return cls(**values)
+        row = cls(**values)
+        if validate:
+            problems = row.violations()
+            if problems:
+                raise ValueError("impossible row: " + "; ".join(problems))
+        return row
 
 
 _HINTS = typing.get_type_hints(ResultRow, include_extras=True)
@@ -321,6 +439,72 @@ CSV_COLUMNS: tuple[str, ...] = tuple(_CODECS)
 
 _SOLVE_ARGUMENTS = frozenset(("task", "index", "max_step_deg"))
 """The columns that name the grid cell rather than come from the solve's result."""
+
+_CHECKS: dict[str, tuple[Callable[[Any, str], None], ...]] = {
+    field.name: (
+        _CODECS[field.name].check,
+        *(bound.check for bound in _bounds_for(_HINTS[field.name])),
+    )
+    for field in dataclasses.fields(ResultRow)
+}
+"""Field -> its type's rule, then its :class:`Bounds`."""
+
+_CYCLIC = ("ccd", "iccd")
+
+
+def _solved_waypoints(row: ResultRow) -> int:
+    # A path stops at its first waypoint not reached: that one was solved too.
+    return row.waypoints if row.reached else min(row.waypoints, row.waypoints_reached + 1)
+
+
+def _q_fits(row: ResultRow) -> bool:
+    if row.task == "shape":
+        return row.q is not None and len(row.q) == row.n_links
+    return row.q is None
+
+
+ROW_RULES: tuple[tuple[str, Callable[[ResultRow], bool]], ...] = (
+    (
+        "reached must be final_error < error_limit",
+        lambda r: r.reached == (r.final_error < r.error_limit),
+    ),
+    ("waypoints_reached must be <= waypoints", lambda r: r.waypoints_reached <= r.waypoints),
+    (
+        "reached must be waypoints_reached == waypoints",
+        lambda r: r.reached == (r.waypoints_reached == r.waypoints),
+    ),
+    ("a point or shape row must have 1 waypoint", lambda r: r.task == "path" or r.waypoints == 1),
+    ("q must hold n_links angles on a shape row and be empty on the others", _q_fits),
+    (
+        "max_bend must be <= total_bend <= (n_links - 1) pi",
+        lambda r: r.max_bend <= r.total_bend <= (r.n_links - 1) * math.pi,
+    ),
+    (
+        "crossings must be <= (n_links - 1) (n_links - 2) / 2",
+        lambda r: r.crossings <= (r.n_links - 1) * (r.n_links - 2) // 2,
+    ),
+    (
+        "CCD / iCCD: joint_updates must equal cycles",
+        lambda r: r.method not in _CYCLIC or r.joint_updates == r.cycles,
+    ),
+    (
+        "CCD / iCCD: position_updates must lie in [cycles, n_links cycles]",
+        lambda r: r.method not in _CYCLIC or r.cycles <= r.position_updates <= r.n_links * r.cycles,
+    ),
+    (
+        "CCD / iCCD: cycles must be <= max_cycles per waypoint solved",
+        lambda r: r.method not in _CYCLIC or r.cycles <= r.max_cycles * _solved_waypoints(r),
+    ),
+    (
+        "CCD / iCCD: a row not reached must have run its cap",
+        lambda r: r.method not in _CYCLIC or r.reached or r.cycles >= r.max_cycles,
+    ),
+)
+"""The rules between fields: ``(description, holds(row))``, from ``docs/semantics.md`` section 7.
+
+Only CCD and iCCD carry the cap and the one-joint-per-cycle counts (section 7); the comparators
+report the cap they were given but FABRIK and the two-joint plan do not run to it.
+"""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -335,17 +519,23 @@ def _writer(handle: Any) -> csv.DictWriter[str]:
 def write_results(path: str | Path, rows: Iterable[ResultRow] = ()) -> None:
     """Write ``results.csv``: the header and ``rows``, replacing the file as a whole.
 
-    It is written to a temporary file that then replaces ``path`` (:func:`os.replace`), so the
-    old file survives a crash here.
+    It is written to a temporary file named after this process (so that two processes never
+    share one) that then replaces ``path`` (:func:`os.replace`), so the old file survives a
+    crash here; the temporary file is removed if the write fails.
     """
     target = Path(path)
-    tmp = target.with_name(target.name + ".tmp")
-    with tmp.open("w", newline="", encoding="utf-8") as handle:
-        writer = _writer(handle)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow(row.to_csv())
-    os.replace(tmp, target)
+    tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("w", newline="", encoding="utf-8") as handle:
+            writer = _writer(handle)
+            writer.writeheader()
+            for row in rows:
+                writer.writerow(row.to_csv())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 class ResultAppender:
@@ -371,11 +561,104 @@ class ResultAppender:
         self.close()
 
 
-def read_results(path: str | Path) -> tuple[list[ResultRow], int]:
-    """Read ``results.csv``, keeping every complete row.
+@dataclass(frozen=True)
+class DroppedLine:
+    """A line of ``results.csv`` that :func:`scan_results` did not keep.
 
-    A last line without its line terminator (an interrupted run, cut short mid-write) and a
-    line that does not parse are dropped and counted, so that ``--resume`` recomputes them.
+    Attributes:
+        line: Its line number in the file (the header is line 1).
+        reason: Why: cut short, not UTF-8, not one CSV record of the header's columns, a
+            value that does not parse, or a rule of the schema it breaks.
+    """
+
+    line: int
+    reason: str
+
+    def __str__(self) -> str:
+        return f"line {self.line}: {self.reason}"
+
+
+@contextlib.contextmanager
+def _field_size_limit(limit: int) -> Iterator[None]:
+    """Raise :func:`csv.field_size_limit` to at least ``limit`` for the block (process-wide)."""
+    old = csv.field_size_limit()
+    csv.field_size_limit(min(max(old, limit), sys.maxsize))
+    try:
+        yield
+    finally:
+        csv.field_size_limit(old)
+
+
+def _split_fields(text: str) -> list[str]:
+    """The fields of one CSV line (no terminator); :class:`csv.Error` unless exactly one record."""
+    records = list(csv.reader([text], strict=True))
+    if len(records) != 1:
+        raise csv.Error("not one CSV record")
+    return records[0]
+
+
+def scan_results(path: str | Path) -> tuple[list[tuple[int, ResultRow]], list[DroppedLine]]:
+    """Read ``results.csv`` line by line, keeping every row that parses and is possible.
+
+    A row is one physical line (no value of any column holds a line break). A last line
+    without its line terminator (an interrupted run, cut short mid-write, even if what is left
+    of it would parse), a line that is not UTF-8 or not one CSV record of the header's columns
+    (any length: the field size limit is raised to the longest line while reading), a value
+    that does not parse and a row that breaks a rule of the schema (:meth:`ResultRow.violations`)
+    are each dropped and reported; the rows after them are kept. Blank lines are skipped.
+
+    Returns:
+        ``(line number, row)`` of the rows kept, in file order, and the lines dropped.
+
+    Raises:
+        ValueError: If the header is not the one :data:`CSV_COLUMNS` describes (not a file
+            written by ``nlink-eval``).
+    """
+    data = Path(path).read_bytes()
+    lines = data.split(b"\n")
+    dropped: list[DroppedLine] = []
+    # Rows are written whole, terminator included, and flushed one by one: a last line without
+    # its terminator was cut short (a "\r" alone is the first half of the "\r\n" written).
+    last = lines.pop()
+    if last and not last.endswith(b"\r"):
+        dropped.append(DroppedLine(len(lines) + 1, "cut short (no line terminator)"))
+    elif last:
+        lines.append(last)
+    header: tuple[str, ...] = ()
+    if lines:
+        try:
+            header = tuple(_split_fields(lines[0].removesuffix(b"\r").decode("utf-8")))
+        except (UnicodeDecodeError, csv.Error):
+            header = ()
+    if header != CSV_COLUMNS:
+        raise ValueError(
+            f"{path} is not a results file written by nlink-eval: its header is "
+            f"{list(header)}, expected {list(CSV_COLUMNS)}"
+        )
+    kept: list[tuple[int, ResultRow]] = []
+    with _field_size_limit(max(map(len, lines)) + 1):
+        for number, raw in enumerate(lines[1:], start=2):
+            line = raw.removesuffix(b"\r")
+            if not line:
+                continue
+            try:
+                fields = _split_fields(line.decode("utf-8"))
+                if len(fields) != len(CSV_COLUMNS):
+                    raise ValueError(f"{len(fields)} fields, the header has {len(CSV_COLUMNS)}")
+                record = dict(zip(CSV_COLUMNS, fields, strict=True))
+                kept.append((number, ResultRow.from_csv(record)))
+            except UnicodeDecodeError:
+                dropped.append(DroppedLine(number, "not UTF-8 text"))
+            except csv.Error as exc:
+                dropped.append(DroppedLine(number, f"not a CSV record ({exc})"))
+            except ValueError as exc:
+                dropped.append(DroppedLine(number, str(exc)))
+    dropped.sort(key=lambda d: d.line)
+    return kept, dropped
+
+
+def read_results(path: str | Path) -> tuple[list[ResultRow], int]:
+    """Read ``results.csv``, keeping every complete, possible row (:func:`scan_results`).
 
     Returns:
         The rows in file order and the number of lines dropped.
@@ -384,31 +667,5 @@ def read_results(path: str | Path) -> tuple[list[ResultRow], int]:
         ValueError: If the header is not the one :data:`CSV_COLUMNS` describes (not a file
             written by ``nlink-eval``).
     """
-    text = Path(path).read_text(encoding="utf-8")
-    dropped = 0
-    # Rows are written whole, terminator included, and flushed one by one: a last line without
-    # its terminator was cut short, even if what is left of it would parse (a shorter float).
-    if text and not text.endswith(("\n", "\r")):
-        text = text[: max(text.rfind("\n"), text.rfind("\r")) + 1]
-        dropped = 1
-    reader = csv.DictReader(io.StringIO(text, newline=""))
-    header = tuple(reader.fieldnames or ())
-    if header != CSV_COLUMNS:
-        raise ValueError(
-            f"{path} is not a results file written by nlink-eval: its header is "
-            f"{list(header)}, expected {list(CSV_COLUMNS)}"
-        )
-    rows: list[ResultRow] = []
-    while True:
-        try:
-            record = next(reader)
-        except StopIteration:
-            break
-        except csv.Error:
-            dropped += 1
-            break
-        try:
-            rows.append(ResultRow.from_csv(record))
-        except ValueError:
-            dropped += 1
-    return rows, dropped
+    kept, dropped = scan_results(path)
+    return [row for _, row in kept], len(dropped)

@@ -1,22 +1,33 @@
 """Running a grid of solves into ``results.csv``, then the report: what ``nlink-eval paper`` does.
 
-:func:`run_paper` solves every key of a :class:`baselines.grid.Grid` (:func:`solve_key`), in
-this process or in a pool of ``spawn`` workers (safe everywhere; each worker compiles or loads
+:func:`run_paper` checks its output directory first (:func:`prepare_output_dir`: created, and
+written to, before any solve), takes the directory's lock (:func:`output_lock`: one writer per
+directory; a second run is refused with :class:`OutputBusyError`), then solves every key of a
+:class:`baselines.grid.Grid` (:func:`solve_key`), in this process or in a pool of ``spawn``
+workers (at most one per available core, :func:`available_cores`; each worker compiles or loads
 the numba kernels once), appending and flushing each row as it finishes so that an interrupted
-run loses nothing; ``resume`` keeps the rows of an earlier run (:func:`prepare_results`) and
-solves only the missing keys. It then writes ``report.md`` and the figures
-(:func:`baselines.report.write_report`).
+run loses nothing. ``resume`` keeps the rows of an earlier run that are possible and were run
+under the grid's settings (:func:`prepare_results`) and solves only the missing keys. What the
+run reports it has written is counted in ``results.csv`` itself, read back at the end; then it
+writes ``report.md`` and the figures (:func:`baselines.report.write_report`) from those rows.
+
+Ctrl-C (``SIGINT``) raises :class:`PaperInterrupted` (a :class:`KeyboardInterrupt`) carrying
+how many solves this run wrote; the workers ignore ``SIGINT`` and are stopped by the runner, so
+that nothing else is printed. A worker whose runner died (``SIGKILL``) exits by itself.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import platform
+import signal
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_EXCEPTION, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,19 +37,37 @@ import numpy as np
 
 from baselines.grid import PAPER_GRID, QUICK_GRID, Grid
 from baselines.report import write_report
-from baselines.results_csv import Key, ResultAppender, ResultRow, read_results, write_results
+from baselines.results_csv import (
+    Key,
+    ResultAppender,
+    ResultRow,
+    read_results,
+    scan_results,
+    write_results,
+)
 
 __all__ = [
     "DEFAULT_PAPER_OUT",
+    "LOCK_NAME",
+    "REPORT_NAME",
     "RESULTS_NAME",
+    "OutputBusyError",
+    "PaperInterrupted",
     "PaperRun",
     "SolveError",
+    "available_cores",
+    "output_lock",
+    "prepare_output_dir",
     "prepare_results",
     "run_paper",
     "solve_key",
 ]
 
 RESULTS_NAME = "results.csv"
+REPORT_NAME = "report.md"
+FIGURES_NAME = "figures"
+LOCK_NAME = ".nlink-eval.lock"
+"""The lock file of an output directory (:func:`output_lock`); it stays after the run."""
 DEFAULT_PAPER_OUT = Path("results/paper")
 
 
@@ -60,13 +89,13 @@ def _warm_up(method: str) -> None:
     _warm.add(method)
 
 
-def solve_key(key: Key) -> ResultRow:
+def solve_key(key: Key, grid: Grid = PAPER_GRID) -> ResultRow:
     """Run the solve that ``key = (method, task, index, max_step_deg, n_links)`` names.
 
     Tasks ``"point"`` and ``"shape"`` call :func:`baselines.solve.solve` on paper point
     ``index``, ``"path"`` calls :func:`baselines.solve.solve_path` on paper path ``index``; all
-    with the solvers' defaults (``docs/semantics.md``: the error limit
-    :data:`~chain_env.constants.DEFAULT_ERROR_LIMIT`, a cap of
+    under ``grid``'s settings (by default the contract's, ``docs/semantics.md``: the error
+    limit :data:`~chain_env.constants.DEFAULT_ERROR_LIMIT`, a cap of
     :data:`~chain_env.constants.MAX_CYCLES_PER_LINK` ``* n`` per solve or waypoint, waypoints
     every :data:`~chain_env.constants.DEFAULT_PATH_SPACING` link lengths). Shape rows keep
     their final ``q``.
@@ -78,14 +107,121 @@ def solve_key(key: Key) -> ResultRow:
     # Imported in the worker: the report and the CLI code do not depend on the solvers.
     from baselines.solve import solve, solve_path
 
+    settings = {"error_limit": grid.error_limit, "max_cycles": grid.cap(n_links)}
     _warm_up(method)
     if task == "path":
-        result = solve_path(method, n_links, index, step)
+        result = solve_path(method, n_links, index, step, spacing=grid.path_spacing, **settings)
     elif task in ("point", "shape"):
-        result = solve(method, n_links, index, step)
+        result = solve(method, n_links, index, step, **settings)
     else:
         raise ValueError(f"task must be 'point', 'path' or 'shape', got {task!r}")
     return ResultRow.from_result(task, index, step, result, keep_q=task == "shape")
+
+
+# ---------------------------------------------------------------------------------------------
+# The output directory: checked before any solve, and locked
+# ---------------------------------------------------------------------------------------------
+
+
+class OutputBusyError(RuntimeError):
+    """Another run holds the output directory's lock (:func:`output_lock`).
+
+    Attributes:
+        directory: The output directory.
+    """
+
+    def __init__(self, directory: Path) -> None:
+        super().__init__(
+            f"{str(directory)!r} is in use by another nlink-eval run (it holds "
+            f"{str(directory / LOCK_NAME)!r}); wait for it to finish or choose another --out"
+        )
+        self.directory = directory
+
+
+def _describe(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def prepare_output_dir(
+    out: str | Path, files: Iterable[str] = (), directories: Iterable[str] = ()
+) -> Path:
+    """Create the output directory ``out`` and check that its outputs can be written.
+
+    The directory is created (with its parents) and a probe file is created in it and removed;
+    each of ``files`` that exists must be a file that opens for appending (nothing is
+    written), and each of ``directories`` that exists a directory that takes a probe file too.
+    This runs before any solve or episode, so that a bad path costs nothing.
+
+    Returns:
+        ``out`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ValueError: Naming the path, if ``out`` (or one of the outputs in it) is not a
+            directory (a file) that this process can write.
+    """
+    out_dir = Path(out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"output directory {str(out_dir)!r} exists and is not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(
+            f"cannot create the output directory {str(out_dir)!r}: {_describe(exc)}"
+        ) from None
+    for directory in (out_dir, *(out_dir / name for name in directories)):
+        if not directory.exists():
+            continue
+        if not directory.is_dir():
+            raise ValueError(f"{str(directory)!r} exists and is not a directory")
+        probe = directory / f".nlink-eval-probe-{os.getpid()}"
+        try:
+            probe.touch()
+            probe.unlink()
+        except OSError as exc:
+            raise ValueError(f"cannot write to {str(directory)!r}: {_describe(exc)}") from None
+    for name in files:
+        path = out_dir / name
+        if path.is_dir():
+            raise ValueError(f"{str(path)!r} is a directory, not a file")
+        if path.exists():
+            try:
+                with path.open("ab"):
+                    pass
+            except OSError as exc:
+                raise ValueError(f"cannot write to {str(path)!r}: {_describe(exc)}") from None
+    return out_dir
+
+
+@contextlib.contextmanager
+def output_lock(out_dir: str | Path) -> Iterator[Path]:
+    """Hold the lock of an output directory for the block (one writer per directory).
+
+    The lock is a :mod:`filelock` lock (``flock`` on POSIX) on ``out_dir/.nlink-eval.lock``:
+    it is taken without waiting, and the operating system releases it when its process ends,
+    however it ends (``SIGKILL`` included), so a lock file left behind never blocks a later
+    run. The file itself stays.
+
+    Yields:
+        The lock file's path.
+
+    Raises:
+        OutputBusyError: If another process (or another lock in this one) holds it.
+        ValueError: If the lock file cannot be created.
+    """
+    from filelock import FileLock, Timeout
+
+    path = Path(out_dir) / LOCK_NAME
+    lock = FileLock(str(path), timeout=0)
+    try:
+        lock.acquire()
+    except Timeout:  # a TimeoutError, so an OSError: caught first
+        raise OutputBusyError(Path(out_dir)) from None
+    except OSError as exc:
+        raise ValueError(f"cannot create the lock file {str(path)!r}: {_describe(exc)}") from None
+    try:
+        yield path
+    finally:
+        lock.release()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -93,12 +229,48 @@ def solve_key(key: Key) -> ResultRow:
 # ---------------------------------------------------------------------------------------------
 
 
-def prepare_results(path: str | Path, resume: bool) -> tuple[dict[Key, ResultRow], int]:
+def _stale(row: ResultRow, grid: Grid) -> str | None:
+    """Why a row of one of ``grid``'s keys was not run under the grid's settings, if it was not."""
+    if row.error_limit != grid.error_limit:
+        return f"error limit {row.error_limit!r}, the grid's is {grid.error_limit!r}"
+    if row.max_cycles != grid.cap(row.n_links):
+        return f"cap {row.max_cycles}, the grid's is {grid.cap(row.n_links)}"
+    return None
+
+
+def _prepare_results(
+    path: Path, resume: bool, grid: Grid | None
+) -> tuple[dict[Key, ResultRow], list[str]]:
+    if path.is_dir():
+        raise ValueError(f"{path} is a directory, not a results file")
+    kept: dict[Key, ResultRow] = {}
+    notes: list[str] = []
+    if resume and path.exists() and path.stat().st_size > 0:
+        rows, dropped = scan_results(path)
+        notes += [str(line) for line in dropped]
+        grid_keys = set(grid.keys()) if grid is not None else set()
+        for number, row in rows:
+            why = _stale(row, grid) if grid is not None and row.key in grid_keys else None
+            if why is not None:
+                notes.append(f"line {number}: run under other settings ({why})")
+            elif row.key in kept:
+                notes.append(f"line {number}: a second row of {row.key}")
+            else:
+                kept[row.key] = row
+    write_results(path, kept.values())
+    return kept, notes
+
+
+def prepare_results(
+    path: str | Path, resume: bool, grid: Grid | None = None
+) -> tuple[dict[Key, ResultRow], int]:
     """Start ``results.csv``: fresh (replacing any old file) or resumed.
 
-    With ``resume`` the complete rows of an existing file are kept (the first of duplicate
-    keys), a line cut short by an interrupted write is dropped, and the file is rewritten with
-    the kept rows so that new rows append cleanly.
+    With ``resume`` the rows of an existing file are kept when they parse and are possible
+    (:func:`baselines.results_csv.scan_results`; the first of duplicate keys), and, with a
+    ``grid``, when a row of one of its keys ran under its settings (error limit and cap). Every
+    other line is dropped, so that its solve is run again; the file is rewritten with the kept
+    rows so that new rows append cleanly.
 
     Returns:
         The kept rows by key and the number of lines dropped.
@@ -107,20 +279,8 @@ def prepare_results(path: str | Path, resume: bool) -> tuple[dict[Key, ResultRow
         ValueError: If ``path`` is a directory, or (with ``resume``) an existing file is not
             one that ``nlink-eval`` wrote.
     """
-    target = Path(path)
-    if target.is_dir():
-        raise ValueError(f"{target} is a directory, not a results file")
-    kept: dict[Key, ResultRow] = {}
-    dropped = 0
-    if resume and target.exists() and target.stat().st_size > 0:
-        rows, dropped = read_results(target)
-        for row in rows:
-            if row.key in kept:
-                dropped += 1
-            else:
-                kept[row.key] = row
-    write_results(target, kept.values())
-    return kept, dropped
+    kept, notes = _prepare_results(Path(path), resume, grid)
+    return kept, len(notes)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -130,6 +290,43 @@ def prepare_results(path: str | Path, resume: bool) -> tuple[dict[Key, ResultRow
 
 class SolveError(RuntimeError):
     """A solve of the grid raised; the rows finished before it are in ``results.csv``."""
+
+
+class PaperInterrupted(KeyboardInterrupt):
+    """:func:`run_paper` was interrupted (Ctrl-C); the rows written so far are kept.
+
+    Attributes:
+        results: Path of ``results.csv``.
+        written: Rows this run appended that are in the file (counted there).
+        in_file: Rows in the file in all (kept from an earlier run included).
+    """
+
+    def __init__(self, results: Path, written: int, in_file: int) -> None:
+        super().__init__(
+            f"interrupted: {written} solve(s) of this run written to {results} "
+            f"({in_file} rows in all)"
+        )
+        self.results = results
+        self.written = written
+        self.in_file = in_file
+
+
+def available_cores() -> int:
+    """The CPU cores this process may run on (at least 1).
+
+    :func:`os.process_cpu_count` where there is one (Python 3.13), else the affinity mask
+    (:func:`os.sched_getaffinity`), else :func:`os.cpu_count`.
+    """
+    count: int | None = None
+    counter = getattr(os, "process_cpu_count", None)
+    if counter is not None:
+        count = counter()
+    elif hasattr(os, "sched_getaffinity"):
+        with contextlib.suppress(OSError):
+            count = len(os.sched_getaffinity(0))
+    if not count:
+        count = os.cpu_count()
+    return max(1, count or 1)
 
 
 def _progress(total: int, initial: int, enabled: bool) -> Any:
@@ -146,22 +343,59 @@ def _progress(total: int, initial: int, enabled: bool) -> Any:
     )
 
 
-def _run_serial(keys: Sequence[Key], sink: Callable[[ResultRow], None]) -> None:
+def _run_serial(keys: Sequence[Key], sink: Callable[[ResultRow], None], grid: Grid) -> None:
     for key in keys:
         try:
-            row = solve_key(key)
+            row = solve_key(key, grid)
         except Exception as exc:
             raise SolveError(f"solve {key} failed: {exc!r}") from exc
         sink(row)
 
 
-def _run_pool(keys: Sequence[Key], workers: int, sink: Callable[[ResultRow], None]) -> None:
+def _exit_with_parent(parent: int) -> None:  # pragma: no cover - runs in the workers
+    # A worker blocks on its task queue forever once its runner is gone (SIGKILL): leave.
+    while True:
+        time.sleep(0.5)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(parent: int) -> None:  # pragma: no cover - runs in the workers
+    # Ctrl-C reaches the whole process group; the runner alone handles it and stops the pool.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore ``SIGINT`` while the workers start: they inherit it, so none prints a traceback."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _run_pool(
+    keys: Sequence[Key], workers: int, sink: Callable[[ResultRow], None], grid: Grid
+) -> None:
     # BLAS threads per worker would oversubscribe the cores the workers already fill.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     context = multiprocessing.get_context("spawn")
-    executor = ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    executor = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=context,
+        initializer=_init_worker,
+        initargs=(os.getpid(),),
+    )
+    pending: dict[Future[ResultRow], Key] = {}
     try:
-        pending: dict[Future[ResultRow], Key] = {executor.submit(solve_key, k): k for k in keys}
+        with _sigint_ignored():  # the workers are spawned by the first submits
+            for key in keys:
+                pending[executor.submit(solve_key, key, grid)] = key
         while pending:
             done, _ = wait(pending, return_when=FIRST_EXCEPTION)
             for future in done:
@@ -170,6 +404,15 @@ def _run_pool(keys: Sequence[Key], workers: int, sink: Callable[[ResultRow], Non
                 if exc is not None:
                     raise SolveError(f"solve {key} failed: {exc!r}") from exc
                 sink(future.result())
+    except BaseException:
+        # Interrupted or failed: stop the running solves now rather than wait for them.
+        for future in pending:
+            future.cancel()
+        processes = getattr(executor, "_processes", None) or {}
+        for process in list(processes.values()):
+            with contextlib.suppress(Exception):
+                process.terminate()
+        raise
     finally:
         executor.shutdown(wait=True, cancel_futures=True)
 
@@ -182,11 +425,16 @@ class PaperRun:
         results: Path of ``results.csv``.
         report: Path of ``report.md``.
         figures: Figure title -> PNG path.
-        rows: Every row of the grid (kept and new).
-        computed: Solves run by this call.
+        rows: Every row of the grid in ``results.csv`` (kept and new), read back from it.
+        computed: Solves run by this call and found in ``results.csv`` at the end.
         resumed: Rows taken from an earlier run (``--resume``).
-        dropped: Lines of the earlier file dropped (cut short, or duplicates).
+        dropped: Lines of the earlier file dropped (cut short, unparsable, impossible, run
+            under other settings, or duplicates).
         wall_s: Wall time of the call [s].
+        dropped_lines: Why each was dropped (``"line 7: ..."``).
+        lost: Solves run by this call that are not (or not as written) in ``results.csv`` at
+            the end: another process changed the file. 0 normally.
+        workers: Processes that solved (after the cap of :func:`available_cores`).
     """
 
     results: Path
@@ -197,6 +445,34 @@ class PaperRun:
     resumed: int
     dropped: int
     wall_s: float
+    dropped_lines: tuple[str, ...] = ()
+    lost: int = 0
+    workers: int = 1
+
+
+def _check_workers(workers: object) -> int:
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    cores = available_cores()
+    if workers > cores:
+        warnings.warn(
+            f"workers={workers} exceeds the {cores} CPU core(s) available: using {cores}",
+            stacklevel=3,
+        )
+        return cores
+    return workers
+
+
+def _written(results: Path, ours: Mapping[Key, ResultRow]) -> tuple[dict[Key, ResultRow], int]:
+    """The rows of ``results.csv`` by key, and how many of ``ours`` are in it as written."""
+    try:
+        rows, _ = read_results(results)
+    except (OSError, ValueError):
+        return {}, 0
+    in_file: dict[Key, ResultRow] = {}
+    for row in rows:
+        in_file.setdefault(row.key, row)
+    return in_file, sum(in_file.get(key) == row for key, row in ours.items())
 
 
 def run_paper(
@@ -212,9 +488,11 @@ def run_paper(
 
     Args:
         out: Output directory (created); ``results.csv``, ``report.md`` and ``figures/``.
-        workers: Processes solving in parallel; 1 solves in this process.
-        resume: Keep the rows of an existing ``results.csv`` and run only the missing solves;
-            without it an existing ``results.csv`` is replaced.
+        workers: Processes solving in parallel; 1 solves in this process. More than
+            :func:`available_cores` warns and uses that many.
+        resume: Keep the rows of an existing ``results.csv`` and run only the missing solves
+            (and those whose rows were impossible or run under other settings); without it an
+            existing ``results.csv`` is replaced.
         quick: Use :data:`~baselines.grid.QUICK_GRID` instead of
             :data:`~baselines.grid.PAPER_GRID`.
         progress: Show a tqdm progress bar (on stderr).
@@ -224,67 +502,78 @@ def run_paper(
         A :class:`PaperRun`.
 
     Raises:
-        ValueError: On bad arguments (``workers < 1``, ``out`` an existing file, a foreign
-            ``results.csv`` with ``resume``).
+        ValueError: On bad arguments (``workers < 1``, ``out`` not a directory this process
+            can write, a foreign ``results.csv`` with ``resume``), before any solve.
+        OutputBusyError: If another run holds ``out``'s lock.
         SolveError: If a solve raised; the finished rows are kept in ``results.csv``.
+        PaperInterrupted: On Ctrl-C; the finished rows are kept in ``results.csv``.
     """
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    cores = os.cpu_count() or 1
-    if workers > cores:
-        warnings.warn(
-            f"workers={workers} exceeds the {cores} CPU cores: the solves share the cores and "
-            "their wall times grow",
-            stacklevel=2,
-        )
-    out_dir = Path(out)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ValueError(f"out {str(out_dir)!r} exists and is not a directory")
-    out_dir.mkdir(parents=True, exist_ok=True)
+    workers = _check_workers(workers)
+    out_dir = prepare_output_dir(out, files=(RESULTS_NAME, REPORT_NAME), directories=("figures",))
     chosen = grid if grid is not None else (QUICK_GRID if quick else PAPER_GRID)
+    with output_lock(out_dir):
+        return _run_locked(out_dir, chosen, workers, resume, progress)
+
+
+def _run_locked(out_dir: Path, grid: Grid, workers: int, resume: bool, progress: bool) -> PaperRun:
     start = time.perf_counter()
     results = out_dir / RESULTS_NAME
-    kept, dropped = prepare_results(results, resume)
-    keys = chosen.keys()
-    todo = [key for key in keys if key not in kept]
-    rows = dict(kept)
-    appender = ResultAppender(results)
-    bar = _progress(len(keys), len(keys) - len(todo), progress)
-
-    def sink(row: ResultRow) -> None:
-        appender.write(row)
-        rows[row.key] = row
-        bar.update(1)
-
+    ours: dict[Key, ResultRow] = {}
+    kept: dict[Key, ResultRow] = {}
     try:
-        if workers == 1 or len(todo) <= 1:
-            _run_serial(todo, sink)
-        else:
-            _run_pool(todo, workers, sink)
-    finally:
-        bar.close()
-        appender.close()
-    solve_wall = time.perf_counter() - start
-    grid_rows = tuple(rows[key] for key in keys if key in rows)
-    run_info = {
-        "this run": (
-            f"{len(todo)} solves computed, {len(keys) - len(todo)} taken from an earlier run "
-            f"(--resume), in {solve_wall:.1f} s of wall time with {workers} worker(s)"
-        ),
-        "sum of the solves' own times": f"{sum(r.time_s for r in grid_rows):.2f} s",
-        "machine": (
-            f"{platform.machine()}, {cores} cores, Python {platform.python_version()}, "
-            f"numpy {np.__version__}"
-        ),
-    }
-    report, figures = write_report(out_dir, grid_rows, chosen, run_info)
+        kept, notes = _prepare_results(results, resume, grid)
+        keys = grid.keys()
+        todo = [key for key in keys if key not in kept]
+        used = max(1, min(workers, len(todo)))
+        bar = _progress(len(keys), len(keys) - len(todo), progress)
+
+        try:
+            with ResultAppender(results) as appender:
+
+                def sink(row: ResultRow) -> None:
+                    appender.write(row)
+                    ours[row.key] = row
+                    bar.update(1)
+
+                if used == 1:
+                    _run_serial(todo, sink, grid)
+                else:
+                    _run_pool(todo, used, sink, grid)
+        finally:
+            bar.close()
+        solve_wall = time.perf_counter() - start
+        # What this run has written is what the file holds: read it back.
+        in_file, written = _written(results, ours)
+        grid_rows = tuple(in_file[key] for key in keys if key in in_file)
+        cores = os.cpu_count() or 1
+        run_info = {
+            "this run": (
+                f"{written} solves computed, {len(keys) - len(todo)} taken from an earlier run "
+                f"(--resume), in {solve_wall:.1f} s of wall time with {used} worker(s)"
+            ),
+            "sum of the solves' own times": f"{sum(r.time_s for r in grid_rows):.2f} s",
+            "machine": (
+                f"{platform.machine()}, {cores} cores, Python {platform.python_version()}, "
+                f"numpy {np.__version__}"
+            ),
+        }
+        report, figures = write_report(out_dir, grid_rows, grid, run_info)
+    except KeyboardInterrupt:
+        # The file held the kept rows alone, then this run's: count the new ones there (a row
+        # may be in the file before the sink has recorded it).
+        in_file, _ = _written(results, {})
+        written = sum(key not in kept for key in in_file)
+        raise PaperInterrupted(results, written, len(in_file)) from None
     return PaperRun(
         results=results,
         report=report,
         figures=figures,
         rows=grid_rows,
-        computed=len(todo),
+        computed=written,
         resumed=len(keys) - len(todo),
-        dropped=dropped,
+        dropped=len(notes),
         wall_s=time.perf_counter() - start,
+        dropped_lines=tuple(notes),
+        lost=len(ours) - written,
+        workers=used,
     )

@@ -16,9 +16,11 @@ The run's ``config.json`` holds :meth:`Args.to_json`; :func:`read_run_args` read
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import json
 import math
+import os
 import sys
 import typing
 import warnings
@@ -32,13 +34,32 @@ import tyro
 from tyro.constructors import PrimitiveConstructorSpec
 
 from chain_env.constants import MAX_CYCLES_PER_LINK
+from chain_env.task import observation_size
 
 __all__ = [
     "CONFIG_FILE",
     "DEFAULT_TRAIN_CYCLES_PER_LINK",
     "DESCRIPTION",
     "ENV_IDS",
+    "FLOAT_BOUNDS",
+    "INT_BOUNDS",
+    "MAX_COEFFICIENT",
+    "MAX_EPISODE_CYCLES",
+    "MAX_EVAL_EPISODES",
+    "MAX_HIDDEN_LAYERS",
+    "MAX_HIDDEN_SIZE",
+    "MAX_NUM_ENVS",
+    "MAX_N_EPOCHS",
+    "MAX_N_LINKS",
+    "MAX_N_STEPS",
+    "MAX_ROLLOUT_VALUES",
+    "MAX_SEED",
+    "MAX_TORCH_THREADS",
+    "MAX_TOTAL_TIMESTEPS",
+    "MIN_STEP_DEG",
     "Args",
+    "ArgsError",
+    "flag_of",
     "parse_args",
     "read_run_args",
 ]
@@ -51,6 +72,79 @@ CONFIG_FILE = "config.json"
 # Training horizons per link (docs/ppo.md): 20 n left too little time for the final approach.
 DEFAULT_TRAIN_CYCLES_PER_LINK = {"joints": 50, "cyclic": 100}
 DESCRIPTION = "Train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD."
+
+# --- Bounds of the fields (each field's docstring states its own; docs/decisions.md) -------
+# Ints beyond these are refused before anything is built: past them a run would exhaust memory
+# (one allocation per env, step or unit), overflow numpy's 32-bit seeds, or never finish.
+MAX_SEED = 2**32 - 1
+"""Largest seed: numpy's legacy ``np.random.seed`` (and SB3's ``set_random_seed``) take 32 bits."""
+MAX_N_LINKS = 1000
+"""Most links of a trained chain (observations and kinematic features grow with ``n``)."""
+MAX_NUM_ENVS = 2**16
+"""Most parallel training environments."""
+MAX_N_STEPS = 2**20
+"""Longest rollout per environment."""
+MAX_ROLLOUT_VALUES = 2**30
+"""Most float32 values in SB3's rollout buffer (4 GiB; SB3 copies it once more to train)."""
+MAX_TOTAL_TIMESTEPS = 10**12
+"""Most training timesteps (days at a million steps/s; counters stay far inside int64)."""
+MAX_N_EPOCHS = 1000
+"""Most passes over one rollout."""
+MAX_EPISODE_CYCLES = 2**31 - 1
+"""Largest training or evaluation cycle cap: counts, and ``n`` times them, fit int64."""
+MAX_EVAL_EPISODES = 100_000
+"""Most evaluation episodes (the lockstep evaluation holds one env per episode)."""
+MAX_HIDDEN_LAYERS = 16
+"""Most hidden layers in ``net_arch``."""
+MAX_HIDDEN_SIZE = 4096
+"""Widest hidden layer (a 4096 x 4096 float32 layer is 64 MiB, four times that with Adam)."""
+MAX_TORCH_THREADS = 1024
+"""Most torch threads."""
+MAX_COEFFICIENT = 1000.0
+"""Largest clip range, loss coefficient, gradient-norm clip and target KL (float32 stays finite)."""
+MIN_STEP_DEG = 1e-6
+"""Smallest ``max_step_deg`` [deg]."""
+
+INT_BOUNDS: dict[str, tuple[int, int]] = {
+    "n_links": (1, MAX_N_LINKS),
+    "train_cycles_per_link": (1, MAX_EPISODE_CYCLES),
+    "total_timesteps": (1, MAX_TOTAL_TIMESTEPS),
+    "num_envs": (1, MAX_NUM_ENVS),
+    "seed": (0, MAX_SEED),
+    "n_steps": (1, MAX_N_STEPS),
+    "batch_size": (2, MAX_N_STEPS * MAX_NUM_ENVS),
+    "n_epochs": (1, MAX_N_EPOCHS),
+    "torch_threads": (1, MAX_TORCH_THREADS),
+    "eval_episodes": (0, MAX_EVAL_EPISODES),
+    "eval_seed": (0, MAX_SEED),
+    "eval_max_cycles": (1, MAX_EPISODE_CYCLES),
+    "verbose": (0, 2),
+}
+"""``[low, high]`` of every integer field (``batch_size`` is also at most one rollout)."""
+
+FLOAT_BOUNDS: dict[str, tuple[float, float, bool]] = {
+    "max_step_deg": (MIN_STEP_DEG, 180.0, False),
+    "curriculum_start": (0.0, 2.0, True),
+    "curriculum_fraction": (0.0, 1.0, False),
+    "learning_rate": (0.0, 1.0, True),
+    "gamma": (0.0, 1.0, False),
+    "gae_lambda": (0.0, 1.0, False),
+    "clip_range": (0.0, MAX_COEFFICIENT, True),
+    "ent_coef": (0.0, MAX_COEFFICIENT, False),
+    "vf_coef": (0.0, MAX_COEFFICIENT, False),
+    "max_grad_norm": (0.0, MAX_COEFFICIENT, True),
+    "target_kl": (0.0, MAX_COEFFICIENT, True),
+    "log_std_init": (-20.0, 5.0, False),
+}
+"""``(low, high, low_open)`` of every float field: finite, in ``[low, high]`` or ``(low, high]``."""
+
+# The fields whose None means "the default" (none on the command line).
+_OPTIONAL = frozenset({"train_cycles_per_link", "eval_max_cycles", "target_kl"})
+
+# parse_args sets it while tyro builds the Args, then validates itself (to name the flag).
+_DEFER_VALIDATION: contextvars.ContextVar[bool] = contextvars.ContextVar(
+    "defer_args_validation", default=False
+)
 
 EnvId = Literal["NLinkChain-v0"]
 ActionMode = Literal["joints", "cyclic"]
@@ -105,9 +199,9 @@ class Args:
     env_id: EnvId = "NLinkChain-v0"
     """Registered environment id (a fixed choice, never an entry point)."""
     n_links: int = 5
-    """Number of links (and joints) of the chain."""
+    """Number of links (and joints) of the chain, 1 to 1000."""
     max_step_deg: float = 10.0
-    """Largest joint move per cycle [deg]; an action of +-1 moves a joint by this much."""
+    """Largest joint move per cycle [deg], 1e-6 to 180; an action of +-1 moves a joint by this."""
     action_mode: ActionMode = "joints"
     """'joints': every step moves all joints; 'cyclic': a step moves the schedule's joint."""
     schedule: ScheduleName = "ccd"
@@ -121,161 +215,205 @@ class Args:
     curriculum: CurriculumName = "none"
     """Target curriculum: 'distance' draws targets within a radius of the start end point."""
     curriculum_start: float = 0.1
-    """Initial curriculum radius as a fraction of the total length L."""
+    """Initial curriculum radius as a fraction of the total length L, in (0, 2]."""
     curriculum_fraction: float = 0.5
-    """Fraction of total_timesteps over which the curriculum radius grows to 2 L (all targets)."""
+    """Fraction of total_timesteps, in [0, 1], over which the curriculum radius grows to 2 L (all
+    targets)."""
     train_cycles_per_link: IntOrNone = None
-    """Training horizon in cycles per link, max_cycles = this * n (none: 50 joints, 100 cyclic)."""
+    """Training horizon in cycles per link, max_cycles = this * n <= 2**31 - 1 (none: 50 joints,
+    100 cyclic)."""
     total_timesteps: int = 1_000_000
-    """Environment steps to train for (summed over the parallel environments)."""
+    """Environment steps to train for (summed over the parallel environments), 1 to 10**12."""
     num_envs: int = 16
-    """Parallel training environments."""
+    """Parallel training environments, 1 to 65536 (2**16)."""
     vec_backend: VecBackend = "native"
     """Training vector env: the batched native env ('native') or SB3's DummyVecEnv ('dummy')."""
     seed: int = 0
-    """Seed of the run (python, numpy, torch, the environments and PPO)."""
+    """Seed of the run (python, numpy, torch, the environments and PPO), 0 to 2**32 - 1."""
     learning_rate: float = 3e-4
-    """Adam learning rate (initial value when lr_schedule is 'linear')."""
+    """Adam learning rate in (0, 1] (initial value when lr_schedule is 'linear')."""
     lr_schedule: LrSchedule = "constant"
     """Learning-rate schedule: 'constant' or 'linear' decay to 0 at the end of training."""
     n_steps: int = 256
-    """Rollout length per environment between updates."""
+    """Rollout length per environment between updates, 1 to 2**20; the rollout buffer,
+    n_steps * num_envs * (observation + action size + 6) float32 values, holds at most 2**30."""
     batch_size: int = 1024
-    """Minibatch size of the PPO update."""
+    """Minibatch size of the PPO update, 2 to n_steps * num_envs."""
     n_epochs: int = 10
-    """Passes over each rollout buffer per update."""
+    """Passes over each rollout buffer per update, 1 to 1000."""
     gamma: float = 0.8
-    """Discount factor (short: the greedy error decrease is near-optimal; see docs/ppo.md)."""
+    """Discount factor in [0, 1] (short: the greedy error decrease is near-optimal; docs/ppo.md)."""
     gae_lambda: float = 0.95
-    """GAE lambda."""
+    """GAE lambda in [0, 1]."""
     clip_range: float = 0.2
-    """PPO clipping parameter."""
+    """PPO clipping parameter in (0, 1000]."""
     ent_coef: float = 0.0
-    """Entropy bonus coefficient."""
+    """Entropy bonus coefficient in [0, 1000]."""
     vf_coef: float = 0.5
-    """Value-loss coefficient."""
+    """Value-loss coefficient in [0, 1000]."""
     max_grad_norm: float = 0.5
-    """Gradient-norm clip."""
+    """Gradient-norm clip in (0, 1000]."""
     target_kl: FloatOrNone = None
-    """Stop an update's epochs early beyond this approximate KL (none: never)."""
+    """Stop an update's epochs early beyond this approximate KL, in (0, 1000] (none: never)."""
     features: FeatureName = "kinematic"
     """Policy input: the env observation ('raw') or it plus per-joint kinematic features."""
     net_arch: tuple[int, ...] = (128, 128)
-    """Hidden layer sizes of the policy and value networks (separate networks)."""
+    """Hidden layer sizes of the policy and value networks (separate networks): 1 to 16 layers,
+    each 1 to 4096 units."""
     activation: Activation = "tanh"
     """Hidden activation of the networks."""
     log_std_init: float = -1.0
-    """Initial log standard deviation of the Gaussian policy (in action units)."""
+    """Initial log standard deviation of the Gaussian policy (in action units), -20 to 5."""
     normalize: bool = False
     """Normalise observations with VecNormalize (saved as vecnormalize.pkl; raw features only)."""
     normalize_reward: bool = False
     """Also scale rewards by VecNormalize's running return statistics (training only)."""
     torch_threads: int = 1
-    """torch.set_num_threads for the run."""
+    """torch.set_num_threads for the run, 1 to 1024."""
     tensorboard: bool = False
     """Log to TensorBoard in the run directory."""
     progress_bar: bool = False
     """Show a tqdm progress bar while training."""
     out_dir: str = "runs"
-    """Parent directory of the run directory <env_id>__ppo__<seed>."""
+    """Parent directory of the run directory <env_id>__ppo__<seed>; checked writable before
+    training (status 2 otherwise)."""
     overwrite: bool = False
     """Replace an existing run in the same run directory."""
     eval_episodes: int = 100
-    """Seeded random episodes of the final evaluation (0 skips it)."""
+    """Seeded random episodes of the final evaluation, 0 to 100000 (0 skips it)."""
     eval_seed: int = 12345
-    """Seed of the evaluation episodes (targets, and starts when eval_start is 'random')."""
+    """Seed of the evaluation episodes (targets, and starts when eval_start is 'random'), 0 to
+    2**32 - 1."""
     eval_start: StartName = "straight"
     """Start configuration of the evaluation episodes."""
     eval_max_cycles: IntOrNone = None
-    """Cycle cap of an evaluation episode (none: the benchmark cap 10000 * n_links)."""
+    """Cycle cap of an evaluation episode, 1 to 2**31 - 1 (none: the benchmark cap 10000 *
+    n_links)."""
     verbose: int = 0
-    """SB3 verbosity (0 silent, 1 training statistics)."""
+    """SB3 verbosity: 0 silent, 1 training statistics, 2 debug."""
 
     def __post_init__(self) -> None:
-        self.net_arch = tuple(self.net_arch)
-        self.validate()
+        if isinstance(self.net_arch, list):
+            self.net_arch = tuple(self.net_arch)
+        if not _DEFER_VALIDATION.get():
+            self.validate()
 
     def validate(self) -> None:
-        """Check every field.
+        """Check every field against its type and bounds (the field docstrings state them).
 
         Raises:
-            ValueError: Naming the first bad field and its value.
+            ArgsError: A ``ValueError`` naming the first bad field (``.field``) and its value;
+                a cross-field error names every field involved.
         """
         hints = typing.get_type_hints(type(self))
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             choices = _literal_choices(hints[f.name])
-            if choices is not None and value not in choices:
-                raise ValueError(f"{f.name} must be one of {choices}, got {value!r}")
-        positive_ints = (
-            "n_links",
-            "total_timesteps",
-            "num_envs",
-            "n_steps",
-            "n_epochs",
-            "torch_threads",
-        )
-        for name in positive_ints:
-            _check_int(name, getattr(self, name), minimum=1)
-        _check_int("batch_size", self.batch_size, minimum=2)
-        _check_int("eval_episodes", self.eval_episodes, minimum=0)
-        _check_int("seed", self.seed, minimum=0)
-        _check_int("eval_seed", self.eval_seed, minimum=0)
-        _check_int("verbose", self.verbose, minimum=0)
-        if self.eval_max_cycles is not None:
-            _check_int("eval_max_cycles", self.eval_max_cycles, minimum=1)
-        if self.train_cycles_per_link is not None:
-            _check_int("train_cycles_per_link", self.train_cycles_per_link, minimum=1)
-        if not self.net_arch or any(
-            isinstance(h, bool) or not isinstance(h, (int, np.integer)) or h < 1
-            for h in self.net_arch
-        ):
-            raise ValueError(f"net_arch must be one or more integers >= 1, got {self.net_arch!r}")
-        _check_float("max_step_deg", self.max_step_deg, low=0.0, high=180.0, low_open=True)
-        _check_float("learning_rate", self.learning_rate, low=0.0, high=1.0, low_open=True)
-        _check_float("gamma", self.gamma, low=0.0, high=1.0)
-        _check_float("gae_lambda", self.gae_lambda, low=0.0, high=1.0)
-        _check_float("clip_range", self.clip_range, low=0.0, high=math.inf, low_open=True)
-        _check_float("ent_coef", self.ent_coef, low=0.0, high=math.inf)
-        _check_float("vf_coef", self.vf_coef, low=0.0, high=math.inf)
-        _check_float("max_grad_norm", self.max_grad_norm, low=0.0, high=math.inf, low_open=True)
-        _check_float("log_std_init", self.log_std_init, low=-20.0, high=5.0)
-        _check_float("curriculum_start", self.curriculum_start, low=0.0, high=2.0, low_open=True)
-        _check_float("curriculum_fraction", self.curriculum_fraction, low=0.0, high=1.0)
-        if self.target_kl is not None:
-            _check_float("target_kl", self.target_kl, low=0.0, high=math.inf, low_open=True)
-        if not isinstance(self.out_dir, str) or not self.out_dir:
-            raise ValueError(f"out_dir must be a non-empty path, got {self.out_dir!r}")
+            if choices is not None and not (isinstance(value, str) and value in choices):
+                raise ArgsError(f.name, f"{f.name} must be one of {choices}, got {value!r}")
+        for name, (low, high) in INT_BOUNDS.items():
+            value = getattr(self, name)
+            if value is not None or name not in _OPTIONAL:
+                _check_int(name, value, low, high)
+        self._validate_net_arch()
+        for name, (low, high, low_open) in FLOAT_BOUNDS.items():
+            value = getattr(self, name)
+            if value is not None or name not in _OPTIONAL:
+                _check_float(name, value, low, high, low_open)
+        self._validate_out_dir()
         for name in ("normalize", "normalize_reward", "tensorboard", "progress_bar", "overwrite"):
             if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+                raise ArgsError(name, f"{name} must be a bool, got {getattr(self, name)!r}")
+        self._validate_combinations()
+
+    def _validate_net_arch(self) -> None:
+        arch = self.net_arch
+        if (
+            not isinstance(arch, tuple)
+            or not 1 <= len(arch) <= MAX_HIDDEN_LAYERS
+            or any(
+                isinstance(h, bool)
+                or not isinstance(h, (int, np.integer))
+                or not 1 <= h <= MAX_HIDDEN_SIZE
+                for h in arch
+            )
+        ):
+            raise ArgsError(
+                "net_arch",
+                f"net_arch must be 1 to {MAX_HIDDEN_LAYERS} integers in [1, {MAX_HIDDEN_SIZE}], "
+                f"got {_short_repr(arch)}",
+            )
+
+    def _validate_out_dir(self) -> None:
+        out = self.out_dir
+        ok = isinstance(out, str) and out and "\0" not in out
+        if ok:
+            try:
+                os.fsencode(out)
+            except UnicodeError:
+                ok = False
+        if not ok:
+            raise ArgsError(
+                "out_dir",
+                f"out_dir must be a non-empty path without NUL characters, got {_short_repr(out)}",
+            )
+
+    def _validate_combinations(self) -> None:
         if self.features == "kinematic" and self.normalize:
-            raise ValueError(
+            raise ArgsError(
+                "normalize",
                 "features 'kinematic' recompute the chain from the raw observation inside the "
-                "policy, so they need normalize off (pass --no-normalize), got normalize=True"
+                "policy, so they need normalize off (pass --no-normalize), got normalize=True",
             )
         if self.curriculum != "none" and self.target != "random":
-            raise ValueError(
-                f"curriculum {self.curriculum!r} needs target 'random', got {self.target!r}"
+            raise ArgsError(
+                "curriculum",
+                f"curriculum {self.curriculum!r} needs target 'random', got {self.target!r}",
+            )
+        if self.train_max_cycles > MAX_EPISODE_CYCLES:
+            raise ArgsError(
+                "train_cycles_per_link",
+                f"train_cycles_per_link * n_links = {self.train_max_cycles} exceeds "
+                f"{MAX_EPISODE_CYCLES} cycles",
             )
         rollout = self.n_steps * self.num_envs
+        values = rollout * self.rollout_values_per_step
+        if values > MAX_ROLLOUT_VALUES:
+            raise ArgsError(
+                "n_steps",
+                f"the rollout buffer of n_steps * num_envs = {rollout} steps, "
+                f"{self.rollout_values_per_step} float32 values each (n_links={self.n_links}, "
+                f"action_mode={self.action_mode!r}), would hold {values} values, over "
+                f"{MAX_ROLLOUT_VALUES} (4 GiB): lower n_steps or num_envs",
+            )
         if self.batch_size > rollout:
-            raise ValueError(
+            raise ArgsError(
+                "batch_size",
                 f"batch_size {self.batch_size} exceeds the rollout size n_steps * num_envs = "
-                f"{rollout}"
+                f"{rollout}",
             )
         if rollout % self.batch_size:
             warnings.warn(
                 f"n_steps * num_envs = {rollout} is not a multiple of batch_size "
                 f"{self.batch_size}: the last minibatch of every epoch is truncated",
-                stacklevel=3,
+                stacklevel=_caller_level(),
             )
         if self.total_timesteps < rollout:
             warnings.warn(
                 f"total_timesteps {self.total_timesteps} is below one rollout "
                 f"(n_steps * num_envs = {rollout}); PPO still collects one full rollout",
-                stacklevel=3,
+                stacklevel=_caller_level(),
             )
+
+    @property
+    def rollout_values_per_step(self) -> int:
+        """float32 values SB3's rollout buffer stores per env step.
+
+        The observation, the action and six scalars (reward, return, value, log-probability,
+        advantage, episode start).
+        """
+        cyclic = self.action_mode == "cyclic"
+        return observation_size(self.n_links, cyclic) + (1 if cyclic else self.n_links) + 6
 
     @property
     def train_max_cycles(self) -> int:
@@ -324,11 +462,11 @@ class Args:
         """The arguments :meth:`to_json` wrote (checked again, without the warnings).
 
         Raises:
-            ValueError: On a missing, unknown or bad field.
+            ValueError: On an unknown or bad field (a missing one takes its default).
         """
-        fields = dict(saved)
-        if "net_arch" in fields:
-            fields["net_arch"] = tuple(fields["net_arch"])
+        if not isinstance(saved, Mapping):
+            raise ValueError(f"saved args must be a mapping of fields, got {_short_repr(saved)}")
+        fields = dict(saved)  # a JSON list net_arch becomes a tuple in __post_init__
         unknown = sorted(set(fields) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise ValueError(f"unknown Args fields {unknown}")
@@ -337,9 +475,28 @@ class Args:
             return cls(**fields)
 
 
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+class ArgsError(ValueError):
+    """A bad :class:`Args` field: a ``ValueError`` whose message names it.
+
+    Attributes:
+        field: The field (``n_links``); :func:`parse_args` names its flag (``--n-links``).
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def _check_int(name: str, value: Any, minimum: int, maximum: int) -> None:
+    ok = (
+        not isinstance(value, bool)
+        and isinstance(value, (int, np.integer))
+        and minimum <= value <= maximum
+    )
+    if not ok:
+        raise ArgsError(
+            name, f"{name} must be an integer in [{minimum}, {maximum}], got {_short_repr(value)}"
+        )
 
 
 def _check_float(name: str, value: Any, low: float, high: float, low_open: bool = False) -> None:
@@ -352,9 +509,34 @@ def _check_float(name: str, value: Any, low: float, high: float, low_open: bool 
     )
     if not ok:
         bracket = "(" if low_open else "["
-        raise ValueError(
-            f"{name} must be a finite number in {bracket}{low}, {high}], got {value!r}"
+        raise ArgsError(
+            name,
+            f"{name} must be a finite number in {bracket}{low:g}, {high:g}], "
+            f"got {_short_repr(value)}",
         )
+
+
+def _short_repr(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters (a hostile value can be huge)."""
+    try:
+        text = repr(value)
+    except Exception:  # a value whose repr fails is still reported
+        text = f"<{type(value).__name__} object>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _caller_level() -> int:
+    """``stacklevel`` of a warning from :meth:`Args.validate`: the first frame outside it."""
+    frame = sys._getframe(1)
+    level = 1
+    while frame is not None and (
+        frame.f_code.co_filename == __file__
+        # the dataclass's generated __init__, which calls __post_init__
+        or (frame.f_code.co_name == "__init__" and frame.f_code.co_filename.startswith("<"))
+    ):
+        frame = frame.f_back
+        level += 1
+    return level
 
 
 def _literal_choices(hint: Any) -> tuple[Any, ...] | None:
@@ -363,20 +545,31 @@ def _literal_choices(hint: Any) -> tuple[Any, ...] | None:
     return None
 
 
+def flag_of(field: str) -> str:
+    """The command-line flag of an :class:`Args` field: ``n_links`` -> ``--n-links``."""
+    return "--" + field.replace("_", "-")
+
+
 def parse_args(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> Args:
     """Parse ``argv`` (default ``sys.argv[1:]``) into :class:`Args` with ``tyro``.
 
-    ``--help`` lists every field with its docstring and default. A bad value, whether tyro
-    cannot parse it or :class:`Args` rejects it, prints a message naming it to stderr and
-    exits with status 2.
+    ``--help`` lists every field with its docstring and default. A bad value exits with
+    status 2 and a message on stderr naming its flag: tyro's own message where it cannot parse
+    the text (``--n-links two``), else ``prog: error: argument --flag: ...`` where
+    :meth:`Args.validate` rejects the parsed value (validation runs here, after tyro, so that
+    the message can name the flag).
     """
+    token = _DEFER_VALIDATION.set(True)
     try:
-        return tyro.cli(Args, args=argv, prog=prog, description=DESCRIPTION)
-    except ValueError as exc:
-        # Recent tyro reports a constructor's ValueError itself (exit 2); older 1.0.x let it
-        # through: the same message and status here.
-        print(f"{prog}: error: {exc}", file=sys.stderr)
+        args = tyro.cli(Args, args=argv, prog=prog, description=DESCRIPTION)
+    finally:
+        _DEFER_VALIDATION.reset(token)
+    try:
+        args.validate()
+    except ArgsError as exc:
+        print(f"{prog}: error: argument {flag_of(exc.field)}: {exc}", file=sys.stderr)
         raise SystemExit(2) from exc
+    return args
 
 
 def read_run_args(run_dir: str | Path) -> Args:
@@ -388,4 +581,10 @@ def read_run_args(run_dir: str | Path) -> Args:
     path = Path(run_dir) / CONFIG_FILE
     if not path.is_file():
         raise ValueError(f"no {CONFIG_FILE} in {str(run_dir)!r}: not a run directory")
-    return Args.from_json(json.loads(path.read_text())["args"])
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read {str(path)!r}: {exc}") from exc
+    if not isinstance(saved, dict) or not isinstance(saved.get("args"), dict):
+        raise ValueError(f"{str(path)!r} holds no 'args' object: not a run's config")
+    return Args.from_json(saved["args"])

@@ -29,7 +29,7 @@ from baselines.episodes import (
 from baselines.policies import CCDPolicy, ICCDPolicy
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 from train.config import Args, StartName, read_run_args
-from train.policy import MODEL_FILE, PPOPolicy, load_policy
+from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy, load_policy
 
 __all__ = ["EPISODES_CSV", "EVAL_CSV", "EVAL_MD", "evaluate_policies", "evaluate_run"]
 
@@ -83,7 +83,8 @@ def evaluate_run(
 
     Warning:
         The model is unpickled (see :func:`train.policy.load_policy`): evaluate only runs you
-        trust.
+        trust. The run's ``vecnormalize.pkl`` is loaded when its ``config.json`` says it
+        normalised (``normalize`` or ``normalize_reward``).
 
     Returns:
         The summary rows: PPO, CCD, iCCD.
@@ -97,7 +98,9 @@ def evaluate_run(
     eval_seed = args.eval_seed if seed is None else seed
     eval_start = args.eval_start if start is None else start
     cap = args.benchmark_max_cycles if max_cycles is None else max_cycles
-    policy = load_policy(directory / MODEL_FILE)
+    # The run's own statistics, by the path its config names (normalised runs only).
+    normalized = args.normalize or args.normalize_reward
+    policy = load_policy(directory / MODEL_FILE, directory / VECNORM_FILE if normalized else None)
     rows = evaluate_policies(policy, args, n_episodes, eval_seed, cap, eval_start)
     table = summarize_by_policy(rows)
     _write_tables(directory, rows, table, args, eval_seed, eval_start)

@@ -5,15 +5,18 @@
   raw env observations;
 * :class:`PPOPolicy`: a trained model with its frozen observation statistics, with SB3's
   ``predict`` signature on one observation or a batch;
-* :func:`load_policy`: a :class:`PPOPolicy` from a path the caller gives.
+* :func:`load_policy`: a :class:`PPOPolicy` from the paths the caller gives (the model, and
+  the ``VecNormalize`` statistics only when passed: :func:`load_vecnormalize`).
 
-**Warning:** SB3's ``model.zip`` and ``vecnormalize.pkl`` are unpickled on load (SB3 stores the
-policy class and the normalisation statistics with ``cloudpickle``/``pickle``), so loading one
-runs code chosen by whoever wrote the file: load only runs you trust.
+**Warning:** SB3's ``model.zip`` is unpickled on load (SB3 stores the policy class with
+``cloudpickle``), so loading one runs code chosen by whoever wrote the file: load only runs you
+trust. ``vecnormalize.pkl`` is read only when its path is given, with an unpickler restricted
+to the classes the statistics hold.
 """
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -25,7 +28,14 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from chain_env import task
 
-__all__ = ["MODEL_FILE", "VECNORM_FILE", "KinematicFeatures", "PPOPolicy", "load_policy"]
+__all__ = [
+    "MODEL_FILE",
+    "VECNORM_FILE",
+    "KinematicFeatures",
+    "PPOPolicy",
+    "load_policy",
+    "load_vecnormalize",
+]
 
 MODEL_FILE = "model.zip"
 """The SB3 model in a run directory."""
@@ -171,18 +181,91 @@ class PPOPolicy:
         return (actions[0] if single else actions), None
 
 
-def load_policy(path: str | Path) -> PPOPolicy:
-    """Load a trained PPO policy from a path the caller gives (``model.zip`` or its run dir).
+# What a VecNormalize pickle holds (SB3 2.x, gymnasium 1.x, numpy 1.x and 2.x): the only
+# globals the statistics' unpickler resolves.
+_STATISTICS_GLOBALS = frozenset(
+    {
+        ("stable_baselines3.common.vec_env.vec_normalize", "VecNormalize"),
+        ("stable_baselines3.common.running_mean_std", "RunningMeanStd"),
+        ("gymnasium.spaces.box", "Box"),
+        ("numpy", "dtype"),
+        ("numpy", "ndarray"),
+        ("numpy.core.multiarray", "_reconstruct"),
+        ("numpy.core.multiarray", "scalar"),
+        ("numpy._core.multiarray", "_reconstruct"),
+        ("numpy._core.multiarray", "scalar"),
+        ("numpy.random._pickle", "__bit_generator_ctor"),
+        ("numpy.random._pickle", "__generator_ctor"),
+        ("numpy.random._pickle", "__randomstate_ctor"),
+        ("numpy.random._pcg64", "PCG64"),
+        ("numpy.random._mt19937", "MT19937"),
+        ("numpy.random.bit_generator", "SeedSequence"),
+        ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
+    }
+)
 
-    ``vecnormalize.pkl`` is read from the same directory when it exists.
 
-    Warning:
-        SB3 model zips and ``vecnormalize.pkl`` are unpickled (``cloudpickle`` / ``pickle``):
-        loading a file runs code chosen by whoever wrote it. Load only files you trust. The
-        network weights themselves are read by SB3 with ``torch.load(weights_only=True)``.
+class _StatisticsUnpickler(pickle.Unpickler):
+    """Unpickle ``VecNormalize`` statistics, resolving only :data:`_STATISTICS_GLOBALS`."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) not in _STATISTICS_GLOBALS:
+            raise pickle.UnpicklingError(
+                f"{module}.{name} is not part of VecNormalize statistics; refused"
+            )
+        return super().find_class(module, name)
+
+
+def load_vecnormalize(path: str | Path) -> Any:
+    """The ``VecNormalize`` statistics in ``path`` (a ``vecnormalize.pkl``), frozen for acting.
+
+    The file is unpickled with an unpickler that resolves only the classes such statistics hold
+    (SB3's ``VecNormalize`` and ``RunningMeanStd``, gymnasium's ``Box``, numpy arrays, dtypes
+    and random generators); any other global in the file is refused before it is imported.
 
     Raises:
-        ValueError: If no model file is found at ``path``.
+        ValueError: If ``path`` is not a file, or does not hold ``VecNormalize`` statistics
+            (an unreadable pickle or one that names other classes).
+    """
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    stats = Path(path)
+    if not stats.is_file():
+        raise ValueError(f"vecnormalize {str(path)!r} is not a file")
+    try:
+        with stats.open("rb") as fh:
+            loaded = _StatisticsUnpickler(fh).load()
+    except Exception as exc:  # a malformed pickle raises almost anything
+        raise ValueError(
+            f"vecnormalize {str(path)!r} does not hold VecNormalize statistics: {exc}"
+        ) from exc
+    if not isinstance(loaded, VecNormalize):
+        raise ValueError(f"vecnormalize {str(path)!r} does not hold VecNormalize statistics")
+    return loaded
+
+
+def load_policy(path: str | Path, vecnormalize: str | Path | None = None) -> PPOPolicy:
+    """Load a trained PPO policy from paths the caller gives.
+
+    Args:
+        path: The ``model.zip``, or the run directory holding it.
+        vecnormalize: The run's ``vecnormalize.pkl`` (observation statistics) for a model
+            trained with ``--normalize`` (or ``--normalize-reward``); ``None`` loads none.
+            The statistics are read only from this path, never found on their own
+            (:func:`load_vecnormalize`). :func:`train.evaluate.evaluate_run` passes the run's
+            file when its ``config.json`` says the run normalised.
+
+    Warning:
+        SB3 model zips are unpickled (``cloudpickle``): loading one runs code chosen by
+        whoever wrote it. Load only files you trust. The network weights themselves are read
+        by SB3 with ``torch.load(weights_only=True)``; the statistics through a restricted
+        unpickler (:func:`load_vecnormalize`).
+
+    Raises:
+        ValueError: If no model file is found at ``path``; if ``vecnormalize`` is ``None``
+            but a ``vecnormalize.pkl`` lies beside the model (the model would act on
+            unnormalised observations: pass its path, which is checked before anything is
+            unpickled); or if ``vecnormalize`` does not hold statistics.
     """
     from stable_baselines3 import PPO
 
@@ -190,6 +273,14 @@ def load_policy(path: str | Path) -> PPOPolicy:
     model_path = p / MODEL_FILE if p.is_dir() else p
     if not model_path.is_file():
         raise ValueError(f"no PPO model at {str(path)!r} (expected a model.zip or its run dir)")
+    sibling = model_path.parent / VECNORM_FILE
+    if vecnormalize is None and sibling.is_file():
+        raise ValueError(
+            f"{str(sibling)!r} lies beside the model: it was trained with VecNormalize and "
+            f"acts wrongly without it; pass load_policy(..., vecnormalize={str(sibling)!r}) "
+            "if you trust the file"
+        )
+    statistics = None if vecnormalize is None else load_vecnormalize(vecnormalize)
     # custom_objects replaces the pickled schedules: acting needs neither, and it keeps the
     # unpickling to the policy class SB3 itself stores.
     model = PPO.load(
@@ -197,15 +288,4 @@ def load_policy(path: str | Path) -> PPOPolicy:
         device="cpu",
         custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": 0.2},
     )
-    vecnormalize = None
-    stats = model_path.parent / VECNORM_FILE
-    if stats.is_file():
-        import pickle
-
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        with stats.open("rb") as fh:
-            vecnormalize = pickle.load(fh)  # trusted files only, see the warning above
-        if not isinstance(vecnormalize, VecNormalize):
-            raise ValueError(f"{stats} does not hold VecNormalize statistics")
-    return PPOPolicy(model, vecnormalize)
+    return PPOPolicy(model, statistics)

@@ -6,7 +6,8 @@ flag is a field of :class:`train.config.Args` and its ``--help`` text is that fi
 What a run does, top to bottom (each step's home in brackets):
 
 1. parse and validate the :class:`~train.config.Args` (a bad value exits with status 2 and
-   names it) [:mod:`train.config`];
+   names its flag) [:mod:`train.config`], and check that the run directory can be written
+   (status 2 and the path otherwise) before anything is built [here];
 2. seed ``random``, numpy and torch in one place and pin ``torch_threads`` (1 by default: the
    shared 2-core machines collapse under torch's OpenMP spinning otherwise) [here];
 3. build the training vector env (the native batched env through :mod:`train.sb3_vec` or SB3's
@@ -16,7 +17,9 @@ What a run does, top to bottom (each step's home in brackets):
 4. train SB3 ``PPO`` (by default on :class:`~train.policy.KinematicFeatures` of the
    observation, inside the policy [:mod:`train.policy`]) and write ``DIR/model.zip``,
    ``DIR/config.json`` and, with ``--normalize``, ``DIR/vecnormalize.pkl`` into the run
-   directory ``DIR = out_dir/<env_id>__ppo__<seed>`` [here];
+   directory ``DIR = out_dir/<env_id>__ppo__<seed>`` [here]; ``config.json``'s ``status`` is
+   ``"training"`` meanwhile, then ``"trained"``, or ``"failed"`` (exit status 1) /
+   ``"interrupted"`` (Ctrl-C, exit status 130) with the error;
 5. evaluate the policy, CCD and iCCD on the same seeded random episodes (those of
    ``nlink-eval policies``) under the benchmark's cycle cap (``10000 n``,
    ``docs/semantics.md``) and write ``DIR/episodes.csv``, ``DIR/eval.csv`` and ``DIR/eval.md``
@@ -29,9 +32,12 @@ features, a training horizon of 50 n cycles (joints mode) or 100 n (cyclic mode)
 from __future__ import annotations
 
 import json
+import os
 import random
 import sys
+import tempfile
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,18 +61,30 @@ from train.sb3_vec import make_sb3_vec_env
 # Args, evaluate_run and load_policy are defined in train.config, train.evaluate and
 # train.policy; they are re-exported here, where README.md and docs/ppo.md name them.
 __all__ = [
+    "EXIT_INTERRUPTED",
+    "EXIT_TRAINING_FAILED",
     "Args",
+    "RunDirError",
     "TrainedRun",
     "evaluate_run",
     "load_policy",
     "main",
     "make_train_env",
+    "prepare_run_dir",
     "run_dir_for",
     "seed_everything",
     "train",
 ]
 
 ALGO = "ppo"
+EXIT_TRAINING_FAILED = 1
+"""``nlink-train ppo``'s status when training raised (the run is marked ``"failed"``)."""
+EXIT_INTERRUPTED = 130
+"""``nlink-train ppo``'s status on Ctrl-C (128 + SIGINT; the run is marked ``"interrupted"``)."""
+
+
+class RunDirError(ValueError):
+    """The run directory refuses the run: it holds a model (no ``overwrite``) or is unwritable."""
 
 
 def run_dir_for(args: Args) -> Path:
@@ -185,6 +203,40 @@ def _versions() -> dict[str, str]:
     }
 
 
+def prepare_run_dir(args: Args) -> Path:
+    """Create and check the run directory before anything is built; remove a replaced run.
+
+    It must not hold a model unless ``overwrite``, and must be a writable directory (a file is
+    created and removed in it). Then the files of a replaced run are removed.
+
+    Returns:
+        The run directory :func:`run_dir_for` names.
+
+    Raises:
+        RunDirError: Naming the path, if it holds a model and ``overwrite`` is off, or it cannot
+            be created or written (an ``OSError`` such as a read-only or full file system, a
+            file in the way, a name too long).
+    """
+    run_dir = run_dir_for(args)
+    try:
+        if (run_dir / MODEL_FILE).exists() and not args.overwrite:
+            raise RunDirError(f"run directory {run_dir} already holds a model; pass --overwrite")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=run_dir, prefix=".write-test-"):
+            pass
+        for stale in (MODEL_FILE, VECNORM_FILE, EVAL_CSV, EVAL_MD, EPISODES_CSV):
+            (run_dir / stale).unlink(missing_ok=True)
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, RunDirError):
+            raise
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise RunDirError(
+            f"--out-dir {args.out_dir!r}: cannot write the run directory {str(run_dir)!r} "
+            f"({reason})"
+        ) from exc
+    return run_dir
+
+
 def _write_config(run_dir: Path, args: Args, extra: dict[str, Any]) -> None:
     config = {
         "args": args.to_json(),
@@ -195,7 +247,40 @@ def _write_config(run_dir: Path, args: Args, extra: dict[str, Any]) -> None:
         "versions": _versions(),
         **extra,
     }
-    (run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
+    # Written whole, then renamed: an interrupt or a full disk never leaves half a config.
+    path = run_dir / CONFIG_FILE
+    partial = path.with_name(f".{CONFIG_FILE}.partial")
+    partial.write_text(json.dumps(config, indent=2) + "\n")
+    os.replace(partial, path)
+
+
+def _mark_ended(
+    run_dir: Path,
+    args: Args,
+    status: str,
+    exc: BaseException,
+    model: Any,
+    start: float | None,
+) -> None:
+    """Record in ``config.json`` why training ended early; never masks ``exc``."""
+    extra: dict[str, Any] = {
+        "status": status,
+        "error": {
+            "type": type(exc).__name__,
+            "message": str(exc),
+            "traceback": "".join(traceback.format_exception(exc)),
+        },
+    }
+    if model is not None:
+        extra["timesteps"] = int(model.num_timesteps)
+    if start is not None:
+        extra["train_wall_s"] = round(time.perf_counter() - start, 3)
+    try:
+        _write_config(run_dir, args, extra)
+    except Exception as write_error:  # the disk may be why training failed
+        add_note = getattr(exc, "add_note", None)  # Python >= 3.11
+        if add_note is not None:
+            add_note(f"(could not mark the run {status} in {run_dir / CONFIG_FILE}: {write_error})")
 
 
 @dataclass(frozen=True)
@@ -217,70 +302,96 @@ class TrainedRun:
 def train(args: Args) -> TrainedRun:
     """Train PPO as configured and save the run.
 
-    Writes ``model.zip``, ``vecnormalize.pkl`` (when ``normalize`` or ``normalize_reward``)
-    and ``config.json`` (the arguments, derived caps, library versions, training time).
+    Checks the run directory first (:func:`prepare_run_dir`), then writes ``config.json`` with
+    ``"status": "training"``, builds the envs and trains. On success it writes ``model.zip``,
+    ``vecnormalize.pkl`` (when ``normalize`` or ``normalize_reward``) and ``config.json`` with
+    ``"status": "trained"`` (the arguments, derived caps, library versions, training time). If
+    training raises, ``config.json`` says ``"status": "failed"`` (``"interrupted"`` on
+    ``KeyboardInterrupt``) with the error's type, message and traceback under ``"error"``, and
+    the exception propagates; no model is saved.
 
     Raises:
-        ValueError: If the run directory holds a model and ``overwrite`` is off.
+        RunDirError: A ``ValueError``: the run directory holds a model and ``overwrite`` is
+            off, or it cannot be written. Nothing was built or written then.
     """
-    run_dir = run_dir_for(args)
-    if (run_dir / MODEL_FILE).exists() and not args.overwrite:
-        raise ValueError(f"run directory {run_dir} already holds a model; pass --overwrite")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    for stale in (MODEL_FILE, VECNORM_FILE, EVAL_CSV, EVAL_MD, EPISODES_CSV):
-        (run_dir / stale).unlink(missing_ok=True)
+    run_dir = prepare_run_dir(args)
     seed_everything(args.seed, args.torch_threads)
-    _write_config(run_dir, args, {"status": "training"})
-
-    venv = make_train_env(args)
-    activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[args.activation]
-    arch = list(args.net_arch)
-    lr: float | Callable[[float], float] = args.learning_rate
-    if args.lr_schedule == "linear":
-        lr = _linear_schedule(args.learning_rate)
-    model = PPO(
-        "MlpPolicy",
-        venv,
-        learning_rate=lr,
-        n_steps=args.n_steps,
-        batch_size=args.batch_size,
-        n_epochs=args.n_epochs,
-        gamma=args.gamma,
-        gae_lambda=args.gae_lambda,
-        clip_range=args.clip_range,
-        ent_coef=args.ent_coef,
-        vf_coef=args.vf_coef,
-        max_grad_norm=args.max_grad_norm,
-        target_kl=args.target_kl,
-        policy_kwargs=_policy_kwargs(args, arch, activation),
-        tensorboard_log=str(run_dir) if args.tensorboard else None,
-        seed=args.seed,
-        device="cpu",
-        verbose=args.verbose,
-    )
-    start = time.perf_counter()
-    model.learn(
-        total_timesteps=args.total_timesteps,
-        callback=_callbacks(args),
-        tb_log_name="tensorboard",
-    )
-    wall = time.perf_counter() - start
-    model.save(run_dir / MODEL_FILE)
-    if args.normalize or args.normalize_reward:
-        venv.save(str(run_dir / VECNORM_FILE))
-    vecnormalize = venv if isinstance(venv, VecNormalize) else None
-    venv.close()
-    _write_config(
-        run_dir,
-        args,
-        {
-            "status": "trained",
-            "timesteps": int(model.num_timesteps),
-            "train_wall_s": round(wall, 3),
-            "train_fps": round(model.num_timesteps / wall, 1) if wall > 0 else None,
-        },
-    )
+    try:
+        _write_config(run_dir, args, {"status": "training"})
+    except OSError as exc:
+        raise RunDirError(
+            f"--out-dir {args.out_dir!r}: cannot write {str(run_dir / CONFIG_FILE)!r} "
+            f"({exc.strerror or exc})"
+        ) from exc
+    model = None
+    start = None
+    try:
+        venv = make_train_env(args)
+        activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[args.activation]
+        arch = list(args.net_arch)
+        lr: float | Callable[[float], float] = args.learning_rate
+        if args.lr_schedule == "linear":
+            lr = _linear_schedule(args.learning_rate)
+        model = PPO(
+            "MlpPolicy",
+            venv,
+            learning_rate=lr,
+            n_steps=args.n_steps,
+            batch_size=args.batch_size,
+            n_epochs=args.n_epochs,
+            gamma=args.gamma,
+            gae_lambda=args.gae_lambda,
+            clip_range=args.clip_range,
+            ent_coef=args.ent_coef,
+            vf_coef=args.vf_coef,
+            max_grad_norm=args.max_grad_norm,
+            target_kl=args.target_kl,
+            policy_kwargs=_policy_kwargs(args, arch, activation),
+            tensorboard_log=str(run_dir) if args.tensorboard else None,
+            seed=args.seed,
+            device="cpu",
+            verbose=args.verbose,
+        )
+        start = time.perf_counter()
+        model.learn(
+            total_timesteps=args.total_timesteps,
+            callback=_callbacks(args),
+            tb_log_name="tensorboard",
+        )
+        wall = time.perf_counter() - start
+        model.save(run_dir / MODEL_FILE)
+        if args.normalize or args.normalize_reward:
+            venv.save(str(run_dir / VECNORM_FILE))
+        vecnormalize = venv if isinstance(venv, VecNormalize) else None
+        venv.close()
+        _write_config(
+            run_dir,
+            args,
+            {
+                "status": "trained",
+                "timesteps": int(model.num_timesteps),
+                "train_wall_s": round(wall, 3),
+                "train_fps": round(model.num_timesteps / wall, 1) if wall > 0 else None,
+            },
+        )
+    except KeyboardInterrupt as exc:
+        _discard_partial_run(run_dir)
+        _mark_ended(run_dir, args, "interrupted", exc, model, start)
+        raise
+    except Exception as exc:
+        _discard_partial_run(run_dir)
+        _mark_ended(run_dir, args, "failed", exc, model, start)
+        raise
     return TrainedRun(run_dir, model, PPOPolicy(model, vecnormalize))
+
+
+def _discard_partial_run(run_dir: Path) -> None:
+    """Remove what a run that did not finish saved: a model without its ``"trained"`` status."""
+    for name in (MODEL_FILE, VECNORM_FILE):
+        try:
+            (run_dir / name).unlink(missing_ok=True)
+        except OSError:
+            pass
 
 
 def _policy_kwargs(args: Args, arch: list[int], activation: Any) -> dict[str, Any]:
@@ -306,19 +417,37 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> in
     """Command-line entry: train, save, evaluate; prints the evaluation table.
 
     Returns:
-        The exit status: 0, or 2 if the run directory refuses the run. Bad arguments exit
-        with status 2 (:func:`train.config.parse_args`).
+        The exit status: 0; 2 if the run directory refuses the run (it holds a model, or
+        ``--out-dir`` cannot be written: checked before anything is built);
+        :data:`EXIT_TRAINING_FAILED` (1) if training raised (one line on stderr, the run
+        marked ``"failed"`` with the traceback in ``config.json``); :data:`EXIT_INTERRUPTED`
+        (130) on Ctrl-C. Bad arguments exit with status 2 (:func:`train.config.parse_args`).
     """
     args = parse_args(argv, prog)
+    run_dir = run_dir_for(args)
     try:
-        run_dir = train(args).run_dir
-    except ValueError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    print(f"saved {run_dir / MODEL_FILE}")
-    if args.eval_episodes > 0:
-        evaluate_run(run_dir)
-        print((run_dir / EVAL_MD).read_text(), end="")
+        try:
+            run_dir = train(args).run_dir
+        except RunDirError as exc:
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print(f"{prog}: interrupted; see {run_dir / CONFIG_FILE}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except Exception as exc:
+            print(
+                f"{prog}: error: training failed with {type(exc).__name__}: {exc} "
+                f"({run_dir / CONFIG_FILE} marks the run failed and holds the traceback)",
+                file=sys.stderr,
+            )
+            return EXIT_TRAINING_FAILED
+        print(f"saved {run_dir / MODEL_FILE}")
+        if args.eval_episodes > 0:
+            evaluate_run(run_dir)
+            print((run_dir / EVAL_MD).read_text(), end="")
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted during the evaluation (the model is saved)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
 
 

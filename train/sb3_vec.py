@@ -38,7 +38,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from chain_env.envs.vector import PER_ENV_ATTRIBUTES, NLinkChainVectorEnv
-from train.curriculum import DistanceCurriculum
+from train.config import MAX_NUM_ENVS, MAX_SEED
+from train.curriculum import DistanceCurriculum, check_radius_fraction
 
 __all__ = ["SB3VecEnv", "make_sb3_vec_env"]
 
@@ -257,6 +258,18 @@ class SB3VecEnv(VecEnv):
         return out
 
 
+def _check_count(name: str, value: Any, minimum: int, maximum: int) -> int:
+    """``value`` as an int in ``[minimum, maximum]`` (numpy ints too, bools not)."""
+    ok = (
+        not isinstance(value, (bool, np.bool_))
+        and isinstance(value, (int, np.integer))
+        and minimum <= value <= maximum
+    )
+    if not ok:
+        raise ValueError(f"{name} must be an integer in [{minimum}, {maximum}], got {value!r}")
+    return int(value)
+
+
 def make_sb3_vec_env(
     env_id: str = "NLinkChain-v0",
     num_envs: int = 8,
@@ -269,9 +282,9 @@ def make_sb3_vec_env(
 
     Args:
         env_id: ``"NLinkChain-v0"`` (the only id with a native vector env).
-        num_envs: Number of sub-envs.
+        num_envs: Number of sub-envs, 1 to ``2**16``.
         seed: Sub-env ``k`` gets ``seed + k`` at the first reset; the action space is seeded
-            with ``seed``. ``None``: random.
+            with ``seed``. ``None``: random; else 0 to ``2**32 - 1`` (as ``nlink-train``).
         curriculum: ``None``, or the initial radius fraction of a
             :class:`train.curriculum.DistanceCurriculum` (raised through
             ``env_method("set_radius_fraction", f)``).
@@ -284,13 +297,28 @@ def make_sb3_vec_env(
         ``VecMonitor(SB3VecEnv(...))``, or the bare adapter with ``monitor=False``.
 
     Raises:
-        ValueError: On an unknown ``env_id`` or an invalid argument.
+        ValueError: Naming the bad argument: an ``env_id`` other than ``"NLinkChain-v0"``
+            (``"chain_env:"`` prefix allowed), ``num_envs`` not an integer in
+            ``[1, MAX_NUM_ENVS]`` (:data:`train.config.MAX_NUM_ENVS`), ``seed`` not ``None`` or
+            an integer in ``[0, MAX_SEED]``, ``curriculum`` not ``None`` or a finite number
+            > 0, ``monitor`` not a bool, ``autoreset_mode`` among ``env_kwargs``, or a bad
+            setting of the env (:class:`chain_env.ChainConfig`'s message).
     """
-    if env_id.removeprefix("chain_env:") not in _ENV_IDS:
+    if not (isinstance(env_id, str) and env_id.removeprefix("chain_env:") in _ENV_IDS):
         raise ValueError(f"env_id must be one of {_ENV_IDS}, got {env_id!r}")
+    _check_count("num_envs", num_envs, 1, MAX_NUM_ENVS)
+    if seed is not None:
+        seed = _check_count("seed", seed, 0, MAX_SEED)
+    if curriculum is not None:
+        try:
+            curriculum = check_radius_fraction(curriculum)
+        except ValueError as exc:
+            raise ValueError(f"curriculum (the initial radius fraction): {exc}") from exc
+    if not isinstance(monitor, (bool, np.bool_)):
+        raise ValueError(f"monitor must be a bool, got {monitor!r}")
     if "autoreset_mode" in env_kwargs:
         raise ValueError("autoreset_mode is fixed to SAME_STEP by the SB3 adapter")
-    vec = NLinkChainVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+    vec = NLinkChainVectorEnv(int(num_envs), autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
     adapter = SB3VecEnv(vec)
     if curriculum is not None:
         sampler = DistanceCurriculum(curriculum)

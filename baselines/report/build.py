@@ -19,9 +19,36 @@ from baselines.report.markdown import format_step, method_label
 from baselines.report.paper_data import PAPER_TABLES, PaperTime, load_paper_times
 from baselines.report.tables import agreement_section, comparators_section, paper_table
 from baselines.results_csv import ResultRow
-from chain_env.constants import DEFAULT_ERROR_LIMIT, DEFAULT_PATH_SPACING, MAX_CYCLES_PER_LINK
 
 __all__ = ["build_report", "write_report"]
+
+
+def _numbers(values: Iterable[float]) -> str:
+    return ", ".join(f"{v:g}" for v in sorted(set(values)))
+
+
+def _settings_text(data: ReportData) -> str:
+    """The settings the rows ran under, as the report's first paragraph states them.
+
+    The error limit and the cap come from the rows of the grid (``error_limit``,
+    ``max_cycles``), the waypoint spacing from the grid (the rows do not store it); with no
+    rows, everything is the grid's. Rows that disagree are stated as they are.
+    """
+    grid = data.grid
+    rows = [data.rows[key] for key in grid.keys() if key in data.rows]
+    limits = {row.error_limit for row in rows} or {grid.error_limit}
+    limit = (
+        f"error limit {_numbers(limits)}"
+        if len(limits) == 1
+        else (f"error limits {_numbers(limits)} (the rows differ)")
+    )
+    per_link = {row.max_cycles / row.n_links for row in rows} or {grid.cycles_per_link}
+    if len(per_link) == 1 and float(next(iter(per_link))).is_integer():
+        cap = f"a cap of {int(next(iter(per_link)))} n cycles per solve (per waypoint on a path)"
+    else:
+        caps = _numbers(row.max_cycles for row in rows)
+        cap = f"caps of {caps} cycles per solve (per waypoint on a path; the rows differ)"
+    return f"{limit}, {cap}, path waypoints every {grid.path_spacing:g} link lengths"
 
 
 def build_report(
@@ -49,9 +76,7 @@ def build_report(
         "",
         'Trebuna and Bobovsky (2011), "Cyclic Calculation of Inverse Kinematics for n-link '
         'Serial Mechanism", reproduced under `docs/semantics.md`: unit links, start straight '
-        f"along +x, error limit {DEFAULT_ERROR_LIMIT:g}, a cap of {MAX_CYCLES_PER_LINK} n "
-        "cycles per solve (per waypoint on a path), path waypoints every "
-        f"{DEFAULT_PATH_SPACING:g} link lengths.",
+        f"along +x, {_settings_text(data)}.",
         "",
         f"Grid: n = {', '.join(str(n) for n in grid.n_values)}; max step "
         f"{', '.join(format_step(s) + '°' for s in grid.steps)}; methods "

@@ -6,14 +6,15 @@ import csv
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
 
 from baselines.cli import main
-from baselines.grid import QUICK_GRID
-from baselines.results_csv import CSV_COLUMNS, ResultRow, read_results
-from baselines.runner import RESULTS_NAME
+from baselines.grid import QUICK_GRID, Grid
+from baselines.results_csv import CSV_COLUMNS, ResultRow, read_results, write_results
+from baselines.runner import RESULTS_NAME, output_lock
 from baselines.solve import solve
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -132,3 +133,123 @@ def test_module_entry_point_and_help():
             assert word in done.stdout
     bad = _run_module("baselines.cli", "paper", "--workers", "0")
     assert bad.returncode == 2 and "--workers" in bad.stderr
+
+
+# --- hardening: the lock, output paths, --workers, --ppo zips -----------------------------
+
+SMALL = Grid(n_values=(4,), steps=(10.0,), indices=(1,), comparators=(), shape_n=4,
+             shape_steps=(90.0,))  # fmt: skip
+
+
+@pytest.fixture
+def small_quick(monkeypatch):
+    """``--quick`` runs a 6-solve grid, on one core."""
+    from baselines import runner
+
+    monkeypatch.setattr(runner, "QUICK_GRID", SMALL)
+    monkeypatch.setattr(runner, "available_cores", lambda: 1)
+
+
+def test_a_second_writer_exits_2_naming_the_directory(tmp_path, capsys, small_quick):
+    out = tmp_path / "busy"
+    out.mkdir()
+    with output_lock(out):
+        for extra in ([], ["--resume"]):
+            assert main(["paper", "--quick", "--no-progress", *extra, "--out", str(out)]) == 2
+            err = capsys.readouterr().err
+            assert str(out) in err and "in use by another nlink-eval run" in err
+    assert not (out / RESULTS_NAME).exists()
+
+
+def test_absurd_workers_are_capped_with_a_warning_not_a_traceback(tmp_path, capsys, small_quick):
+    out = tmp_path / "many"
+    argv = ["paper", "--quick", "--no-progress", "--workers", "99999999999999999999"]
+    assert main([*argv, "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "warning: workers=99999999999999999999 exceeds the 1 CPU core(s)" in captured.err
+    assert "Traceback" not in captured.err
+    assert f"{len(SMALL.keys())} solves run" in captured.out
+
+
+def test_rows_lost_to_another_writer_exit_1_and_are_not_reported(tmp_path, capsys, small_quick,
+                                                                  monkeypatch):  # fmt: skip
+    from baselines import runner
+
+    real, out = runner.solve_key, tmp_path / "lost"
+
+    def replacing(key, grid):
+        if key == SMALL.keys()[0]:
+            write_results(out / RESULTS_NAME, [])  # another writer replaces the file
+        return real(key, grid)
+
+    monkeypatch.setattr(runner, "solve_key", replacing)
+    assert main(["paper", "--quick", "--no-progress", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    assert "0 solves run" in captured.out
+    assert f"{len(SMALL.keys())} of the {len(SMALL.keys())} rows this run wrote" in captured.err
+
+
+@pytest.mark.parametrize("command", ["paper", "policies"])
+def test_unwritable_out_paths_exit_2_before_any_work(command, tmp_path, capsys, monkeypatch):
+    from baselines import policy_eval, runner
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("work ran before the output was checked")
+
+    monkeypatch.setattr(runner, "solve_key", no_work)
+    monkeypatch.setattr(policy_eval, "run_episodes", no_work)
+    a_file = tmp_path / "afile"
+    a_file.write_text("x", encoding="utf-8")
+    argv = {"paper": ["paper", "--quick", "--no-progress"],
+            "policies": ["policies", "--n-links", "3", "--max-step-deg", "10", "--episodes", "1",
+                         "--seed", "0"]}[command]  # fmt: skip
+    for out in (a_file, a_file / "sub", Path("/proc/nlink-eval-test"), Path("/sys/nlink-eval")):
+        with pytest.raises(SystemExit) as exit_info:
+            main([*argv, "--out", str(out)])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert str(out) in err and "Traceback" not in err
+
+
+def _zip(path: Path, members: dict[str, bytes]) -> Path:
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    return path
+
+
+def test_a_ppo_file_that_is_not_an_sb3_zip_exits_2_before_the_episodes(tmp_path, capsys,
+                                                                        monkeypatch):  # fmt: skip
+    from baselines import policy_eval
+
+    def no_episodes(*args, **kwargs):
+        raise AssertionError("episodes ran before the model was checked")
+
+    monkeypatch.setattr(policy_eval, "run_episodes", no_episodes)
+    not_zip = tmp_path / "bytes.zip"
+    not_zip.write_bytes(b"not a zip at all")
+    cases = {
+        _zip(tmp_path / "empty.zip", {"hello.txt": b"hi"}): "no data and no policy.pth",
+        _zip(tmp_path / "nopolicy.zip", {"data": b"{}"}): "no policy.pth",
+        _zip(tmp_path / "badjson.zip", {"data": b"{", "policy.pth": b""}): "not a JSON object",
+        not_zip: "not a stable-baselines3 model zip",
+    }
+    for model, words in cases.items():
+        with pytest.raises(SystemExit) as exit_info:
+            main(["policies", "--n-links", "3", "--max-step-deg", "10", "--episodes", "1",
+                  "--seed", "0", "--ppo", str(model), "--out", str(tmp_path / "out")])  # fmt: skip
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert str(model) in err and words in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_zip_that_sb3_cannot_load_exits_2(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    model = _zip(tmp_path / "broken.zip", {"data": b"{}", "policy.pth": b"not torch"})
+    with pytest.raises(SystemExit) as exit_info:
+        main(["policies", "--n-links", "3", "--max-step-deg", "10", "--episodes", "1",
+              "--seed", "0", "--ppo", str(model), "--out", str(tmp_path / "out")])  # fmt: skip
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "could not be loaded" in err and str(model) in err

@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,7 @@ from baselines.results_csv import (
     ResultAppender,
     ResultRow,
     read_results,
+    scan_results,
     write_results,
 )
 from baselines.solve import solve, solve_path
@@ -72,15 +75,17 @@ def test_the_bytes_written_are_pinned(tmp_path):
     # The format of every column type: str, int, the max step (:g), bool, float (repr), the
     # JSON object (sorted keys) and the joint angles (space-separated repr); CRLF rows.
     point = dataclasses.replace(_shape_row(), task="point", max_step_deg=1.0, reached=True,
-                                extra={}, q=None)  # fmt: skip
+                                final_error=0.005, waypoints_reached=1, extra={},
+                                q=None)  # fmt: skip
     path = tmp_path / "results.csv"
     write_results(path, [_shape_row(), point])
     assert path.read_bytes().decode("utf-8") == (
         HEADER + "ccd,shape,2,90,3,False,30000,0.1,1.5e-05,30000,60000,2.0,1.25,1,1,0,0.01,30000,"
         '"{""a"": [1, 2], ""joint_moves"": 7}",0.1 -0.2 3.0\r\n'
-        + "ccd,point,2,1,3,True,30000,0.1,1.5e-05,30000,60000,2.0,1.25,1,1,0,0.01,30000,{},\r\n"
+        + "ccd,point,2,1,3,True,30000,0.005,1.5e-05,30000,60000,2.0,1.25,1,1,1,0.01,30000,{},"
+        "\r\n"
     )
-    assert not path.with_name("results.csv.tmp").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["results.csv"]  # no temporary file left
     with ResultAppender(path) as appender:
         appender.write(point)
     assert read_results(path) == ([_shape_row(), point, point], 0)
@@ -131,11 +136,29 @@ def test_result_row_round_trips_through_csv(tmp_path, task):
     st.lists(st.floats(-10.0, 10.0), min_size=1, max_size=5),
 )
 def test_result_row_floats_round_trip_exactly(error, time_s, q):
+    # The codecs alone (validate=False): any finite float comes back bit for bit.
     row = ResultRow(
         method="ccd", task="shape", index=2, max_step_deg=90.0, n_links=len(q), reached=False,
         cycles=3, final_error=error, time_s=time_s, joint_updates=3, position_updates=6,
         total_bend=abs(error), max_bend=0.5, crossings=0, extra={"k": [1, 2]}, q=tuple(q),
     )  # fmt: skip
+    assert ResultRow.from_csv(row.to_csv(), validate=False) == row
+
+
+@given(
+    st.floats(min_value=0.0, max_value=1e300),
+    st.floats(min_value=0.0, max_value=1e9),
+    st.lists(st.floats(-3.14159, 3.14159), min_size=3, max_size=6),
+)
+def test_possible_rows_round_trip_exactly_and_validate(error, time_s, q):
+    reached = error < 0.01
+    row = ResultRow(
+        method="jt", task="shape", index=2, max_step_deg=90.0, n_links=len(q), reached=reached,
+        cycles=3, final_error=error, time_s=time_s, joint_updates=3, position_updates=6,
+        total_bend=1.0, max_bend=0.5, crossings=0, waypoints_reached=int(reached),
+        extra={"k": [1, 2]}, q=tuple(q),
+    )  # fmt: skip
+    assert row.violations() == []
     assert ResultRow.from_csv(row.to_csv()) == row
 
 
@@ -184,3 +207,140 @@ def test_read_results_rejects_a_foreign_file(tmp_path):
     path.write_text("a,b,c\n1,2,3\n", encoding="utf-8")
     with pytest.raises(ValueError, match="not a results file"):
         read_results(path)
+
+
+# --- the schema's value rules (resume must not keep an impossible row) ---------------------
+
+
+def _point_row(**changes) -> dict[str, str]:
+    row = ResultRow.from_result("point", 1, 10.0, solve("ccd", 4, 1, 10.0))
+    assert row.violations() == []
+    return {**row.to_csv(), **changes}
+
+
+@pytest.mark.parametrize(
+    ("changes", "words"),
+    [
+        ({"cycles": "-5"}, "cycles"),
+        ({"time_s": "nan"}, "time_s"),
+        ({"time_s": "-1.0"}, "time_s"),
+        ({"final_error": "inf"}, "final_error"),
+        ({"final_error": "-0.001"}, "final_error"),
+        ({"final_error": "0.5"}, "reached must be final_error < error_limit"),
+        ({"final_error": "0.01"}, "reached must be final_error < error_limit"),  # strict
+        ({"reached": "False"}, "reached must be final_error < error_limit"),
+        ({"error_limit": "0.0"}, "error_limit"),
+        ({"error_limit": "nan"}, "error_limit"),
+        ({"max_step_deg": "0"}, "max_step_deg"),
+        ({"max_step_deg": "inf"}, "max_step_deg"),
+        ({"index": "0"}, "index"),
+        ({"index": "4"}, "index"),
+        ({"n_links": "0"}, "n_links"),
+        ({"waypoints": "0"}, "waypoints"),
+        ({"waypoints_reached": "2"}, "waypoints_reached must be <= waypoints"),
+        ({"waypoints_reached": "0"}, "reached must be waypoints_reached == waypoints"),
+        ({"waypoints": "3", "waypoints_reached": "3"}, "1 waypoint"),
+        ({"max_bend": "3.5"}, "max_bend"),
+        ({"max_bend": "100.0"}, "max_bend"),
+        ({"total_bend": "0.0", "max_bend": "0.5"}, "max_bend must be <= total_bend"),
+        ({"total_bend": "1e9"}, "total_bend <= (n_links - 1) pi"),
+        ({"crossings": "-1"}, "crossings"),
+        ({"crossings": "4"}, "crossings must be <="),
+        ({"q": "0.1 0.2 0.3 0.4"}, "q must hold n_links angles"),
+        ({"joint_updates": "1"}, "joint_updates must equal cycles"),
+        ({"position_updates": "0"}, "position_updates must lie in"),
+        ({"max_cycles": "1"}, "cycles must be <= max_cycles"),
+    ],
+)  # fmt: skip
+def test_an_impossible_row_is_refused_naming_the_rule(changes, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        ResultRow.from_csv(_point_row(**changes))
+    ResultRow.from_csv(_point_row(**changes), validate=False)  # it parses: only the rules fail
+
+
+def test_shape_rows_need_their_angles_and_wrapped_ones():
+    shape = ResultRow.from_result("shape", 2, 90.0, solve("iccd", 4, 2, 90.0), keep_q=True)
+    assert shape.violations() == []
+    for q, words in (("", "q must hold"), ("0.1 0.2 0.3 4.0", "'q'"), ("0 0 0 nan", "'q'")):
+        with pytest.raises(ValueError, match=re.escape(words)):
+            ResultRow.from_csv({**shape.to_csv(), "q": q})
+    unreached = {**_point_row(), "reached": "False", "final_error": "0.5", "waypoints_reached": "0"}
+    with pytest.raises(ValueError, match="must have run its cap"):
+        ResultRow.from_csv(unreached)
+
+
+@pytest.mark.parametrize("method", ["ccd", "iccd", "jt", "dls", "fabrik", "two_joint"])
+def test_every_row_a_solve_gives_is_possible(method):
+    # Reached and not (small caps, an unreachable target), points and paths, shape rows.
+    rows = [ResultRow.from_result("shape", 2, 90.0, solve(method, 6, 2, 90.0), keep_q=True)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the unreachable target warns
+        for step, cap in ((1.0, 3), (10.0, 50), (100.0, None)):
+            for index in (1, 2, 3):
+                rows.append(
+                    ResultRow.from_result(
+                        "point", index, step, solve(method, 5, index, step, max_cycles=cap)
+                    )
+                )
+                rows.append(
+                    ResultRow.from_result(
+                        "path", index, step, solve_path(method, 5, index, step, max_cycles=cap)
+                    )
+                )
+        far = solve(method, 3, (10.0, 0.0), 10.0, max_cycles=40)
+        rows.append(ResultRow.from_result("point", 1, 10.0, far))  # fmt: skip
+    assert any(not row.reached for row in rows[:-1]) or method in ("fabrik", "two_joint")
+    assert not rows[-1].reached
+    for row in rows:
+        assert row.violations() == [], (row.key, row.violations())
+
+
+# --- reading line by line ------------------------------------------------------------------
+
+
+def test_scan_drops_each_bad_line_exactly_and_keeps_every_good_row_after_it(tmp_path):
+    good = [ResultRow.from_result("point", i, s, solve("ccd", 5, i, s))
+            for i in (1, 2, 3) for s in (1.0, 10.0)]  # fmt: skip
+    lines = [",".join(CSV_COLUMNS) + "\r\n"]
+    record = good[0].to_csv()
+
+    def line(**changes) -> str:
+        buffer = io.StringIO()
+        csv.DictWriter(buffer, fieldnames=CSV_COLUMNS).writerow({**record, **changes})
+        return buffer.getvalue()
+
+    bad = [
+        line(extra='{"pad": "' + "x" * 200_000 + '"', q="0 0 0 0 0"),  # over 128 KiB, no q
+        line(q="0.1 " * 70_000),  # over 128 KiB too, and 70000 angles for n_links=5
+        line(cycles="-5"),
+        line(time_s="nan"),
+        line(final_error="inf"),
+        line(final_error="0.5"),  # reached with an error over the limit
+        'ccd,point,1,1,5,True,"unterminated\r\n',
+        "ccd,point,1\r\n",  # too few fields
+        line()[:-2] + ",surplus\r\n",  # too many
+        "ccd,point,\x00,1\r\n",  # NUL
+    ]
+    for i, row in enumerate(good[:3]):
+        lines.append(line(**row.to_csv()))
+        lines.append(bad[i])
+    lines.append("\r\n")  # a blank line is no row
+    lines += bad[3:]
+    for row in good[3:]:
+        lines.append(line(**row.to_csv()))
+    path = tmp_path / "results.csv"
+    data = "".join(lines).encode("utf-8")
+    data += b"ccd,point,1,\xff\xfe,5\r\n"  # not UTF-8
+    data += line(**good[0].to_csv()).encode()[:40]  # cut short
+    path.write_bytes(data)
+    limit = csv.field_size_limit()
+    kept, dropped = scan_results(path)
+    assert [row for _, row in kept] == good
+    assert len(dropped) == len(bad) + 2
+    assert read_results(path) == (good, len(bad) + 2)
+    assert csv.field_size_limit() == limit  # restored
+    reasons = [d.reason for d in dropped]
+    assert "cut short" in reasons[-1] and "UTF-8" in reasons[-2]
+    assert any("cycles" in r for r in reasons) and any("time_s" in r for r in reasons)
+    numbers = [d.line for d in dropped]
+    assert numbers == sorted(set(numbers)) and numbers[0] == 3

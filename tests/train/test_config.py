@@ -12,8 +12,10 @@ import re
 import subprocess
 import sys
 import textwrap
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from chain_env.constants import MAX_CYCLES_PER_LINK
@@ -241,3 +243,155 @@ def test_the_cli_works_without_the_sources() -> None:
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
+
+
+# --- bounds and hostile input (docs/decisions.md) ----------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["--num-envs", "1000000000"], "--num-envs"),
+        (["--num-envs", str(config.MAX_NUM_ENVS + 1)], "--num-envs"),
+        (["--n-links", str(10**30)], "--n-links"),
+        (["--n-links", str(config.MAX_N_LINKS + 1)], "--n-links"),
+        (["--n-steps", str(2**62)], "--n-steps"),
+        (["--batch-size", str(2**63)], "--batch-size"),
+        (["--total-timesteps", str(10**30)], "--total-timesteps"),
+        (["--n-epochs", str(10**12)], "--n-epochs"),
+        (["--torch-threads", str(10**9)], "--torch-threads"),
+        (["--eval-episodes", str(10**12)], "--eval-episodes"),
+        (["--eval-max-cycles", str(2**63)], "--eval-max-cycles"),
+        (["--train-cycles-per-link", str(2**63)], "--train-cycles-per-link"),
+        (["--train-cycles-per-link", str(2**31 // 5 + 1)], "--train-cycles-per-link"),
+        (["--seed", "-1"], "--seed"),
+        (["--seed", str(2**32)], "--seed"),
+        (["--eval-seed", "-5"], "--eval-seed"),
+        (["--eval-seed", str(2**70)], "--eval-seed"),
+        (["--verbose", "3"], "--verbose"),
+        (["--verbose", "-1"], "--verbose"),
+        (["--max-step-deg", "nan"], "--max-step-deg"),
+        (["--max-step-deg", "1e-300"], "--max-step-deg"),
+        (["--learning-rate", "inf"], "--learning-rate"),
+        (["--gamma", "-inf"], "--gamma"),
+        (["--clip-range", "1e308"], "--clip-range"),
+        (["--ent-coef", "nan"], "--ent-coef"),
+        (["--vf-coef", "1e999"], "--vf-coef"),
+        (["--max-grad-norm", "-0.0"], "--max-grad-norm"),
+        (["--target-kl", "nan"], "--target-kl"),
+        (["--log-std-init", "inf"], "--log-std-init"),
+        (["--curriculum-start", "nan"], "--curriculum-start"),
+        (["--net-arch"], "--net-arch"),
+        (["--net-arch", str(10**9)], "--net-arch"),
+        (["--net-arch", *["8"] * 17], "--net-arch"),
+        (["--net-arch", "1.5"], "--net-arch"),
+        (["--out-dir", "a\0b"], "--out-dir"),
+        (["--out-dir", ""], "--out-dir"),
+        (["--schedule", "random"], "--schedule"),
+        (["--vec-backend", "subproc"], "--vec-backend"),
+        (["--n-steps", "4096", "--num-envs", "4096"], "--n-steps"),
+        (["--n-links", "1000", "--num-envs", "4096"], "--n-steps"),
+    ],
+)
+def test_hostile_values_exit_2_naming_the_flag_without_a_traceback(
+    argv: list[str], flag: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["ppo", *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert flag in err, err
+    assert "Traceback" not in err
+
+
+def test_validation_errors_name_the_flag_and_the_field(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        parse_args(["--num-envs", "1000000000"], prog="nlink-train ppo")
+    err = capsys.readouterr().err
+    assert err.startswith("nlink-train ppo: error: argument --num-envs: num_envs must be")
+    assert err.count("\n") == 1  # one line
+    with pytest.raises(config.ArgsError) as caught:
+        Args(num_envs=10**9)
+    assert caught.value.field == "num_envs" and isinstance(caught.value, ValueError)
+
+
+@pytest.mark.parametrize(("name", "bounds"), sorted(config.INT_BOUNDS.items()))
+def test_integer_bounds_are_inclusive(name: str, bounds: tuple[int, int]) -> None:
+    low, high = bounds
+    # Settings that let each bound be reached alone (the rollout and cycle caps are separate).
+    roomy = {"n_links": 1, "n_steps": 1, "num_envs": 2, "batch_size": 2}
+    fits = {
+        "batch_size": {"n_steps": 2**14, "num_envs": 2**14, "n_links": 1},
+        "n_steps": {"num_envs": 1, "n_links": 1},
+        "num_envs": {"n_steps": 1, "n_links": 1},
+        "n_links": {"n_steps": 1, "num_envs": 2},
+    }.get(name, {})
+    for value in (low, high):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            kwargs = {**roomy, **fits, name: value}
+            if name == "batch_size" and value == high:
+                kwargs["batch_size"] = 2**14 * 2**14  # one rollout: the effective bound
+            Args(**kwargs)
+    for value in (low - 1, high + 1):
+        with warnings.catch_warnings(), pytest.raises(ValueError, match=name):
+            warnings.simplefilter("ignore")
+            Args(**{**roomy, **fits, name: value})
+
+
+def test_every_bound_is_in_its_field_docstring() -> None:
+    docs = field_docstrings()
+    spelled = {
+        2**32 - 1: "2**32 - 1",
+        2**31 - 1: "2**31 - 1",
+        2**20: "2**20",
+        2**16: "65536",
+        10**12: "10**12",
+    }
+    for name, (_, high) in config.INT_BOUNDS.items():
+        if name in ("batch_size",):
+            assert "n_steps * num_envs" in docs[name]
+            continue
+        assert spelled.get(high, str(high)) in docs[name], name
+    for name, (_, high, _) in config.FLOAT_BOUNDS.items():
+        assert f"{high:g}" in docs[name], name
+    assert "2**30" in docs["n_steps"]
+    assert f"{config.MAX_HIDDEN_LAYERS}" in docs["net_arch"]
+    assert f"{config.MAX_HIDDEN_SIZE}" in docs["net_arch"]
+
+
+def test_rollout_buffer_is_bounded_in_values() -> None:
+    per_step = Args(n_links=10).rollout_values_per_step
+    assert per_step == 2 * 10 + 8 + 10 + 6  # observation, action, six scalars
+    assert Args(n_links=10, action_mode="cyclic").rollout_values_per_step == 2 * 10 + 8 + 12 + 1 + 6
+    steps = config.MAX_ROLLOUT_VALUES // per_step
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        Args(n_links=10, num_envs=1, n_steps=steps)
+        with pytest.raises(ValueError, match="rollout buffer"):
+            Args(n_links=10, num_envs=1, n_steps=steps + 1)
+
+
+def test_hostile_python_values_raise_value_error() -> None:
+    for kwargs in (
+        {"net_arch": None},
+        {"net_arch": 5},
+        {"net_arch": "ab"},
+        {"action_mode": ["joints"]},
+        {"out_dir": None},
+        {"out_dir": "\ud800"},
+        {"seed": 2.0},
+        {"gamma": complex(0.5, 0)},
+        {"n_links": np.float64(3)},
+    ):
+        with pytest.raises(ValueError, match=next(iter(kwargs))):
+            Args(**kwargs)  # type: ignore[arg-type]
+    assert Args(n_links=np.int64(3), net_arch=[8, 8]).net_arch == (8, 8)
+
+
+def test_read_run_args_refuses_a_broken_config(tmp_path: Path) -> None:
+    path = tmp_path / config.CONFIG_FILE
+    for text in ("{not json", "[]", '{"args": 3}', '{"args": {"net_arch": 5}}', "\udcff"):
+        path.write_text(text, errors="surrogateescape")
+        with pytest.raises(ValueError):
+            read_run_args(tmp_path)

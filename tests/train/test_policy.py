@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Callable
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import chain_env  # noqa: F401  (registers NLinkChain-v0)
 from chain_env.kinematics import forward_kinematics, signed_angle
 from train import ppo
 from train.config import Args
-from train.policy import KinematicFeatures, load_policy
+from train.policy import KinematicFeatures, load_policy, load_vecnormalize
 
 
 def observations(n_links: int, mode: str, count: int = 32) -> np.ndarray:
@@ -67,7 +68,8 @@ def test_round_trip_gives_identical_deterministic_actions(
     run = ppo.train(args)
     assert (run.run_dir / "model.zip").is_file()
     assert (run.run_dir / "vecnormalize.pkl").is_file() == args.normalize
-    loaded = load_policy(run.run_dir / "model.zip")
+    stats = run.run_dir / "vecnormalize.pkl" if args.normalize else None
+    loaded = load_policy(run.run_dir / "model.zip", vecnormalize=stats)
     obs = observations(args.n_links, args.action_mode)
     before, _ = run.policy.predict(obs)
     after, _ = loaded.predict(obs)
@@ -80,7 +82,11 @@ def test_round_trip_gives_identical_deterministic_actions(
         # The statistics moved away from the identity during training and are applied.
         assert not np.allclose(loaded.normalize(obs), obs)
     # A run directory loads like its model file.
-    np.testing.assert_array_equal(load_policy(run.run_dir).predict(obs)[0], after)
+    np.testing.assert_array_equal(load_policy(run.run_dir, stats).predict(obs)[0], after)
+    if args.normalize:
+        # The statistics are loaded only when asked: without them the model is refused.
+        with pytest.raises(ValueError, match="vecnormalize"):
+            load_policy(run.run_dir)
     with pytest.raises(ValueError, match="observation must have shape"):
         loaded.predict(obs[:, :-1])
 
@@ -88,3 +94,54 @@ def test_round_trip_gives_identical_deterministic_actions(
 def test_load_policy_needs_an_existing_model(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="no PPO model"):
         load_policy(tmp_path)
+
+
+class _Planted:
+    """Unpickling this runs ``open(path, "w")``: the marker of a pickle that ran code."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __reduce__(self) -> tuple[object, tuple[str, str]]:
+        return (open, (str(self.path), "w"))
+
+
+def test_vecnormalize_beside_a_model_is_never_unpickled_unasked(tmp_path: Path) -> None:
+    marker = tmp_path / "code-ran"
+    (tmp_path / "model.zip").write_bytes(b"not read: the sibling check comes first")
+    (tmp_path / "vecnormalize.pkl").write_bytes(pickle.dumps(_Planted(marker)))
+    for path in (tmp_path, tmp_path / "model.zip"):
+        with pytest.raises(ValueError, match="vecnormalize=") as exc:
+            load_policy(path)
+        assert "vecnormalize.pkl" in str(exc.value)
+    assert not marker.exists()
+    # Given explicitly, it goes through the restricted unpickler: the global is refused.
+    with pytest.raises(ValueError, match="refused"):
+        load_policy(tmp_path, vecnormalize=tmp_path / "vecnormalize.pkl")
+    with pytest.raises(ValueError, match="refused"):
+        load_vecnormalize(tmp_path / "vecnormalize.pkl")
+    assert not marker.exists()
+
+
+def test_load_vecnormalize_checks_what_it_reads(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="not a file"):
+        load_vecnormalize(tmp_path / "missing.pkl")
+    allowed_but_wrong = tmp_path / "array.pkl"
+    allowed_but_wrong.write_bytes(pickle.dumps(np.zeros(3)))
+    with pytest.raises(ValueError, match="does not hold VecNormalize"):
+        load_vecnormalize(allowed_but_wrong)
+    garbage = tmp_path / "garbage.pkl"
+    garbage.write_bytes(b"\x80\x05garbage")
+    with pytest.raises(ValueError, match="does not hold VecNormalize"):
+        load_vecnormalize(garbage)
+    # Real statistics round-trip through the restricted unpickler.
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from train import make_sb3_vec_env
+
+    venv = VecNormalize(make_sb3_vec_env(num_envs=2, seed=0, n_links=3), gamma=0.8)
+    venv.reset()
+    venv.save(str(tmp_path / "vecnormalize.pkl"))
+    loaded = load_vecnormalize(tmp_path / "vecnormalize.pkl")
+    assert isinstance(loaded, VecNormalize)
+    np.testing.assert_array_equal(loaded.obs_rms.mean, venv.obs_rms.mean)
