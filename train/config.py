@@ -217,11 +217,9 @@ class Args:
     curriculum_start: float = 0.1
     """Initial curriculum radius as a fraction of the total length L, in (0, 2]."""
     curriculum_fraction: float = 0.5
-    """Fraction of total_timesteps, in [0, 1], over which the curriculum radius grows to 2 L (all
-    targets)."""
+    """Fraction of total_timesteps, in [0, 1], over which the curriculum radius grows to 2 L."""
     train_cycles_per_link: IntOrNone = None
-    """Training horizon in cycles per link, max_cycles = this * n <= 2**31 - 1 (none: 50 joints,
-    100 cyclic)."""
+    """Training horizon, max_cycles = this * n <= 2**31 - 1 cycles (none: 50 joints, 100 cyclic)."""
     total_timesteps: int = 1_000_000
     """Environment steps to train for (summed over the parallel environments), 1 to 10**12."""
     num_envs: int = 16
@@ -235,8 +233,7 @@ class Args:
     lr_schedule: LrSchedule = "constant"
     """Learning-rate schedule: 'constant' or 'linear' decay to 0 at the end of training."""
     n_steps: int = 256
-    """Rollout length per environment between updates, 1 to 2**20; the rollout buffer,
-    n_steps * num_envs * (observation + action size + 6) float32 values, holds at most 2**30."""
+    """Rollout length per env between updates, 1 to 2**20 (a rollout: at most 2**30 float32s)."""
     batch_size: int = 1024
     """Minibatch size of the PPO update, 2 to n_steps * num_envs."""
     n_epochs: int = 10
@@ -258,8 +255,7 @@ class Args:
     features: FeatureName = "kinematic"
     """Policy input: the env observation ('raw') or it plus per-joint kinematic features."""
     net_arch: tuple[int, ...] = (128, 128)
-    """Hidden layer sizes of the policy and value networks (separate networks): 1 to 16 layers,
-    each 1 to 4096 units."""
+    """Hidden layer sizes of the (separate) policy and value networks: 1 to 16, each 1 to 4096."""
     activation: Activation = "tanh"
     """Hidden activation of the networks."""
     log_std_init: float = -1.0
@@ -275,26 +271,28 @@ class Args:
     progress_bar: bool = False
     """Show a tqdm progress bar while training."""
     out_dir: str = "runs"
-    """Parent directory of the run directory <env_id>__ppo__<seed>; checked writable before
-    training (status 2 otherwise)."""
+    """Parent directory of the run directory <env_id>__ppo__<seed> (checked writable first)."""
     overwrite: bool = False
     """Replace an existing run in the same run directory."""
     eval_episodes: int = 100
     """Seeded random episodes of the final evaluation, 0 to 100000 (0 skips it)."""
     eval_seed: int = 12345
-    """Seed of the evaluation episodes (targets, and starts when eval_start is 'random'), 0 to
-    2**32 - 1."""
+    """Seed of the evaluation episodes (targets, and random starts), 0 to 2**32 - 1."""
     eval_start: StartName = "straight"
     """Start configuration of the evaluation episodes."""
     eval_max_cycles: IntOrNone = None
-    """Cycle cap of an evaluation episode, 1 to 2**31 - 1 (none: the benchmark cap 10000 *
-    n_links)."""
+    """Evaluation episode cycle cap, 1 to 2**31 - 1 (none: the benchmark cap 10000 * n_links)."""
     verbose: int = 0
     """SB3 verbosity: 0 silent, 1 training statistics, 2 debug."""
 
     def __post_init__(self) -> None:
         if isinstance(self.net_arch, list):
             self.net_arch = tuple(self.net_arch)
+        # numpy scalars become Python numbers, so that to_json() is plain JSON.
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, _plain(getattr(self, f.name)))
+        if isinstance(self.net_arch, tuple):
+            self.net_arch = tuple(_plain(h) for h in self.net_arch)
         if not _DEFER_VALIDATION.get():
             self.validate()
 
@@ -514,6 +512,15 @@ def _check_float(name: str, value: Any, low: float, high: float, low_open: bool 
             f"{name} must be a finite number in {bracket}{low:g}, {high:g}], "
             f"got {_short_repr(value)}",
         )
+
+
+def _plain(value: Any) -> Any:
+    """A numpy integer or float as the Python number (other values, numpy bools too, as given)."""
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return float(value)
+    return value
 
 
 def _short_repr(value: Any, limit: int = 80) -> str:

@@ -52,6 +52,8 @@ def test_every_field_has_a_docstring() -> None:
     docs = field_docstrings()
     assert sorted(docs) == sorted(f.name for f in dataclasses.fields(Args))
     assert all(docs.values())
+    # One line each: tyro keeps a docstring's line breaks in --help.
+    assert not [name for name, doc in docs.items() if "\n" in doc]
 
 
 def test_help_lists_every_flag_with_its_docstring_and_exits_zero(
@@ -289,15 +291,16 @@ def test_the_cli_works_without_the_sources() -> None:
         (["--out-dir", ""], "--out-dir"),
         (["--schedule", "random"], "--schedule"),
         (["--vec-backend", "subproc"], "--vec-backend"),
-        (["--n-steps", "4096", "--num-envs", "4096"], "--n-steps"),
+        (["--n-steps", str(2**20), "--num-envs", str(2**10)], "--n-steps"),
         (["--n-links", "1000", "--num-envs", "4096"], "--n-steps"),
     ],
 )
 def test_hostile_values_exit_2_naming_the_flag_without_a_traceback(
     argv: list[str], flag: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    # parse_args, not cli.main: a value that wrongly passed would start a training run.
     with pytest.raises(SystemExit) as exc:
-        cli.main(["ppo", *argv])
+        parse_args(argv)
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert flag in err, err
@@ -320,23 +323,22 @@ def test_integer_bounds_are_inclusive(name: str, bounds: tuple[int, int]) -> Non
     low, high = bounds
     # Settings that let each bound be reached alone (the rollout and cycle caps are separate).
     roomy = {"n_links": 1, "n_steps": 1, "num_envs": 2, "batch_size": 2}
-    fits = {
-        "batch_size": {"n_steps": 2**14, "num_envs": 2**14, "n_links": 1},
-        "n_steps": {"num_envs": 1, "n_links": 1},
-        "num_envs": {"n_steps": 1, "n_links": 1},
-        "n_links": {"n_steps": 1, "num_envs": 2},
-    }.get(name, {})
-    for value in (low, high):
+    fits = {"n_steps": {"num_envs": 2}, "num_envs": {"n_steps": 2}}.get(name, {})
+    # batch_size's effective upper bound is one rollout (test_batch_size_is_at_most_a_rollout).
+    for value in (low,) if name == "batch_size" else (low, high):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            kwargs = {**roomy, **fits, name: value}
-            if name == "batch_size" and value == high:
-                kwargs["batch_size"] = 2**14 * 2**14  # one rollout: the effective bound
-            Args(**kwargs)
+            Args(**{**roomy, **fits, name: value})
     for value in (low - 1, high + 1):
         with warnings.catch_warnings(), pytest.raises(ValueError, match=name):
             warnings.simplefilter("ignore")
             Args(**{**roomy, **fits, name: value})
+
+
+def test_batch_size_is_at_most_a_rollout() -> None:
+    assert Args(n_steps=64, num_envs=4, batch_size=256).batch_size == 256
+    with pytest.raises(ValueError, match="batch_size 257 exceeds the rollout size n_steps"):
+        Args(n_steps=64, num_envs=4, batch_size=257)
 
 
 def test_every_bound_is_in_its_field_docstring() -> None:
@@ -355,7 +357,7 @@ def test_every_bound_is_in_its_field_docstring() -> None:
         assert spelled.get(high, str(high)) in docs[name], name
     for name, (_, high, _) in config.FLOAT_BOUNDS.items():
         assert f"{high:g}" in docs[name], name
-    assert "2**30" in docs["n_steps"]
+    assert "2**20" in docs["n_steps"] and "2**30" in docs["n_steps"]
     assert f"{config.MAX_HIDDEN_LAYERS}" in docs["net_arch"]
     assert f"{config.MAX_HIDDEN_SIZE}" in docs["net_arch"]
 
@@ -364,12 +366,12 @@ def test_rollout_buffer_is_bounded_in_values() -> None:
     per_step = Args(n_links=10).rollout_values_per_step
     assert per_step == 2 * 10 + 8 + 10 + 6  # observation, action, six scalars
     assert Args(n_links=10, action_mode="cyclic").rollout_values_per_step == 2 * 10 + 8 + 12 + 1 + 6
-    steps = config.MAX_ROLLOUT_VALUES // per_step
+    steps = config.MAX_ROLLOUT_VALUES // per_step // 64  # over 64 envs: n_steps in bounds
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        Args(n_links=10, num_envs=1, n_steps=steps)
-        with pytest.raises(ValueError, match="rollout buffer"):
-            Args(n_links=10, num_envs=1, n_steps=steps + 1)
+        Args(n_links=10, num_envs=64, n_steps=steps)
+        with pytest.raises(ValueError, match=r"rollout buffer.*n_steps \* num_envs"):
+            Args(n_links=10, num_envs=64, n_steps=steps + 1)
 
 
 def test_hostile_python_values_raise_value_error() -> None:
@@ -386,7 +388,10 @@ def test_hostile_python_values_raise_value_error() -> None:
     ):
         with pytest.raises(ValueError, match=next(iter(kwargs))):
             Args(**kwargs)  # type: ignore[arg-type]
-    assert Args(n_links=np.int64(3), net_arch=[8, 8]).net_arch == (8, 8)
+    args = Args(n_links=np.int64(3), gamma=np.float32(0.5), net_arch=[np.int32(8), 8])
+    assert args.net_arch == (8, 8) and type(args.net_arch[0]) is int
+    assert type(args.n_links) is int and type(args.gamma) is float
+    assert json.loads(json.dumps(args.to_json()))["n_links"] == 3  # plain JSON
 
 
 def test_read_run_args_refuses_a_broken_config(tmp_path: Path) -> None:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import errno
 import json
+import os
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -172,3 +174,187 @@ def test_nlink_eval_policies_runs_a_trained_model(
     np.testing.assert_array_equal(
         plain.predict(obs, deterministic=True)[0], load_policy(run.run_dir).predict(obs)[0]
     )
+
+
+# --- the output path and the run's status -------------------------------------------------------
+
+
+def _no_env_built(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fail the test if a training env is built (the output must be checked before)."""
+
+    def refuse(args: Args) -> None:
+        raise AssertionError("the training env was built before the output was checked")
+
+    monkeypatch.setattr(ppo, "make_train_env", refuse)
+
+
+def _refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
+    assert cli.main(["ppo", *argv]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("\n") == 1, err
+    return err
+
+
+def test_out_dir_that_is_a_file_exits_2_naming_it(
+    tmp_path: Path,
+    tiny_argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    _no_env_built(monkeypatch)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    for out in (a_file, a_file / "below"):
+        err = _refused([*tiny_argv, "--out-dir", str(out)], capsys)
+        assert "--out-dir" in err and str(out) in err
+    # The run directory itself in the way as a file.
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "NLinkChain-v0__ppo__0").write_text("")
+    err = _refused([*tiny_argv, "--out-dir", str(tmp_path / "runs")], capsys)
+    assert "NLinkChain-v0__ppo__0" in err
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root writes to read-only dirs"
+)
+def test_read_only_out_dir_exits_2_naming_it(
+    tmp_path: Path,
+    tiny_argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    _no_env_built(monkeypatch)
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        err = _refused([*tiny_argv, "--out-dir", str(locked)], capsys)
+    finally:
+        locked.chmod(0o700)
+    assert str(locked) in err
+
+
+@pytest.mark.parametrize("errno_code", [errno.EROFS, errno.EACCES, errno.ENOSPC])
+def test_unwritable_run_dir_exits_2_naming_it(
+    tmp_path: Path,
+    tiny_argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    errno_code: int,
+) -> None:
+    """Any OSError of the write check (here a simulated one, as root passes permissions)."""
+    _no_env_built(monkeypatch)
+
+    def unwritable(*args: object, **kwargs: object) -> None:
+        raise OSError(errno_code, os.strerror(errno_code))
+
+    monkeypatch.setattr(ppo.tempfile, "NamedTemporaryFile", unwritable)
+    err = _refused([*tiny_argv, "--out-dir", str(tmp_path / "out")], capsys)
+    assert str(tmp_path / "out") in err and os.strerror(errno_code) in err
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux /proc")
+def test_pseudo_file_system_out_dir_exits_2(
+    tiny_argv: list[str], monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _no_env_built(monkeypatch)
+    err = _refused([*tiny_argv, "--out-dir", "/proc/self/nlink-runs"], capsys)
+    assert "/proc/self/nlink-runs" in err
+
+
+def test_huge_num_envs_is_refused_before_a_run_directory_exists(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["ppo", "--num-envs", "1000000000", "--out-dir", str(tmp_path / "runs")])
+    assert exc.value.code == 2
+    assert "--num-envs" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
+
+
+def _config(run_dir: Path) -> dict[str, object]:
+    return json.loads((run_dir / "config.json").read_text())
+
+
+@pytest.mark.parametrize("backend", ["native", "dummy"])
+def test_a_failed_training_is_marked_failed_and_exits_1(
+    tmp_path: Path,
+    tiny_argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    backend: str,
+) -> None:
+    def out_of_memory(self: object, *args: object, **kwargs: object) -> None:
+        raise MemoryError("Unable to allocate 74.5 GiB for an array")
+
+    monkeypatch.setattr(ppo.PPO, "learn", out_of_memory)
+    argv = ["ppo", *tiny_argv, "--out-dir", str(tmp_path), "--vec-backend", backend]
+    assert cli.main(argv) == ppo.EXIT_TRAINING_FAILED == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "MemoryError" in err and "Traceback" not in err
+    run_dir = tmp_path / "NLinkChain-v0__ppo__0"
+    saved = _config(run_dir)
+    assert saved["status"] == "failed"
+    assert saved["error"]["type"] == "MemoryError"  # type: ignore[index]
+    assert "74.5 GiB" in saved["error"]["message"]  # type: ignore[index]
+    assert "out_of_memory" in saved["error"]["traceback"]  # type: ignore[index]
+    assert saved["timesteps"] == 0
+    assert not (run_dir / "model.zip").exists()
+    # The Python API re-raises the original exception after marking the run.
+    with pytest.raises(MemoryError):
+        ppo.train(Args.from_json(saved["args"]))  # type: ignore[arg-type]
+    assert _config(run_dir)["status"] == "failed"
+    # A failed run holds no model, so a rerun needs no --overwrite.
+    monkeypatch.undo()
+    assert cli.main([*argv, "--eval-episodes", "0"]) == 0
+    assert _config(run_dir)["status"] == "trained"
+
+
+def test_a_failure_building_the_env_is_marked_failed(
+    tmp_path: Path, tiny_args: Callable[..., Args], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def broken(args: Args) -> None:
+        raise RuntimeError("no env today")
+
+    monkeypatch.setattr(ppo, "make_train_env", broken)
+    with pytest.raises(RuntimeError, match="no env today"):
+        ppo.train(tiny_args(tmp_path))
+    saved = _config(tmp_path / "NLinkChain-v0__ppo__0")
+    assert saved["status"] == "failed" and "timesteps" not in saved
+    error = saved["error"]
+    assert isinstance(error, dict)
+    assert (error["type"], error["message"]) == ("RuntimeError", "no env today")
+
+
+def test_an_interrupted_training_is_marked_and_exits_130(
+    tmp_path: Path,
+    tiny_argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    def interrupted(self: object, *args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ppo.PPO, "learn", interrupted)
+    assert cli.main(["ppo", *tiny_argv, "--out-dir", str(tmp_path)]) == 130
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "interrupted" in err and "Traceback" not in err
+    saved = _config(tmp_path / "NLinkChain-v0__ppo__0")
+    assert saved["status"] == "interrupted"
+    assert saved["error"]["type"] == "KeyboardInterrupt"  # type: ignore[index]
+
+
+def test_an_interrupted_evaluation_exits_130_keeping_the_trained_run(
+    tmp_path: Path,
+    tiny_argv: list[str],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    def interrupted(run_dir: Path) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ppo, "evaluate_run", interrupted)
+    assert cli.main(["ppo", *tiny_argv, "--out-dir", str(tmp_path)]) == 130
+    assert "evaluation" in capsys.readouterr().err
+    run_dir = tmp_path / "NLinkChain-v0__ppo__0"
+    assert _config(run_dir)["status"] == "trained" and (run_dir / "model.zip").is_file()

@@ -192,3 +192,41 @@ def test_bad_arguments() -> None:
     adapter.set_options({"goal": (1.0, 0.0)})
     with pytest.raises(ValueError, match="unknown reset option"):
         adapter.reset()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"env_id": None}, "env_id"),
+        ({"env_id": 3}, "env_id"),
+        ({"env_id": ""}, "env_id"),
+        ({"seed": "0"}, "seed"),
+        ({"seed": 1.5}, "seed"),
+        ({"seed": -1}, "seed"),
+        ({"seed": True}, "seed"),
+        ({"seed": 2**32}, "seed"),
+        ({"num_envs": 0}, "num_envs"),
+        ({"num_envs": "2"}, "num_envs"),
+        ({"num_envs": 2.0}, "num_envs"),
+        ({"num_envs": 10**9}, "num_envs"),
+        ({"num_envs": np.bool_(True)}, "num_envs"),
+        ({"curriculum": 0}, "curriculum"),
+        ({"curriculum": float("nan")}, "curriculum"),
+        ({"curriculum": "0.5"}, "curriculum"),
+        ({"monitor": "yes"}, "monitor"),
+        ({"monitor": None}, "monitor"),
+        ({"no_such_setting": 1}, "no_such_setting"),
+        ({"n_links": 0}, "n_links"),
+    ],
+)
+def test_every_bad_argument_raises_value_error_naming_it(kwargs: dict[str, Any], name: str) -> None:
+    with pytest.raises(ValueError, match=name):
+        make_sb3_vec_env(**kwargs)
+
+
+def test_argument_bounds_and_numpy_integers() -> None:
+    env = make_sb3_vec_env(num_envs=np.int64(2), seed=np.uint32(2**32 - 1), n_links=2)
+    assert env.num_envs == 2
+    env.reset()
+    assert make_sb3_vec_env(num_envs=2**16, seed=0, monitor=False, n_links=1).num_envs == 2**16
+    assert make_sb3_vec_env("chain_env:NLinkChain-v0", num_envs=1, curriculum=5.0) is not None
