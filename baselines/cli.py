@@ -112,8 +112,9 @@ def _add_paper_parser(subparsers: Any) -> None:
         action="store_true",
         help=(
             "keep the rows of an existing DIR/results.csv and run only the missing solves "
-            "(keyed on method, task, index, max step, n); without it an existing "
-            "results.csv is REPLACED"
+            "(keyed on method, task, index, max step, n); a line cut short, unparsable or "
+            "impossible, or run under other settings, is dropped and its solve run again; "
+            "without --resume an existing results.csv is REPLACED"
         ),
     )
     parser.add_argument(

@@ -15,7 +15,8 @@ empty, so the figures of the final chains need nothing but ``results.csv``. The 
 columns come last, so that the fixed columns stay aligned for a reader that splits on commas.
 
 The schema also says which values are possible, each rule declared once: every float (and
-every angle of ``q``) is finite (the type's rule, in its :class:`Codec`), a field's range is an
+every angle of ``q``) is finite and every integer fits int64 (the type's rules, in its
+:class:`Codec`), a field's range is an
 ``Annotated`` :class:`Bounds`, and the rules that tie fields together are :data:`ROW_RULES`.
 :meth:`ResultRow.from_csv` applies them all (:meth:`ResultRow.violations`).
 
@@ -156,6 +157,10 @@ WRAPPED_ANGLE = Bounds(-math.pi, math.pi, low_open=True)
 """An angle wrapped to ``(-pi, pi]`` (``chain_env.kinematics.wrap_angle``)."""
 
 
+_INT64 = Bounds(-(2**63), 2**63 - 1)
+"""Every count fits the solvers' int64 counters."""
+
+
 def _check_finite(value: Any, column: str) -> None:
     for number in value if isinstance(value, tuple) else (value,):
         if not math.isfinite(number):
@@ -243,7 +248,9 @@ STEP = Codec(
 
 _BY_TYPE: dict[Any, Codec] = {
     str: Codec(dump=str, load=lambda text, column: text, coerce=str),
-    int: Codec(dump=lambda v: str(int(v)), load=_parse(int, "an integer"), coerce=int),
+    int: Codec(
+        dump=lambda v: str(int(v)), load=_parse(int, "an integer"), coerce=int, check=_INT64.check
+    ),
     float: Codec(
         dump=_dump_float, load=_parse(float, "a number"), coerce=float, check=_check_finite
     ),
@@ -321,9 +328,9 @@ class ResultRow:
         q: Final joint angles [rad] (shape rows), else ``None``.
 
     Which values are possible is declared once: each type's rule in its :class:`Codec`
-    (floats are finite), each field's range as an ``Annotated`` :class:`Bounds`, and the rules
-    between fields in :data:`ROW_RULES`. :meth:`from_csv` applies them; a row built in code is
-    not checked until :meth:`violations` is asked.
+    (floats are finite, integers fit int64), each field's range as an ``Annotated``
+    :class:`Bounds`, and the rules between fields in :data:`ROW_RULES`. :meth:`from_csv`
+    applies them; a row built in code is not checked until :meth:`violations` is asked.
     """
 
     method: str
@@ -492,18 +499,19 @@ ROW_RULES: tuple[tuple[str, Callable[[ResultRow], bool]], ...] = (
         lambda r: r.method not in _CYCLIC or r.cycles <= r.position_updates <= r.n_links * r.cycles,
     ),
     (
-        "CCD / iCCD: cycles must be <= max_cycles per waypoint solved",
-        lambda r: r.method not in _CYCLIC or r.cycles <= r.max_cycles * _solved_waypoints(r),
+        "cycles must be <= max_cycles per waypoint solved",
+        lambda r: r.cycles <= r.max_cycles * _solved_waypoints(r),
     ),
     (
         "CCD / iCCD: a row not reached must have run its cap",
         lambda r: r.method not in _CYCLIC or r.reached or r.cycles >= r.max_cycles,
     ),
 )
-"""The rules between fields: ``(description, holds(row))``, from ``docs/semantics.md`` section 7.
+"""The rules between fields: ``(description, holds(row))``, from ``docs/semantics.md`` sections
+5 and 7.
 
-Only CCD and iCCD carry the cap and the one-joint-per-cycle counts (section 7); the comparators
-report the cap they were given but FABRIK and the two-joint plan do not run to it.
+Every method stops at its cap (section 5); only CCD and iCCD move one joint per cycle and run
+to the cap when they do not reach (section 7).
 """
 
 

@@ -147,7 +147,7 @@ def small_quick(monkeypatch):
     from baselines import runner
 
     monkeypatch.setattr(runner, "QUICK_GRID", SMALL)
-    monkeypatch.setattr(runner, "available_cores", lambda: 1)
+    monkeypatch.setattr(runner, "available_cores", lambda: 1, raising=False)
 
 
 def test_a_second_writer_exits_2_naming_the_directory(tmp_path, capsys, small_quick):
@@ -177,10 +177,10 @@ def test_rows_lost_to_another_writer_exit_1_and_are_not_reported(tmp_path, capsy
 
     real, out = runner.solve_key, tmp_path / "lost"
 
-    def replacing(key, grid):
+    def replacing(key, *args):
         if key == SMALL.keys()[0]:
             write_results(out / RESULTS_NAME, [])  # another writer replaces the file
-        return real(key, grid)
+        return real(key, *args)
 
     monkeypatch.setattr(runner, "solve_key", replacing)
     assert main(["paper", "--quick", "--no-progress", "--out", str(out)]) == 1

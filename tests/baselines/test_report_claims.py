@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import pytest
@@ -128,3 +129,87 @@ def test_report_states_every_claim_with_a_verdict(tiny_grid, tiny_rows):
     assert section4[("CCD", "1°")][0] == "8207"
     assert section4[("CCD", "90°")][0] == "not reached"
     assert section4[("iCCD", "180°")][0] == "32500"
+
+
+# --- the explanatory paragraphs follow the numbers they state ------------------------------
+
+
+def _paragraph(text: str, claim: int, start: str) -> str:
+    body = section(text, f"### Claim {claim}:")
+    return next(line for line in body.splitlines() if line.startswith(start))
+
+
+def _priced(rows, per_cycle, time_per=None):
+    """``rows`` with ``per_cycle[method]`` position updates per cycle (and times from them)."""
+    out = []
+    for row in rows:
+        factor = per_cycle.get(row.method)
+        if factor is None or row.task == "shape":
+            out.append(row)
+            continue
+        updates = int(row.cycles * factor(row.n_links))
+        time_s = row.time_s if time_per is None else updates * time_per
+        out.append(dataclasses.replace(row, position_updates=updates, time_s=time_s))
+    return out
+
+
+def _paper_verdict(text: str, claim: int) -> str:
+    return re.search(r"paper time \(MATLAB\): \*\*([a-z ]+)\*\*", section(
+        text, f"### Claim {claim}:"))[1]  # fmt: skip
+
+
+def test_the_reason_paragraphs_change_with_the_verdicts():
+    ccd, iccd = build_report(_rows("ccd"), GRID), build_report(_rows("iccd"), GRID)
+    for claim, claimed in ((1, "ccd"), (2, "iccd")):
+        for text, winner in ((ccd, "ccd"), (iccd, "iccd")):
+            ours = "confirms" if winner == claimed else "refutes"
+            reason = _paragraph(text, claim, "Reason:")
+            assert f'Our position updates give the verdict of our cycles ("{ours}")' in reason
+            assert f'Our wall time gives the verdict of our cycles too ("{ours}")' in reason
+            paper = _paper_verdict(text, claim)
+            if paper == ours:
+                assert f'The paper\'s times give the same verdict ("{paper}")' in reason
+            else:
+                assert f'The paper\'s times give "{paper}" where our cycles, our position ' \
+                       f'updates and our wall time give "{ours}"' in reason  # fmt: skip
+            # Equal position updates per cycle (n / 2 for both): no discount is claimed.
+            assert "prices their cycles alike" in reason and "discount" not in reason
+        assert _paragraph(ccd, claim, "Reason:") != _paragraph(iccd, claim, "Reason:")
+
+
+def test_the_reason_paragraph_states_the_price_and_a_turned_verdict():
+    # iCCD takes 3 times the cycles, but at 1 position update each against CCD's n: the cost
+    # model turns the verdict of claim 1, and our wall time follows the position updates.
+    rows = _priced(_rows("ccd"), {"ccd": lambda n: n, "iccd": lambda n: 1}, time_per=1e-9)
+    text = build_report(rows, GRID)
+    reason = _paragraph(text, 1, "Reason:")
+    assert "discounts iCCD's cycles by a factor of 0.07" in reason  # 1 / 15 on n = 10, 20
+    assert 'the verdict turns from "confirms" by our cycles to "refutes" by our position' in reason
+    assert 'Our wall time gives "refutes" where our cycles give "confirms", although' in reason
+    # And a price the other way round: iCCD's cycles dearer under the model.
+    dear = _priced(_rows("ccd"), {"ccd": lambda n: 1, "iccd": lambda n: n})
+    assert "prices iCCD's cycles 15.00 times as high as CCD's" in _paragraph(
+        build_report(dear, GRID), 1, "Reason:")  # fmt: skip
+    # Where the times come from: our wall times follow the position updates here.
+    times = section(text, "### Where the times come from")
+    assert "Our wall times follow our **position updates**" in times
+    assert "although they come from the compiled kernel" in times
+    assert "Our wall times follow our **cycles**" in section(
+        build_report(_rows("ccd"), GRID), "### Where the times come from")  # fmt: skip
+
+
+def test_the_why_paragraph_of_claim_3_follows_its_verdict_and_the_grids_steps():
+    confirmed = section(build_report(_rows("iccd"), GRID), "### Claim 3:")
+    refuted = section(build_report(_rows("ccd"), GRID), "### Claim 3:")
+    assert "\nWhy: iCCD's first passes move only the last links" in confirmed
+    assert "Why:" not in refuted
+    assert "but here iCCD's final shapes differ from step to step no less than CCD's" in refuted
+    # The bends it states are the rows' (bend 1 rad = 57°, 3 rad = 172°).
+    assert "Total bend of the final chains: CCD 57° at 1°, 172° at 90° and 172° at 180°" in refuted
+    # The steps are the grid's, not 90° and 180° written into the text.
+    steps = (1.0, 45.0, 135.0)
+    grid = dataclasses.replace(GRID, shape_steps=steps)
+    rows = [dataclasses.replace(r, max_step_deg=steps[GRID.shape_steps.index(r.max_step_deg)])
+            if r.task == "shape" else r for r in _rows("iccd")]  # fmt: skip
+    why = section(build_report(rows, grid), "### Claim 3:")
+    assert "at 45° and" in why and "90°" not in why and "180°" not in why

@@ -156,7 +156,7 @@ def test_possible_rows_round_trip_exactly_and_validate(error, time_s, q):
         method="jt", task="shape", index=2, max_step_deg=90.0, n_links=len(q), reached=reached,
         cycles=3, final_error=error, time_s=time_s, joint_updates=3, position_updates=6,
         total_bend=1.0, max_bend=0.5, crossings=0, waypoints_reached=int(reached),
-        extra={"k": [1, 2]}, q=tuple(q),
+        max_cycles=100, extra={"k": [1, 2]}, q=tuple(q),
     )  # fmt: skip
     assert row.violations() == []
     assert ResultRow.from_csv(row.to_csv()) == row
@@ -250,6 +250,9 @@ def _point_row(**changes) -> dict[str, str]:
         ({"joint_updates": "1"}, "joint_updates must equal cycles"),
         ({"position_updates": "0"}, "position_updates must lie in"),
         ({"max_cycles": "1"}, "cycles must be <= max_cycles"),
+        ({"method": "fabrik", "max_cycles": "1"}, "cycles must be <= max_cycles"),  # any method
+        ({"cycles": "9" * 30}, "cycles"),  # beyond int64
+        ({"position_updates": str(2**63)}, "position_updates"),
     ],
 )  # fmt: skip
 def test_an_impossible_row_is_refused_naming_the_rule(changes, words):
@@ -344,3 +347,37 @@ def test_scan_drops_each_bad_line_exactly_and_keeps_every_good_row_after_it(tmp_
     assert any("cycles" in r for r in reasons) and any("time_s" in r for r in reasons)
     numbers = [d.line for d in dropped]
     assert numbers == sorted(set(numbers)) and numbers[0] == 3
+
+
+def test_scan_survives_random_damage_to_the_rows(tmp_path):
+    # Byte flips, stray quotes, commas, line breaks, NULs and cuts anywhere after the header:
+    # scanning never raises, every row it keeps is possible, and every line is either kept,
+    # dropped with a reason, or blank.
+    rows = [ResultRow.from_result("point", i, s, solve(m, 6, i, s))
+            for m in ("ccd", "fabrik") for i in (1, 3) for s in (1.0, 100.0)]  # fmt: skip
+    rows.append(ResultRow.from_result("shape", 2, 90.0, solve("iccd", 6, 2, 90.0), keep_q=True))
+    path = tmp_path / "results.csv"
+    write_results(path, rows)
+    clean = path.read_bytes()
+    start = clean.index(b"\n") + 1
+    rng = np.random.default_rng(7)
+    junk = [b'"', b",", b"\n", b"\r", b"\x00", b"\xff", b"-", b"nan", b"9" * 200]
+    for _ in range(300):
+        data = bytearray(clean)
+        for _ in range(int(rng.integers(1, 4))):
+            at = int(rng.integers(start, len(data)))
+            kind = int(rng.integers(0, 3))
+            if kind == 0:
+                data[at : at + 1] = junk[int(rng.integers(0, len(junk)))]
+            elif kind == 1:
+                del data[at : at + int(rng.integers(1, 30))]
+            else:
+                data[at] = int(rng.integers(0, 256))
+        if rng.random() < 0.3:
+            del data[int(rng.integers(start, len(data))) :]
+        path.write_bytes(bytes(data))
+        kept, dropped = scan_results(path)
+        assert all(row.violations() == [] for _, row in kept)
+        lines = bytes(data).split(b"\n")
+        blank = sum(1 for line in lines[1:-1] if not line.removesuffix(b"\r"))
+        assert len(kept) + len(dropped) + blank == len(lines) - 1 - (lines[-1] in (b"", b"\r"))

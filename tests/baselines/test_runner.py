@@ -187,10 +187,10 @@ def test_rows_lost_to_another_writer_are_not_counted_as_written(tmp_path, monkey
     real = runner.solve_key
     out = tmp_path / "lost"
 
-    def replacing(key, grid):
+    def replacing(key, *args):
         if key == SMALL.keys()[0]:
             write_results(out / RESULTS_NAME, [])  # a new inode, as another run would write
-        return real(key, grid)
+        return real(key, *args)
 
     monkeypatch.setattr(runner, "solve_key", replacing)
     run = run_paper(out, grid=SMALL, progress=False)
