@@ -33,6 +33,7 @@ import chain_env  # noqa: F401  (registers NLinkChain-v0)
 __all__ = [
     "EPISODE_COLUMNS",
     "SUMMARY_COLUMNS",
+    "Observer",
     "Predictor",
     "median",
     "percentile",
@@ -91,6 +92,16 @@ class Predictor(Protocol):
         deterministic: bool = False,
     ) -> tuple[Any, Any]:
         """Return ``(action, next_state)``."""
+        ...
+
+
+class Observer(Protocol):
+    """What :func:`run_episodes` calls after each reset and step (``observer=``)."""
+
+    def __call__(
+        self, episode: int, step: int, env: Any, info: Mapping[str, Any], done: bool
+    ) -> None:
+        """See the ``observer`` argument of :func:`run_episodes`."""
         ...
 
 
@@ -160,6 +171,7 @@ def run_episodes(
     max_cycles: int | None,
     *,
     name: str | None = None,
+    observer: Observer | None = None,
 ) -> list[dict[str, Any]]:
     """Run ``policy`` on ``episodes`` seeded episodes of ``NLinkChain-v0``, one at a time.
 
@@ -179,6 +191,10 @@ def run_episodes(
         seed: Seed of the first episode, >= 0.
         max_cycles: The cap in env steps; ``None`` for the env's default ``10000 n``.
         name: The ``policy`` column; default the class name of the policy.
+        observer: Called as ``observer(episode, step, env, info, done)`` after each reset
+            (``step`` 0) and after each step (``step`` env steps so far), ``done`` on the last
+            call of the episode; e.g. to render frames (:mod:`baselines.animate`, with
+            ``render_mode="rgb_array"`` in ``env_kwargs``). It must not step the env.
 
     Returns:
         One row per episode (:data:`EPISODE_COLUMNS`).
@@ -207,6 +223,8 @@ def run_episodes(
             total = 0.0
             steps = 0
             start = time.perf_counter()
+            if observer is not None:
+                observer(episode, 0, env, info, terminated or steps >= cap)
             # The env truncates itself at its cap; the step count is a guard for one that does not.
             while not (terminated or truncated) and steps < cap:
                 action, state = agent.predict(
@@ -216,6 +234,8 @@ def run_episodes(
                 obs, reward, terminated, truncated, info = env.step(action)
                 total += float(reward)
                 steps += 1
+                if observer is not None:
+                    observer(episode, steps, env, info, terminated or truncated or steps >= cap)
             elapsed = time.perf_counter() - start
             rows.append(
                 _episode_row(label, episode, seed + episode, info, total, elapsed, target, base)
