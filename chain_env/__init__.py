@@ -25,7 +25,7 @@ from typing import Any
 
 from chain_env.registration import ENV_IDS, GOAL_SUITE_IDS, SUITE_IDS, register_all
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "ENV_IDS",

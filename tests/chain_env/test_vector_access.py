@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import chain_env  # noqa: F401  (registers the ids)
+from chain_env.envs.vector import PER_ENV_ATTRIBUTES
 
 KWARGS = {"n_links": 4, "action_mode": "cyclic", "start": "random", "render_mode": "rgb_array"}
 
@@ -20,28 +21,20 @@ def _pair() -> tuple[gym.vector.VectorEnv, gym.vector.VectorEnv]:
     return native, sync
 
 
+SHARED = [
+    "n_links",
+    "link_lengths",
+    "max_cycles",
+    "max_step",
+    "action_mode",
+    "schedule",
+    "reward_type",
+]
+
+
 @pytest.mark.parametrize(
     "name",
-    [
-        "q",
-        "target",
-        "end_point",
-        "error",
-        "cycles",
-        "joint_updates",
-        "next_joint",
-        "n_links",
-        "link_lengths",
-        "max_cycles",
-        "max_step",
-        "action_mode",
-        "schedule",
-        "reward_type",
-        "config",
-        "render_mode",
-        "observation_space",
-        "action_space",
-    ],
+    [*PER_ENV_ATTRIBUTES, *SHARED, "config", "render_mode", "observation_space", "action_space"],
 )
 def test_get_attr_matches_sync_vector_env(name: str) -> None:
     native, sync = _pair()
