@@ -68,6 +68,7 @@ from gymnasium.vector.utils import batch_space
 from chain_env import _state, _step, task
 from chain_env.config import ChainConfig
 from chain_env.constants import MAX_CYCLE_CAP, MAX_NUM_ENVS
+from chain_env.envs._access import PER_ENV_ATTRIBUTES, SubEnvAccess
 from chain_env.envs._settings import ChainSettings
 from chain_env.kinematics import (
     FloatArray,
@@ -82,24 +83,13 @@ __all__ = ["PER_ENV_ATTRIBUTES", "NLinkChainVectorEnv", "TargetSampler"]
 TargetSampler = Callable[[np.random.Generator, FloatArray, FloatArray], "npt.ArrayLike | None"]
 """``sampler(rng, end_point, link_lengths) -> target or None`` (see ``set_target_sampler``)."""
 
-# Read-only properties that hold one value per sub-env (first axis ``num_envs``); the SB3
-# adapter splits them by sub-env in ``get_attr``.
-PER_ENV_ATTRIBUTES: tuple[str, ...] = (
-    "q",
-    "target",
-    "end_point",
-    "error",
-    "cycles",
-    "joint_updates",
-    "next_joint",
-)
 _OPTION_KEYS = frozenset({"target", "q", "reset_mask"})
 _INFO_KEYS = ("error", "is_success", "cycles", "joint_updates", "end_point", "next_joint")
 _F32 = np.dtype(np.float32)
 _F64 = np.dtype(np.float64)
 
 
-class NLinkChainVectorEnv(ChainSettings, VectorEnv):
+class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
     """``num_envs`` independent ``NLinkChain-v0`` chains stepped in one batched computation.
 
     See the module docstring for the equivalence with the single env, the autoreset modes, the
@@ -352,82 +342,6 @@ class NLinkChainVectorEnv(ChainSettings, VectorEnv):
             info[f"_{key}"] = flags[3 + k]
         info.update(final)
         return self._obs.copy(), rewards, terminated, truncated, info
-
-    # --- Gymnasium's per-sub-env access (SyncVectorEnv's get_attr / call / set_attr) -----------
-
-    def get_attr(self, name: str) -> tuple[Any, ...]:
-        """The attribute ``name`` of every sub-env, as ``SyncVectorEnv.get_attr`` gives it.
-
-        Per-sub-env state (:data:`PER_ENV_ATTRIBUTES`: ``q``, ``target``, ``error``, ...) is
-        split by sub-env; ``observation_space`` and ``action_space`` are a single env's;
-        ``np_random`` is each sub-env's generator; any other attribute (the settings,
-        ``config``, ``render_mode``, ``metadata``) is shared, repeated ``num_envs`` times.
-
-        Raises:
-            AttributeError: If no sub-env has the attribute.
-        """
-        if name in PER_ENV_ATTRIBUTES:
-            value = getattr(self, name)
-            if value is None:
-                return (None,) * self.num_envs
-            return tuple(
-                value[k].item() if value.ndim == 1 else value[k] for k in range(len(value))
-            )
-        if name == "observation_space":
-            return (self.single_observation_space,) * self.num_envs
-        if name == "action_space":
-            return (self.single_action_space,) * self.num_envs
-        if name == "np_random":
-            self._require_reset()
-            return tuple(self._rngs)
-        if name.startswith("_") or not hasattr(self, name):
-            raise AttributeError(f"the sub-envs of NLinkChainVectorEnv have no attribute {name!r}")
-        return (getattr(self, name),) * self.num_envs
-
-    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
-        """Call ``name`` on every sub-env, as ``SyncVectorEnv.call`` does.
-
-        ``call("render")`` gives one ``rgb_array`` frame per sub-env (``None`` each without a
-        render mode); an attribute that is not a method gives :meth:`get_attr`'s values.
-
-        Raises:
-            AttributeError: If the sub-envs have no such attribute, or the method cannot be
-                called per sub-env of the batched env (``step``, ``reset``: use the vector
-                env's own).
-        """
-        if name == "render":
-            if args or kwargs:
-                raise ValueError("render takes no arguments")
-            frames = self.render()
-            return (None,) * self.num_envs if frames is None else frames
-        values = self.get_attr(name)
-        if callable(values[0]):
-            raise AttributeError(
-                f"NLinkChainVectorEnv cannot call {name!r} per sub-env (the sub-envs are stepped "
-                "and reset together: use the vector env's own methods)"
-            )
-        return values
-
-    def set_attr(self, name: str, values: Any) -> None:
-        """Set ``name`` on every sub-env, as ``SyncVectorEnv.set_attr`` does: refused here.
-
-        The sub-envs share one validated :class:`~chain_env.config.ChainConfig` and one
-        compiled state, so no attribute can differ per sub-env; build a new vector env with the
-        settings wanted (``gymnasium.make_vec(id, num_envs, config=config.replace(...))``).
-
-        Raises:
-            ValueError: If ``values`` is a list or tuple whose length is not ``num_envs``, and
-                otherwise because no attribute can be set.
-        """
-        if isinstance(values, (list, tuple)) and len(values) != self.num_envs:
-            raise ValueError(
-                f"values must be one value or {self.num_envs} (one per sub-env), got "
-                f"{len(values)} values for {name!r}"
-            )
-        raise ValueError(
-            f"NLinkChainVectorEnv cannot set {name!r}: its sub-envs share one validated config "
-            "and one compiled state; build a new vector env with the settings you want"
-        )
 
     def set_target_sampler(self, sampler: TargetSampler | None) -> None:
         """Draw each episode's target with ``sampler`` (a training aid, e.g. a curriculum).
