@@ -17,7 +17,10 @@ at the available cores (with a warning).
 
 ``nlink-eval policies`` runs the baseline policies (and, if given, an SB3 PPO model) through
 ``gymnasium.make("NLinkChain-v0", ...)`` on the same seeded episodes
-(:func:`baselines.policy_eval.run_policies`).
+(:func:`baselines.policy_eval.run_policies`). ``--ppo`` takes a run directory or its
+``model.zip``; the run's ``config.json`` sets ``--n-links``, ``--max-step-deg``,
+``--action-mode`` and ``--schedule`` (a flag that differs exits 2 before any episode).
+``--animate`` writes GIFs of the first episode (:mod:`baselines.animate`).
 
 Both commands are also ``python -m baselines.cli``, and :func:`main` takes the same arguments
 from Python.
@@ -35,7 +38,12 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from baselines.policy_eval import DEFAULT_POLICIES_OUT, PPO_WARNING, run_policies
+from baselines.policy_eval import (
+    DEFAULT_POLICIES_OUT,
+    PPO_WARNING,
+    SettingsError,
+    run_policies,
+)
 from baselines.runner import (
     DEFAULT_PAPER_OUT,
     OutputBusyError,
@@ -196,6 +204,15 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
     return 0
 
 
+_POLICY_FLAGS = {
+    "n_links": "--n-links",
+    "max_step_deg": "--max-step-deg",
+    "action_mode": "--action-mode",
+    "schedule": "--schedule",
+}
+"""The flag of each setting a PPO run fixes (:data:`baselines.policy_eval.RUN_SETTINGS`)."""
+
+
 def _add_policies_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "policies",
@@ -204,14 +221,37 @@ def _add_policies_parser(subparsers: Any) -> None:
             "Run CCDPolicy, ICCDPolicy (and the comparator policies that fit the action mode) "
             "and optionally an SB3 PPO model through gymnasium.make('NLinkChain-v0') on the "
             "same episodes (reset(seed=SEED + e), random targets), up to the cap. Writes "
-            "DIR/policies.csv (one row per policy and episode) and DIR/policies.md."
+            "DIR/policies.csv (one row per policy and episode) and DIR/policies.md, and with "
+            "--animate DIR/animations/*.gif. With --ppo, the run's config.json (beside the "
+            "model) sets --n-links, --max-step-deg, --action-mode and --schedule: each may be "
+            "left out, and one that differs from the run's is refused (exit 2) before any "
+            "episode; without a config.json they are required."
         ),
     )
-    parser.add_argument("--n-links", type=_positive_int, required=True, metavar="N")
-    parser.add_argument("--max-step-deg", type=_positive_float, required=True, metavar="S")
+    run_default = "default: the --ppo run's config.json"
+    required = "required unless the --ppo run's config.json gives it"
+    parser.add_argument(
+        "--n-links",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help=f"links of the chain ({required})",
+    )
+    parser.add_argument(
+        "--max-step-deg",
+        type=_positive_float,
+        default=None,
+        metavar="S",
+        help=f"largest joint move per step [deg] ({required})",
+    )
     parser.add_argument("--episodes", type=_positive_int, required=True, metavar="E")
     parser.add_argument("--seed", type=_nonnegative_int, required=True, metavar="K")
-    parser.add_argument("--action-mode", choices=("joints", "cyclic"), default="cyclic")
+    parser.add_argument(
+        "--action-mode",
+        choices=("joints", "cyclic"),
+        default=None,
+        help=f"{run_default}; cyclic without --ppo; required with a --ppo that has none",
+    )
     parser.add_argument(
         "--max-cycles",
         type=_positive_int,
@@ -225,15 +265,30 @@ def _add_policies_parser(subparsers: Any) -> None:
         default=None,
         metavar="PATH",
         help=(
-            "an SB3 PPO model.zip to evaluate too. WARNING: SB3 zips are unpickled, which runs "
-            "code: give only a model you trained yourself"
+            "an nlink-train ppo run directory, or an SB3 PPO model.zip, to evaluate too. "
+            "WARNING: SB3 zips are unpickled, which runs code: give only a model you trained "
+            "yourself. A run trained with --normalize (vecnormalize.pkl) is refused: use "
+            "train.evaluate.evaluate_run"
         ),
     )
     parser.add_argument(
+        "--schedule",
         "--ppo-schedule",
+        dest="schedule",
         choices=("ccd", "iccd"),
-        default="ccd",
-        help="schedule of the PPO model's env in cyclic mode (the one it was trained with)",
+        default=None,
+        help=(
+            f"schedule of the PPO model's env in cyclic mode ({run_default}; required "
+            "without one); the baselines use their own. --ppo-schedule is its former spelling"
+        ),
+    )
+    parser.add_argument(
+        "--animate",
+        action="store_true",
+        help=(
+            "also write a GIF of each policy's first episode (the same target for all) and "
+            "one of them side by side: DIR/animations/<policy>.gif, side_by_side.gif"
+        ),
     )
     parser.add_argument(
         "--out",
@@ -247,26 +302,34 @@ def _add_policies_parser(subparsers: Any) -> None:
 
 def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.ppo is not None:
-        if not args.ppo.is_file():
-            parser.error(f"--ppo {str(args.ppo)!r} is not a file")
+        if not (args.ppo.is_file() or (args.ppo / "model.zip").is_file()):
+            parser.error(
+                f"--ppo {str(args.ppo)!r} is neither a model file nor a run directory holding "
+                "model.zip"
+            )
         print(f"warning: {PPO_WARNING}", file=sys.stderr)
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="loading an SB3 model")
-            csv_path, md_path, rows = run_policies(
+            run = run_policies(
                 args.n_links,
                 args.max_step_deg,
                 args.episodes,
                 args.seed,
                 action_mode=args.action_mode,
                 ppo=args.ppo,
-                ppo_schedule=args.ppo_schedule,
+                ppo_schedule=args.schedule,
                 out=args.out,
                 max_cycles=args.max_cycles,
+                animate=args.animate,
             )
+    except SettingsError as exc:
+        parser.error(exc.describe(_POLICY_FLAGS))
     except ValueError as exc:
         parser.error(str(exc))
-    print(f"{len(rows)} episodes\nresults: {csv_path}\nreport:  {md_path}")
+    print(f"{len(run.rows)} episodes\nresults: {run.csv_path}\nreport:  {run.md_path}")
+    if run.gifs:
+        print(f"GIFs:    {len(run.gifs)} in {run.gifs['side_by_side'].parent}")
     return 0
 
 

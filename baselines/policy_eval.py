@@ -1,23 +1,63 @@
 """``nlink-eval policies``: baseline policies (and a PPO model) on the same seeded episodes.
 
 The episodes, their rows and the summary are those of :mod:`baselines.episodes`; this module
-picks the policies, writes ``policies.csv`` and formats ``policies.md``.
+picks the policies, writes ``policies.csv`` and formats ``policies.md`` (and, with
+``animate``, the GIFs of :mod:`baselines.animate`).
+
+A PPO model is given as a run directory of ``nlink-train ppo`` or its ``model.zip``
+(:func:`read_ppo_run`). The run's ``config.json`` beside the model fixes the settings it is
+evaluated under (:data:`RUN_SETTINGS`: ``n_links``, ``max_step_deg``, ``action_mode``,
+``schedule``); a setting also given that differs is refused (:class:`SettingsError`) before
+any episode. Without a ``config.json`` they must all be given. The file is read here as JSON,
+without importing :mod:`train` (``baselines`` does not depend on it).
 """
 
 from __future__ import annotations
 
 import csv
+import json
+import math
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from baselines.episodes import EPISODE_COLUMNS, run_episodes, summarize_by_policy
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 
-__all__ = ["DEFAULT_POLICIES_OUT", "PPO_WARNING", "run_policies"]
+__all__ = [
+    "ANIMATION_DIR",
+    "DEFAULT_POLICIES_OUT",
+    "PPO_WARNING",
+    "RUN_CONFIG_FILE",
+    "RUN_SETTINGS",
+    "PPORun",
+    "PoliciesRun",
+    "SettingsError",
+    "read_ppo_run",
+    "resolve_settings",
+    "run_policies",
+]
 
 DEFAULT_POLICIES_OUT = Path("results/policies")
+ANIMATION_DIR = "animations"
+"""Subdirectory of the output that ``animate`` writes its GIFs into."""
+
+# The files of an ``nlink-train ppo`` run directory (train.config.CONFIG_FILE,
+# train.policy.MODEL_FILE and VECNORM_FILE), named here so that baselines never imports train.
+RUN_CONFIG_FILE = "config.json"
+"""The run's record of its arguments, beside its ``model.zip``."""
+_MODEL_FILE = "model.zip"
+_VECNORM_FILE = "vecnormalize.pkl"
+
+RUN_SETTINGS: tuple[str, ...] = ("n_links", "max_step_deg", "action_mode", "schedule")
+"""The env settings a PPO run fixes (``config.json``'s ``args``), in the order they are named."""
+
+_ACTION_MODES = ("joints", "cyclic")
+_SCHEDULES = ("ccd", "iccd")
+# How run_policies' messages name a setting (its parameter); the CLI passes its flags.
+_PARAMETER_NAMES = {"schedule": "ppo_schedule"}
 
 PPO_WARNING = (
     "loading an SB3 model unpickles code from its zip file: load only models you trained "
@@ -92,7 +132,6 @@ def _check_sb3_zip(path: Path) -> None:
     Raises:
         ValueError: Naming the path and what is missing.
     """
-    import json
     import zipfile
 
     what = f"PPO model {str(path)!r} is not a stable-baselines3 model zip"
@@ -112,81 +151,360 @@ def _check_sb3_zip(path: Path) -> None:
         raise ValueError(f"{what}: {exc}") from None
 
 
+@dataclass(frozen=True)
+class PPORun:
+    """A PPO model to evaluate, and the settings its run's ``config.json`` records.
+
+    Attributes:
+        model: The ``model.zip``.
+        config: The ``config.json`` beside it, or ``None`` if there is none.
+        settings: The run's :data:`RUN_SETTINGS` (empty without a ``config.json``).
+        features: The run's policy input (``"kinematic"`` or ``"raw"``), or ``None``.
+    """
+
+    model: Path
+    config: Path | None = None
+    settings: Mapping[str, Any] = field(default_factory=dict)
+    features: str | None = None
+
+
+class SettingsError(ValueError):
+    """Settings that conflict with the PPO run, are missing, or do not apply.
+
+    The message names each setting as :func:`run_policies` calls it (``n_links``,
+    ``ppo_schedule``); :meth:`describe` names them otherwise (the CLI's flags).
+
+    Attributes:
+        kind: ``"conflict"``, ``"missing"`` or ``"unused"``.
+        fields: The settings (:data:`RUN_SETTINGS` names), each with the value given and the
+            run's value (``None`` where there is none).
+        source: The ``config.json`` (conflicts) or the model (missing settings), or ``None``.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        fields: Sequence[tuple[str, Any, Any]],
+        source: Path | None = None,
+    ) -> None:
+        self.kind = kind
+        self.fields = tuple(fields)
+        self.source = source
+        super().__init__(self.describe(_PARAMETER_NAMES))
+
+    def describe(self, names: Mapping[str, str] | None = None) -> str:
+        """The message, naming a setting ``names.get(setting, setting)``."""
+        names = names or {}
+        source = str(self.source) if self.source is not None else ""
+        if self.kind == "conflict":
+            parts = [
+                f"{names.get(f, f)} {_show(given)} conflicts with the run's {f} {_show(run)}"
+                for f, given, run in self.fields
+            ]
+            what = "it" if len(parts) == 1 else "them"
+            return (
+                f"{'; '.join(parts)} (in {source!r}): the model is evaluated under the "
+                f"settings it was trained with; leave {what} out"
+            )
+        listed = ", ".join(names.get(f, f) for f, _, _ in self.fields)
+        if self.kind == "missing":
+            where = (
+                f"the PPO model {source!r} has no {RUN_CONFIG_FILE} beside it to take them from"
+                if self.source is not None
+                else "they set the chain the policies run on"
+            )
+            verb = "is" if len(self.fields) == 1 else "are"
+            return f"{listed} {verb} required: {where}"
+        return (
+            f"{listed} sets the PPO model's env only (the baselines use their own schedules): "
+            "give a PPO model, or leave it out"
+        )
+
+
+def _show(value: Any) -> str:
+    """A setting's value in a message: ``3``, ``10``, ``12.5``, ``'iccd'``."""
+    if isinstance(value, float) and math.isfinite(value) and float(f"{value:g}") == value:
+        return f"{value:g}"
+    return repr(value)
+
+
+def _run_config_error(config: Path, message: str) -> ValueError:
+    return ValueError(f"{str(config)!r} is not the config.json of a trained run: {message}")
+
+
+def _read_run_settings(config: Path) -> tuple[dict[str, Any], str | None]:
+    """The :data:`RUN_SETTINGS` and ``features`` of a run's ``config.json``, checked."""
+    try:
+        saved = json.loads(config.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _run_config_error(config, f"it cannot be read as JSON ({exc})") from None
+    if not isinstance(saved, dict) or not isinstance(saved.get("args"), dict):
+        raise _run_config_error(config, "it holds no 'args' object")
+    status = saved.get("status", "trained")
+    if status != "trained":
+        raise _run_config_error(config, f"its status is {status!r}, not 'trained'")
+    args = saved["args"]
+    if args.get("normalize") is True:
+        raise _run_config_error(
+            config,
+            "the run normalised its observations (normalize true), and the model acts wrongly "
+            "without its VecNormalize statistics; evaluate it with "
+            "train.evaluate.evaluate_run(run_dir), which restores them",
+        )
+    n_links = args.get("n_links")
+    if isinstance(n_links, bool) or not isinstance(n_links, int) or n_links < 1:
+        raise _run_config_error(config, f"args.n_links must be an integer >= 1, got {n_links!r}")
+    step = args.get("max_step_deg")
+    if (
+        isinstance(step, bool)
+        or not isinstance(step, (int, float))
+        or not math.isfinite(step)
+        or step <= 0
+    ):
+        raise _run_config_error(config, f"args.max_step_deg must be a number > 0, got {step!r}")
+    for name, choices in (("action_mode", _ACTION_MODES), ("schedule", _SCHEDULES)):
+        if args.get(name) not in choices:
+            raise _run_config_error(
+                config, f"args.{name} must be one of {choices}, got {args.get(name)!r}"
+            )
+    features = args.get("features")
+    settings = {
+        "n_links": n_links,
+        "max_step_deg": float(step),
+        "action_mode": args["action_mode"],
+        "schedule": args["schedule"],
+    }
+    return settings, features if isinstance(features, str) else None
+
+
+def read_ppo_run(path: str | Path) -> PPORun:
+    """The PPO model at ``path`` (a run directory or a ``model.zip``) and its run's settings.
+
+    The settings are those of the ``config.json`` beside the model, when there is one. Nothing
+    is unpickled.
+
+    Raises:
+        ValueError: If there is no model file; if a ``vecnormalize.pkl`` lies beside it (the
+            zip alone would see unnormalised observations); if the file is not an SB3 model
+            zip; or if the ``config.json`` beside it is not that of a trained run (unreadable,
+            without valid settings, a status other than ``"trained"``, or ``normalize``).
+    """
+    given = Path(path)
+    model = given / _MODEL_FILE if given.is_dir() else given
+    if not model.is_file():
+        if given.is_dir():
+            raise ValueError(f"PPO run directory {str(given)!r} holds no {_MODEL_FILE}")
+        raise ValueError(f"PPO model {str(given)!r} is not a file")
+    if (model.parent / _VECNORM_FILE).is_file():
+        # The zip alone would see unnormalised observations and be evaluated wrongly.
+        raise ValueError(
+            f"PPO model {str(model)!r} was trained with VecNormalize (vecnormalize.pkl beside "
+            "it); evaluate it with train.evaluate.evaluate_run(run_dir), which restores the "
+            "statistics"
+        )
+    _check_sb3_zip(model)
+    config = model.parent / RUN_CONFIG_FILE
+    if not config.is_file():
+        return PPORun(model)
+    settings, features = _read_run_settings(config)
+    return PPORun(model, config, settings, features)
+
+
+def resolve_settings(
+    given: Mapping[str, Any],
+    run: PPORun | None,
+    *,
+    check_missing: bool = True,
+) -> dict[str, Any]:
+    """The settings to evaluate under: the run's, else those ``given``, checked against each other.
+
+    Args:
+        given: :data:`RUN_SETTINGS` names to the values given, ``None`` where not given
+            (``schedule`` is the PPO model's env's schedule).
+        run: The PPO model (:func:`read_ppo_run`), or ``None`` for the baselines alone.
+        check_missing: Whether settings that are not given and cannot be taken from the run
+            raise (off for a first check before the model is loaded).
+
+    Returns:
+        Every one of :data:`RUN_SETTINGS`; without a PPO model ``action_mode`` defaults to
+        ``"cyclic"`` and ``schedule`` is ``None``; in joints mode it defaults to ``"ccd"``
+        (it has no effect there).
+
+    Raises:
+        SettingsError: A given setting that differs from the run's ``config.json`` (every one
+            of them), settings missing, or a ``schedule`` without a PPO model.
+    """
+    values = {name: given.get(name) for name in RUN_SETTINGS}
+    if run is not None and run.config is not None:
+        conflicts = [
+            (name, values[name], run.settings[name])
+            for name in RUN_SETTINGS
+            if values[name] is not None and values[name] != run.settings[name]
+        ]
+        if conflicts:
+            raise SettingsError("conflict", conflicts, run.config)
+        return dict(run.settings)
+    if run is None:
+        if values["schedule"] is not None:
+            raise SettingsError("unused", [("schedule", values["schedule"], None)])
+        required = ("n_links", "max_step_deg")
+        values["action_mode"] = values["action_mode"] or "cyclic"
+    else:
+        required = ("n_links", "max_step_deg", "action_mode")
+        if values["action_mode"] != "joints":
+            required += ("schedule",)
+        elif values["schedule"] is None:
+            values["schedule"] = "ccd"
+    missing = [(name, None, None) for name in required if values[name] is None]
+    if missing and check_missing:
+        raise SettingsError("missing", missing, None if run is None else run.model)
+    return values
+
+
+def _check_model_spaces(model: Any, path: Path, settings: Mapping[str, Any]) -> None:
+    """Refuse settings whose env the model cannot act in (before any episode)."""
+    import gymnasium
+
+    kwargs = {k: settings[k] for k in ("n_links", "max_step_deg", "action_mode")}
+    env = gymnasium.make("NLinkChain-v0", **kwargs)
+    try:
+        expected = (env.observation_space.shape, env.action_space.shape)
+    finally:
+        env.close()
+    found = (
+        getattr(model.observation_space, "shape", None),
+        getattr(model.action_space, "shape", None),
+    )
+    if found != expected:
+        raise ValueError(
+            f"PPO model {str(path)!r} acts on observations of shape {found[0]} with actions of "
+            f"shape {found[1]}, but n_links {settings['n_links']} in action mode "
+            f"{settings['action_mode']!r} gives {expected[0]} and {expected[1]}: give the "
+            "settings it was trained with"
+        )
+
+
+class PoliciesRun(NamedTuple):
+    """What :func:`run_policies` returns."""
+
+    csv_path: Path
+    """``policies.csv``."""
+    md_path: Path
+    """``policies.md``."""
+    rows: list[dict[str, Any]]
+    """The episode rows, policy after policy."""
+    gifs: dict[str, Path]
+    """The GIFs by policy name and ``"side_by_side"`` (empty without ``animate``)."""
+
+
 def run_policies(
-    n_links: int,
-    max_step_deg: float,
+    n_links: int | None,
+    max_step_deg: float | None,
     episodes: int,
     seed: int,
     *,
-    action_mode: str = "cyclic",
+    action_mode: str | None = None,
     ppo: str | Path | None = None,
-    ppo_schedule: str = "ccd",
+    ppo_schedule: str | None = None,
     out: str | Path = DEFAULT_POLICIES_OUT,
     max_cycles: int | None = None,
-) -> tuple[Path, Path, list[dict[str, Any]]]:
+    animate: bool = False,
+) -> PoliciesRun:
     """Evaluate the baseline policies (and a PPO model) on the same seeded episodes.
 
     In cyclic mode each cyclic policy runs in an env with its own schedule (CCD in a ``ccd``
     env, iCCD in an ``iccd`` env); the episodes (targets) are the same since the schedule draws
-    nothing from the RNG. A PPO model runs in an env with this command's settings (in cyclic
-    mode with ``ppo_schedule``, the schedule it was trained with).
+    nothing from the RNG. A PPO model runs in an env with its run's settings (in cyclic mode
+    with the schedule it was trained with), the settings of every policy.
+
+    Every check runs before the first episode, in this order: the output path is not a file;
+    the PPO model (:func:`read_ppo_run`); the settings given against its run's ``config.json``
+    (:func:`resolve_settings`); the model is loaded; settings still missing (no
+    ``config.json``); the model's observation and action shapes against the settings; the
+    output directory is created and its files writable.
 
     Args:
-        n_links: Links of the chain.
-        max_step_deg: Max step [deg].
+        n_links: Links of the chain; ``None`` takes the PPO run's.
+        max_step_deg: Max step [deg]; ``None`` takes the PPO run's.
         episodes: Episodes per policy.
         seed: Episode ``e`` resets with ``seed + e``.
-        action_mode: ``"cyclic"`` or ``"joints"``.
-        ppo: Path of an SB3 PPO ``.zip`` (unpickled: only a model you trained), or ``None``.
-        ppo_schedule: Schedule of the PPO model's env in cyclic mode.
+        action_mode: ``"cyclic"`` or ``"joints"``; ``None`` takes the PPO run's, or
+            ``"cyclic"`` without a PPO model.
+        ppo: An ``nlink-train ppo`` run directory or its SB3 PPO ``.zip`` (unpickled: only a
+            model you trained), or ``None``.
+        ppo_schedule: Schedule of the PPO model's env in cyclic mode; ``None`` takes the run's.
         out: Output directory.
         max_cycles: Cap in env steps; ``None`` for ``10000 * n_links``.
+        animate: Also write a GIF of each policy's first episode and one of them side by side
+            into ``out/animations/`` (:func:`baselines.animate.animate_policies`).
 
     Returns:
-        The paths of ``policies.csv`` and ``policies.md`` and the rows.
+        The paths of ``policies.csv``, ``policies.md`` and the GIFs, and the rows.
 
     Raises:
-        ValueError: On bad arguments, a PPO file that does not exist or is not an SB3 model
-            zip, or an output directory that cannot be written (all before any episode).
+        SettingsError: A ``ValueError``: settings that conflict with the PPO run's
+            ``config.json``, are missing, or do not apply (nothing ran, nothing was written).
+        ValueError: On bad arguments, a PPO path that holds no model or not an SB3 model zip,
+            a model that cannot act in the env of these settings, or an output directory that
+            cannot be written (all before any episode).
     """
     out_dir = Path(out)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out {str(out_dir)!r} exists and is not a directory")
-    if action_mode not in ("joints", "cyclic"):
+    if action_mode is not None and action_mode not in _ACTION_MODES:
         raise ValueError(f"action_mode must be 'joints' or 'cyclic', got {action_mode!r}")
-    if ppo is not None and not Path(ppo).is_file():
-        raise ValueError(f"PPO model {str(ppo)!r} is not a file")
-    if ppo is not None and (Path(ppo).parent / "vecnormalize.pkl").is_file():
-        # The zip alone would see unnormalised observations and be evaluated wrongly.
-        raise ValueError(
-            f"PPO model {str(ppo)!r} was trained with VecNormalize (vecnormalize.pkl beside it); "
-            "evaluate it with train.evaluate.evaluate_run(run_dir), which restores the statistics"
-        )
-    if ppo_schedule not in ("ccd", "iccd"):
+    if ppo_schedule is not None and ppo_schedule not in _SCHEDULES:
         raise ValueError(f"ppo_schedule must be 'ccd' or 'iccd', got {ppo_schedule!r}")
-    if ppo is not None:
-        _check_sb3_zip(Path(ppo))
-    # The output is checked (created and written to) before the episodes, not after them.
-    from baselines.runner import prepare_output_dir
-
-    prepare_output_dir(out_dir, files=("policies.csv", "policies.md"))
-    base_kwargs = {"n_links": n_links, "max_step_deg": max_step_deg, "action_mode": action_mode}
-    cyclic = action_mode == "cyclic"
-    rows: list[dict[str, Any]] = []
-    for name, factory, schedule in _baseline_policies(action_mode):
-        # The schedule only means something in cyclic mode (the env warns otherwise).
-        kwargs = dict(base_kwargs, schedule=schedule) if cyclic else base_kwargs
-        rows += run_episodes(factory, kwargs, episodes, seed, max_cycles, name=name)
-    if ppo is not None:
+    given = {
+        "n_links": n_links,
+        "max_step_deg": max_step_deg,
+        "action_mode": action_mode,
+        "schedule": ppo_schedule,
+    }
+    run = None if ppo is None else read_ppo_run(ppo)
+    # Conflicts with the run are refused before the model is unpickled.
+    settings = resolve_settings(given, run, check_missing=run is None)
+    model = None
+    if run is not None:
         warnings.warn(PPO_WARNING, stacklevel=2)
         from stable_baselines3 import PPO
 
         try:
-            model = PPO.load(str(ppo), device="cpu")
+            model = PPO.load(str(run.model), device="cpu")
         except Exception as exc:  # SB3 asserts on a zip it cannot use
-            raise ValueError(f"PPO model {str(ppo)!r} could not be loaded: {exc!r}") from None
-        kwargs = dict(base_kwargs, schedule=ppo_schedule) if cyclic else base_kwargs
+            raise ValueError(f"PPO model {str(run.model)!r} could not be loaded: {exc!r}") from None
+        settings = resolve_settings(given, run)
+        _check_model_spaces(model, run.model, settings)
+    n_links, max_step_deg = settings["n_links"], settings["max_step_deg"]
+    action_mode = settings["action_mode"]
+    names = [name for name, _, _ in _baseline_policies(action_mode)]
+    names += ["PPO"] if model is not None else []
+    gif_files: list[str] = []
+    if animate:
+        from baselines.animate import SIDE_BY_SIDE, gif_name
+
+        gif_files = [f"{ANIMATION_DIR}/{gif_name(name)}" for name in [*names, SIDE_BY_SIDE]]
+    # The output is checked (created and written to) before the episodes, not after them.
+    from baselines.runner import prepare_output_dir
+
+    prepare_output_dir(
+        out_dir,
+        files=("policies.csv", "policies.md", *gif_files),
+        directories=(ANIMATION_DIR,) if animate else (),
+    )
+    base_kwargs = {"n_links": n_links, "max_step_deg": max_step_deg, "action_mode": action_mode}
+    cyclic = action_mode == "cyclic"
+    rows: list[dict[str, Any]] = []
+    runs: list[tuple[str, Any, dict[str, Any]]] = []
+    for name, factory, schedule in _baseline_policies(action_mode):
+        # The schedule only means something in cyclic mode (the env warns otherwise).
+        kwargs = dict(base_kwargs, schedule=schedule) if cyclic else base_kwargs
+        rows += run_episodes(factory, kwargs, episodes, seed, max_cycles, name=name)
+        runs.append((name, factory, kwargs))
+    if model is not None:
+        kwargs = dict(base_kwargs, schedule=settings["schedule"]) if cyclic else base_kwargs
         rows += run_episodes(model, kwargs, episodes, seed, max_cycles, name="PPO")
+        runs.append(("PPO", model, kwargs))
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "policies.csv"
     with csv_path.open("w", newline="", encoding="utf-8") as handle:
@@ -194,7 +512,7 @@ def run_policies(
         writer.writeheader()
         for row in rows:
             writer.writerow({k: row[k] for k in EPISODE_COLUMNS})
-    settings = {
+    report_settings = {
         "n_links": n_links,
         "max step": f"{max_step_deg:g}°",
         "action mode": action_mode,
@@ -202,6 +520,30 @@ def run_policies(
         "seeds": f"{seed}..{seed + episodes - 1}",
         "cap": rows[0]["max_cycles"] if rows else max_cycles,
     }
+    if run is not None:
+        report_settings["PPO"] = _ppo_note(run, settings)
     md_path = out_dir / "policies.md"
-    md_path.write_text(_policies_markdown(rows, settings), encoding="utf-8")
-    return csv_path, md_path, rows
+    md_path.write_text(_policies_markdown(rows, report_settings), encoding="utf-8")
+    gifs: dict[str, Path] = {}
+    if animate:
+        from baselines.animate import animate_policies
+
+        # The first episode of each policy: the same reset seed, hence the same target.
+        first = {row["policy"]: int(row["cycles"]) for row in rows if row["episode"] == 0}
+        gifs = animate_policies(
+            runs,
+            seed,
+            max_cycles,
+            out_dir / ANIMATION_DIR,
+            lengths=[first[name] for name, _, _ in runs],
+        )
+    return PoliciesRun(csv_path, md_path, rows, gifs)
+
+
+def _ppo_note(run: PPORun, settings: Mapping[str, Any]) -> str:
+    """How ``policies.md`` describes the PPO model: its path and where its settings came from."""
+    source = f"settings from {run.config}" if run.config is not None else "settings as given"
+    extra = [f"schedule {settings['schedule']}"] if settings["action_mode"] == "cyclic" else []
+    if run.features is not None:
+        extra.append(f"features {run.features}")
+    return f"{run.model} ({', '.join([source, *extra])})"

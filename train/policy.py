@@ -17,7 +17,7 @@ to the classes the statistics hold.
 from __future__ import annotations
 
 import pickle
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,8 +27,10 @@ import numpy.typing as npt
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from chain_env import task
+from train.config import CONFIG_FILE, Args, read_run_args
 
 __all__ = [
+    "ENV_SETTINGS",
     "MODEL_FILE",
     "VECNORM_FILE",
     "KinematicFeatures",
@@ -41,6 +43,14 @@ MODEL_FILE = "model.zip"
 """The SB3 model in a run directory."""
 VECNORM_FILE = "vecnormalize.pkl"
 """The ``VecNormalize`` statistics in a run directory (``--normalize`` runs only)."""
+ENV_SETTINGS: tuple[str, ...] = (
+    "n_links",
+    "max_step_deg",
+    "action_mode",
+    "schedule",
+    "reward_type",
+)
+"""The env settings of a run (:class:`~train.config.Args` fields): :attr:`PPOPolicy.env_kwargs`."""
 
 
 class KinematicFeatures(BaseFeaturesExtractor):
@@ -122,12 +132,26 @@ class PPOPolicy:
 
     ``predict`` follows SB3's signature (``(actions, state)``), so the evaluation treats it like
     any other policy. Observations are normalised with the statistics frozen at the end of
-    training, exactly as ``VecNormalize`` did during training.
+    training, exactly as ``VecNormalize`` did during training. ``args`` and ``env_kwargs`` say
+    which env it was trained in, when :func:`load_policy` found the run's ``config.json``:
+    ``gymnasium.make("NLinkChain-v0", **policy.env_kwargs)`` is an env it acts in.
     """
 
-    def __init__(self, model: Any, vecnormalize: Any | None = None) -> None:
+    def __init__(
+        self,
+        model: Any,
+        vecnormalize: Any | None = None,
+        *,
+        args: Args | None = None,
+        env_kwargs: Mapping[str, Any] | None = None,
+    ) -> None:
         self.model = model
         self.vecnormalize = vecnormalize
+        #: The run's :class:`~train.config.Args` (its ``config.json``), or ``None``.
+        self.args = args
+        #: The env settings the model acts in (:data:`ENV_SETTINGS`): the run's, else those
+        #: given to :func:`load_policy` (possibly none).
+        self.env_kwargs: dict[str, Any] = dict(env_kwargs or {})
         if vecnormalize is not None:
             vecnormalize.training = False
             vecnormalize.norm_reward = False
@@ -244,8 +268,23 @@ def load_vecnormalize(path: str | Path) -> Any:
     return loaded
 
 
-def load_policy(path: str | Path, vecnormalize: str | Path | None = None) -> PPOPolicy:
-    """Load a trained PPO policy from paths the caller gives.
+def load_policy(
+    path: str | Path,
+    vecnormalize: str | Path | None = None,
+    *,
+    n_links: int | None = None,
+    max_step_deg: float | None = None,
+    action_mode: str | None = None,
+    schedule: str | None = None,
+) -> PPOPolicy:
+    """Load a trained PPO policy from paths the caller gives, with its run's env settings.
+
+    When a ``config.json`` lies beside the model (a run directory of ``nlink-train ppo``), the
+    policy knows the run: :attr:`PPOPolicy.args` is its :class:`~train.config.Args` and
+    :attr:`PPOPolicy.env_kwargs` its env settings (:data:`ENV_SETTINGS`). A setting passed here
+    must then equal the run's; without a ``config.json`` the settings passed are the
+    ``env_kwargs``. Either way the model's observation and action shapes are checked against
+    them where ``n_links`` and ``action_mode`` are known.
 
     Args:
         path: The ``model.zip``, or the run directory holding it.
@@ -254,6 +293,10 @@ def load_policy(path: str | Path, vecnormalize: str | Path | None = None) -> PPO
             The statistics are read only from this path, never found on their own
             (:func:`load_vecnormalize`). :func:`train.evaluate.evaluate_run` passes the run's
             file when its ``config.json`` says the run normalised.
+        n_links: The chain the policy is for; ``None``: the run's.
+        max_step_deg: Its max step [deg]; ``None``: the run's.
+        action_mode: ``"joints"`` or ``"cyclic"``; ``None``: the run's.
+        schedule: The cyclic schedule; ``None``: the run's.
 
     Warning:
         SB3 model zips are unpickled (``cloudpickle``): loading one runs code chosen by
@@ -262,10 +305,13 @@ def load_policy(path: str | Path, vecnormalize: str | Path | None = None) -> PPO
         unpickler (:func:`load_vecnormalize`).
 
     Raises:
-        ValueError: If no model file is found at ``path``; if ``vecnormalize`` is ``None``
-            but a ``vecnormalize.pkl`` lies beside the model (the model would act on
-            unnormalised observations: pass its path, which is checked before anything is
-            unpickled); or if ``vecnormalize`` does not hold statistics.
+        ValueError: If no model file is found at ``path``; if a setting passed differs from
+            the run's ``config.json`` (naming it and both values), or that file is not a run's;
+            if ``vecnormalize`` is ``None`` but a ``vecnormalize.pkl`` lies beside the model
+            (the model would act on unnormalised observations: pass its path, which is checked
+            before anything is unpickled); if ``vecnormalize`` does not hold statistics; or if
+            the model's observation or action shape does not fit the settings. All but the
+            last are raised before anything is unpickled.
     """
     from stable_baselines3 import PPO
 
@@ -273,6 +319,27 @@ def load_policy(path: str | Path, vecnormalize: str | Path | None = None) -> PPO
     model_path = p / MODEL_FILE if p.is_dir() else p
     if not model_path.is_file():
         raise ValueError(f"no PPO model at {str(path)!r} (expected a model.zip or its run dir)")
+    given = {
+        "n_links": n_links,
+        "max_step_deg": max_step_deg,
+        "action_mode": action_mode,
+        "schedule": schedule,
+    }
+    given = {name: value for name, value in given.items() if value is not None}
+    args = None
+    config = model_path.parent / CONFIG_FILE
+    if config.is_file():
+        args = read_run_args(model_path.parent)
+        conflicts = [
+            f"{name}={value!r} conflicts with the run's {name}={getattr(args, name)!r}"
+            for name, value in given.items()
+            if value != getattr(args, name)
+        ]
+        if conflicts:
+            raise ValueError(f"{'; '.join(conflicts)} (in {str(config)!r})")
+        env_kwargs = {name: getattr(args, name) for name in ENV_SETTINGS}
+    else:
+        env_kwargs = given
     sibling = model_path.parent / VECNORM_FILE
     if vecnormalize is None and sibling.is_file():
         raise ValueError(
@@ -288,4 +355,20 @@ def load_policy(path: str | Path, vecnormalize: str | Path | None = None) -> PPO
         device="cpu",
         custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": 0.2},
     )
-    return PPOPolicy(model, statistics)
+    _check_spaces(model, model_path, env_kwargs)
+    return PPOPolicy(model, statistics, args=args, env_kwargs=env_kwargs)
+
+
+def _check_spaces(model: Any, path: Path, env_kwargs: Mapping[str, Any]) -> None:
+    """Refuse a model whose spaces do not fit ``n_links`` and ``action_mode``, where known."""
+    if "n_links" not in env_kwargs or "action_mode" not in env_kwargs:
+        return
+    n, mode = int(env_kwargs["n_links"]), env_kwargs["action_mode"]
+    expected = ((task.observation_size(n, mode == "cyclic"),), (1,) if mode == "cyclic" else (n,))
+    found = (model.observation_space.shape, model.action_space.shape)
+    if found != expected:
+        raise ValueError(
+            f"PPO model {str(path)!r} acts on observations of shape {found[0]} with actions of "
+            f"shape {found[1]}, but n_links={n} in action_mode={mode!r} gives {expected[0]} "
+            f"and {expected[1]}"
+        )

@@ -145,3 +145,60 @@ def test_load_vecnormalize_checks_what_it_reads(tmp_path: Path) -> None:
     loaded = load_vecnormalize(tmp_path / "vecnormalize.pkl")
     assert isinstance(loaded, VecNormalize)
     np.testing.assert_array_equal(loaded.obs_rms.mean, venv.obs_rms.mean)
+
+
+def test_load_policy_knows_its_run_and_refuses_conflicting_settings(
+    tmp_path: Path, tiny_args: Callable[..., Args]
+) -> None:
+    import json
+    import shutil
+
+    args = tiny_args(tmp_path, "--action-mode", "cyclic", "--schedule", "iccd",
+                     "--max-step-deg", "15")  # fmt: skip
+    run = ppo.train(args)
+    for path in (run.run_dir, run.run_dir / "model.zip"):
+        policy = load_policy(path)
+        assert policy.args == args
+        assert policy.env_kwargs == {"n_links": 3, "max_step_deg": 15.0, "action_mode": "cyclic",
+                                     "schedule": "iccd", "reward_type": "log"}  # fmt: skip
+        env = gym.make("NLinkChain-v0", **policy.env_kwargs)  # an env the policy acts in
+        assert env.observation_space.shape == policy.observation_space.shape
+        policy.predict(env.reset(seed=0)[0])
+    # Settings equal to the run's are accepted; different ones are refused, naming both.
+    load_policy(run.run_dir, n_links=3, max_step_deg=15, action_mode="cyclic", schedule="iccd")
+    for name, value, saved in (
+        ("n_links", 4, 3),
+        ("max_step_deg", 10.0, 15.0),
+        ("action_mode", "joints", "cyclic"),
+        ("schedule", "ccd", "iccd"),
+    ):
+        with pytest.raises(ValueError) as exc:
+            load_policy(run.run_dir, **{name: value})
+        message = str(exc.value)
+        assert f"{name}={value!r} conflicts with the run's {name}={saved!r}" in message
+        assert "config.json" in message
+    # Without a config.json the policy knows what it is told, checked against its shapes.
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    shutil.copy(run.run_dir / "model.zip", bare / "model.zip")
+    alone = load_policy(bare)
+    assert alone.args is None and alone.env_kwargs == {}
+    told = load_policy(bare, n_links=3, action_mode="cyclic", schedule="iccd")
+    assert told.env_kwargs == {"n_links": 3, "action_mode": "cyclic", "schedule": "iccd"}
+    with pytest.raises(ValueError, match=r"observations of shape \(19,\)"):
+        load_policy(bare, n_links=3, action_mode="joints")
+    # A config.json that lies about the chain is caught by the shapes too.
+    config = json.loads((run.run_dir / "config.json").read_text())
+    config["args"]["n_links"] = 4
+    (bare / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match="n_links=4 in action_mode='cyclic'"):
+        load_policy(bare)
+
+
+def test_a_conflict_is_refused_before_the_model_is_unpickled(tmp_path: Path) -> None:
+    import json
+
+    (tmp_path / "model.zip").write_bytes(b"not read: the settings are checked first")
+    (tmp_path / "config.json").write_text(json.dumps({"args": Args().to_json()}))
+    with pytest.raises(ValueError, match="n_links=4 conflicts with the run's n_links=5"):
+        load_policy(tmp_path, n_links=4)
