@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from baselines.episodes import EPISODE_COLUMNS, run_episodes, summarize_by_policy
+from chain_env import task
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 
 __all__ = [
@@ -361,16 +362,14 @@ def resolve_settings(
     return values
 
 
-def _check_model_spaces(model: Any, path: Path, settings: Mapping[str, Any]) -> None:
-    """Refuse settings whose env the model cannot act in (before any episode)."""
-    import gymnasium
+def check_model_spaces(model: Any, path: str | Path, n_links: int, action_mode: str) -> None:
+    """Refuse a model that cannot act in the env of ``n_links`` and ``action_mode``.
 
-    kwargs = {k: settings[k] for k in ("n_links", "max_step_deg", "action_mode")}
-    env = gymnasium.make("NLinkChain-v0", **kwargs)
-    try:
-        expected = (env.observation_space.shape, env.action_space.shape)
-    finally:
-        env.close()
+    Raises:
+        ValueError: If the model's observation or action shape is not that env's, naming both.
+    """
+    cyclic = action_mode == "cyclic"
+    expected = ((task.observation_size(n_links, cyclic),), (1,) if cyclic else (n_links,))
     found = (
         getattr(model.observation_space, "shape", None),
         getattr(model.action_space, "shape", None),
@@ -378,9 +377,8 @@ def _check_model_spaces(model: Any, path: Path, settings: Mapping[str, Any]) -> 
     if found != expected:
         raise ValueError(
             f"PPO model {str(path)!r} acts on observations of shape {found[0]} with actions of "
-            f"shape {found[1]}, but n_links {settings['n_links']} in action mode "
-            f"{settings['action_mode']!r} gives {expected[0]} and {expected[1]}: give the "
-            "settings it was trained with"
+            f"shape {found[1]}, but n_links {n_links} in action mode {action_mode!r} gives "
+            f"{expected[0]} and {expected[1]}: give the settings it was trained with"
         )
 
 
@@ -474,7 +472,7 @@ def run_policies(
         except Exception as exc:  # SB3 asserts on a zip it cannot use
             raise ValueError(f"PPO model {str(run.model)!r} could not be loaded: {exc!r}") from None
         settings = resolve_settings(given, run)
-        _check_model_spaces(model, run.model, settings)
+        check_model_spaces(model, run.model, settings["n_links"], settings["action_mode"])
     n_links, max_step_deg = settings["n_links"], settings["max_step_deg"]
     action_mode = settings["action_mode"]
     names = [name for name, _, _ in _baseline_policies(action_mode)]

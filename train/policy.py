@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+from baselines.policy_eval import check_model_spaces
 from chain_env import task
 from train.config import CONFIG_FILE, Args, read_run_args
 
@@ -355,20 +356,6 @@ def load_policy(
         device="cpu",
         custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": 0.2},
     )
-    _check_spaces(model, model_path, env_kwargs)
+    if "n_links" in env_kwargs and "action_mode" in env_kwargs:
+        check_model_spaces(model, model_path, env_kwargs["n_links"], env_kwargs["action_mode"])
     return PPOPolicy(model, statistics, args=args, env_kwargs=env_kwargs)
-
-
-def _check_spaces(model: Any, path: Path, env_kwargs: Mapping[str, Any]) -> None:
-    """Refuse a model whose spaces do not fit ``n_links`` and ``action_mode``, where known."""
-    if "n_links" not in env_kwargs or "action_mode" not in env_kwargs:
-        return
-    n, mode = int(env_kwargs["n_links"]), env_kwargs["action_mode"]
-    expected = ((task.observation_size(n, mode == "cyclic"),), (1,) if mode == "cyclic" else (n,))
-    found = (model.observation_space.shape, model.action_space.shape)
-    if found != expected:
-        raise ValueError(
-            f"PPO model {str(path)!r} acts on observations of shape {found[0]} with actions of "
-            f"shape {found[1]}, but n_links={n} in action_mode={mode!r} gives {expected[0]} "
-            f"and {expected[1]}"
-        )

@@ -191,7 +191,7 @@ def test_load_policy_knows_its_run_and_refuses_conflicting_settings(
     config = json.loads((run.run_dir / "config.json").read_text())
     config["args"]["n_links"] = 4
     (bare / "config.json").write_text(json.dumps(config))
-    with pytest.raises(ValueError, match="n_links=4 in action_mode='cyclic'"):
+    with pytest.raises(ValueError, match="n_links 4 in action mode 'cyclic'"):
         load_policy(bare)
 
 
