@@ -29,6 +29,7 @@ import gymnasium
 import numpy as np
 
 import chain_env  # noqa: F401  (registers NLinkChain-v0)
+from chain_env.kinematics import validate_count
 
 __all__ = [
     "EPISODE_COLUMNS",
@@ -105,12 +106,6 @@ class Observer(Protocol):
         ...
 
 
-def _check_count(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def _env_kwargs(env_kwargs: Mapping[str, Any], max_cycles: int | None) -> dict[str, Any]:
     if "max_cycles" in env_kwargs:
         raise ValueError("pass the cap as max_cycles, not in env_kwargs")
@@ -156,7 +151,7 @@ def _episode_row(
         "target_x": float(target[0]),
         "target_y": float(target[1]),
         "n_links": int(base.n_links),
-        "max_step_deg": math.degrees(base.max_step),
+        "max_step_deg": base.config.max_step_deg,
         "action_mode": str(base.action_mode),
         "schedule": str(base.schedule),
         "max_cycles": int(base.max_cycles),
@@ -203,8 +198,8 @@ def run_episodes(
         ValueError: On ``episodes < 1``, a bad ``seed``, ``max_cycles`` in ``env_kwargs`` or a
             bad ``policy``.
     """
-    episodes = _check_count("episodes", episodes, minimum=1)
-    seed = _check_count("seed", seed, minimum=0)
+    episodes = validate_count("episodes", episodes)
+    seed = validate_count("seed", seed, minimum=0)
     env = gymnasium.make(ENV_ID, **_env_kwargs(env_kwargs, max_cycles))
     try:
         agent = _make_agent(policy, env)
@@ -267,8 +262,8 @@ def run_episodes_lockstep(
     Raises:
         ValueError: On ``episodes < 1``, a bad ``seed`` or ``max_cycles`` in ``env_kwargs``.
     """
-    episodes = _check_count("episodes", episodes, minimum=1)
-    seed = _check_count("seed", seed, minimum=0)
+    episodes = validate_count("episodes", episodes)
+    seed = validate_count("seed", seed, minimum=0)
     kwargs = _env_kwargs(env_kwargs, max_cycles)
     envs = [gymnasium.make(ENV_ID, **kwargs) for _ in range(episodes)]
     try:

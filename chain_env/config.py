@@ -37,7 +37,7 @@ from chain_env.kinematics import (
     validate_link_lengths,
     validate_positive,
 )
-from chain_env.reward import REWARD_TYPES, reward_code
+from chain_env.reward import reward_code
 from chain_env.schedules import validate_schedule
 
 __all__ = ["ACTION_MODES", "ChainConfig", "settings_names"]
@@ -114,8 +114,7 @@ class ChainConfig:
         if not isinstance(self.action_mode, str) or self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
         self._set("schedule", validate_schedule(self.schedule))
-        if not isinstance(self.reward_type, str) or self.reward_type not in REWARD_TYPES:
-            raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {self.reward_type!r}")
+        reward_code(self.reward_type)  # raises ValueError naming a bad reward_type
         if step_deg > 180.0:
             warnings.warn(
                 f"max_step_deg={step_deg!r} exceeds 180: a joint can then overshoot a half "
@@ -224,10 +223,6 @@ class ChainConfig:
         self._set("target", (float(point[0]), float(point[1])))
         return point
 
-    def __repr__(self) -> str:
-        fields = ", ".join(f"{f.name}={getattr(self, f.name)!r}" for f in dataclasses.fields(self))
-        return f"ChainConfig({fields})"
-
 
 def settings_names() -> tuple[str, ...]:
     """The names of :class:`ChainConfig`'s fields, in order."""
@@ -235,7 +230,7 @@ def settings_names() -> tuple[str, ...]:
 
 
 def _caller_level() -> int:
-    """``stacklevel`` of the first frame outside ``chain_env`` (the user's call)."""
+    """``stacklevel`` of the user's call: the first frame outside the project and its builders."""
     import sys
 
     frame = sys._getframe(1)

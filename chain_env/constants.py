@@ -6,6 +6,9 @@ evaluation and its report, and the trainer.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from types import MappingProxyType
+
 __all__ = [
     "DEFAULT_ERROR_LIMIT",
     "DEFAULT_MAX_STEP_DEG",
@@ -20,6 +23,7 @@ __all__ = [
     "MAX_WAYPOINTS",
     "MIN_RELATIVE_ERROR_LIMIT",
     "MIN_STEP_DEG",
+    "TRAINING_CYCLES_PER_LINK",
 ]
 
 DEFAULT_ERROR_LIMIT = 0.01
@@ -61,3 +65,8 @@ MAX_NUM_ENVS = 2**24
 
 GOAL_EPISODE_STEPS = 50
 """Default episode of the goal env for HER (Gymnasium-Robotics' reach tasks use 50 steps)."""
+
+TRAINING_CYCLES_PER_LINK: Mapping[str, int] = MappingProxyType({"joints": 50, "cyclic": 100})
+"""Training horizon per link by action mode: the suite's ``max_episode_steps / n`` and
+``nlink-train ppo``'s default (docs/ppo.md: 20 n left too little time for the final approach).
+"""

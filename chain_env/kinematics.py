@@ -122,11 +122,10 @@ def validate_count(name: str, value: Any, minimum: int = 1, maximum: int | None 
     Raises:
         ValueError: Naming ``name`` and the value otherwise.
     """
-    upper = "" if maximum is None else f" and <= {maximum}"
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer >= {minimum}{upper}, got {value!r}")
-    if value < minimum or (maximum is not None and value > maximum):
-        raise ValueError(f"{name} must be an integer >= {minimum}{upper}, got {value!r}")
+    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+    if not ok or value < minimum or (maximum is not None and value > maximum):
+        wanted = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise ValueError(f"{name} must be an integer {wanted}, got {value!r}")
     return int(value)
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import gymnasium
 
-from chain_env.constants import GOAL_EPISODE_STEPS, MAX_CYCLES_PER_LINK
+from chain_env.constants import GOAL_EPISODE_STEPS, MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
 
 __all__ = [
     "ENV_IDS",
@@ -41,16 +41,15 @@ SUITE_LINKS: tuple[int, ...] = (10, 20, 50, 100)
 SUITE_MODES: tuple[str, ...] = ("joints", "cyclic")
 SUITE_MAX_STEP_DEG = 10.0
 
-# Training horizon per link. A joints-mode step moves every joint, so 50 n steps leave time for
-# the final approach; a cyclic step moves one joint, CCD's median is about 8 n cycles and its
-# p90 about 180 n at n = 10 (docs/ppo.md), so cyclic mode gets twice as long. These are the
-# horizons nlink-train ppo trains with by default (docs/ppo.md: 20 n left too little time).
-_HORIZON_PER_LINK = {"joints": 50, "cyclic": 100}
+# A joints-mode step moves every joint, so 50 n steps leave time for the final approach; a
+# cyclic step moves one joint, and CCD's p90 at n = 10 is about 180 n cycles (docs/ppo.md), so
+# cyclic mode gets twice as long: chain_env.constants.TRAINING_CYCLES_PER_LINK, the horizons
+# nlink-train ppo trains with by default.
 
 
 def suite_horizon(n_links: int, action_mode: str) -> int:
     """The suite's episode length (``max_episode_steps``) for ``n_links`` and the mode."""
-    return _HORIZON_PER_LINK[action_mode] * n_links
+    return TRAINING_CYCLES_PER_LINK[action_mode] * n_links
 
 
 def eval_cap(n_links: int) -> int:

@@ -33,7 +33,7 @@ import numpy as np
 import tyro
 from tyro.constructors import PrimitiveConstructorSpec
 
-from chain_env.constants import MAX_CYCLES_PER_LINK
+from chain_env.constants import MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
 from chain_env.task import observation_size
 
 __all__ = [
@@ -69,8 +69,8 @@ __all__ = [
 ENV_IDS: tuple[str, ...] = ("NLinkChain-v0",)
 CONFIG_FILE = "config.json"
 """The run directory's record of the arguments (:meth:`Args.to_json`) and of the run."""
-# Training horizons per link (docs/ppo.md): 20 n left too little time for the final approach.
-DEFAULT_TRAIN_CYCLES_PER_LINK = {"joints": 50, "cyclic": 100}
+DEFAULT_TRAIN_CYCLES_PER_LINK = TRAINING_CYCLES_PER_LINK
+"""Training horizons per link by action mode (the suite's, ``chain_env.constants``)."""
 DESCRIPTION = "Train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD."
 
 # --- Bounds of the fields (each field's docstring states its own; docs/decisions.md) -------

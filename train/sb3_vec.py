@@ -38,6 +38,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from chain_env.envs.vector import PER_ENV_ATTRIBUTES, NLinkChainVectorEnv
+from chain_env.kinematics import validate_count
 from train.config import MAX_NUM_ENVS, MAX_SEED
 from train.curriculum import DistanceCurriculum, check_radius_fraction
 
@@ -258,18 +259,6 @@ class SB3VecEnv(VecEnv):
         return out
 
 
-def _check_count(name: str, value: Any, minimum: int, maximum: int) -> int:
-    """``value`` as an int in ``[minimum, maximum]`` (numpy ints too, bools not)."""
-    ok = (
-        not isinstance(value, (bool, np.bool_))
-        and isinstance(value, (int, np.integer))
-        and minimum <= value <= maximum
-    )
-    if not ok:
-        raise ValueError(f"{name} must be an integer in [{minimum}, {maximum}], got {value!r}")
-    return int(value)
-
-
 def make_sb3_vec_env(
     env_id: str = "NLinkChain-v0",
     num_envs: int = 8,
@@ -306,9 +295,9 @@ def make_sb3_vec_env(
     """
     if not (isinstance(env_id, str) and env_id.removeprefix("chain_env:") in _ENV_IDS):
         raise ValueError(f"env_id must be one of {_ENV_IDS}, got {env_id!r}")
-    _check_count("num_envs", num_envs, 1, MAX_NUM_ENVS)
+    validate_count("num_envs", num_envs, 1, MAX_NUM_ENVS)
     if seed is not None:
-        seed = _check_count("seed", seed, 0, MAX_SEED)
+        seed = validate_count("seed", seed, 0, MAX_SEED)
     if curriculum is not None:
         try:
             curriculum = check_radius_fraction(curriculum)

@@ -9,7 +9,6 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
-from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from chain_env import _state, _step, task
@@ -126,11 +125,11 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
     | Parameter      | Type          | Default      | Description                             |
     |----------------|---------------|--------------|-----------------------------------------|
     | `config`       | ChainConfig   | `None`       | all the settings below as one object    |
-    | `n_links`      | int           | `10`         | number of links (and joints), >= 1      |
-    | `link_lengths` | float, seq    | `None`       | lengths > 0, one or `n`; `None`: all 1  |
-    | `max_step_deg` | float         | `10.0`       | max joint change per step [deg], > 0    |
-    | `error_limit`  | float         | `0.01`       | success radius ``eps``, > 0             |
-    | `max_cycles`   | int or None   | `None`       | truncation; `None`: `10000 * n_links`   |
+    | `n_links`      | int           | `10`         | number of links (and joints), 1-100 000 |
+    | `link_lengths` | float, seq    | `None`       | one or `n`, each 1e-9-1e9; `None`: 1    |
+    | `max_step_deg` | float         | `10.0`       | max joint change per step [deg], <= 360 |
+    | `error_limit`  | float         | `0.01`       | success radius ``eps``, >= 1e-12 L      |
+    | `max_cycles`   | int or None   | `None`       | truncation, <= 1e12; `None`: `10000 n`  |
     | `target`       | str or (x, y) | `"random"`   | `"point1"` to `"point3"`, `"random"`    |
     | `start`        | str           | `"straight"` | `"straight"` (q = 0) or `"random"`      |
     | `action_mode`  | str           | `"joints"`   | `"joints"` or `"cyclic"`                |
@@ -209,9 +208,7 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
         self._end = slice(7 * n + _state.END, 7 * n + _state.END + 2)
         self._target_slice = slice(7 * n + _state.TARGET, 7 * n + _state.TARGET + 2)
 
-        self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
-        low, high = task.observation_bounds(n, self._cyclic)
-        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space, self.observation_space = self._single_spaces()
 
         self._params = _state.new_params(config)
         self._state, self._counters, self._scratch = _state.new_state(n, 1)

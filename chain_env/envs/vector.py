@@ -60,7 +60,6 @@ from typing import Any
 import gymnasium
 import numpy as np
 import numpy.typing as npt
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -161,11 +160,7 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         self._adopt(config)
         n = config.n_links
 
-        self.single_action_space = spaces.Box(
-            -1.0, 1.0, (1,) if self._cyclic else (n,), dtype=np.float32
-        )
-        low, high = task.observation_bounds(n, self._cyclic)
-        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.single_action_space, self.single_observation_space = self._single_spaces()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 

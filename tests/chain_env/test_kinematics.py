@@ -184,7 +184,7 @@ def test_count_link_crossings() -> None:
         (2, 0.0, r"in \[1e-09, 1e\+09\]"),
         (2, 1e154, r"1e\+154"),  # squares of positions would overflow float64
         (2, 1e-300, "1e-300"),
-        (100_001, None, "n_links must be an integer >= 1 and <= 100000"),
+        (100_001, None, r"n_links must be an integer in \[1, 100000\]"),
         (2**70, None, "n_links"),
         (2, True, "numbers"),
         (2, [10**400, 1], "numbers"),

@@ -81,3 +81,13 @@ def test_env_rewards_are_the_definition_bit_for_bit(reward_type: str, mode: str)
     # The vector env's sub-env 1 (seed 1) has its own episode; check it against the definition.
     expected_vec = reward.compute_reward(vec_errors, env.total_length, env.error_limit, reward_type)
     assert np.array_equal(np.array(vec_rewards), expected_vec)
+
+
+def test_the_compiled_log_reward_is_numpys_within_two_ulp() -> None:
+    # 0.1.0 computed the log reward with numpy's (SIMD) log1p; the compiled definition uses the
+    # C library's. They may differ in the last bits only.
+    errors = np.random.default_rng(0).uniform(0.01, 20.0, 200_000)
+    numpy_reward = -np.log1p(errors / 0.01) / math.log1p(2 * 10.0 / 0.01)
+    compiled = reward.compute_reward(errors, 10.0, 0.01, "log")
+    ulps = np.abs(compiled.view(np.int64) - numpy_reward.view(np.int64))
+    assert ulps.max() <= 2
