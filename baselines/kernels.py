@@ -38,7 +38,14 @@ import numpy.typing as npt
 from chain_env.kinematics import FloatArray, wrap_angle
 from chain_env.schedules import Schedule, validate_schedule
 
-__all__ = ["CyclicRun", "cyclic_kernel", "run_cyclic"]
+__all__ = [
+    "CyclicRun",
+    "cyclic_kernel",
+    "end_error",
+    "pairwise_sum",
+    "run_cyclic",
+    "solve_cyclic",
+]
 
 IntArray = npt.NDArray[np.int64]
 
@@ -191,6 +198,129 @@ def cyclic_kernel(
     end[0] = ex
     end[1] = ey
     return cycles, position_updates, moves, reached
+
+
+@numba.njit(cache=True)
+def solve_cyclic(
+    lengths: FloatArray,
+    q0: FloatArray,
+    tx: float,
+    ty: float,
+    cos_step: float,
+    sin_step: float,
+    clamp: bool,
+    limit_sq: float,
+    max_cycles: int,
+    iccd: bool,
+    zc: FloatArray,
+    zs: FloatArray,
+) -> tuple[int, int, int]:
+    """:func:`cyclic_kernel` from the angles ``q0``: one compiled call per solve.
+
+    ``zc`` and ``zs`` (shape ``(n,)``) receive ``cos q0`` and ``sin q0`` (the values of
+    ``np.cos`` and ``np.sin``: both are the C library's) and leave with the final joints.
+
+    Returns:
+        ``(cycles, position_updates, joint_moves)``.
+    """
+    for i in range(q0.shape[0]):
+        zc[i] = math.cos(q0[i])
+        zs[i] = math.sin(q0[i])
+    cycles, position_updates, moves, _ = cyclic_kernel(
+        lengths, zc, zs, tx, ty, cos_step, sin_step, clamp, limit_sq, max_cycles, iccd,
+        np.empty(0, dtype=np.int64), np.empty(2),
+    )  # fmt: skip
+    return cycles, position_updates, moves
+
+
+@numba.njit(cache=True)
+def _block_sum(values: FloatArray, start: int, count: int) -> float:
+    """The sum of at most 128 float64 values, as numpy adds them (see :func:`pairwise_sum`)."""
+    if count < 8:
+        total = 0.0
+        for i in range(start, start + count):
+            total += values[i]
+        return total
+    r = values[start : start + 8].copy()
+    i = 8
+    whole = count - count % 8
+    while i < whole:
+        for k in range(8):
+            r[k] += values[start + i + k]
+        i += 8
+    total = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    while i < count:
+        total += values[start + i]
+        i += 1
+    return total
+
+
+@numba.njit(cache=True)
+def pairwise_sum(values: FloatArray) -> float:
+    """``values.sum()`` in numpy's order of additions, bit for bit.
+
+    numpy sums a float64 array pairwise: below 8 values in turn, up to 128 in eight running
+    sums combined as a tree, and above that as the sum of two halves (the left one a multiple
+    of 8). The halving is done with an explicit stack: numba's cache does not take recursion.
+    """
+    count = values.shape[0]
+    if count <= 128:
+        return _block_sum(values, 0, count)
+    starts = np.empty(64, dtype=np.int64)
+    counts = np.empty(64, dtype=np.int64)
+    phase = np.zeros(64, dtype=np.int64)
+    left = np.empty(64)
+    starts[0] = 0
+    counts[0] = count
+    depth = 1
+    result = 0.0  # the value of the segment finished last
+    while depth > 0:
+        top = depth - 1
+        size = counts[top]
+        if size <= 128:
+            result = _block_sum(values, starts[top], size)
+            depth -= 1
+            continue
+        half = size // 2
+        half -= half % 8
+        if phase[top] == 0:  # sum the left half first
+            phase[top] = 1
+            starts[depth] = starts[top]
+            counts[depth] = half
+            phase[depth] = 0
+            depth += 1
+        elif phase[top] == 1:  # then the right half
+            left[top] = result
+            phase[top] = 2
+            starts[depth] = starts[top] + half
+            counts[depth] = size - half
+            phase[depth] = 0
+            depth += 1
+        else:
+            result = left[top] + result
+            depth -= 1
+    return result
+
+
+@numba.njit(cache=True)
+def end_error(q: FloatArray, lengths: FloatArray, tx: float, ty: float) -> float:
+    """Wrap ``q`` into ``(-pi, pi]`` in place and return ``|p_n(q) - t|``.
+
+    The same float64 operations, in the same order, as
+    ``hypot(*(end_point(wrap_angle(q), lengths) - t))`` in numpy
+    (:func:`chain_env.kinematics.end_point`), so the two agree bit for bit; a test pins it.
+    """
+    n = q.shape[0]
+    dx = np.empty(n)
+    dy = np.empty(n)
+    theta = 0.0
+    for i in range(n):
+        wrapped = math.pi - (math.pi - q[i]) % (2.0 * math.pi)
+        q[i] = wrapped
+        theta = wrapped if i == 0 else theta + wrapped
+        dx[i] = lengths[i] * math.cos(theta)
+        dy[i] = lengths[i] * math.sin(theta)
+    return math.hypot(pairwise_sum(dx) - tx, pairwise_sum(dy) - ty)
 
 
 class CyclicRun(NamedTuple):

@@ -32,6 +32,8 @@ reports"):
 
 from __future__ import annotations
 
+import math
+import time
 import warnings
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -39,8 +41,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from baselines.kernels import run_cyclic
-from baselines.result import SolveResult, shape_metrics
+from baselines.kernels import end_error, run_cyclic, solve_cyclic
+from baselines.result import SolveResult
 from chain_env import task
 from chain_env.config import ChainConfig
 from chain_env.constants import DEFAULT_PATH_SPACING
@@ -232,6 +234,169 @@ def _prepare(
     return name, chain.lengths, start, chain.max_step, chain.error_limit, chain.cycle_cap
 
 
+class _Chain(NamedTuple):
+    """A validated chain and the kernel's constants, kept between calls of :func:`solve`."""
+
+    lengths: FloatArray
+    max_step: float
+    error_limit: float
+    cap: int
+    kernel_constants: tuple[float, float, bool, float, int]
+    inside: tuple[float, float]
+    points: dict[int, tuple[float, float]]
+    straight: FloatArray
+
+
+# Settings given as plain scalars (the usual call, ``solve("ccd", 10, 1, 10.0)``) are
+# validated once; the key holds each value's type, so that 10, 10.0 and True are told apart.
+_CHAINS: dict[tuple[Any, ...], _Chain] = {}
+_CHAIN_CACHE_SIZE = 512
+_SCALARS = frozenset({type(None), int, float})
+_REACH_MARGIN = 1e-12
+
+
+def _new_chain(chain: ChainConfig) -> _Chain:
+    lengths = chain.lengths
+    r_min, r_max = task.reach_limits(lengths)
+    # Targets strictly inside these bounds pass task.check_reachable; only the others are
+    # looked at again by it (so the rare target at the border warns exactly when it should).
+    inside = (
+        r_min * (1.0 - task.REACH_RTOL) * (1.0 + _REACH_MARGIN),
+        r_max * (1.0 + task.REACH_RTOL) * (1.0 - _REACH_MARGIN),
+    )
+    points = {}
+    for index in task.PAPER_POINTS:
+        x, y = task.paper_point(index, lengths)
+        points[index] = (float(x), float(y))
+    step = chain.max_step
+    limit = chain.error_limit  # squared by multiplication: ** 2 raises OverflowError at 1e308
+    return _Chain(
+        lengths=lengths,
+        max_step=step,
+        error_limit=chain.error_limit,
+        cap=chain.cycle_cap,
+        # cos and sin of the step, whether it clamps at all, the squared limit, the cap
+        kernel_constants=(
+            math.cos(step),
+            math.sin(step),
+            step < math.pi,
+            limit * limit,
+            chain.cycle_cap,
+        ),
+        inside=inside,
+        points=points,
+        straight=np.zeros(chain.n_links),
+    )
+
+
+def _chain_of(
+    n_links: object,
+    max_step_deg: object,
+    error_limit: object,
+    max_cycles: object,
+    link_lengths: object,
+    config: object,
+) -> _Chain:
+    """The validated chain of a :func:`solve` call (from the cache for plain scalar settings)."""
+    key = None
+    if config is None and type(link_lengths) in _SCALARS:
+        key = (
+            n_links, type(n_links), max_step_deg, type(max_step_deg), error_limit,
+            type(error_limit), max_cycles, type(max_cycles), link_lengths, type(link_lengths),
+        )  # fmt: skip
+        try:
+            found = _CHAINS.get(key)
+        except TypeError:  # an unhashable setting: validation names it below
+            key = found = None
+        if found is not None:
+            return found
+    given = {
+        "n_links": n_links,
+        "link_lengths": link_lengths,
+        "max_step_deg": max_step_deg,
+        "error_limit": error_limit,
+        "max_cycles": max_cycles,
+    }
+    settings = {name: value for name, value in given.items() if value is not None}
+    if config is None and ("n_links" not in settings or "max_step_deg" not in settings):
+        raise ValueError("n_links and max_step_deg are required unless a config is given")
+    config = ChainConfig.from_settings(config, **settings)  # type: ignore[arg-type]
+    chain = _new_chain(config)
+    # A chain whose settings warn (ChainConfig's max step over 180 degrees, error limit not
+    # below L) is not kept, so that every call warns as ChainConfig does.
+    quiet = config.max_step_deg <= 180.0 and config.error_limit < config.total_length
+    if key is not None and quiet:
+        if len(_CHAINS) >= _CHAIN_CACHE_SIZE:
+            _CHAINS.clear()
+        _CHAINS[key] = chain
+    return chain
+
+
+def _target_of(target: object, chain: _Chain) -> tuple[float, float]:
+    """A validated target as ``(x, y)``; an unreachable one warns (see :func:`solve`)."""
+    kind = type(target)
+    if kind is int and target in chain.points:
+        return chain.points[target]  # type: ignore[index]
+    if (kind is tuple or kind is list) and len(target) == 2:  # type: ignore[arg-type]
+        x, y = target  # type: ignore[misc]
+        if type(x) in (int, float) and type(y) in (int, float):
+            x, y = float(x), float(y)
+            if math.isfinite(x) and math.isfinite(y):
+                low, high = chain.inside
+                if not low < math.hypot(x, y) < high:
+                    _warn_unreachable(np.array([x, y]), chain.lengths)
+                return x, y
+    point = _check_target(target, chain.lengths)
+    _warn_unreachable(point, chain.lengths)
+    return float(point[0]), float(point[1])
+
+
+def _solve_cyclic(method: str, chain: _Chain, start: FloatArray, x: float, y: float) -> SolveResult:
+    """CCD or iCCD on one target in one compiled call (see :func:`solve`)."""
+    n = start.shape[0]
+    zc = np.empty(n)
+    zs = np.empty(n)
+    _ensure_compiled()
+    clock = time.perf_counter()
+    lengths = chain.lengths
+    cycles, position_updates, moves = solve_cyclic(
+        lengths, start, x, y, *chain.kernel_constants, method == "iccd", zc, zs
+    )
+    elapsed = time.perf_counter() - clock
+    q = np.arctan2(zs, zc)  # numpy's, as run_cyclic: the C library's atan2 differs in the last bit
+    final_error = end_error(q, lengths, x, y)  # wraps q in place
+    reached = final_error < chain.error_limit
+    return SolveResult.of_one_target(
+        method,
+        reached,
+        cycles,
+        final_error,
+        q,
+        cycles,
+        position_updates,
+        elapsed,
+        chain.error_limit,
+        chain.cap,
+        {"joint_moves": moves},
+        lengths,
+    )
+
+
+_compiled = False
+
+
+def _ensure_compiled() -> None:
+    # Compile (or load from numba's cache) outside the timed region, once per process.
+    global _compiled
+    if not _compiled:
+        one = np.ones(1)
+        solve_cyclic(
+            one, np.zeros(1), 0.5, 0.5, 1.0, 0.0, True, 1e-4, 1, False, one.copy(), one.copy()
+        )
+        end_error(np.zeros(1), one, 0.0, 0.0)
+        _compiled = True
+
+
 def _solve_sequence(
     method: str,
     lengths: FloatArray,
@@ -265,7 +430,6 @@ def _solve_sequence(
         if not final_error < error_limit:
             break
         reached_count += 1
-    shape = shape_metrics(q, lengths)
     return SolveResult(
         method=method,
         reached=reached_count == waypoints.shape[0],
@@ -275,14 +439,12 @@ def _solve_sequence(
         joint_updates=int(joint_updates),
         position_updates=int(position_updates),
         time_s=time_s,
-        total_bend=shape.total_bend,
-        max_bend=shape.max_bend,
-        crossings=shape.crossings,
         error_limit=error_limit,
         max_cycles=max_cycles,
         waypoints=int(waypoints.shape[0]),
         waypoints_reached=reached_count,
         extra=extra,
+        link_lengths=lengths,
     )
 
 
@@ -326,14 +488,19 @@ def solve(
     Raises:
         ValueError: On an unknown method or a malformed argument (named in the message).
     """
-    name, lengths, start, step, limit, cap = _prepare(
-        method, n_links, max_step_deg, error_limit, max_cycles, q0, link_lengths, config
-    )
+    name = _check_method(method)
+    chain = _chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, config)
+    n = chain.lengths.shape[0]
+    start = chain.straight if q0 is None else validate_angles(q0, n, "q0")
     if target is None:
         raise ValueError("target is required: a paper point 1, 2 or 3 or an (x, y) pair")
-    point = _check_target(target, lengths)
-    _warn_unreachable(point, lengths)
-    return _solve_sequence(name, lengths, start, point[None, :], step, limit, cap)
+    x, y = _target_of(target, chain)
+    if name == "ccd" or name == "iccd":
+        return _solve_cyclic(name, chain, start, x, y)
+    point = np.array([[x, y]])
+    return _solve_sequence(
+        name, chain.lengths, start, point, chain.max_step, chain.error_limit, chain.cap
+    )
 
 
 def solve_path(
