@@ -17,6 +17,13 @@ second of each and the ratios, all measured in this run (best of ``--repeat``). 
 cycles must agree (up to rounding on a rare cycle): it is the same algorithm. Cost per cycle
 that does not grow with n shows as a kernel rate that is the same for n = 10 and n = 100.
 
+A second table is what a user pays per call, on the paper's points (short and long solves):
+``baselines.solve`` (validation, the compiled solve, the result; the shape metrics are computed
+on first access, so not here), the same with the shape metrics read (what ``nlink-eval paper``
+pays), the kernel called directly from Python (its arrays allocated, its constants given: the
+floor), and the per-cycle-trig loop called the same way; then the overhead of ``solve`` above
+the kernel. (``benchmarks/bench_batch.py`` measures ``solve_batch``.)
+
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_kernel.py
 """
 
@@ -30,8 +37,9 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
+from baselines import solve
 from baselines.kernels import cyclic_kernel
-from chain_env.task import sample_targets
+from chain_env.task import paper_point, sample_targets
 
 
 @numba.njit(cache=True)
@@ -193,6 +201,73 @@ def main(argv: list[str] | None = None) -> None:
                     f" {rates['kernel'] / rates['reference']:10.1f}"
                     + (f"  (cycle counts differ by {spread})" if spread else "")
                 )
+    per_call_table(args.repeat)
+
+
+PER_CALL_CASES = (  # (n, paper point, max step [deg]): 41, 822, 448 and 901 CCD cycles
+    (10, 1, 10.0),
+    (100, 1, 10.0),
+    (10, 3, 1.0),
+    (100, 1, 1.0),
+)
+
+
+def _per_call(call: Callable[[], object], repeat: int, budget_s: float = 0.05) -> float:
+    """Best time of one ``call()`` [s], each timing a loop of calls lasting about ``budget_s``."""
+    call()
+    start = time.perf_counter()
+    call()
+    calls = max(1, int(budget_s / max(time.perf_counter() - start, 1e-7)))
+    best = math.inf
+    for _ in range(repeat):
+        start = time.perf_counter()
+        for _ in range(calls):
+            call()
+        best = min(best, (time.perf_counter() - start) / calls)
+    return best
+
+
+def _per_call_row(n: int, point: int, step_deg: float, repeat: int) -> str:
+    lengths = np.ones(n)
+    tx, ty = (float(v) for v in paper_point(point, lengths))
+    step = math.radians(step_deg)
+    cos_step, sin_step, cap = math.cos(step), math.sin(step), 10000 * n
+    trace = np.empty(0, dtype=np.int64)
+
+    def kernel() -> int:
+        zc = np.ones(n)
+        zs = np.zeros(n)
+        cycles, _, _, _ = cyclic_kernel(
+            lengths, zc, zs, tx, ty, cos_step, sin_step, True, 1e-4, cap, False, trace,
+            np.empty(2),
+        )  # fmt: skip
+        return cycles
+
+    cycles = solve("ccd", n, point, step_deg).cycles
+    if kernel() != cycles:
+        raise RuntimeError(f"kernel and solve disagree at n={n}, point {point}, {step_deg} deg")
+    times = {
+        "solve": _per_call(lambda: solve("ccd", n, point, step_deg), repeat),
+        "shape": _per_call(lambda: solve("ccd", n, point, step_deg).crossings, repeat),
+        "kernel": _per_call(kernel, repeat),
+        "trig": _per_call(lambda: _trig_solve(lengths, tx, ty, step, 0.01, cap, False), repeat),
+    }
+    us = {name: value * 1e6 for name, value in times.items()}
+    return (
+        f"{n:4d} {point:5d} {step_deg:5g} {cycles:6d}  {us['solve']:8.1f} {us['shape']:8.1f} "
+        f"{us['kernel']:8.1f} {us['trig']:8.1f}  {us['solve'] - us['kernel']:12.1f}"
+    )
+
+
+def per_call_table(repeat: int) -> None:
+    """Print what one call of ``solve`` costs against the kernel (see the module docstring)."""
+    print(f"\nper call [us], CCD on the paper's points (best of {repeat} loops)")
+    print(
+        f"{'n':>4} {'point':>5} {'step':>5} {'cycles':>6}  {'solve':>8} {'+shape':>8} "
+        f"{'kernel':>8} {'trig':>8}  {'solve-kernel':>12}"
+    )
+    for n, point, step_deg in PER_CALL_CASES:
+        print(_per_call_row(n, point, step_deg, repeat))
 
 
 if __name__ == "__main__":
