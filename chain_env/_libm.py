@@ -12,6 +12,12 @@ are branch-free versions of the classic algorithms, accurate to a few ulp:
   with a reduced Taylor ``exp``; within 3 ulp.
 * :func:`norm`: ``sqrt(a^2 + b^2)``, ``hypot`` where the squares would under- or overflow.
 * :func:`clip`: selects, not branches.
+* :func:`next_double`: a draw of a NumPy bit generator, through the C function that
+  ``np.random.Generator`` itself calls (its address and the state's, from
+  ``BitGenerator.ctypes``, are plain integers, so the kernels stay cacheable across processes:
+  no address is compiled in). ``Generator.uniform(low, high)`` is ``low + (high - low) *
+  next_double()`` in NumPy's C code, so the compiled resets draw NumPy's values bit for bit and
+  leave each ``Generator`` where NumPy's own draws would.
 
 numba compiles without fast-math (no reassociation, no fused multiply-add), so a vectorised
 loop computes exactly what its scalar remainder computes: the results do not depend on how
@@ -22,11 +28,24 @@ library.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
-__all__ = ["SQ_HIGH", "SQ_LOW", "TRIG_LIMIT", "clip", "norm", "sincos", "sincos_checked", "tanh"]
+__all__ = [
+    "SQ_HIGH",
+    "SQ_LOW",
+    "TRIG_LIMIT",
+    "clip",
+    "next_double",
+    "norm",
+    "sincos",
+    "sincos_checked",
+    "tanh",
+]
 
 TRIG_LIMIT = 1.0e6  # [rad] beyond it the 3-part reduction loses bits: use the C library
 _TWO_OVER_PI = 6.36619772367581382433e-01
@@ -147,3 +166,23 @@ def norm(a: float, b: float) -> float:  # pragma: no cover - compiled
     if SQ_LOW < s < SQ_HIGH:
         return math.sqrt(s)
     return math.hypot(a, b)
+
+
+@intrinsic
+def next_double(typingctx: Any, function: Any, state: Any) -> Any:  # pragma: no cover - compiled
+    """``double (*function)(void *state)`` called on ``state``: one bit generator draw in [0, 1).
+
+    Both arguments are integers: the addresses of a bit generator's ``next_double`` and of its
+    state (``BitGenerator.ctypes.next_double`` and ``.state_address``). The caller keeps the
+    bit generator alive and passes only non-zero addresses.
+    """
+    if not (isinstance(function, types.Integer) and isinstance(state, types.Integer)):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        void_p = ir.IntType(8).as_pointer()
+        prototype = ir.FunctionType(ir.DoubleType(), [void_p])
+        callee = builder.inttoptr(args[0], prototype.as_pointer())
+        return builder.call(callee, [builder.inttoptr(args[1], void_p)])
+
+    return types.float64(function, state), codegen

@@ -3,9 +3,10 @@
 One set of kernels (:mod:`chain_env._step`) advances ``m`` chains at once: the single env
 runs them with ``m = 1``, the vector env with ``m = num_envs``. Their state is a structure of
 arrays, one column per chain, so that the kernels' stages are loops over the chains that LLVM
-vectorises. Four arrays:
+vectorises. The arrays:
 
-``state`` (float64, ``(float_rows(n), m)`` = ``(7n + 5, m)``)
+``state`` (float64, ``(float_rows(n), m)`` = ``(7n + 5, m)``; the vector env pads the columns,
+:func:`columns`)
 
     ==================  ==================================================================
     rows                content
@@ -25,12 +26,22 @@ vectorises. Four arrays:
 ``counters`` (int64, ``(COUNTER_ROWS, m)``)
     ``CYCLES`` (steps since the reset), ``UPDATES`` (joint updates), ``NEXT`` (the joint the
     next cyclic step moves), ``PASS_END`` (the last joint of the current pass), ``LOW`` (the
-    lowest joint moved since the positions were rebuilt) and ``SKIP`` (set by the vector env
-    for a sub-env that it resets after the step).
+    lowest joint moved since the positions were rebuilt) and ``SKIP`` (``SKIPPED``: the
+    sub-env ended in ``NEXT_STEP`` mode, so the next step does not move it but resets it;
+    ``RESTARTED``: that step has drawn and prepared its new episode, and its stages observe
+    it without moving it).
 
 ``params`` (float64, ``(PARAM_COUNT + n,)``, :func:`new_params`)
     The constants of a configuration: max step, ``1 / L``, ``1 / (10 eps)``, ``eps``, the mode
-    and schedule flags, ``L``, the reward's normaliser and code, then the link lengths.
+    and schedule flags, ``L``, the reward's normaliser and code, what a reset draws (the random
+    target flag and the bounds of its squared radius ``r_min^2`` and ``r_max^2 - r_min^2``, or
+    the fixed target; the random start flag), then the link lengths.
+
+``rngs`` (int64, ``(RNG_ROWS, m)``, the vector env only)
+    Sub-env ``k``'s ``np.random.Generator`` as the compiled reset draws from it: the address
+    of its bit generator's ``next_double`` function (``RNG_NEXT_DOUBLE``) and of its state
+    (``RNG_STATE``), both from ``BitGenerator.ctypes``; 0 where a sub-env has none (its resets
+    then run in Python).
 
 ``scratch`` (float64, ``(scratch_rows(n), m)``)
     The stages' intermediate rows (the task rows of the observation, the cyclic move's new
@@ -40,10 +51,13 @@ vectorises. Four arrays:
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 import numpy.typing as npt
 
 from chain_env.config import ChainConfig
+from chain_env.kinematics import reach_limits
 from chain_env.reward import log_scale
 from chain_env.task import FINE_SCALE
 
@@ -55,10 +69,17 @@ __all__ = [
     "LOW",
     "NEXT",
     "PASS_END",
+    "RESTARTED",
+    "RNG_NEXT_DOUBLE",
+    "RNG_ROWS",
+    "RNG_STATE",
     "SKIP",
+    "SKIPPED",
     "TARGET",
     "UPDATES",
+    "columns",
     "float_rows",
+    "generator_addresses",
     "new_params",
     "new_state",
     "scratch_rows",
@@ -67,6 +88,12 @@ __all__ = [
 # Rows of ``counters``.
 CYCLES, UPDATES, NEXT, PASS_END, LOW, SKIP = range(6)
 COUNTER_ROWS = 6
+# Values of ``counters[SKIP]``: stepped; ended (not stepped, until reset); restarted by this
+# step (drawn and prepared before it, not moved, observed by it).
+SKIPPED, RESTARTED = 1, 2
+# Rows of ``rngs``.
+RNG_NEXT_DOUBLE, RNG_STATE = range(2)
+RNG_ROWS = 2
 # Rows 7n + offset of ``state``.
 END, TARGET, ERROR = 0, 2, 4
 # Rows of ``scratch``: the 10 task rows of the observation, the cyclic move's new angle and its
@@ -83,8 +110,14 @@ SCRATCH_TASK, SCRATCH_NEW, SCRATCH_ACTIONS = 0, 10, 13
     PARAM_TOTAL,
     PARAM_LOG_SCALE,
     PARAM_REWARD,
-) = range(9)
-PARAM_COUNT = 9
+    PARAM_RANDOM_TARGET,
+    PARAM_R2_LOW,
+    PARAM_R2_SPAN,
+    PARAM_TARGET_X,
+    PARAM_TARGET_Y,
+    PARAM_RANDOM_START,
+) = range(15)
+PARAM_COUNT = 15
 
 
 def float_rows(n: int) -> int:
@@ -95,6 +128,19 @@ def float_rows(n: int) -> int:
 def scratch_rows(n: int) -> int:
     """Number of rows of the kernels' float ``scratch`` for ``n``-link chains."""
     return SCRATCH_ACTIONS + n
+
+
+def columns(m: int) -> int:
+    """Columns of the state arrays of ``m`` chains: ``m`` padded by at most 15 unused columns.
+
+    A chain's column crosses every row of ``state``; with rows of a multiple of 4 KiB (``m`` a
+    power of two, 1024 say) all its entries fall into one L1 cache set, which the stages that
+    walk the chains one by one thrash. Padded to ``8 (2j + 1)`` columns, consecutive rows start
+    an odd number of cache lines apart and spread over the sets. The kernels loop over the
+    ``m`` chains of their ``actions`` and never touch the padding.
+    """
+    padded = -(-m // 8) * 8
+    return padded if (padded // 8) % 2 else padded + 8
 
 
 def new_params(config: ChainConfig) -> npt.NDArray[np.float64]:
@@ -115,15 +161,46 @@ def new_params(config: ChainConfig) -> npt.NDArray[np.float64]:
     head[PARAM_TOTAL] = total
     head[PARAM_LOG_SCALE] = log_scale(total, eps)
     head[PARAM_REWARD] = config.reward_code
+    # What task.sample_targets draws: rng.uniform(low, high) is low + (high - low) * u in numpy,
+    # with the same float64 operations on the same values as here.
+    r_min, r_max = reach_limits(config.lengths)
+    fixed = config.fixed_target
+    head[PARAM_RANDOM_TARGET] = fixed is None
+    head[PARAM_R2_LOW] = r_min * r_min
+    head[PARAM_R2_SPAN] = r_max * r_max - r_min * r_min
+    if fixed is not None:
+        head[PARAM_TARGET_X], head[PARAM_TARGET_Y] = fixed
+    head[PARAM_RANDOM_START] = config.random_start
     return np.concatenate((head, config.lengths))
 
 
 def new_state(
     n: int, m: int
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
-    """Zeroed ``(state, counters, scratch)`` for ``m`` chains of ``n`` links."""
+    """Zeroed ``(state, counters, scratch)`` with ``m`` columns, for chains of ``n`` links.
+
+    The vector env asks for :func:`columns` of its count, the single env for 1.
+    """
     return (
         np.zeros((float_rows(n), m), dtype=np.float64),
         np.zeros((COUNTER_ROWS, m), dtype=np.int64),
         np.zeros((scratch_rows(n), m), dtype=np.float64),
     )
+
+
+def generator_addresses(rng: np.random.Generator) -> tuple[int, int]:
+    """``(next_double, state)`` addresses of ``rng``'s bit generator, or ``(0, 0)`` if unknown.
+
+    ``np.random.Generator`` draws every float through its bit generator's C ``next_double``;
+    ``BitGenerator.ctypes`` exposes it and the state it takes (every NumPy bit generator has
+    them). The addresses stay valid while ``rng`` lives: its state changes in place.
+    """
+    try:
+        handles = rng.bit_generator.ctypes
+        function = ctypes.cast(handles.next_double, ctypes.c_void_p).value
+        state = int(handles.state_address)
+    except (AttributeError, TypeError, ctypes.ArgumentError):
+        return 0, 0
+    if not function or not state or max(function, state) >= 2**63:  # int64 rows
+        return 0, 0
+    return int(function), state

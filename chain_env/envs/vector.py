@@ -5,9 +5,8 @@ registered ``vector_entry_point``). Every sub-env follows the single environment
 (:class:`chain_env.envs.nlink_chain.NLinkChainEnv`): the same settings object and validation
 (:class:`chain_env.config.ChainConfig`), the same spaces, reward, termination, truncation,
 observation and info keys. The whole batch is advanced by one compiled call
-(:func:`chain_env._step.step_batch`, numba, compiled on first use and cached); no Python loop
-runs over the sub-envs in :meth:`step` (resets draw from each sub-env's own generator, so they
-loop over the sub-envs that reset).
+(:func:`chain_env._step.step_batch`, numba, compiled on first use and cached), the resets of
+the sub-envs that end included; no Python loop runs over the sub-envs in :meth:`step`.
 
 Equivalence with the single env, bit for bit
     Sub-env ``k`` behaves exactly like a single env reset with seed ``seed + k`` and fed the
@@ -15,24 +14,46 @@ Equivalence with the single env, bit for bit
     (:mod:`chain_env._step`) on a batch of one, and a sub-env's results depend only on its own
     state and action; the reward is :func:`chain_env.reward.step_reward`, in the kernel. So
     observations, rewards, flags and infos are identical, across episode boundaries.
-    ``tests/test_vector.py`` checks it against ``N`` single envs and against Gymnasium's
-    ``SyncVectorEnv`` of single envs in every autoreset mode.
+    ``tests/chain_env/test_vector.py`` and ``test_autoreset.py`` check it against ``N``
+    single envs and against Gymnasium's ``SyncVectorEnv`` of single envs in every autoreset
+    mode, over many episode boundaries.
+
+Resets and the generators
+    Sub-env ``k`` has its own ``np.random.Generator`` (``get_attr("np_random")``), seeded
+    ``seed + k``. A reset draws the target, then ``q``, as the single env does; the compiled
+    step draws them from that generator itself, through its bit generator's C
+    ``next_double`` (the function ``Generator.uniform`` calls; see :mod:`chain_env._step`),
+    so the values are NumPy's bit for bit and the generator is left where NumPy's own draws
+    leave it. This env holds the generators, which keeps their addresses valid; a copy
+    (pickle, ``deepcopy``) takes its own. The compiled draws do not take a bit generator's
+    lock: do not draw from a sub-env's generator in another thread while this env steps.
+    Resets with options (``target``, ``q``), with a target sampler
+    (:meth:`set_target_sampler`, a Python callback), or of a sub-env whose generator has no
+    ``BitGenerator.ctypes`` run in Python (``chain_env.task``'s samplers), as before.
 
 Cost per sub-env step
     The kernels' stages are loops over the sub-envs (structure-of-arrays state), which LLVM
     vectorises. ``"joints"`` mode moves every joint: ``n`` vectorised ``sincos`` and the link
     directions as complex products, O(n). ``"cyclic"`` mode moves joint ``j`` only: one
     ``sincos`` and a rotation of the end point about ``p_j``, with the joint positions rebuilt
-    once per pass, amortised O(1) (see :mod:`chain_env._step`).
+    once per pass, amortised O(1) (see :mod:`chain_env._step`). An automatic reset costs
+    about one sub-env step in ``NEXT_STEP`` mode (its draws, and the rebuild of the chain in
+    cyclic mode) and two to three in ``SAME_STEP`` mode (the final observation and info too,
+    and ``final_obs`` needs one array object per episode that ends);
+    ``benchmarks/bench_vector.py`` measures episodes of 20 and ``50 n`` steps.
 
 Autoreset (``autoreset_mode``, default ``NEXT_STEP`` as in ``CartPoleVectorEnv``)
     * ``NEXT_STEP``: the step after a sub-env terminated or truncated resets it (its action is
-      ignored) and returns the reset observation and info, reward 0 and both flags ``False``.
+      ignored) and returns the reset observation and info, reward 0 and both flags ``False``;
+      the compiled step draws and starts it, then observes it with the others, unmoved.
     * ``SAME_STEP``: a sub-env that ends is reset in the same step; the returned observation and
       info are the reset ones, and ``info["final_obs"]`` (object array of observations) and
       ``info["final_info"]`` (dict of arrays) hold the last step's, with Gymnasium's masks
       ``info["_final_obs"]`` and ``info["_final_info"]`` (this is the layout of
-      ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)``). The SB3 adapter uses this mode.
+      ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)``). The SB3 adapter uses this mode. The
+      compiled step copies out the final observations and infos before it resets; this env
+      turns them into Gymnasium's layout with a few array copies (``final_obs`` holds views
+      of one fresh block).
     * ``DISABLED``: nothing resets by itself; call ``reset(options={"reset_mask": mask})``.
       Stepping a sub-env that has ended continues its episode (its cycle count keeps growing).
 
@@ -84,6 +105,11 @@ TargetSampler = Callable[[np.random.Generator, FloatArray, FloatArray], "npt.Arr
 
 _OPTION_KEYS = frozenset({"target", "q", "reset_mask"})
 _INFO_KEYS = ("error", "is_success", "cycles", "joint_updates", "end_point", "next_joint")
+_AUTORESET_CODES = {
+    AutoresetMode.DISABLED: _step.DISABLED,
+    AutoresetMode.NEXT_STEP: _step.NEXT_STEP,
+    AutoresetMode.SAME_STEP: _step.SAME_STEP,
+}
 _F32 = np.dtype(np.float32)
 _F64 = np.dtype(np.float64)
 
@@ -170,14 +196,29 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         )
         # The kernels' state, one column per sub-env (chain_env._state's layout).
         self._params = _state.new_params(config)
-        self._state, self._counters, self._scratch = _state.new_state(n, m)
+        # (Padded columns: see _state.columns; the sub-envs are the first m.)
+        self._state, self._counters, self._scratch = _state.new_state(n, _state.columns(m))
         self._counters[_state.NEXT] = n - 1
         self._bind_views()
-        self._obs = np.zeros((m, self.single_observation_space.shape[0]), dtype=np.float32)
-        self._pending = False  # NEXT_STEP: some sub-envs reset at the next step
+        size = self.single_observation_space.shape[0]
+        self._obs = np.zeros((m, size), dtype=np.float32)
         self._info_keys = _INFO_KEYS if self._cyclic else _INFO_KEYS[:-1]
+        self._mask_keys = tuple(f"_{key}" for key in self._info_keys)
+        self._autoreset = _AUTORESET_CODES[self.autoreset_mode]
+        # Sub-env k's generator, and its addresses for the compiled resets (chain_env._state).
         self._rngs: list[np.random.Generator | None] = [None] * m
+        self._rng_addresses = np.zeros((_state.RNG_ROWS, m), dtype=np.int64)
         self._sampler: TargetSampler | None = None
+        # The compiled step's reused outputs: the rows that ended or are left to reset here, and
+        # (SAME_STEP only) the final observations, copied out of it when a sub-env ends.
+        self._rows_out = np.zeros((3, m), dtype=np.int64)
+        self._same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
+        self._final_obs = np.zeros((m if self._same_step else 0, size), dtype=np.float32)
+        self._no_final = (  # the final infos' placeholders in the other modes
+            np.zeros(0, dtype=np.float64),
+            np.zeros((3, 0), dtype=np.int64),
+            np.zeros((0, 0), dtype=np.bool_),
+        )
         self._has_reset = False
 
     # --- read-only properties (the single env's, batched) ------------------------------------
@@ -205,17 +246,17 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
     @property
     def cycles(self) -> npt.NDArray[np.int64]:
         """Steps since each sub-env's reset, shape ``(num_envs,)`` (a copy)."""
-        return self._counters[_state.CYCLES].copy()
+        return self._counts[_state.CYCLES].copy()
 
     @property
     def joint_updates(self) -> npt.NDArray[np.int64]:
         """Joint changes since each sub-env's reset, shape ``(num_envs,)`` (a copy)."""
-        return self._counters[_state.UPDATES].copy()
+        return self._counts[_state.UPDATES].copy()
 
     @property
     def next_joint(self) -> npt.NDArray[np.int64] | None:
         """The joint each sub-env's next step moves (cyclic mode), else ``None``."""
-        return self._counters[_state.NEXT].copy() if self._cyclic else None
+        return self._counts[_state.NEXT].copy() if self._cyclic else None
 
     # --- Gymnasium API -------------------------------------------------------------------------
 
@@ -282,14 +323,19 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         self._require_reset()
         a = self._validate_actions(actions)
         m = self.num_envs
-        # Sub-envs that ended at the last step (NEXT_STEP): the kernel skips them (their flags
-        # come out False), then they are reset here.
-        restart = np.flatnonzero(self._counters[_state.SKIP]) if self._pending else None
         keys = self._info_keys
         flags = np.empty((3 + len(keys), m), dtype=np.bool_)  # fresh outputs of the kernel
         values = np.empty(4 * m, dtype=np.float64)
         counts = np.empty((3, m), dtype=np.int64)
-        bad = _step.step_batch(
+        if self._same_step:  # the final infos, written if a sub-env ends (SyncVectorEnv's layout)
+            final_values = np.empty(3 * m, dtype=np.float64)
+            final_counts = np.empty((3, m), dtype=np.int64)
+            final_flags = np.empty((1 + len(keys) + 2, m), dtype=np.bool_)
+        else:
+            final_values, final_counts, final_flags = self._no_final
+        # One compiled call steps every sub-env and resets those that end (autoreset_mode);
+        # what it cannot draw (a target sampler, a sub-env without a known generator) it lists.
+        bad, ended, left = _step.step_batch(
             self._state,
             self._counters,
             self._params,
@@ -299,16 +345,22 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
             flags,
             values,
             counts,
+            self._rng_addresses,
+            self._rows_out,
+            self._final_obs,
+            final_values,
+            final_counts,
+            final_flags,
             self._max_cycles,
             self._time_limit,
+            self._autoreset,
+            self._sampler is None,
         )
         if bad >= 0:
             rows = np.flatnonzero(~np.isfinite(a).all(axis=1))[:10]
             raise ValueError(
                 f"actions must be finite; sub-env(s) {rows.tolist()} got {a[rows].tolist()}"
             )
-        terminated, truncated = flags[0], flags[1]
-        rewards = values[:m]
         info = {
             "error": values[m : 2 * m],
             "is_success": flags[2],
@@ -318,25 +370,18 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         }
         if self._cyclic:
             info["next_joint"] = counts[2]
-        if restart is not None and restart.size:
-            self._reset_rows(restart, None, None, None)
-            self._refresh_info(info, restart)  # their rewards are 0 (skipped by the kernel)
-        self._pending = False
-        done = terminated | truncated
-        final: dict[str, Any] = {}
-        if done.any():
-            if self.autoreset_mode == AutoresetMode.SAME_STEP:
-                ended = np.flatnonzero(done)
-                final = self._final_entries(ended, info)
-                self._reset_rows(ended, None, None, None)
-                self._refresh_info(info, ended)
-            elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
-                self._counters[_state.SKIP, done] = 1
-                self._pending = True
-        for k, key in enumerate(keys):
-            info[f"_{key}"] = flags[3 + k]
-        info.update(final)
-        return self._obs.copy(), rewards, terminated, truncated, info
+        final = None
+        if ended and self._same_step:
+            final = self._final_entries(ended, final_values, final_counts, final_flags)
+        if left:  # the resets the kernel left (rewards and flags stay the kernel's)
+            rows = self._rows_out[1, :left].copy()
+            self._reset_rows(rows, None, None, None)
+            self._refresh_info(info, rows)
+        for k, key in enumerate(self._mask_keys):
+            info[key] = flags[3 + k]
+        if final is not None:
+            info.update(final)
+        return self._obs.copy(), values[:m], flags[0], flags[1], info
 
     def set_target_sampler(self, sampler: TargetSampler | None) -> None:
         """Draw each episode's target with ``sampler`` (a training aid, e.g. a curriculum).
@@ -375,16 +420,21 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
     # --- internals -----------------------------------------------------------------------------
 
     def _bind_views(self) -> None:
-        """Named ``(rows, num_envs)`` views of the kernels' state ``F``."""
-        n = self._n
-        self._q = self._state[:n]
-        self._target = self._state[7 * n + _state.TARGET : 7 * n + _state.TARGET + 2]
-        self._end = self._state[7 * n + _state.END : 7 * n + _state.END + 2]
-        self._error = self._state[7 * n + _state.ERROR]
+        """Named ``(rows, num_envs)`` views of the kernels' state (the sub-envs' columns)."""
+        n, m = self._n, self.num_envs
+        self._q = self._state[:n, :m]
+        self._target = self._state[7 * n + _state.TARGET : 7 * n + _state.TARGET + 2, :m]
+        self._end = self._state[7 * n + _state.END : 7 * n + _state.END + 2, :m]
+        self._error = self._state[7 * n + _state.ERROR, :m]
+        self._counts = self._counters[:, :m]
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._bind_views()  # pickle copies views: bind them to the state again
+        # The generators are new objects: the compiled resets need their addresses.
+        for k, rng in enumerate(self._rngs):
+            if rng is not None:
+                self._set_rng(k, rng)
 
     def _require_reset(self) -> None:
         if not self._has_reset:
@@ -449,6 +499,11 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
                 out[i] = validate_angles(arr[k], self._n, name=f"q of sub-env {k}")
         return out
 
+    def _set_rng(self, k: int, rng: np.random.Generator) -> None:
+        """Give sub-env ``k`` the generator ``rng``; holding it keeps its addresses valid."""
+        self._rngs[k] = rng
+        self._rng_addresses[:, k] = _state.generator_addresses(rng)
+
     def _reset_rows(
         self,
         rows: npt.NDArray[np.int64],
@@ -456,13 +511,32 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         targets: FloatArray | None,
         angles: FloatArray | None,
     ) -> None:
-        """Reset sub-envs ``rows`` like ``NLinkChainEnv.reset`` (same RNG draws, same order)."""
+        """Reset sub-envs ``rows`` like ``NLinkChainEnv.reset`` (same RNG draws, same order).
+
+        The rows that draw everything from a known generator are drawn and started by the
+        compiled :func:`chain_env._step.draw_rows`; given targets or angles, a target sampler or
+        an unknown generator take the Python path (``task``'s samplers), row by row.
+        """
+        for k in rows.tolist():
+            seed = None if seeds is None else seeds[k]
+            if seed is not None or self._rngs[k] is None:
+                self._set_rng(k, seeding.np_random(seed)[0])
+        if targets is None and angles is None and self._sampler is None:
+            known = self._rng_addresses[_state.RNG_NEXT_DOUBLE, rows] != 0
+            _step.draw_rows(
+                self._state,
+                self._counters,
+                self._params,
+                self._scratch,
+                self._obs,
+                self._rng_addresses,
+                np.ascontiguousarray(rows[known], dtype=np.int64),
+            )
+            rows = rows[~known]
+            if rows.size == 0:
+                return
         for i, k in enumerate(rows.tolist()):
             rng = self._rngs[k]
-            seed = None if seeds is None else seeds[k]
-            if seed is not None or rng is None:
-                rng, _ = seeding.np_random(seed)
-                self._rngs[k] = rng
             if targets is not None:
                 target = targets[i]
             elif self._fixed_target is None:
@@ -518,12 +592,12 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         values: dict[str, Any] = {
             "error": error,
             "is_success": error < self._error_limit,
-            "cycles": self._counters[_state.CYCLES].copy(),
-            "joint_updates": self._counters[_state.UPDATES].copy(),
+            "cycles": self._counts[_state.CYCLES].copy(),
+            "joint_updates": self._counts[_state.UPDATES].copy(),
             "end_point": self._end.T.copy(),
         }
         if self._cyclic:
-            values["next_joint"] = self._counters[_state.NEXT].copy()
+            values["next_joint"] = self._counts[_state.NEXT].copy()
         # One fresh block for all the masks (each key gets its own row).
         present = np.empty((len(values), self.num_envs), dtype=np.bool_)
         present[:] = True if mask is None else mask
@@ -544,25 +618,41 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         if self._cyclic:
             info["next_joint"][rows] = self._counters[_state.NEXT, rows]
 
-    def _final_entries(self, ended: npt.NDArray[np.int64], info: dict[str, Any]) -> dict[str, Any]:
-        """``final_obs``/``final_info`` of the sub-envs ``ended`` (before they are reset)."""
-        mask = np.zeros(self.num_envs, dtype=np.bool_)
-        mask[ended] = True
-        final_obs = np.full(self.num_envs, None, dtype=object)
-        for k in ended.tolist():
-            final_obs[k] = self._obs[k].copy()
-        final_info: dict[str, Any] = {}
-        for key in self._info_keys:
-            # As SyncVectorEnv builds it: zeros where a sub-env did not end.
-            value = info[key].copy()
-            value[~mask] = 0
-            final_info[key] = value
-            final_info[f"_{key}"] = mask.copy()
+    def _final_entries(
+        self,
+        ended: int,
+        values: npt.NDArray[np.float64],
+        counts: npt.NDArray[np.int64],
+        flags: npt.NDArray[np.bool_],
+    ) -> dict[str, Any]:
+        """``final_obs``/``final_info`` of the ``ended`` sub-envs that the kernel just reset.
+
+        The kernel copied their last observations out (in the order of ``_rows_out[0]``) and
+        wrote the full-width final infos ``values``, ``counts``, ``flags`` (zeros where a
+        sub-env did not end, as ``SyncVectorEnv`` builds them); arranged here as Gymnasium's
+        layout, on arrays of this step's own.
+        """
+        m = self.num_envs
+        rows = self._rows_out[0, :ended]
+        block = self._final_obs[:ended].copy()
+        final_obs = np.empty(m, dtype=object)  # None where a sub-env did not end
+        final_obs[rows] = np.fromiter(block, dtype=object, count=ended)  # row views of block
+        final_info: dict[str, Any] = {
+            "error": values[:m],
+            "is_success": flags[0],
+            "cycles": counts[0],
+            "joint_updates": counts[1],
+            "end_point": values[m:].reshape(m, 2),
+        }
+        if self._cyclic:
+            final_info["next_joint"] = counts[2]
+        for k, key in enumerate(self._mask_keys):
+            final_info[key] = flags[1 + k]
         return {
             "final_obs": final_obs,
-            "_final_obs": mask.copy(),
+            "_final_obs": flags[-2],
             "final_info": final_info,
-            "_final_info": mask.copy(),
+            "_final_info": flags[-1],
         }
 
     def __repr__(self) -> str:
