@@ -14,7 +14,7 @@ $(BIN)/python:
 # torch goes in first, on its own, so that the CPU build pinned in the constraints is the one taken.
 $(VENV)/.installed: $(BIN)/python pyproject.toml requirements/constraints.txt
 	$(PIP_INSTALL) "torch==2.13.0"
-	$(PIP_INSTALL) -e ".[train,test,bench]"
+	$(PIP_INSTALL) -e ".[train,test,bench,scale,stats]"
 	touch $@
 
 install: $(VENV)/.installed

@@ -1,7 +1,8 @@
-"""``nlink-train``: the training command line (``nlink-train ppo ...``).
+"""``nlink-train``: the training command line (``nlink-train ppo ...``, ``nlink-train sweep ...``).
 
 Each subcommand hands its remaining arguments to the ``main(argv)`` of its module, so
-``nlink-train ppo --help`` and ``python -m train.ppo --help`` show the same flags.
+``nlink-train ppo --help`` and ``python -m train.ppo --help`` show the same flags (and
+``nlink-train sweep --help`` those of ``python -m train.sweep``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ __all__ = ["main"]
 
 SUBCOMMANDS: dict[str, str] = {
     "ppo": "train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD",
+    "sweep": "a grid of ppo runs (n, mode, seeds) on a process pool or Ray, and its leaderboard",
 }
 
 
@@ -27,7 +29,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="nlink-train",
         description="Train RL comparators on NLinkChain-v0.",
-        epilog="Run 'nlink-train <algo> --help' for the flags of one algorithm.",
+        epilog="Run 'nlink-train <command> --help' for the flags of one command.",
     )
     parser.add_argument(
         "algo",
@@ -41,6 +43,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from train import ppo
 
         return ppo.main(argv[1:], prog="nlink-train ppo")
+    if algo == "sweep":
+        from train import sweep
+
+        return sweep.main(argv[1:], prog="nlink-train sweep")
     parser.error(f"unknown algorithm {algo!r}")  # pragma: no cover - choices catch it first
     return 2  # pragma: no cover
 

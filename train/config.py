@@ -57,11 +57,13 @@ __all__ = [
     "MAX_TORCH_THREADS",
     "MAX_TOTAL_TIMESTEPS",
     "MIN_STEP_DEG",
+    "NO_PROGRESS",
     "Args",
     "ArgsError",
     "flag_of",
     "parse_args",
     "read_run_args",
+    "split_progress",
 ]
 
 # The only environments this script trains on: an id from this tuple, never a free-form entry
@@ -71,7 +73,14 @@ CONFIG_FILE = "config.json"
 """The run directory's record of the arguments (:meth:`Args.to_json`) and of the run."""
 DEFAULT_TRAIN_CYCLES_PER_LINK = TRAINING_CYCLES_PER_LINK
 """Training horizons per link by action mode (the suite's, ``chain_env.constants``)."""
-DESCRIPTION = "Train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD."
+DESCRIPTION = (
+    "Train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD. Progress shows on "
+    "stderr: a bar when stderr is a terminal, else a line per tenth of the training and one "
+    "per evaluation; --no-progress hides it."
+)
+NO_PROGRESS = "--no-progress"
+"""The flag that hides a command's progress (not an :class:`Args` field: how a command shows
+its work is no setting of the run, so ``config.json`` does not record it)."""
 
 # --- Bounds of the fields (each field's docstring states its own; docs/decisions.md) -------
 # Ints beyond these are refused before anything is built: past them a run would exhaust memory
@@ -269,7 +278,7 @@ class Args:
     tensorboard: bool = False
     """Log to TensorBoard in the run directory."""
     progress_bar: bool = False
-    """Show a tqdm progress bar while training."""
+    """Draw the progress bar even when stderr is not a terminal (--no-progress still hides it)."""
     out_dir: str = "runs"
     """Parent directory of the run directory <env_id>__ppo__<seed> (checked writable first)."""
     overwrite: bool = False
@@ -555,6 +564,18 @@ def _literal_choices(hint: Any) -> tuple[Any, ...] | None:
 def flag_of(field: str) -> str:
     """The command-line flag of an :class:`Args` field: ``n_links`` -> ``--n-links``."""
     return "--" + field.replace("_", "-")
+
+
+def split_progress(argv: Sequence[str] | None = None) -> tuple[list[str], bool]:
+    """``argv`` (default ``sys.argv[1:]``) without :data:`NO_PROGRESS`, and whether it was absent.
+
+    Returns:
+        The other arguments, for :func:`parse_args`, and ``True`` unless ``--no-progress``
+        was given (progress shown).
+    """
+    tokens = list(sys.argv[1:] if argv is None else argv)
+    rest = [token for token in tokens if token != NO_PROGRESS]
+    return rest, len(rest) == len(tokens)
 
 
 def parse_args(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> Args:

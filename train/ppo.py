@@ -41,7 +41,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium
 import numpy as np
@@ -52,7 +52,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from train.config import CONFIG_FILE, Args, parse_args
+from train.config import CONFIG_FILE, Args, parse_args, split_progress
 from train.curriculum import TargetCurriculum, radius_fraction_at
 from train.evaluate import EPISODES_CSV, EVAL_CSV, EVAL_MD, evaluate_run
 from train.policy import MODEL_FILE, VECNORM_FILE, KinematicFeatures, PPOPolicy, load_policy
@@ -64,6 +64,8 @@ __all__ = [
     "EXIT_INTERRUPTED",
     "EXIT_TRAINING_FAILED",
     "Args",
+    "ProgressCallback",
+    "ProgressMode",
     "RunDirError",
     "TrainedRun",
     "evaluate_run",
@@ -71,6 +73,7 @@ __all__ = [
     "main",
     "make_train_env",
     "prepare_run_dir",
+    "progress_mode",
     "run_dir_for",
     "seed_everything",
     "train",
@@ -128,32 +131,113 @@ class CurriculumCallback(BaseCallback):
         return True
 
 
-class TqdmCallback(BaseCallback):
-    """A tqdm bar over the timesteps (SB3's own bar needs ``rich``, not a dependency)."""
+ProgressMode = Literal["bar", "lines"]
+"""How training progress shows on stderr: a tqdm bar, or one line per tenth of the timesteps."""
 
-    def __init__(self, total_timesteps: int) -> None:
+
+def progress_mode(args: Args, progress: bool | None = None) -> ProgressMode | None:
+    """How a run shows its training progress on stderr, if at all.
+
+    Args:
+        args: The run (its ``progress_bar``).
+        progress: ``True`` (``nlink-train ppo`` without ``--no-progress``): a tqdm bar when
+            stderr is a terminal or ``args.progress_bar`` is on, else one line per tenth of
+            the timesteps (a log file or a pipe gets no carriage-return redraws). ``False``
+            (``--no-progress``): nothing. ``None`` (:func:`train`'s default from Python):
+            the bar if ``args.progress_bar``, else nothing.
+    """
+    if progress is None:
+        progress = args.progress_bar
+    if not progress:
+        return None
+    if args.progress_bar or _stderr_is_terminal():
+        return "bar"
+    return "lines"
+
+
+def _stderr_is_terminal() -> bool:
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):  # replaced or closed stderr
+        return False
+
+
+class ProgressCallback(BaseCallback):
+    """Training progress: a tqdm bar or a line per tenth on stderr, and an optional hook.
+
+    SB3's own bar needs ``rich``, not a dependency. ``on_progress(timesteps)`` is called at the
+    end of every rollout (the sweep reports each trial's steps through it).
+    """
+
+    def __init__(
+        self,
+        total_timesteps: int,
+        mode: ProgressMode | None,
+        on_progress: Callable[[int], None] | None = None,
+        label: str = "nlink-train ppo",
+    ) -> None:
         super().__init__()
         self.total_timesteps = total_timesteps
+        self.mode = mode
+        self.on_progress = on_progress
+        self.label = label
+        self._tenths = 0
+        self._start = 0.0
+        self._bar: Any = None
 
     def _on_training_start(self) -> None:
-        from tqdm.auto import tqdm
+        self._start = time.perf_counter()
+        if self.mode == "bar":
+            from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=self.total_timesteps, unit="step", dynamic_ncols=True)
+            self._bar = tqdm(
+                total=self.total_timesteps,
+                unit="step",
+                desc=self.label,
+                dynamic_ncols=True,
+                file=sys.stderr,
+            )
 
     def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
+        if self._bar is not None:
+            self._bar.update(min(self.num_timesteps, self.total_timesteps) - self._bar.n)
         return True
 
+    def _on_rollout_end(self) -> None:
+        done = self.num_timesteps
+        if self.on_progress is not None:
+            self.on_progress(done)
+        if self.mode == "lines":
+            tenths = min(10, 10 * done // self.total_timesteps)
+            if tenths > self._tenths:
+                self._tenths = tenths
+                elapsed = time.perf_counter() - self._start
+                rate = done / elapsed if elapsed > 0 else float("nan")
+                print(
+                    f"{self.label}: {done} / {self.total_timesteps} steps "
+                    f"({100 * min(done, self.total_timesteps) // self.total_timesteps} %), "
+                    f"{rate:.0f} steps/s, {elapsed:.1f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
+
     def _on_training_end(self) -> None:
-        self.bar.close()
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
-def _callbacks(args: Args) -> list[BaseCallback]:
+def _callbacks(
+    args: Args,
+    progress: bool | None = None,
+    on_progress: Callable[[int], None] | None = None,
+) -> list[BaseCallback]:
     callbacks: list[BaseCallback] = []
     if args.curriculum == "distance":
         callbacks.append(CurriculumCallback(args))
-    if args.progress_bar:
-        callbacks.append(TqdmCallback(args.total_timesteps))
+    mode = progress_mode(args, progress)
+    if mode is not None or on_progress is not None:
+        callbacks.append(ProgressCallback(args.total_timesteps, mode, on_progress))
     return callbacks
 
 
@@ -299,7 +383,12 @@ class TrainedRun:
     policy: PPOPolicy
 
 
-def train(args: Args) -> TrainedRun:
+def train(
+    args: Args,
+    *,
+    progress: bool | None = None,
+    on_progress: Callable[[int], None] | None = None,
+) -> TrainedRun:
     """Train PPO as configured and save the run.
 
     Checks the run directory first (:func:`prepare_run_dir`), then writes ``config.json`` with
@@ -309,6 +398,10 @@ def train(args: Args) -> TrainedRun:
     training raises, ``config.json`` says ``"status": "failed"`` (``"interrupted"`` on
     ``KeyboardInterrupt``) with the error's type, message and traceback under ``"error"``, and
     the exception propagates; no model is saved.
+
+    Progress shows on stderr as :func:`progress_mode` says for ``progress`` (from Python, by
+    default only with ``args.progress_bar``); ``on_progress`` is called with the timesteps done
+    at the end of every rollout.
 
     Raises:
         RunDirError: A ``ValueError``: the run directory holds a model and ``overwrite`` is
@@ -355,7 +448,7 @@ def train(args: Args) -> TrainedRun:
         start = time.perf_counter()
         model.learn(
             total_timesteps=args.total_timesteps,
-            callback=_callbacks(args),
+            callback=_callbacks(args, progress, on_progress),
             tb_log_name="tensorboard",
         )
         wall = time.perf_counter() - start
@@ -416,6 +509,8 @@ def _linear_schedule(initial: float) -> Callable[[float], float]:
 def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> int:
     """Command-line entry: train, save, evaluate; prints the evaluation table.
 
+    Progress shows on stderr (:func:`progress_mode`) unless ``argv`` holds ``--no-progress``.
+
     Returns:
         The exit status: 0; 2 if the run directory refuses the run (it holds a model, or
         ``--out-dir`` cannot be written: checked before anything is built);
@@ -423,11 +518,12 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> in
         marked ``"failed"`` with the traceback in ``config.json``); :data:`EXIT_INTERRUPTED`
         (130) on Ctrl-C. Bad arguments exit with status 2 (:func:`train.config.parse_args`).
     """
-    args = parse_args(argv, prog)
+    rest, progress = split_progress(argv)
+    args = parse_args(rest, prog)
     run_dir = run_dir_for(args)
     try:
         try:
-            run_dir = train(args).run_dir
+            run_dir = train(args, progress=progress).run_dir
         except RunDirError as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
@@ -443,7 +539,22 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> in
             return EXIT_TRAINING_FAILED
         print(f"saved {run_dir / MODEL_FILE}")
         if args.eval_episodes > 0:
+            shown = progress_mode(args, progress) is not None
+            if shown:
+                print(
+                    f"{prog}: evaluating PPO, CCD and iCCD on {args.eval_episodes} episodes "
+                    f"(cap {args.benchmark_max_cycles} cycles)",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            start = time.perf_counter()
             evaluate_run(run_dir)
+            if shown:
+                print(
+                    f"{prog}: evaluated in {time.perf_counter() - start:.1f} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
             print((run_dir / EVAL_MD).read_text(), end="")
     except KeyboardInterrupt:
         print(f"{prog}: interrupted during the evaluation (the model is saved)", file=sys.stderr)

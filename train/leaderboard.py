@@ -1,0 +1,490 @@
+"""The leaderboard of a sweep: PPO over seeds with rliable's IQM and stratified-bootstrap CIs.
+
+:func:`leaderboard_rows` turns the rows of a sweep's ``runs.csv`` (one per PPO run,
+:data:`train.sweep.RUN_COLUMNS`) into one row per ``(n_links, max_step_deg, policy,
+action_mode)``:
+
+* **PPO** (one row per action mode): the runs' ``success_rate`` (fraction of the evaluation
+  episodes reached) and ``cycles_median`` (each run's median cycles over its successful
+  episodes), aggregated over the seeds with the interquartile mean (IQM, the 25 % trimmed mean
+  of ``rliable.metrics.aggregate_iqm``) and its 95 % stratified-bootstrap confidence interval
+  (``rliable.library.get_interval_estimates``, percentile method, :data:`BOOTSTRAP_REPS`
+  resamples from the fixed :data:`BOOTSTRAP_SEED`). A run without a successful episode has no
+  median cycles: it counts in the success, not in the cycles (``cycles_runs``).
+* **CCD** and **iCCD** (cyclic mode): exact, from the same evaluation episodes (each run's
+  evaluation runs them, :mod:`train.evaluate`; every run of one ``(n_links, max_step_deg)``
+  gives the same numbers), so without seeds or interval.
+* **all** (``n_links`` ``"all"``): PPO's success over every ``(n_links, max_step_deg)`` of one
+  action mode, the bootstrap stratified by task (runs resampled within each task), when the
+  mode has two tasks or more. Cycles are not pooled across chain lengths.
+
+:func:`write_leaderboard` writes ``leaderboard.csv`` (:data:`LEADERBOARD_COLUMNS`),
+``leaderboard.md`` and ``performance_profile.png``: rliable's performance profile of the runs'
+success rates (the fraction of runs whose success exceeds each threshold, with 95 % bootstrap
+bands), drawn on a bare matplotlib ``Figure`` (the Agg canvas, no display).
+
+rliable (and its ``arch`` bootstrap) is the optional ``stats`` extra:
+``pip install "nlink-chain[stats]"``. Its stratified bootstrap draws from numpy's global RNG;
+each estimate here seeds it with :data:`BOOTSTRAP_SEED` and puts the caller's state back.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "BOOTSTRAP_REPS",
+    "BOOTSTRAP_SEED",
+    "CONFIDENCE",
+    "LEADERBOARD_COLUMNS",
+    "LEADERBOARD_CSV",
+    "LEADERBOARD_MD",
+    "PROFILE_PNG",
+    "STATS_INSTALL",
+    "Leaderboard",
+    "iqm_interval",
+    "leaderboard_markdown",
+    "leaderboard_rows",
+    "require_rliable",
+    "write_leaderboard",
+    "write_profile",
+]
+
+LEADERBOARD_CSV = "leaderboard.csv"
+LEADERBOARD_MD = "leaderboard.md"
+PROFILE_PNG = "performance_profile.png"
+BOOTSTRAP_REPS = 2000
+"""Bootstrap resamples of every interval (rliable's own default for profiles)."""
+BOOTSTRAP_SEED = 0
+"""Seed of numpy's global RNG for each bootstrap: the intervals are reproducible."""
+CONFIDENCE = 0.95
+"""Coverage of the intervals."""
+STATS_INSTALL = 'pip install "nlink-chain[stats]"'
+"""How to install rliable (in a checkout: ``pip install -e ".[stats]"``)."""
+
+LEADERBOARD_COLUMNS: tuple[str, ...] = (
+    "n_links",
+    "max_step_deg",
+    "policy",
+    "action_mode",
+    "runs",
+    "success_iqm",
+    "success_ci_low",
+    "success_ci_high",
+    "cycles_runs",
+    "cycles_iqm",
+    "cycles_ci_low",
+    "cycles_ci_high",
+)
+"""The columns of ``leaderboard.csv``; the interval and run counts are empty for CCD / iCCD."""
+
+_BASELINES = (("CCD", "ccd"), ("iCCD", "iccd"))
+_COLORS = {  # Okabe-Ito, distinct for colour-blind readers
+    "PPO (joints)": "#0072B2",
+    "PPO (cyclic)": "#E69F00",
+    "CCD": "#009E73",
+    "iCCD": "#CC79A7",
+}
+_MODES = ("joints", "cyclic")
+
+
+def require_rliable() -> None:
+    """Check that rliable imports.
+
+    Raises:
+        ImportError: Naming the install command, if it does not.
+    """
+    try:
+        import rliable.library
+        import rliable.metrics  # noqa: F401
+    except ImportError as exc:
+        raise ImportError(
+            f"the leaderboard needs rliable, which is not installed ({exc}): {STATS_INSTALL} "
+            '(in a checkout: pip install -e ".[stats]")'
+        ) from exc
+
+
+@contextlib.contextmanager
+def _global_rng(seed: int) -> Iterator[None]:
+    """Seed numpy's global RNG (rliable's bootstrap draws from it), then restore it."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
+
+
+def _iqm(scores: np.ndarray) -> np.ndarray:
+    from rliable import metrics
+
+    return np.array([metrics.aggregate_iqm(scores)])
+
+
+def iqm_interval(
+    scores: Any,
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+    confidence: float = CONFIDENCE,
+) -> tuple[float, float, float]:
+    """The IQM of ``scores`` and its stratified-bootstrap confidence interval (rliable).
+
+    Args:
+        scores: A ``(runs, tasks)`` array (a 1-D array is one task); runs are resampled within
+            each task.
+        reps: Bootstrap resamples, >= 1.
+        seed: Seed of numpy's global RNG for the bootstrap (restored afterwards).
+        confidence: Coverage of the interval, in (0, 1).
+
+    Returns:
+        ``(iqm, low, high)``.
+
+    Raises:
+        ValueError: On an empty or non-finite ``scores``, or bad ``reps`` / ``confidence``.
+    """
+    from rliable import library
+
+    matrix = np.asarray(scores, dtype=float)
+    if matrix.ndim == 1:
+        matrix = matrix[:, None]
+    if matrix.ndim != 2 or matrix.size == 0 or not np.all(np.isfinite(matrix)):
+        raise ValueError(f"scores must be a non-empty finite (runs, tasks) array, got {matrix!r}")
+    if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
+        raise ValueError(f"reps must be an integer >= 1, got {reps!r}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    with _global_rng(seed):
+        point, interval = library.get_interval_estimates(
+            {"scores": matrix}, _iqm, reps=reps, confidence_interval_size=confidence
+        )
+    return (
+        float(point["scores"][0]),
+        float(interval["scores"][0, 0]),
+        float(interval["scores"][1, 0]),
+    )
+
+
+def _finite(value: Any) -> float | None:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _empty_row(n_links: Any, step: Any, policy: str, mode: str) -> dict[str, Any]:
+    row: dict[str, Any] = dict.fromkeys(LEADERBOARD_COLUMNS, "")
+    row.update(n_links=n_links, max_step_deg=step, policy=policy, action_mode=mode)
+    return row
+
+
+def _ppo_row(
+    n_links: Any, step: Any, mode: str, runs: Sequence[Mapping[str, Any]], reps: int, seed: int
+) -> dict[str, Any]:
+    row = _empty_row(n_links, step, "PPO", mode)
+    success = [float(r["success_rate"]) for r in runs]
+    row["runs"] = len(success)
+    row["success_iqm"], row["success_ci_low"], row["success_ci_high"] = iqm_interval(
+        success, reps=reps, seed=seed
+    )
+    cycles = [c for c in (_finite(r["cycles_median"]) for r in runs) if c is not None]
+    row["cycles_runs"] = len(cycles)
+    if cycles:
+        row["cycles_iqm"], row["cycles_ci_low"], row["cycles_ci_high"] = iqm_interval(
+            cycles, reps=reps, seed=seed
+        )
+    else:
+        row["cycles_iqm"] = row["cycles_ci_low"] = row["cycles_ci_high"] = math.nan
+    return row
+
+
+def _baseline_rows(
+    n_links: Any, step: Any, runs: Sequence[Mapping[str, Any]]
+) -> list[dict[str, Any]]:
+    rows = []
+    for policy, prefix in _BASELINES:
+        values = {
+            (float(r[f"{prefix}_success_rate"]), repr(float(r[f"{prefix}_cycles_median"])))
+            for r in runs
+        }
+        if len(values) != 1:
+            raise ValueError(
+                f"the {policy} results of the runs of n_links={n_links}, max_step_deg={step} "
+                f"differ ({sorted(values)}): their evaluation settings differ"
+            )
+        success, cycles = next(iter(values))
+        row = _empty_row(n_links, step, policy, "cyclic")
+        row["success_iqm"] = success
+        row["cycles_iqm"] = float(cycles)
+        rows.append(row)
+    return rows
+
+
+def _task_matrix(
+    runs: Sequence[Mapping[str, Any]], tasks: Sequence[tuple[Any, Any]], column: str
+) -> np.ndarray:
+    """``(seeds, tasks)`` of ``column``, over the seeds that every task has."""
+    by_task: dict[tuple[Any, Any], dict[Any, float]] = {task: {} for task in tasks}
+    for r in runs:
+        by_task[(r["n_links"], r["max_step_deg"])][r["seed"]] = float(r[column])
+    seeds = sorted(set.intersection(*(set(v) for v in by_task.values())))
+    return np.array([[by_task[task][s] for task in tasks] for s in seeds], dtype=float)
+
+
+def leaderboard_rows(
+    runs: Sequence[Mapping[str, Any]],
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+) -> list[dict[str, Any]]:
+    """The leaderboard of the runs of a sweep (module docstring), in a fixed order.
+
+    Args:
+        runs: Rows of ``runs.csv`` with at least ``n_links``, ``max_step_deg``,
+            ``action_mode``, ``seed``, ``success_rate``, ``cycles_median`` and
+            ``ccd_success_rate``, ``ccd_cycles_median``, ``iccd_success_rate``,
+            ``iccd_cycles_median`` (numbers or their text).
+        reps: Bootstrap resamples of every interval.
+        seed: Seed of each bootstrap.
+
+    Returns:
+        One row per ``(n_links, max_step_deg)``: PPO per action mode (joints, then cyclic),
+        CCD, iCCD; then the ``"all"`` rows. Columns :data:`LEADERBOARD_COLUMNS`.
+
+    Raises:
+        ValueError: On no runs, an unknown action mode, or CCD / iCCD numbers that differ
+            between the runs of one ``(n_links, max_step_deg)``.
+    """
+    if not runs:
+        raise ValueError("the leaderboard needs at least one run")
+    typed = [
+        dict(
+            r,
+            n_links=int(r["n_links"]),
+            max_step_deg=float(r["max_step_deg"]),
+            seed=int(r["seed"]),
+        )
+        for r in runs
+    ]
+    for r in typed:
+        if r["action_mode"] not in _MODES:
+            raise ValueError(f"action_mode must be one of {_MODES}, got {r['action_mode']!r}")
+    tasks = sorted({(r["n_links"], r["max_step_deg"]) for r in typed})
+    rows: list[dict[str, Any]] = []
+    for n_links, step in tasks:
+        here = [r for r in typed if (r["n_links"], r["max_step_deg"]) == (n_links, step)]
+        for mode in _MODES:
+            of_mode = [r for r in here if r["action_mode"] == mode]
+            if of_mode:
+                rows.append(_ppo_row(n_links, step, mode, of_mode, reps, seed))
+        rows += _baseline_rows(n_links, step, here)
+    for mode in _MODES:
+        of_mode = [r for r in typed if r["action_mode"] == mode]
+        mode_tasks = sorted({(r["n_links"], r["max_step_deg"]) for r in of_mode})
+        if len(mode_tasks) < 2:
+            continue
+        matrix = _task_matrix(of_mode, mode_tasks, "success_rate")
+        if matrix.size == 0:
+            continue
+        row = _empty_row("all", "all", "PPO", mode)
+        row["runs"] = matrix.size
+        row["success_iqm"], row["success_ci_low"], row["success_ci_high"] = iqm_interval(
+            matrix, reps=reps, seed=seed
+        )
+        rows.append(row)
+    return rows
+
+
+@dataclass(frozen=True)
+class Leaderboard:
+    """What :func:`write_leaderboard` wrote.
+
+    Attributes:
+        rows: The rows (:func:`leaderboard_rows`).
+        csv_path: ``leaderboard.csv``.
+        md_path: ``leaderboard.md``.
+        figure: ``performance_profile.png``.
+    """
+
+    rows: list[dict[str, Any]]
+    csv_path: Path
+    md_path: Path
+    figure: Path
+
+
+def _csv_value(value: Any) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _percent(value: Any) -> str:
+    return f"{100 * value:.0f} %" if _finite(value) is not None else "-"
+
+
+def _count(value: Any) -> str:
+    number = _finite(value)
+    if number is None:
+        return "-"
+    return f"{number:.0f}" if abs(number) >= 10 else f"{number:.3g}"
+
+
+def _interval(row: Mapping[str, Any], metric: str, show: Any) -> str:
+    point = row[f"{metric}_iqm"]
+    if _finite(point) is None:
+        return "-"
+    low, high = row[f"{metric}_ci_low"], row[f"{metric}_ci_high"]
+    if low == "" or _finite(low) is None:
+        return f"{show(point)} (exact)"
+    return f"{show(point)} [{show(low)}, {show(high)}]"
+
+
+def leaderboard_markdown(
+    rows: Sequence[Mapping[str, Any]], *, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED
+) -> str:
+    """``leaderboard.md``: the rows as a Markdown table with what they mean."""
+    lines = [
+        "# NLinkChain sweep: leaderboard",
+        "",
+        "PPO: interquartile mean (IQM) over the runs (seeds) with its "
+        f"{100 * CONFIDENCE:.0f} % stratified-bootstrap confidence interval (rliable, "
+        f"{reps} resamples, bootstrap seed {seed}). Success: the fraction of a run's "
+        "evaluation episodes reached (error < 0.01 within the cap); cycles: a run's median "
+        "cycles over its successful episodes (runs without one are left out of the cycles: "
+        "'cycle runs'). CCD and iCCD: exact, in cyclic mode on the same evaluation episodes. "
+        "Rows 'all': PPO's success over every (n, max step) of the mode, the bootstrap "
+        "stratified by task. A joints-mode step moves every joint: compare its joint updates "
+        "(the runs' eval.md), not its cycles, with the cyclic methods.",
+        "",
+        "| n | max step | policy | mode | runs | success IQM [95 % CI] | cycle runs "
+        "| median cycles IQM [95 % CI] |",
+        "|---:|---:|---|---|---:|---:|---:|---:|",
+    ]
+    for row in rows:
+        step = row["max_step_deg"]
+        step_text = f"{step:g}°" if isinstance(step, float) else str(step)
+        cycles = "-" if row["n_links"] == "all" else _interval(row, "cycles", _count)
+        lines.append(
+            f"| {row['n_links']} | {step_text} | {row['policy']} | {row['action_mode']} "
+            f"| {row['runs'] if row['runs'] != '' else '-'} "
+            f"| {_interval(row, 'success', _percent)} "
+            f"| {row['cycles_runs'] if row['cycles_runs'] != '' else '-'} | {cycles} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _profile_scores(runs: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
+    """The profile's score dict for rliable: ``(runs, tasks)`` success rates per policy."""
+    typed = [
+        dict(
+            r, n_links=int(r["n_links"]), max_step_deg=float(r["max_step_deg"]), seed=int(r["seed"])
+        )
+        for r in runs
+    ]
+    scores: dict[str, np.ndarray] = {}
+    for mode in _MODES:
+        of_mode = [r for r in typed if r["action_mode"] == mode]
+        if of_mode:
+            tasks = sorted({(r["n_links"], r["max_step_deg"]) for r in of_mode})
+            matrix = _task_matrix(of_mode, tasks, "success_rate")
+            if matrix.size:
+                scores[f"PPO ({mode})"] = matrix
+    tasks = sorted({(r["n_links"], r["max_step_deg"]) for r in typed})
+    for policy, prefix in _BASELINES:
+        first = {}
+        for r in typed:
+            first.setdefault((r["n_links"], r["max_step_deg"]), float(r[f"{prefix}_success_rate"]))
+        scores[policy] = np.array([[first[task] for task in tasks]], dtype=float)
+    return scores
+
+
+def _score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """The run-score distribution of rliable, vectorised: the fraction of scores above each tau."""
+    flat = np.asarray(scores, dtype=float).reshape(-1)
+    return np.mean(flat[None, :] > np.asarray(taus, dtype=float)[:, None], axis=1)
+
+
+def write_profile(
+    runs: Sequence[Mapping[str, Any]],
+    path: str | Path,
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+) -> Path:
+    """Draw rliable's performance profile of the runs' success rates into ``path`` (PNG)."""
+    from matplotlib.figure import Figure
+    from rliable import library, plot_utils
+
+    scores = _profile_scores(runs)
+    taus = np.linspace(0.0, 1.0, 101)
+    with _global_rng(seed):
+        profiles, intervals = library.create_performance_profile(
+            scores, taus, custom_profile_func=_score_distribution, reps=reps
+        )
+    figure = Figure(figsize=(7.0, 4.2), layout="constrained")
+    ax = figure.subplots()
+    plot_utils.plot_performance_profiles(
+        profiles,
+        taus,
+        performance_profile_cis=intervals,
+        ax=ax,
+        colors={key: _COLORS[key] for key in profiles},
+        linestyles={key: "solid" if key.startswith("PPO") else "dashed" for key in profiles},
+        xlabel=r"success rate $\tau$",
+        ylabel=r"fraction of runs with success $> \tau$",
+        labelsize="medium",
+        ticklabelsize="medium",
+    )
+    ax.legend(fontsize="small", loc="lower left")
+    ax.set_title(
+        "Performance profile of the sweep's runs (95 % bootstrap bands)", fontsize="medium"
+    )
+    out = Path(path)
+    figure.savefig(out, dpi=120)
+    return out
+
+
+def write_leaderboard(
+    runs: Sequence[Mapping[str, Any]],
+    out_dir: str | Path,
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+) -> Leaderboard:
+    """Write ``leaderboard.csv``, ``leaderboard.md`` and ``performance_profile.png``.
+
+    Each file is written whole under a temporary name, then renamed.
+
+    Raises:
+        ImportError: If rliable is not installed (:func:`require_rliable`).
+        ValueError: As :func:`leaderboard_rows`.
+    """
+    require_rliable()
+    directory = Path(out_dir)
+    rows = leaderboard_rows(runs, reps=reps, seed=seed)
+    csv_path = directory / LEADERBOARD_CSV
+    partial = directory / f".{LEADERBOARD_CSV}.partial"
+    with partial.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(LEADERBOARD_COLUMNS)
+        for row in rows:
+            writer.writerow([_csv_value(row[c]) for c in LEADERBOARD_COLUMNS])
+    partial.replace(csv_path)
+    md_path = directory / LEADERBOARD_MD
+    partial = directory / f".{LEADERBOARD_MD}.partial"
+    partial.write_text(leaderboard_markdown(rows, reps=reps, seed=seed), encoding="utf-8")
+    partial.replace(md_path)
+    figure = directory / PROFILE_PNG
+    partial = directory / f".partial-{PROFILE_PNG}"
+    write_profile(runs, partial, reps=reps, seed=seed)
+    partial.replace(figure)
+    return Leaderboard(rows, csv_path, md_path, figure)
