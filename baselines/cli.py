@@ -1,19 +1,27 @@
 """``nlink-eval``: the command line of the paper's evaluation and of the policy evaluation.
 
-``nlink-eval paper [--out DIR] [--workers K] [--resume] [--quick]`` runs the paper's grid
-(:data:`baselines.grid.PAPER_GRID`, or :data:`~baselines.grid.QUICK_GRID` with ``--quick``)
-through :func:`baselines.runner.run_paper` and writes
+``nlink-eval paper [--out DIR] [--workers K] [--resume] [--quick] [--targets K]`` runs the
+paper's grid (:data:`baselines.grid.PAPER_GRID`, or :data:`~baselines.grid.QUICK_GRID` with
+``--quick``), then the distribution study (:mod:`baselines.distribution`), through
+:func:`baselines.runner.run_paper` and writes
 
 * ``DIR/results.csv``: one row per solve (columns :data:`baselines.results_csv.CSV_COLUMNS`),
   appended and flushed as each solve finishes, so an interrupted run loses nothing;
+* ``DIR/distribution.csv``: the distribution study (columns
+  :data:`baselines.distribution.DISTRIBUTION_COLUMNS`): per method, step and n the cycles over
+  ``--targets`` random targets (success rate, median, IQR, p90), where each paper point falls
+  among them, and its spread when moved by 1e-9; appended one size n at a time;
 * ``DIR/report.md``: the paper's Tables 1-4 with our numbers, the agreement on reached / not
-  reached, the shape study, the paper's claims against our numbers and the comparators;
-* ``DIR/figures/*.png``: the paper's Fig. 2-8 and a comparator figure.
+  reached, the shape study, the distribution study, the paper's claims against our numbers (on
+  the three points and on the distribution) and the comparators;
+* ``DIR/figures/*.png``: the paper's Fig. 2-8, a comparator figure and the distribution's.
 
 The output directory is checked (created and written to) before any solve, and locked: a
 second ``nlink-eval paper`` on the same ``DIR`` while one runs exits 2. Ctrl-C exits 130 with
 one line saying how many solves were written; ``--resume`` continues. ``--workers`` is capped
-at the available cores (with a warning).
+at the available cores (with a warning); it is also the thread count of the distribution
+study, which without it uses every available core (the paper's solves then run in this one
+process, as their times are measured one by one).
 
 ``nlink-eval policies`` runs the baseline policies (and, if given, an SB3 PPO model) through
 ``gymnasium.make("NLinkChain-v0", ...)`` on the same seeded episodes
@@ -38,6 +46,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from baselines.grid import DEFAULT_TARGETS, QUICK_TARGETS
 from baselines.policy_eval import (
     DEFAULT_POLICIES_OUT,
     PPO_WARNING,
@@ -93,8 +102,10 @@ def _add_paper_parser(subparsers: Any) -> None:
             "Run the grid of Trebuna and Bobovsky (2011): n = 10..100 by 10, max step 1/10/100 "
             "degrees, CCD and iCCD on points 1-3 and paths 1-3, the comparators (jt, dls, "
             "fabrik, two_joint) on the points, then the shape study (n = 100, point 2, "
-            "1/90/180 degrees). Writes DIR/results.csv (one row per solve, appended as each "
-            "finishes), DIR/report.md and DIR/figures/*.png."
+            "1/90/180 degrees); then the distribution study: CCD and iCCD on --targets seeded "
+            "random targets per cell and on each paper point moved by 1e-9 in 100 directions. "
+            "Writes DIR/results.csv (one row per solve, appended as each finishes), "
+            "DIR/distribution.csv (one size n at a time), DIR/report.md and DIR/figures/*.png."
         ),
     )
     parser.add_argument(
@@ -107,12 +118,13 @@ def _add_paper_parser(subparsers: Any) -> None:
     parser.add_argument(
         "--workers",
         type=_positive_int,
-        default=1,
+        default=None,
         metavar="K",
         help=(
-            "solver processes (spawn); 1 solves in this process (default: 1); at most the "
-            "cores available (more warns and uses that many). With several, the solves' times "
-            "are measured while they share the cores"
+            "solver processes (spawn) for the paper's solves, 1 solving in this process "
+            "(default: 1), and threads of the distribution study's compiled batches (default: "
+            "every available core); at most the cores available (more warns and uses that "
+            "many). With several, the solves' times are measured while they share the cores"
         ),
     )
     parser.add_argument(
@@ -129,6 +141,17 @@ def _add_paper_parser(subparsers: Any) -> None:
         "--quick",
         action="store_true",
         help="a small grid (n = 10, 20; shape study at n = 20) with the same outputs",
+    )
+    parser.add_argument(
+        "--targets",
+        type=_nonnegative_int,
+        default=None,
+        metavar="K",
+        help=(
+            "random targets per cell (method, max step, n) of the distribution study (default: "
+            f"{DEFAULT_TARGETS}, with --quick {QUICK_TARGETS}); 0 skips the study (then "
+            "distribution.csv holds no rows, or with --resume is left as it is)"
+        ),
     )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=functools.partial(_paper_command, parser))
@@ -155,10 +178,12 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
         with _warnings_as_lines(prog):
             run = run_paper(
                 args.out,
-                workers=args.workers,
+                workers=1 if args.workers is None else args.workers,
                 resume=args.resume,
                 quick=args.quick,
                 progress=not args.no_progress,
+                targets=args.targets,
+                study_workers=args.workers,
             )
     except ValueError as exc:  # bad arguments or output paths: nothing was solved
         parser.error(str(exc))
@@ -188,9 +213,21 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
             print(f"  {note}")
         if run.dropped > _MAX_NOTES:
             print(f"  ... and {run.dropped - _MAX_NOTES} more")
+    study_notes = run.distribution_dropped_lines
+    if study_notes:
+        print(
+            f"dropped {len(study_notes)} line(s) of the old distribution.csv (the grid's units "
+            "among them were run again):"
+        )
+        for note in study_notes[:_MAX_NOTES]:
+            print(f"  {note}")
+        if len(study_notes) > _MAX_NOTES:
+            print(f"  ... and {len(study_notes) - _MAX_NOTES} more")
     print(
         f"{run.computed} solves run, {run.resumed} resumed, in {run.wall_s:.1f} s\n"
-        f"results: {run.results}\nreport:  {run.report}\n"
+        f"distribution: {run.units_computed} of {run.units_computed + run.units_resumed} "
+        f"sizes run, {run.units_resumed} resumed ({len(run.distribution_rows)} rows)\n"
+        f"results: {run.results}\ndistribution: {run.distribution}\nreport:  {run.report}\n"
         f"figures: {len(run.figures)} PNG files in {run.report.parent / 'figures'}"
     )
     if run.lost:
@@ -198,6 +235,14 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
             f"{prog}: error: {run.lost} of the {run.computed + run.lost} rows this run wrote "
             f"are not in {run.results}: another process changed it during the run; rerun "
             "with --resume to recompute them",
+            file=sys.stderr,
+        )
+        return 1
+    if run.distribution_lost:
+        print(
+            f"{prog}: error: {run.distribution_lost} of the rows this run wrote are not in "
+            f"{run.distribution}: another process changed it during the run; rerun with "
+            "--resume to recompute them",
             file=sys.stderr,
         )
         return 1
@@ -297,6 +342,14 @@ def _add_policies_parser(subparsers: Any) -> None:
         metavar="DIR",
         help=f"output directory (default: {DEFAULT_POLICIES_OUT})",
     )
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help=(
+            "hide the progress (by default a bar over the episodes when stderr is a terminal, "
+            "else a line per policy as its episodes finish)"
+        ),
+    )
     parser.set_defaults(handler=functools.partial(_policies_command, parser))
 
 
@@ -322,6 +375,7 @@ def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace)
                 out=args.out,
                 max_cycles=args.max_cycles,
                 animate=args.animate,
+                progress=not args.no_progress,
             )
     except SettingsError as exc:
         parser.error(exc.describe(_POLICY_FLAGS))

@@ -17,6 +17,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import sys
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -407,6 +409,7 @@ def run_policies(
     out: str | Path = DEFAULT_POLICIES_OUT,
     max_cycles: int | None = None,
     animate: bool = False,
+    progress: bool = False,
 ) -> PoliciesRun:
     """Evaluate the baseline policies (and a PPO model) on the same seeded episodes.
 
@@ -435,6 +438,8 @@ def run_policies(
         max_cycles: Cap in env steps; ``None`` for ``10000 * n_links``.
         animate: Also write a GIF of each policy's first episode and one of them side by side
             into ``out/animations/`` (:func:`baselines.animate.animate_policies`).
+        progress: Show progress on stderr: a tqdm bar over the episodes when stderr is a
+            terminal, else one line per policy's block of episodes.
 
     Returns:
         The paths of ``policies.csv``, ``policies.md`` and the GIFs, and the rows.
@@ -494,15 +499,26 @@ def run_policies(
     cyclic = action_mode == "cyclic"
     rows: list[dict[str, Any]] = []
     runs: list[tuple[str, Any, dict[str, Any]]] = []
+    blocks: list[tuple[str, Any, dict[str, Any]]] = []
     for name, factory, schedule in _baseline_policies(action_mode):
         # The schedule only means something in cyclic mode (the env warns otherwise).
         kwargs = dict(base_kwargs, schedule=schedule) if cyclic else base_kwargs
-        rows += run_episodes(factory, kwargs, episodes, seed, max_cycles, name=name)
-        runs.append((name, factory, kwargs))
+        blocks.append((name, factory, kwargs))
     if model is not None:
         kwargs = dict(base_kwargs, schedule=settings["schedule"]) if cyclic else base_kwargs
-        rows += run_episodes(model, kwargs, episodes, seed, max_cycles, name="PPO")
-        runs.append(("PPO", model, kwargs))
+        blocks.append(("PPO", model, kwargs))
+    shown = _Progress(progress, len(blocks), episodes)
+    try:
+        for name, policy, kwargs in blocks:
+            start = time.perf_counter()
+            block = run_episodes(
+                policy, kwargs, episodes, seed, max_cycles, name=name, observer=shown.observer
+            )
+            shown.block_done(name, block, time.perf_counter() - start)
+            rows += block
+            runs.append((name, policy, kwargs))
+    finally:
+        shown.close()
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path = out_dir / "policies.csv"
     with csv_path.open("w", newline="", encoding="utf-8") as handle:
@@ -536,6 +552,70 @@ def run_policies(
             lengths=[first[name] for name, _, _ in runs],
         )
     return PoliciesRun(csv_path, md_path, rows, gifs)
+
+
+class _Progress:
+    """The progress of :func:`run_policies` on stderr: a bar on a terminal, else a line a block.
+
+    The bar counts episodes (through ``run_episodes``' observer); the lines name each policy
+    as its block of episodes finishes.
+    """
+
+    def __init__(self, enabled: bool, blocks: int, episodes: int) -> None:
+        self.enabled = enabled
+        self.blocks = blocks
+        self.done = 0
+        self.bar: Any = None
+        if enabled and _stderr_is_terminal():
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                total=blocks * episodes,
+                desc="nlink-eval policies",
+                unit="episode",
+                mininterval=0.5,
+                file=sys.stderr,
+            )
+
+    @property
+    def observer(self) -> Any:
+        """``run_episodes``' observer that counts finished episodes, or ``None`` without a bar."""
+        if self.bar is None:
+            return None
+        bar = self.bar
+
+        def observe(episode: int, step: int, env: Any, info: Any, done: bool) -> None:
+            if done:
+                bar.update(1)
+
+        return observe
+
+    def block_done(self, name: str, rows: Sequence[Mapping[str, Any]], seconds: float) -> None:
+        """Report one policy's finished block of episodes."""
+        self.done += 1
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{name} done", refresh=False)
+        elif self.enabled:
+            reached = sum(1 for row in rows if row["success"])
+            print(
+                f"nlink-eval policies: [{self.done}/{self.blocks}] {name}: {reached} / "
+                f"{len(rows)} episodes reached in {seconds:.1f} s",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        """Close the bar, if any."""
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _stderr_is_terminal() -> bool:
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):  # replaced or closed stderr
+        return False
 
 
 def _ppo_note(run: PPORun, settings: Mapping[str, Any]) -> str:

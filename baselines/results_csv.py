@@ -68,7 +68,9 @@ __all__ = [
     "ResultRow",
     "make_key",
     "read_results",
+    "scan_csv",
     "scan_results",
+    "write_csv",
     "write_results",
 ]
 
@@ -317,12 +319,20 @@ to the cap when they do not reach (section 7).
 # ---------------------------------------------------------------------------------------------
 
 
-def _writer(handle: Any) -> csv.DictWriter[str]:
-    return csv.DictWriter(handle, fieldnames=CSV_COLUMNS)
+class CsvRow(typing.Protocol):
+    """A row of one of ``nlink-eval``'s CSV files: it writes itself as column -> text."""
+
+    def to_csv(self) -> dict[str, str]:
+        """The row as CSV strings keyed by its file's columns."""
+        ...
 
 
-def write_results(path: str | Path, rows: Iterable[ResultRow] = ()) -> None:
-    """Write ``results.csv``: the header and ``rows``, replacing the file as a whole.
+def _writer(handle: Any, columns: tuple[str, ...] = CSV_COLUMNS) -> csv.DictWriter[str]:
+    return csv.DictWriter(handle, fieldnames=columns)
+
+
+def write_csv(path: str | Path, columns: tuple[str, ...], rows: Iterable[CsvRow] = ()) -> None:
+    """Write a CSV file of ``columns``: the header and ``rows``, replacing the file as a whole.
 
     It is written to a temporary file named after this process (so that two processes never
     share one) that then replaces ``path`` (:func:`os.replace`), so the old file survives a
@@ -332,7 +342,7 @@ def write_results(path: str | Path, rows: Iterable[ResultRow] = ()) -> None:
     tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
     try:
         with tmp.open("w", newline="", encoding="utf-8") as handle:
-            writer = _writer(handle)
+            writer = _writer(handle, columns)
             writer.writeheader()
             for row in rows:
                 writer.writerow(row.to_csv())
@@ -343,14 +353,26 @@ def write_results(path: str | Path, rows: Iterable[ResultRow] = ()) -> None:
         raise
 
 
+def write_results(path: str | Path, rows: Iterable[ResultRow] = ()) -> None:
+    """Write ``results.csv``: the header and ``rows``, replacing the file as a whole.
+
+    As :func:`write_csv` writes it (atomically, through a temporary file).
+    """
+    write_csv(path, CSV_COLUMNS, rows)
+
+
 class ResultAppender:
-    """Appends rows to a ``results.csv`` (header already written) and flushes each one."""
+    """Appends rows to a ``results.csv`` (header already written) and flushes each one.
 
-    def __init__(self, path: str | Path) -> None:
+    ``columns`` names the file's columns for another file of the same kind (the distribution
+    study's ``distribution.csv``); by default those of ``results.csv``.
+    """
+
+    def __init__(self, path: str | Path, columns: tuple[str, ...] = CSV_COLUMNS) -> None:
         self._handle = Path(path).open("a", newline="", encoding="utf-8")
-        self._writer = _writer(self._handle)
+        self._writer = _writer(self._handle, columns)
 
-    def write(self, row: ResultRow) -> None:
+    def write(self, row: CsvRow) -> None:
         """Append ``row`` whole, terminator included, and flush it."""
         self._writer.writerow(row.to_csv())
         self._handle.flush()
@@ -402,6 +424,9 @@ def _split_fields(text: str) -> list[str]:
     return records[0]
 
 
+_Row = typing.TypeVar("_Row")
+
+
 def scan_results(path: str | Path) -> tuple[list[tuple[int, ResultRow]], list[DroppedLine]]:
     """Read ``results.csv`` line by line, keeping every row that parses and is possible.
 
@@ -419,6 +444,30 @@ def scan_results(path: str | Path) -> tuple[list[tuple[int, ResultRow]], list[Dr
         ValueError: If the header is not the one :data:`CSV_COLUMNS` describes (not a file
             written by ``nlink-eval``).
     """
+    return scan_csv(path, CSV_COLUMNS, ResultRow.from_csv, "results file")
+
+
+def scan_csv(
+    path: str | Path,
+    columns: tuple[str, ...],
+    parse: Callable[[Mapping[str, str]], _Row],
+    kind: str,
+) -> tuple[list[tuple[int, _Row]], list[DroppedLine]]:
+    """Read a CSV file of ``columns`` line by line, as :func:`scan_results` reads ``results.csv``.
+
+    Args:
+        path: The file.
+        columns: Its header.
+        parse: Column -> text to a row; raises :class:`ValueError` on a value that does not
+            parse or a row the file's schema rules out.
+        kind: What the file is, for the message of a foreign header (``"results file"``).
+
+    Returns:
+        ``(line number, row)`` of the rows kept, in file order, and the lines dropped.
+
+    Raises:
+        ValueError: If the header is not ``columns``.
+    """
     data = Path(path).read_bytes()
     lines = data.split(b"\n")
     dropped: list[DroppedLine] = []
@@ -435,12 +484,12 @@ def scan_results(path: str | Path) -> tuple[list[tuple[int, ResultRow]], list[Dr
             header = tuple(_split_fields(lines[0].removesuffix(b"\r").decode("utf-8")))
         except (UnicodeDecodeError, csv.Error):
             header = ()
-    if header != CSV_COLUMNS:
+    if header != columns:
         raise ValueError(
-            f"{path} is not a results file written by nlink-eval: its header is "
-            f"{list(header)}, expected {list(CSV_COLUMNS)}"
+            f"{path} is not a {kind} written by nlink-eval: its header is "
+            f"{list(header)}, expected {list(columns)}"
         )
-    kept: list[tuple[int, ResultRow]] = []
+    kept: list[tuple[int, _Row]] = []
     with _field_size_limit(max(map(len, lines)) + 1):
         for number, raw in enumerate(lines[1:], start=2):
             line = raw.removesuffix(b"\r")
@@ -448,10 +497,10 @@ def scan_results(path: str | Path) -> tuple[list[tuple[int, ResultRow]], list[Dr
                 continue
             try:
                 fields = _split_fields(line.decode("utf-8"))
-                if len(fields) != len(CSV_COLUMNS):
-                    raise ValueError(f"{len(fields)} fields, the header has {len(CSV_COLUMNS)}")
-                record = dict(zip(CSV_COLUMNS, fields, strict=True))
-                kept.append((number, ResultRow.from_csv(record)))
+                if len(fields) != len(columns):
+                    raise ValueError(f"{len(fields)} fields, the header has {len(columns)}")
+                record = dict(zip(columns, fields, strict=True))
+                kept.append((number, parse(record)))
             except UnicodeDecodeError:
                 dropped.append(DroppedLine(number, "not UTF-8 text"))
             except csv.Error as exc:

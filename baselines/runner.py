@@ -8,8 +8,17 @@ workers (at most one per available core, :func:`available_cores`; each worker co
 the numba kernels once), appending and flushing each row as it finishes so that an interrupted
 run loses nothing. ``resume`` keeps the rows of an earlier run that are possible and were run
 under the grid's settings (:func:`prepare_results`) and solves only the missing keys. What the
-run reports it has written is counted in ``results.csv`` itself, read back at the end; then it
-writes ``report.md`` and the figures (:func:`baselines.report.write_report`) from those rows.
+run reports it has written is counted in ``results.csv`` itself, read back at the end.
+
+Then, under the same lock, the distribution study (:mod:`baselines.distribution`) runs in this
+process: one unit per size ``n`` of the grid, each of one
+:func:`baselines.batch.solve_batch` call per method and step (compiled, over ``study_workers``
+threads: by default every available core), its rows appended to ``distribution.csv`` and
+flushed when the unit is done. ``resume`` applies to it too
+(:func:`baselines.distribution.prepare_distribution`: the rows of a unit are kept when they are
+all there and ran under the grid's settings; any other unit runs again whole). Last it writes
+``report.md`` and the figures (:func:`baselines.report.write_report`) from the rows of both
+files.
 
 Ctrl-C (``SIGINT``) raises :class:`PaperInterrupted` (a :class:`KeyboardInterrupt`) carrying
 how many solves this run wrote; the workers ignore ``SIGINT`` and are stopped by the runner, so
@@ -19,6 +28,7 @@ that nothing else is printed. A worker whose runner died (``SIGKILL``) exits by 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import multiprocessing
 import os
 import platform
@@ -35,6 +45,17 @@ from typing import Any
 
 import numpy as np
 
+from baselines.distribution import (
+    DISTRIBUTION_NAME,
+    DistKey,
+    DistributionAppender,
+    DistributionRow,
+    expected_keys,
+    prepare_distribution,
+    read_distribution,
+    run_unit,
+    units,
+)
 from baselines.grid import PAPER_GRID, QUICK_GRID, Grid
 from baselines.report import write_report
 from baselines.results_csv import (
@@ -48,6 +69,7 @@ from baselines.results_csv import (
 
 __all__ = [
     "DEFAULT_PAPER_OUT",
+    "DISTRIBUTION_NAME",
     "LOCK_NAME",
     "REPORT_NAME",
     "RESULTS_NAME",
@@ -329,14 +351,20 @@ def available_cores() -> int:
     return max(1, count or 1)
 
 
-def _progress(total: int, initial: int, enabled: bool) -> Any:
+def _progress(
+    total: int,
+    initial: int,
+    enabled: bool,
+    desc: str = "nlink-eval paper",
+    unit: str = "solve",
+) -> Any:
     from tqdm import tqdm
 
     return tqdm(
         total=total,
         initial=initial,
-        desc="nlink-eval paper",
-        unit="solve",
+        desc=desc,
+        unit=unit,
         disable=not enabled,
         mininterval=0.5,
         file=sys.stderr,
@@ -435,6 +463,17 @@ class PaperRun:
         lost: Solves run by this call that are not (or not as written) in ``results.csv`` at
             the end: another process changed the file. 0 normally.
         workers: Processes that solved (after the cap of :func:`available_cores`).
+        distribution: Path of ``distribution.csv``.
+        distribution_rows: Every row of the grid's distribution study in it (kept and new),
+            read back from it, in run order.
+        units_computed: Units of the study (sizes ``n``) run by this call whose rows are all
+            in ``distribution.csv`` as written.
+        units_resumed: Units taken whole from an earlier run (``--resume``).
+        distribution_dropped_lines: Why each line of the earlier ``distribution.csv`` was
+            dropped (``"line 7: ..."``).
+        distribution_lost: Rows of the study written by this call that are not (as written)
+            in ``distribution.csv`` at the end: another process changed it. 0 normally.
+        study_workers: Threads of the study's batches (0 when it had nothing to run).
     """
 
     results: Path
@@ -448,6 +487,13 @@ class PaperRun:
     dropped_lines: tuple[str, ...] = ()
     lost: int = 0
     workers: int = 1
+    distribution: Path | None = None
+    distribution_rows: tuple[DistributionRow, ...] = ()
+    units_computed: int = 0
+    units_resumed: int = 0
+    distribution_dropped_lines: tuple[str, ...] = ()
+    distribution_lost: int = 0
+    study_workers: int = 0
 
 
 def _check_workers(workers: object) -> int:
@@ -483,45 +529,104 @@ def run_paper(
     quick: bool = False,
     progress: bool = True,
     grid: Grid | None = None,
+    targets: int | None = None,
+    study_workers: int | None = None,
 ) -> PaperRun:
     """Run the paper's evaluation into ``out`` (what ``nlink-eval paper`` does).
 
     Args:
-        out: Output directory (created); ``results.csv``, ``report.md`` and ``figures/``.
+        out: Output directory (created); ``results.csv``, ``distribution.csv``, ``report.md``
+            and ``figures/``.
         workers: Processes solving in parallel; 1 solves in this process. More than
             :func:`available_cores` warns and uses that many.
         resume: Keep the rows of an existing ``results.csv`` and run only the missing solves
-            (and those whose rows were impossible or run under other settings); without it an
-            existing ``results.csv`` is replaced.
+            (and those whose rows were impossible or run under other settings), and the units
+            of an existing ``distribution.csv`` whose rows are all there and current; without
+            it both files are replaced.
         quick: Use :data:`~baselines.grid.QUICK_GRID` instead of
             :data:`~baselines.grid.PAPER_GRID`.
         progress: Show a tqdm progress bar (on stderr).
         grid: Override the grid (tests, custom studies); wins over ``quick``.
+        targets: Random targets per cell of the distribution study, >= 0 (0 skips it);
+            ``None`` for the grid's (1000, or 100 with ``quick``).
+        study_workers: Threads of the study's compiled batches; ``None`` for every available
+            core. More than :func:`available_cores` warns and uses that many.
 
     Returns:
         A :class:`PaperRun`.
 
     Raises:
-        ValueError: On bad arguments (``workers < 1``, ``out`` not a directory this process
-            can write, a foreign ``results.csv`` with ``resume``), before any solve.
+        ValueError: On bad arguments (``workers < 1``, ``targets < 0``, ``out`` not a
+            directory this process can write, a foreign ``results.csv`` or
+            ``distribution.csv`` with ``resume``), before any solve.
         OutputBusyError: If another run holds ``out``'s lock.
-        SolveError: If a solve raised; the finished rows are kept in ``results.csv``.
-        PaperInterrupted: On Ctrl-C; the finished rows are kept in ``results.csv``.
+        SolveError: If a solve raised; the finished rows are kept in ``results.csv`` (and
+            ``distribution.csv``).
+        PaperInterrupted: On Ctrl-C; the finished rows are kept in ``results.csv`` (and the
+            finished units in ``distribution.csv``).
     """
+    given = workers
     workers = _check_workers(workers)
-    out_dir = prepare_output_dir(out, files=(RESULTS_NAME, REPORT_NAME), directories=("figures",))
+    if study_workers is not None:
+        same = study_workers == given and not isinstance(study_workers, bool)
+        study_workers = workers if same else _check_workers(study_workers)
     chosen = grid if grid is not None else (QUICK_GRID if quick else PAPER_GRID)
+    if targets is not None:
+        chosen = dataclasses.replace(chosen, targets=targets)  # validated by Grid
+    out_dir = prepare_output_dir(
+        out, files=(RESULTS_NAME, DISTRIBUTION_NAME, REPORT_NAME), directories=("figures",)
+    )
     with output_lock(out_dir):
-        return _run_locked(out_dir, chosen, workers, resume, progress)
+        return _run_locked(out_dir, chosen, workers, resume, progress, study_workers)
 
 
-def _run_locked(out_dir: Path, grid: Grid, workers: int, resume: bool, progress: bool) -> PaperRun:
+def _run_study(
+    path: Path,
+    grid: Grid,
+    todo: Sequence[int],
+    threads: int,
+    progress: bool,
+    ours: dict[DistKey, DistributionRow],
+) -> None:
+    """Run the units (sizes) ``todo`` of ``grid``'s study, appending their rows to ``path``.
+
+    A unit's rows are appended, each flushed, once the whole unit is solved, and recorded in
+    ``ours``.
+    """
+    total = len(units(grid))
+    bar = _progress(total, total - len(todo), progress, "nlink-eval distribution", "n")
+    try:
+        with DistributionAppender(path) as appender:
+            for n in todo:
+                try:
+                    rows = run_unit(grid, n, workers=threads)
+                except Exception as exc:
+                    raise SolveError(f"distribution unit n = {n} failed: {exc!r}") from exc
+                for row in rows:
+                    appender.write(row)
+                    ours[row.key] = row
+                bar.update(1)
+    finally:
+        bar.close()
+
+
+def _run_locked(
+    out_dir: Path,
+    grid: Grid,
+    workers: int,
+    resume: bool,
+    progress: bool,
+    study_workers: int | None = None,
+) -> PaperRun:
     start = time.perf_counter()
     results = out_dir / RESULTS_NAME
+    distribution = out_dir / DISTRIBUTION_NAME
     ours: dict[Key, ResultRow] = {}
     kept: dict[Key, ResultRow] = {}
+    study_ours: dict[DistKey, DistributionRow] = {}
     try:
         kept, notes = _prepare_results(results, resume, grid)
+        study_kept, study_notes = prepare_distribution(distribution, resume, grid)
         keys = grid.keys()
         todo = [key for key in keys if key not in kept]
         used = max(1, min(workers, len(todo)))
@@ -545,6 +650,24 @@ def _run_locked(out_dir: Path, grid: Grid, workers: int, resume: bool, progress:
         # What this run has written is what the file holds: read it back.
         in_file, written = _written(results, ours)
         grid_rows = tuple(in_file[key] for key in keys if key in in_file)
+
+        study_start = time.perf_counter()
+        sizes = units(grid)
+        study_todo = [
+            n for n in sizes if not all(key in study_kept for key in expected_keys(grid, n))
+        ]
+        threads = 0
+        if study_todo:
+            threads = available_cores() if study_workers is None else study_workers
+        _run_study(distribution, grid, study_todo, threads, progress, study_ours)
+        study_wall = time.perf_counter() - study_start
+        study_in_file, study_written = _study_written(distribution, study_ours)
+        study_keys = [key for n in sizes for key in expected_keys(grid, n)]
+        study_rows = tuple(study_in_file[key] for key in study_keys if key in study_in_file)
+        units_computed = sum(
+            all(study_in_file.get(key) == study_ours.get(key) for key in expected_keys(grid, n))
+            for n in study_todo
+        )
         cores = os.cpu_count() or 1
         run_info = {
             "this run": (
@@ -552,12 +675,15 @@ def _run_locked(out_dir: Path, grid: Grid, workers: int, resume: bool, progress:
                 f"(--resume), in {solve_wall:.1f} s of wall time with {used} worker(s)"
             ),
             "sum of the solves' own times": f"{sum(r.time_s for r in grid_rows):.2f} s",
+            "distribution study": _study_info(
+                grid, units_computed, len(sizes) - len(study_todo), study_wall, threads
+            ),
             "machine": (
                 f"{platform.machine()}, {cores} cores, Python {platform.python_version()}, "
                 f"numpy {np.__version__}"
             ),
         }
-        report, figures = write_report(out_dir, grid_rows, grid, run_info)
+        report, figures = write_report(out_dir, grid_rows, grid, run_info, distribution=study_rows)
     except KeyboardInterrupt:
         # The file held the kept rows alone, then this run's: count the new ones there (a row
         # may be in the file before the sink has recorded it).
@@ -576,4 +702,36 @@ def _run_locked(out_dir: Path, grid: Grid, workers: int, resume: bool, progress:
         dropped_lines=tuple(notes),
         lost=len(ours) - written,
         workers=used,
+        distribution=distribution,
+        distribution_rows=study_rows,
+        units_computed=units_computed,
+        units_resumed=len(sizes) - len(study_todo),
+        distribution_dropped_lines=tuple(study_notes),
+        distribution_lost=len(study_ours) - study_written,
+        study_workers=threads,
+    )
+
+
+def _study_written(
+    path: Path, ours: Mapping[DistKey, DistributionRow]
+) -> tuple[dict[DistKey, DistributionRow], int]:
+    """The rows of ``distribution.csv`` by key, and how many of ``ours`` are in it as written."""
+    try:
+        rows, _ = read_distribution(path)
+    except (OSError, ValueError):
+        return {}, 0
+    in_file: dict[DistKey, DistributionRow] = {}
+    for row in rows:
+        in_file.setdefault(row.key, row)
+    return in_file, sum(in_file.get(key) == row for key, row in ours.items())
+
+
+def _study_info(grid: Grid, computed: int, resumed: int, wall_s: float, threads: int) -> str:
+    if not grid.distribution_cells():
+        return "skipped (0 targets per cell)"
+    return (
+        f"{computed} of {len(units(grid))} sizes computed, {resumed} taken from an earlier run "
+        f"(--resume); {grid.targets} random targets per cell (seed {grid.seed}), each paper "
+        f"point moved by {grid.sensitivity_radius:g} in {grid.sensitivity_directions} "
+        f"directions; {wall_s:.1f} s of wall time with {max(threads, 1)} thread(s)"
     )

@@ -1,8 +1,9 @@
 """``report.md``: the sections in order (:func:`build_report`), written with the figures.
 
 The sections: the run, Tables 1-4 and the agreement (:mod:`baselines.report.tables`), the shape
-study and the claims (:mod:`baselines.report.claims`), the comparators, the figures
-(:mod:`baselines.report.figures`).
+study (:mod:`baselines.report.claims`), the distribution over random targets
+(:mod:`baselines.report.distribution`), the claims (:mod:`baselines.report.claims`), the
+comparators, the figures (:mod:`baselines.report.figures`).
 """
 
 from __future__ import annotations
@@ -11,9 +12,11 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from baselines.distribution import DistributionRow
 from baselines.grid import Grid
 from baselines.report.claims import claims_section, shape_section
 from baselines.report.data import ReportData
+from baselines.report.distribution import distribution_section
 from baselines.report.figures import make_figures
 from baselines.report.markdown import format_step, method_label
 from baselines.report.paper_data import PAPER_TABLES, PaperTime, load_paper_times
@@ -51,12 +54,24 @@ def _settings_text(data: ReportData) -> str:
     return f"{limit}, {cap}, path waypoints every {grid.path_spacing:g} link lengths"
 
 
+def _study_settings(grid: Grid) -> str:
+    """The distribution study's settings, as the report's grid paragraph states them."""
+    if not grid.distribution_cells():
+        return "no distribution study (0 random targets per cell)"
+    return (
+        f"distribution study: {grid.targets} random targets per cell (seed {grid.seed}) and "
+        f"each paper point moved by {grid.sensitivity_radius:g} in "
+        f"{grid.sensitivity_directions} directions"
+    )
+
+
 def build_report(
     rows: Iterable[ResultRow],
     grid: Grid,
     paper: Iterable[PaperTime] | None = None,
     figures: Mapping[str, str] | None = None,
     run_info: Mapping[str, Any] | None = None,
+    distribution: Iterable[DistributionRow] | None = None,
 ) -> str:
     """The Markdown text of ``report.md``.
 
@@ -66,11 +81,15 @@ def build_report(
         paper: The paper's times (default :func:`load_paper_times`).
         figures: Figure title -> path relative to the report, listed in the figures section.
         run_info: ``name -> value`` facts about the run, listed at the top.
+        distribution: The distribution study's rows (``distribution.csv``); rows outside the
+            grid's study are ignored.
 
     Returns:
         The report.
     """
-    data = ReportData(rows, load_paper_times() if paper is None else paper, grid)
+    data = ReportData(
+        rows, load_paper_times() if paper is None else paper, grid, distribution or ()
+    )
     lines = [
         "# NLinkChain: the paper's evaluation",
         "",
@@ -83,7 +102,9 @@ def build_report(
         f"{', '.join(method_label(m) for m in grid.methods)} on points and paths 1-3; "
         f"comparators {', '.join(method_label(m) for m in grid.comparators) or 'none'} on "
         f"the points; shape study n = {grid.shape_n}, point {grid.shape_index}, "
-        f"{', '.join(format_step(s) + '°' for s in grid.shape_steps)}.",
+        f"{', '.join(format_step(s) + '°' for s in grid.shape_steps)}; "
+        + _study_settings(grid)
+        + ".",
         "",
     ]
     expected = grid.keys()
@@ -113,6 +134,8 @@ def build_report(
     shape_lines, shape_facts = shape_section(data)
     lines += shape_lines
     lines.append("")
+    lines += ["## Distribution over random targets", ""]
+    lines += distribution_section(data)
     lines += ["## The paper's claims against our numbers", ""]
     lines += claims_section(data, shape_facts)
     lines += ["## Comparators", ""]
@@ -129,18 +152,27 @@ def write_report(
     rows: Iterable[ResultRow],
     grid: Grid,
     run_info: Mapping[str, Any] | None = None,
+    distribution: Iterable[DistributionRow] | None = None,
 ) -> tuple[Path, dict[str, Path]]:
     """Write ``out_dir/report.md`` and the figures (under ``out_dir/figures``).
+
+    Args:
+        out_dir: The output directory.
+        rows: The solves.
+        grid: What the report lays out.
+        run_info: ``name -> value`` facts about the run, listed at the top.
+        distribution: The distribution study's rows, for its section, figure and claims.
 
     Returns:
         The report's path and the figures (title -> path).
     """
     out = Path(out_dir)
     rows = list(rows)
+    study = list(distribution or ())
     paper = load_paper_times()
-    figures = make_figures(out / "figures", rows, grid, paper)
+    figures = make_figures(out / "figures", rows, grid, paper, distribution=study)
     relative = {title: path.relative_to(out).as_posix() for title, path in figures.items()}
-    text = build_report(rows, grid, paper, relative, run_info)
+    text = build_report(rows, grid, paper, relative, run_info, distribution=study)
     report = out / "report.md"
     report.write_text(text, encoding="utf-8")
     return report, figures

@@ -13,6 +13,10 @@ Claims 1 and 2 are judged cell by cell in every cost measure (the paper's time, 
 position updates and wall time): a cell goes to the method that reached at the lower cost, and
 a measure **confirms** the claim when the claimed method wins more cells, **refutes** it when
 the other does, and is **undecided** on a tie. Claims 3 and 4 are judged on the shape study.
+
+Where the report has the distribution study's rows, each claim also says what the distribution
+over random targets finds, and whether the claim holds on it as well as on the three points (or
+the shape study): :func:`baselines.report.distribution.claim_lines`.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from baselines.report.data import ReportData, Tally, chain, cost, paper_cost
+from baselines.report.distribution import claim_lines
 from baselines.report.markdown import (
     MISSING,
     NOT_REACHED,
@@ -313,6 +318,8 @@ def claims_section(data: ReportData, shape_facts: Mapping[str, Any]) -> list[str
             iccd_pc = _per_cycle(data, "iccd", task)
             lines.append(_reason(task, totals, ratios, expected_first, ccd_pc, iccd_pc))
             lines.append("")
+            three_points = {name: _verdict(tally, expected_first) for name, tally in totals.items()}
+            lines += claim_lines(data, number, three_points=three_points)
 
     # Claim 3: iCCD shapes independent of the step; claim 4: CCD twists at large steps.
     shapes: Mapping[tuple[str, float], ResultRow] = shape_facts.get("shapes", {})
@@ -335,10 +342,17 @@ def claims_section(data: ReportData, shape_facts: Mapping[str, Any]) -> list[str
     else:
         lines.append("No data: the shape study is incomplete.")
     lines.append("")
+    shape_verdict = (
+        ("confirms" if spread_iccd < spread_ccd else "refutes")
+        if math.isfinite(spread_ccd) and math.isfinite(spread_iccd)
+        else None
+    )
+    lines += claim_lines(data, 3, shape_verdict=shape_verdict)
 
     lines += ["### Claim 4: CCD twists the chain at large max steps.", ""]
     ccd_shapes = [shapes.get(("ccd", float(s))) for s in grid.shape_steps]
     present = [row for row in ccd_shapes if row is not None]
+    twist_verdict: str | None = None
     if len(present) == len(ccd_shapes) >= 2:
         small, large = present[0], present[1:]
         parts = [
@@ -349,6 +363,7 @@ def claims_section(data: ReportData, shape_facts: Mapping[str, Any]) -> list[str
         twisted = all(
             row.total_bend > small.total_bend or row.crossings > small.crossings for row in large
         )
+        twist_verdict = "confirms" if twisted else "refutes"
         lines.append(
             f"Shape study, CCD: {'; '.join(parts)}. Our data "
             f"**{'confirms' if twisted else 'refutes'}** the claim (more bend or more crossings "
@@ -366,6 +381,7 @@ def claims_section(data: ReportData, shape_facts: Mapping[str, Any]) -> list[str
             f"{grid_ratio:.2f} for CCD and {iccd_ratio:.2f} for iCCD."
         )
     lines.append("")
+    lines += claim_lines(data, 4, shape_verdict=twist_verdict)
 
     # Claim 5: the counts of section 4.
     ccd_cycles, iccd_cycles = SECTION4_CCD_CYCLES, SECTION4_ICCD_CYCLES
@@ -447,6 +463,7 @@ def claims_section(data: ReportData, shape_facts: Mapping[str, Any]) -> list[str
     else:
         lines.append("No data: the shape study is incomplete.")
         lines.append("")
+    lines += claim_lines(data, 5)
     lines += ["### Where the times come from", ""]
     lines += _time_model(data)
     lines.append("")

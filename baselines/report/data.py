@@ -1,8 +1,9 @@
 """What the report's sections read: the rows and the paper's cells by key, and costs.
 
-:class:`ReportData` indexes one run's rows (:class:`baselines.results_csv.ResultRow`) and the
-paper's cells (:class:`baselines.report.paper_data.PaperTime`) over a
-:class:`baselines.grid.Grid`; :func:`cost` and :class:`Tally` compare two solves cell by cell.
+:class:`ReportData` indexes one run's rows (:class:`baselines.results_csv.ResultRow`), the
+paper's cells (:class:`baselines.report.paper_data.PaperTime`) and the distribution study's rows
+(:class:`baselines.distribution.DistributionRow`) over a :class:`baselines.grid.Grid`;
+:func:`cost` and :class:`Tally` compare two solves cell by cell.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from baselines.distribution import DistKey, DistributionRow
 from baselines.grid import Grid
 from baselines.report.markdown import MISSING
 from baselines.report.paper_data import PaperTime
@@ -23,12 +25,29 @@ __all__ = ["ReportData", "Tally", "chain", "cost", "paper_cost"]
 
 
 class ReportData:
-    """Index of the rows and the paper cells by key."""
+    """Index of the rows, the paper cells and the distribution study's rows by key."""
 
-    def __init__(self, rows: Iterable[ResultRow], paper: Iterable[PaperTime], grid: Grid) -> None:
+    def __init__(
+        self,
+        rows: Iterable[ResultRow],
+        paper: Iterable[PaperTime],
+        grid: Grid,
+        distribution: Iterable[DistributionRow] = (),
+    ) -> None:
         self.grid = grid
         self.rows: dict[Key, ResultRow] = {row.key: row for row in rows}
         self.paper: dict[Key, PaperTime] = {cell.key: cell for cell in paper}
+        self.distribution: dict[DistKey, DistributionRow] = {}
+        for row in distribution:
+            self.distribution.setdefault(row.key, row)
+
+    def targets_row(self, method: str, step: float, n: int) -> DistributionRow | None:
+        """The distribution study's random-targets row of a cell, if there is one."""
+        return self.distribution.get((method, "targets", 0, float(step), int(n)))
+
+    def point_row(self, method: str, index: int, step: float, n: int) -> DistributionRow | None:
+        """The distribution study's row of paper point ``index`` (percentile, sensitivity)."""
+        return self.distribution.get((method, "sensitivity", int(index), float(step), int(n)))
 
     def row(self, method: str, task: str, index: int, step: float, n: int) -> ResultRow | None:
         """Our solve of the cell, if there is one."""

@@ -13,8 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from baselines.distribution import DistributionRow
 from baselines.grid import Grid
 from baselines.report.data import ReportData, chain
+from baselines.report.distribution import DISTRIBUTION_FIGURE, distribution_figure
 from baselines.report.markdown import format_step, method_label, row_label
 from baselines.report.paper_data import PaperTime, load_paper_times
 from baselines.results_csv import ResultRow
@@ -205,15 +207,22 @@ def make_figures(
     rows: Iterable[ResultRow],
     grid: Grid,
     paper: Iterable[PaperTime] | None = None,
+    distribution: Iterable[DistributionRow] | None = None,
 ) -> dict[str, Path]:
-    """Draw the PNG figures (the paper's Fig. 2-8 and the comparators) into ``out_dir``.
+    """Draw the PNG figures into ``out_dir``.
+
+    The paper's Fig. 2-8, the comparators and, with rows of the distribution study, its figure
+    (``distribution.png``: median and IQR band against n, one panel per step; without rows an
+    earlier ``distribution.png`` is removed).
 
     Returns:
         Figure title -> path, in report order.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    data = ReportData(rows, load_paper_times() if paper is None else paper, grid)
+    data = ReportData(
+        rows, load_paper_times() if paper is None else paper, grid, distribution or ()
+    )
     made: dict[str, Path] = {}
     for (method, task), number in FIGURE_NUMBERS.items():
         if method not in grid.methods:
@@ -226,4 +235,9 @@ def make_figures(
         _comparator_figure(data, path)
         made["Comparators on the points"] = path
     made.update(_shape_figures(data, out))
+    path = out / "distribution.png"
+    if distribution_figure(data, path):
+        made[DISTRIBUTION_FIGURE] = path
+    else:  # an earlier run's figure would be left unlinked, and out of date
+        path.unlink(missing_ok=True)
     return made

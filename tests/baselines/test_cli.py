@@ -52,7 +52,7 @@ def test_quick_run_writes_csv_report_and_figures_that_agree(quick_run):
         rows_of_label = [ln for ln in table_lines if ln.startswith(f"| {label} | cycles |")]
         assert any(f"| {cell} |" in ln or f"| {cell} † |" in ln for ln in rows_of_label), row.key
     figures = sorted((quick_run / "figures").glob("*.png"))
-    assert len(figures) == 8
+    assert len(figures) == 9  # Fig. 2-8 (7 files), the comparators, the distribution
     for figure in figures:
         data = figure.read_bytes()
         assert data.startswith(PNG_SIGNATURE) and len(data) > 5000

@@ -24,6 +24,7 @@ def test_the_header_states_the_benchmarks_constants_and_the_run():
         "## Tables 1-4 (the paper's layout)",
         "## Agreement with the paper on reached / not reached",
         "## Shape study (paper section 4)",
+        "## Distribution over random targets",
         "## The paper's claims against our numbers",
         "## Comparators",
     ]

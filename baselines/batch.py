@@ -1,0 +1,562 @@
+"""Many targets in one call: :func:`solve_batch` and its :class:`BatchResult`.
+
+Row ``k`` of a batch is exactly the solve of ``solve(method, n_links, targets[k], ...)``: the
+same cycles, reached flag, position and joint updates, final error and ``q``, bit for bit.
+Only ``time_s`` differs (one wall time for the whole batch).
+
+* ``"ccd"`` and ``"iccd"`` run in one compiled call (numba ``prange`` over the rows, each row
+  the one-solve kernel of ``solve``, :func:`baselines.kernels.solve_cyclic`), spread over the
+  available cores (``workers`` caps the threads); then numpy's ``arctan2`` of the final joints
+  and :func:`baselines.kernels.end_error` of every row, in a second compiled call, as ``solve``
+  does for one.
+* The other methods (``"jt"``, ``"dls"``, ``"fabrik"``, ``"two_joint"``) loop over the solver
+  of :func:`baselines.solve.solve` in this thread.
+
+Input is validated as :func:`~baselines.solve.solve` validates it (the chain's settings through
+:class:`~chain_env.config.ChainConfig`); a malformed target row, start or ``workers`` raises
+``ValueError`` naming it. Targets outside the reachable annulus are solved anyway, reported as
+not reached (unless the end point gets within the limit), with one warning for the batch.
+
+>>> import numpy as np
+>>> from baselines.solve import solve
+>>> batch = solve_batch("ccd", 10, np.array([[0.0, 5.0], [3.0, 4.0]]), 10.0)
+>>> len(batch), batch.reached.tolist(), batch[0].cycles == solve("ccd", 10, (0.0, 5.0), 10).cycles
+(2, [True, True], True)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+import types
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from baselines.kernels import end_error, solve_cyclic
+from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
+from baselines.solve import _chain_of, _check_method, _solve_sequence
+from chain_env.constants import DEFAULT_ERROR_LIMIT
+from chain_env.kinematics import FloatArray
+from chain_env.task import REACH_RTOL, reach_limits
+
+__all__ = ["COMPILED_METHODS", "BatchResult", "solve_batch"]
+
+COMPILED_METHODS: tuple[str, ...] = ("ccd", "iccd")
+"""The methods :func:`solve_batch` runs in one compiled, multi-threaded call."""
+
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+# Marks a row whose solve did not report an ``extra`` key that other rows report.
+_MISSING = object()
+# How many bad or unreachable row indices a message lists.
+_SHOWN_ROWS = 5
+
+
+def _readonly(array: npt.ArrayLike, dtype: npt.DTypeLike) -> np.ndarray:
+    out = np.array(array, dtype=dtype)
+    out.setflags(write=False)
+    return out
+
+
+def _shape_arrays(q: FloatArray, lengths: FloatArray) -> tuple[FloatArray, FloatArray, IntArray]:
+    """``(total_bend, max_bend, crossings)`` of every row of ``q`` (shape ``(N, n)``)."""
+    total, largest, crossings = shape_metrics_batch(q, lengths)
+    return (
+        _readonly(total, np.float64),
+        _readonly(largest, np.float64),
+        _readonly(crossings, np.int64),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """The outcome of :func:`solve_batch`: one row per target, every field an array.
+
+    Row ``k`` is what :func:`~baselines.solve.solve` reports for ``targets[k]`` (see
+    :class:`~baselines.result.SolveResult` for each field's meaning); ``result[k]`` builds that
+    :class:`~baselines.result.SolveResult`. The arrays are read-only. The shape metrics
+    (``total_bend``, ``max_bend``, ``crossings``) are computed on first access.
+
+    Attributes:
+        method: The method every row was solved with.
+        reached: ``final_error < error_limit``, shape ``(N,)``.
+        cycles: Cycles (steps) of each row, shape ``(N,)``.
+        final_error: ``|p_n - t|`` recomputed by forward kinematics of ``q``, shape ``(N,)``.
+        q: Final joint angles [rad] in ``(-pi, pi]``, shape ``(N, n)``.
+        joint_updates: Shape ``(N,)``.
+        position_updates: The paper's cost model ``sum (n - i)``, shape ``(N,)``.
+        time_s: Wall time of the whole batch's solving [s]: the compiled call of the kernels
+            (CCD, iCCD: like ``solve``'s, without the wrap and the final error), or the sum
+            of the rows' solver times (the other methods); without validation and shape
+            metrics.
+        targets: The targets, shape ``(N, 2)``.
+        link_lengths: The chain's link lengths, shape ``(n,)``.
+        error_limit: The limit every row ran to.
+        max_cycles: The cap of every row.
+        extra: The method's per-row counters of ``SolveResult.extra`` (``joint_moves`` for CCD
+            and iCCD) in a read-only mapping, one read-only array of shape ``(N,)`` per key
+            (``dtype=object`` where the values' types are mixed).
+    """
+
+    method: str
+    reached: BoolArray
+    cycles: IntArray
+    final_error: FloatArray
+    q: FloatArray
+    joint_updates: IntArray
+    position_updates: IntArray
+    time_s: float
+    targets: FloatArray
+    link_lengths: FloatArray
+    error_limit: float = DEFAULT_ERROR_LIMIT
+    max_cycles: int = 0
+    extra: Mapping[str, np.ndarray] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        fields: dict[str, Any] = {
+            "reached": _readonly(self.reached, np.bool_),
+            "cycles": _readonly(self.cycles, np.int64),
+            "final_error": _readonly(self.final_error, np.float64),
+            "q": _readonly(self.q, np.float64),
+            "joint_updates": _readonly(self.joint_updates, np.int64),
+            "position_updates": _readonly(self.position_updates, np.int64),
+            "targets": _readonly(self.targets, np.float64),
+            "link_lengths": _readonly(self.link_lengths, np.float64),
+        }
+        extra = {}
+        for key, values in self.extra.items():
+            array = np.asarray(values)
+            extra[key] = _readonly(array, array.dtype)
+        fields["extra"] = types.MappingProxyType(extra)
+        rows = fields["targets"].shape[0]
+        n = fields["link_lengths"].shape[0]
+        if fields["targets"].shape != (rows, 2) or fields["q"].shape != (rows, n):
+            raise ValueError(
+                f"targets {fields['targets'].shape} and q {fields['q'].shape} must have shapes "
+                f"(N, 2) and (N, {n})"
+            )
+        for name, value in fields.items():
+            if name in ("q", "targets", "link_lengths", "extra"):
+                continue
+            if value.shape != (rows,):
+                raise ValueError(f"{name} must have shape ({rows},), got {value.shape}")
+        for key, value in extra.items():
+            if value.shape != (rows,):
+                raise ValueError(f"extra[{key!r}] must have shape ({rows},), got {value.shape}")
+        for name, value in fields.items():
+            object.__setattr__(self, name, value)
+
+    def __len__(self) -> int:
+        return int(self.targets.shape[0])
+
+    @property
+    def n_links(self) -> int:
+        """Number of links of the solved chain."""
+        return int(self.link_lengths.shape[0])
+
+    @functools.cached_property
+    def _shape(self) -> tuple[FloatArray, FloatArray, IntArray]:
+        return _shape_arrays(self.q, self.link_lengths)
+
+    @property
+    def total_bend(self) -> FloatArray:
+        """``sum |q_i|`` over ``i >= 1`` of every row [rad] (computed on first access)."""
+        return self._shape[0]
+
+    @property
+    def max_bend(self) -> FloatArray:
+        """The largest ``|q_i|`` over ``i >= 1`` of every row [rad] (computed on first access)."""
+        return self._shape[1]
+
+    @property
+    def crossings(self) -> IntArray:
+        """Crossing pairs of non-adjacent links of every row (computed on first access)."""
+        return self._shape[2]
+
+    def __getitem__(self, k: int) -> SolveResult:
+        """Row ``k`` as the :class:`~baselines.result.SolveResult` that ``solve`` gives.
+
+        Everything equals the single solve of ``targets[k]`` except ``time_s``, which is the
+        batch's mean time per row, ``time_s / N``.
+
+        Raises:
+            IndexError: If ``k`` is out of range.
+            TypeError: If ``k`` is not an integer.
+        """
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+            raise TypeError(f"a BatchResult is indexed by an integer row, got {k!r}")
+        rows = len(self)
+        if not -rows <= k < rows:
+            raise IndexError(f"row {k} out of range for a batch of {rows}")
+        k = int(k) % rows
+        extra: dict[str, Any] = {}
+        for key, values in self.extra.items():
+            value = values[k]
+            if value is _MISSING:
+                continue
+            extra[key] = value.item() if isinstance(value, np.generic) else value
+        row = SolveResult.of_one_target(
+            self.method,
+            bool(self.reached[k]),
+            int(self.cycles[k]),
+            float(self.final_error[k]),
+            self.q[k].copy(),
+            int(self.joint_updates[k]),
+            int(self.position_updates[k]),
+            self.time_s / rows,
+            self.error_limit,
+            self.max_cycles,
+            extra,
+            self.link_lengths,
+        )
+        if "_shape" in self.__dict__:  # computed for the batch already: the row's are known
+            total, largest, crossings = self._shape
+            row.__dict__["shape"] = ShapeMetrics(
+                total_bend=float(total[k]), max_bend=float(largest[k]), crossings=int(crossings[k])
+            )
+        return row
+
+    def as_rows(self) -> list[dict[str, Any]]:
+        """One flat dict per row: ``self[k].as_row()`` with ``target_x`` and ``target_y``."""
+        self._shape  # noqa: B018 - the shape metrics of all rows in one pass
+        rows = []
+        for k in range(len(self)):
+            row = self[k].as_row()
+            row["target_x"] = float(self.targets[k, 0])
+            row["target_y"] = float(self.targets[k, 1])
+            rows.append(row)
+        return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation
+# ---------------------------------------------------------------------------------------------
+
+
+def _rows_text(rows: np.ndarray) -> str:
+    shown = ", ".join(str(int(k)) for k in rows[:_SHOWN_ROWS])
+    more = f", ... ({rows.size} rows)" if rows.size > _SHOWN_ROWS else ""
+    return f"{shown}{more}"
+
+
+def _check_targets(targets: object) -> FloatArray:
+    if isinstance(targets, (str, bool)) or targets is None:
+        raise ValueError(f"targets must be an (N, 2) array of points, got {targets!r}")
+    try:
+        points = np.array(targets, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"targets must be an (N, 2) array of points, got {targets!r}") from exc
+    if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 1:
+        raise ValueError(
+            f"targets must have shape (N, 2) with N >= 1, got shape {points.shape}"
+            + (" (one target: use solve, or targets[None])" if points.shape == (2,) else "")
+        )
+    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    if bad.size:
+        raise ValueError(
+            f"targets must be finite: row(s) {_rows_text(bad)} are not "
+            f"(row {int(bad[0])} is {points[bad[0]].tolist()})"
+        )
+    return np.ascontiguousarray(points)
+
+
+def _check_starts(q0: object, rows: int, n: int) -> FloatArray:
+    """Start angles of every row, shape ``(rows, n)`` (C-contiguous, a fresh array)."""
+    if q0 is None:
+        return np.zeros((rows, n))
+    if isinstance(q0, (str, bool)):
+        raise ValueError(f"q0 must be ({n},) or ({rows}, {n}) angles, got {q0!r}")
+    try:
+        starts = np.array(q0, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(f"q0 must be ({n},) or ({rows}, {n}) angles, got {q0!r}") from exc
+    if starts.shape == (n,):
+        if not np.isfinite(starts).all():
+            raise ValueError(f"q0 must be finite, got {starts.tolist()}")
+        return np.ascontiguousarray(np.broadcast_to(starts, (rows, n)))
+    if starts.shape != (rows, n):
+        raise ValueError(
+            f"q0 must have shape ({n},) (one start) or ({rows}, {n}) (one per target), got "
+            f"shape {starts.shape}"
+        )
+    bad = np.flatnonzero(~np.isfinite(starts).all(axis=1))
+    if bad.size:
+        raise ValueError(f"q0 must be finite: row(s) {_rows_text(bad)} are not")
+    return np.ascontiguousarray(starts)
+
+
+def _check_workers(workers: object) -> int:
+    from baselines.runner import available_cores
+
+    cores = available_cores()
+    if workers is None:
+        return cores
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be None or an integer >= 1, got {workers!r}")
+    if workers > cores:
+        warnings.warn(
+            f"workers={workers} exceeds the {cores} CPU core(s) available: using {cores}",
+            stacklevel=3,
+        )
+        return cores
+    return int(workers)
+
+
+def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
+    # The test of chain_env.task.check_reachable, on every row at once.
+    r_min, r_max = reach_limits(lengths)
+    radius = np.hypot(points[:, 0], points[:, 1])
+    outside = np.flatnonzero(
+        (radius > r_max * (1.0 + REACH_RTOL)) | (radius < r_min * (1.0 - REACH_RTOL))
+    )
+    if outside.size:
+        warnings.warn(
+            f"{outside.size} of {points.shape[0]} targets (row(s) {_rows_text(outside)}) are "
+            f"outside the reachable region {r_min:g} <= |t| <= {r_max:g}; solving anyway: they "
+            "are reported as not reached unless the end point gets within error_limit",
+            stacklevel=3,
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled batch (CCD, iCCD)
+# ---------------------------------------------------------------------------------------------
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _cyclic_batch(
+    lengths: FloatArray,
+    q0: FloatArray,
+    targets: FloatArray,
+    cos_step: float,
+    sin_step: float,
+    clamp: bool,
+    limit_sq: float,
+    max_cycles: int,
+    iccd: bool,
+    zc: FloatArray,
+    zs: FloatArray,
+    cycles: IntArray,
+    position_updates: IntArray,
+    moves: IntArray,
+    stride: int,
+) -> None:  # pragma: no cover - compiled
+    """Row ``k``: :func:`~baselines.kernels.solve_cyclic` from ``q0[k]`` to ``targets[k]``.
+
+    ``zc[k]``, ``zs[k]`` receive the row's final joints (cos and sin). The ``stride`` threads
+    take every ``stride``-th row (thread ``s`` the rows ``s, s + stride, ...``), so that a
+    batch whose hard targets come together (sorted by radius, say) still shares the work
+    evenly.
+    """
+    rows = targets.shape[0]
+    for s in numba.prange(stride):
+        for k in range(s, rows, stride):
+            c, p, m = solve_cyclic(
+                lengths, q0[k], targets[k, 0], targets[k, 1], cos_step, sin_step, clamp,
+                limit_sq, max_cycles, iccd, zc[k], zs[k],
+            )  # fmt: skip
+            cycles[k] = c
+            position_updates[k] = p
+            moves[k] = m
+
+
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _end_errors(
+    q: FloatArray, lengths: FloatArray, targets: FloatArray, final_error: FloatArray, stride: int
+) -> None:  # pragma: no cover - compiled
+    """Row ``k``: :func:`~baselines.kernels.end_error` (``q[k]`` wrapped in place)."""
+    rows = targets.shape[0]
+    for s in numba.prange(stride):
+        for k in range(s, rows, stride):
+            final_error[k] = end_error(q[k], lengths, targets[k, 0], targets[k, 1])
+
+
+_compiled = False
+
+
+def _ensure_compiled() -> None:
+    # Compile (or load from numba's cache) outside the timed region, once per process.
+    global _compiled
+    if not _compiled:
+        one = np.zeros(1, dtype=np.int64)
+        point = np.full((1, 2), 0.5)
+        _cyclic_batch(
+            np.ones(1), np.zeros((1, 1)), point, 1.0, 0.0, True, 1e-4, 1, False,
+            np.ones((1, 1)), np.zeros((1, 1)), one, one.copy(), one.copy(), 1,
+        )  # fmt: skip
+        _end_errors(np.zeros((1, 1)), np.ones(1), point, np.zeros(1), 1)
+        _compiled = True
+
+
+def _solve_cyclic(
+    method: str,
+    lengths: FloatArray,
+    constants: tuple[float, float, bool, float, int],
+    starts: FloatArray,
+    points: FloatArray,
+    error_limit: float,
+    max_cycles: int,
+    workers: int,
+) -> BatchResult:
+    """CCD or iCCD on every row, each as :func:`baselines.solve.solve` does it for one."""
+    rows, n = starts.shape
+    zc = np.empty((rows, n))
+    zs = np.empty((rows, n))
+    cycles = np.zeros(rows, dtype=np.int64)
+    position_updates = np.zeros(rows, dtype=np.int64)
+    moves = np.zeros(rows, dtype=np.int64)
+    final_error = np.empty(rows)
+    # A writable copy: the compiled signature is that of _ensure_compiled (a read-only array
+    # would compile a second one).
+    lengths_arg = np.array(lengths, dtype=np.float64)
+    _ensure_compiled()
+    # More threads than rows would only wait for each other.
+    threads = max(1, min(workers, rows, numba.config.NUMBA_NUM_THREADS))
+    previous = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        clock = time.perf_counter()
+        _cyclic_batch(
+            lengths_arg, starts, points, *constants, method == "iccd", zc, zs, cycles,
+            position_updates, moves, threads,
+        )  # fmt: skip
+        elapsed = time.perf_counter() - clock
+        # As solve: numpy's atan2 (the C library's differs in the last bit), then the compiled
+        # wrap and forward-kinematics error.
+        q = np.arctan2(zs, zc)
+        _end_errors(q, lengths_arg, points, final_error, threads)
+    finally:
+        numba.set_num_threads(previous)
+    return BatchResult(
+        method=method,
+        reached=final_error < error_limit,
+        cycles=cycles,
+        final_error=final_error,
+        q=q,
+        joint_updates=cycles,
+        position_updates=position_updates,
+        time_s=elapsed,
+        targets=points,
+        link_lengths=lengths,
+        error_limit=error_limit,
+        max_cycles=max_cycles,
+        extra={"joint_moves": moves},
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# The other methods: a loop over the solver of solve
+# ---------------------------------------------------------------------------------------------
+
+
+def _extra_array(values: list[Any]) -> np.ndarray:
+    kinds = {type(v) for v in values}
+    if len(kinds) == 1 and kinds <= {int, float, bool, str}:
+        return np.array(values)
+    out = np.empty(len(values), dtype=object)
+    out[:] = values
+    return out
+
+
+def _solve_looped(
+    method: str,
+    lengths: FloatArray,
+    starts: FloatArray,
+    points: FloatArray,
+    max_step: float,
+    error_limit: float,
+    max_cycles: int,
+) -> BatchResult:
+    results = [
+        _solve_sequence(
+            method, lengths, starts[k], points[k : k + 1], max_step, error_limit, max_cycles
+        )
+        for k in range(points.shape[0])
+    ]
+    keys: list[str] = []
+    for r in results:
+        keys.extend(key for key in r.extra if key not in keys)
+    extra = {key: _extra_array([r.extra.get(key, _MISSING) for r in results]) for key in keys}
+    return BatchResult(
+        method=method,
+        reached=[r.reached for r in results],
+        cycles=[r.cycles for r in results],
+        final_error=[r.final_error for r in results],
+        q=np.stack([r.q for r in results]),
+        joint_updates=[r.joint_updates for r in results],
+        position_updates=[r.position_updates for r in results],
+        time_s=float(sum(r.time_s for r in results)),
+        targets=points,
+        link_lengths=lengths,
+        error_limit=error_limit,
+        max_cycles=max_cycles,
+        extra=extra,
+    )
+
+
+def solve_batch(
+    method: str,
+    n_links: int,
+    targets: npt.ArrayLike,
+    max_step_deg: float,
+    *,
+    error_limit: float = DEFAULT_ERROR_LIMIT,
+    max_cycles: int | None = None,
+    q0: npt.ArrayLike | None = None,
+    link_lengths: npt.ArrayLike | None = None,
+    workers: int | None = None,
+) -> BatchResult:
+    """Solve every target of ``targets`` with ``method``: row ``k`` is ``solve`` of target k.
+
+    ``"ccd"`` and ``"iccd"`` (:data:`COMPILED_METHODS`) run in one compiled call over
+    ``workers`` threads; the other methods solve the rows one after another in this thread
+    (``workers`` is then validated but unused). Row ``k`` equals
+    ``solve(method, n_links, targets[k], max_step_deg, ...)`` with the same keywords and
+    ``q0[k]`` (or the shared ``q0``), bit for bit, except ``time_s``.
+
+    Args:
+        method: One of :data:`baselines.solve.METHODS`.
+        n_links: Number of links, >= 1.
+        targets: ``(N, 2)`` points, ``N >= 1``, finite. Unreachable rows are solved (to the
+            cap) and reported as not reached, with one warning for the whole batch.
+        max_step_deg: Max step of one joint in one cycle [deg], > 0.
+        error_limit: Reached means error ``< error_limit``; > 0.
+        max_cycles: Cycle (step) cap of every row; ``None`` for ``10000 * n_links``.
+        q0: Start angles [rad]: ``None`` for the straight chain, one start of shape
+            ``(n_links,)`` for every row, or one per row, shape ``(N, n_links)``.
+        link_lengths: ``None`` for unit links, a scalar, or ``n_links`` positive lengths.
+        workers: Threads of the compiled call; ``None`` for every available core. More than the
+            cores warns and is capped.
+
+    Returns:
+        A :class:`BatchResult` of ``N`` rows.
+
+    Raises:
+        ValueError: On an unknown method or a malformed argument (named in the message).
+    """
+    if n_links is None or max_step_deg is None:
+        raise ValueError("n_links and max_step_deg are required")
+    name = _check_method(method)
+    # The validated chain and kernel constants of solve itself.
+    chain = _chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, None)
+    lengths = chain.lengths
+    points = _check_targets(targets)
+    starts = _check_starts(q0, points.shape[0], lengths.shape[0])
+    threads = _check_workers(workers)
+    _warn_unreachable(points, lengths)
+    if name in COMPILED_METHODS:
+        return _solve_cyclic(
+            name, lengths, chain.kernel_constants, starts, points, chain.error_limit, chain.cap,
+            threads,
+        )  # fmt: skip
+    return _solve_looped(
+        name, lengths, starts, points, chain.max_step, chain.error_limit, chain.cap
+    )
