@@ -215,23 +215,14 @@ def _prepare(
     """The validated ``(method, lengths, q0, max step [rad], error limit, cap)`` of a solve.
 
     The chain's settings go through :class:`~chain_env.config.ChainConfig`, the validation
-    every environment uses; those given as arguments replace the ones of ``config``.
+    every environment uses (:func:`_chain_of`); those given as arguments replace the ones of
+    ``config``.
     """
     name = _check_method(method)
-    given = {
-        "n_links": n_links,
-        "link_lengths": link_lengths,
-        "max_step_deg": max_step_deg,
-        "error_limit": error_limit,
-        "max_cycles": max_cycles,
-    }
-    settings = {key: value for key, value in given.items() if value is not None}
-    if config is None and ("n_links" not in settings or "max_step_deg" not in settings):
-        raise ValueError("n_links and max_step_deg are required unless a config is given")
-    chain = ChainConfig.from_settings(config, **settings)  # type: ignore[arg-type]
-    n = chain.n_links
+    chain = _chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, config)
+    n = chain.lengths.shape[0]
     start = np.zeros(n) if q0 is None else validate_angles(q0, n, "q0")
-    return name, chain.lengths, start, chain.max_step, chain.error_limit, chain.cycle_cap
+    return name, chain.lengths, start, chain.max_step, chain.error_limit, chain.cap
 
 
 class _Chain(NamedTuple):
