@@ -38,7 +38,13 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from concurrent.futures import FIRST_EXCEPTION, Future, ProcessPoolExecutor, wait
+from concurrent.futures import (
+    FIRST_EXCEPTION,
+    Future,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+    wait,
+)
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -58,6 +64,7 @@ from baselines.distribution import (
 )
 from baselines.grid import PAPER_GRID, QUICK_GRID, Grid
 from baselines.report import write_report
+from baselines.report.figures import paper_figures
 from baselines.results_csv import (
     Key,
     ResultAppender,
@@ -659,8 +666,13 @@ def _run_locked(
         threads = 0
         if study_todo:
             threads = available_cores() if study_workers is None else study_workers
-        _run_study(distribution, grid, study_todo, threads, progress, study_ours)
-        study_wall = time.perf_counter() - study_start
+        # The paper's figures need only the solves: they are drawn in a thread while the
+        # study's compiled batches (which release the GIL) run, instead of after them.
+        with ThreadPoolExecutor(1, thread_name_prefix="nlink-figures") as drawing:
+            drawn = drawing.submit(paper_figures, out_dir / "figures", grid_rows, grid)
+            _run_study(distribution, grid, study_todo, threads, progress, study_ours)
+            study_wall = time.perf_counter() - study_start
+            paper_drawn = drawn.result()
         study_in_file, study_written = _study_written(distribution, study_ours)
         study_keys = [key for n in sizes for key in expected_keys(grid, n)]
         study_rows = tuple(study_in_file[key] for key in study_keys if key in study_in_file)
@@ -683,7 +695,9 @@ def _run_locked(
                 f"numpy {np.__version__}"
             ),
         }
-        report, figures = write_report(out_dir, grid_rows, grid, run_info, distribution=study_rows)
+        report, figures = write_report(
+            out_dir, grid_rows, grid, run_info, distribution=study_rows, drawn=paper_drawn
+        )
     except KeyboardInterrupt:
         # The file held the kept rows alone, then this run's: count the new ones there (a row
         # may be in the file before the sink has recorded it).

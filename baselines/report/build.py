@@ -17,7 +17,7 @@ from baselines.grid import Grid
 from baselines.report.claims import claims_section, shape_section
 from baselines.report.data import ReportData
 from baselines.report.distribution import distribution_section
-from baselines.report.figures import make_figures
+from baselines.report.figures import make_figures, study_figure
 from baselines.report.markdown import format_step, method_label
 from baselines.report.paper_data import PAPER_TABLES, PaperTime, load_paper_times
 from baselines.report.tables import agreement_section, comparators_section, paper_table
@@ -153,6 +153,7 @@ def write_report(
     grid: Grid,
     run_info: Mapping[str, Any] | None = None,
     distribution: Iterable[DistributionRow] | None = None,
+    drawn: Mapping[str, Path] | None = None,
 ) -> tuple[Path, dict[str, Path]]:
     """Write ``out_dir/report.md`` and the figures (under ``out_dir/figures``).
 
@@ -162,6 +163,8 @@ def write_report(
         grid: What the report lays out.
         run_info: ``name -> value`` facts about the run, listed at the top.
         distribution: The distribution study's rows, for its section, figure and claims.
+        drawn: The figures of :func:`~baselines.report.figures.paper_figures`, already drawn
+            from these ``rows`` into ``out_dir/figures``; ``None`` draws them here.
 
     Returns:
         The report's path and the figures (title -> path).
@@ -170,7 +173,11 @@ def write_report(
     rows = list(rows)
     study = list(distribution or ())
     paper = load_paper_times()
-    figures = make_figures(out / "figures", rows, grid, paper, distribution=study)
+    if drawn is None:
+        figures = make_figures(out / "figures", rows, grid, paper, distribution=study)
+    else:
+        figures = dict(drawn)
+        figures.update(study_figure(out / "figures", rows, grid, paper, distribution=study))
     relative = {title: path.relative_to(out).as_posix() for title, path in figures.items()}
     text = build_report(rows, grid, paper, relative, run_info, distribution=study)
     report = out / "report.md"

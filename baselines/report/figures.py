@@ -218,11 +218,26 @@ def make_figures(
     Returns:
         Figure title -> path, in report order.
     """
+    paper = list(load_paper_times() if paper is None else paper)
+    made = paper_figures(out_dir, rows, grid, paper)
+    made.update(study_figure(out_dir, rows, grid, paper, distribution))
+    return made
+
+
+def paper_figures(
+    out_dir: str | Path,
+    rows: Iterable[ResultRow],
+    grid: Grid,
+    paper: Iterable[PaperTime] | None = None,
+) -> dict[str, Path]:
+    """The figures of :func:`make_figures` that need only the solves (all but the study's).
+
+    They can be drawn while the distribution study runs (its compiled batches release the GIL):
+    :func:`baselines.runner.run_paper` does so.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    data = ReportData(
-        rows, load_paper_times() if paper is None else paper, grid, distribution or ()
-    )
+    data = ReportData(rows, load_paper_times() if paper is None else paper, grid, ())
     made: dict[str, Path] = {}
     for (method, task), number in FIGURE_NUMBERS.items():
         if method not in grid.methods:
@@ -235,9 +250,24 @@ def make_figures(
         _comparator_figure(data, path)
         made["Comparators on the points"] = path
     made.update(_shape_figures(data, out))
+    return made
+
+
+def study_figure(
+    out_dir: str | Path,
+    rows: Iterable[ResultRow],
+    grid: Grid,
+    paper: Iterable[PaperTime] | None = None,
+    distribution: Iterable[DistributionRow] | None = None,
+) -> dict[str, Path]:
+    """The distribution study's figure of :func:`make_figures` (none without its rows)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    data = ReportData(
+        rows, load_paper_times() if paper is None else paper, grid, distribution or ()
+    )
     path = out / "distribution.png"
     if distribution_figure(data, path):
-        made[DISTRIBUTION_FIGURE] = path
-    else:  # an earlier run's figure would be left unlinked, and out of date
-        path.unlink(missing_ok=True)
-    return made
+        return {DISTRIBUTION_FIGURE: path}
+    path.unlink(missing_ok=True)  # an earlier run's figure would be left unlinked, out of date
+    return {}
