@@ -4,12 +4,11 @@ Row ``k`` of a batch is exactly the solve of ``solve(method, n_links, targets[k]
 same cycles, reached flag, position and joint updates, final error and ``q``, bit for bit.
 Only ``time_s`` differs (one wall time for the whole batch).
 
-* ``"ccd"`` and ``"iccd"`` run compiled, each row the one-solve kernel of ``solve``
-  (:func:`baselines.kernels.solve_cyclic`), on threads over the available cores (``workers``
-  caps them) that take chunks of rows in turn, so that a heavy-tailed batch (targets that run
-  to the cap cost 10^4 n cycles) keeps every core busy to its end; then numpy's ``arctan2`` of
-  the final joints and :func:`baselines.kernels.end_error` of every row, in a second compiled
-  call, as ``solve`` does for one.
+* ``"ccd"`` and ``"iccd"`` run in one compiled call (numba ``prange`` over the rows, each row
+  the one-solve kernel of ``solve``, :func:`baselines.kernels.solve_cyclic`), spread over the
+  available cores (``workers`` caps the threads); then numpy's ``arctan2`` of the final joints
+  and :func:`baselines.kernels.end_error` of every row, in a second compiled call, as ``solve``
+  does for one.
 * The other methods (``"jt"``, ``"dls"``, ``"fabrik"``, ``"two_joint"``) loop over the solver
   of :func:`baselines.solve.solve` in this thread.
 
@@ -29,12 +28,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import itertools
 import time
 import types
 import warnings
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -334,8 +331,8 @@ def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, nogil=True)
-def _cyclic_rows(
+@numba.njit(parallel=True, cache=True, nogil=True)
+def _cyclic_batch(
     lengths: FloatArray,
     q0: FloatArray,
     targets: FloatArray,
@@ -350,52 +347,25 @@ def _cyclic_rows(
     cycles: IntArray,
     position_updates: IntArray,
     moves: IntArray,
-    first: int,
-    stop: int,
+    stride: int,
 ) -> None:  # pragma: no cover - compiled
-    """Rows ``first .. stop-1``: :func:`~baselines.kernels.solve_cyclic` of each row.
+    """Row ``k``: :func:`~baselines.kernels.solve_cyclic` from ``q0[k]`` to ``targets[k]``.
 
-    ``zc[k]``, ``zs[k]`` receive the row's final joints (cos and sin). Releases the GIL, so
-    that :func:`_run_rows` runs it on several threads at once.
+    ``zc[k]``, ``zs[k]`` receive the row's final joints (cos and sin). The ``stride`` threads
+    take every ``stride``-th row (thread ``s`` the rows ``s, s + stride, ...``), so that a
+    batch whose hard targets come together (sorted by radius, say) still shares the work
+    evenly.
     """
-    for k in range(first, stop):
-        c, p, m = solve_cyclic(
-            lengths, q0[k], targets[k, 0], targets[k, 1], cos_step, sin_step, clamp,
-            limit_sq, max_cycles, iccd, zc[k], zs[k],
-        )  # fmt: skip
-        cycles[k] = c
-        position_updates[k] = p
-        moves[k] = m
-
-
-# Rows per task of _run_rows, at most: small enough that a batch whose costs are heavy-tailed
-# (targets that run to the cap take 10^4 n cycles, most others a few hundred) still ends with
-# every thread busy; a task costs a few microseconds of Python.
-_CHUNK = 16
-
-
-def _run_rows(arguments: tuple[Any, ...], rows: int, threads: int) -> None:
-    """:func:`_cyclic_rows` over all ``rows``, on ``threads`` threads taking chunks in turn.
-
-    Dynamic scheduling: each thread takes the next chunk of rows when it is done with its
-    last, so that the threads finish together however the hard targets are spread (numba's
-    ``prange`` splits the rows in advance).
-    """
-    if threads == 1:
-        _cyclic_rows(*arguments, 0, rows)
-        return
-    chunk = max(1, min(_CHUNK, rows // (4 * threads)))
-    starts = itertools.count(0, chunk)  # next() is atomic: a shared queue of chunks
-
-    def work() -> None:
-        for first in starts:
-            if first >= rows:
-                return
-            _cyclic_rows(*arguments, first, min(first + chunk, rows))
-
-    with ThreadPoolExecutor(threads, thread_name_prefix="solve-batch") as pool:
-        for done in [pool.submit(work) for _ in range(threads)]:
-            done.result()
+    rows = targets.shape[0]
+    for s in numba.prange(stride):
+        for k in range(s, rows, stride):
+            c, p, m = solve_cyclic(
+                lengths, q0[k], targets[k, 0], targets[k, 1], cos_step, sin_step, clamp,
+                limit_sq, max_cycles, iccd, zc[k], zs[k],
+            )  # fmt: skip
+            cycles[k] = c
+            position_updates[k] = p
+            moves[k] = m
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)
@@ -418,9 +388,9 @@ def _ensure_compiled() -> None:
     if not _compiled:
         one = np.zeros(1, dtype=np.int64)
         point = np.full((1, 2), 0.5)
-        _cyclic_rows(
+        _cyclic_batch(
             np.ones(1), np.zeros((1, 1)), point, 1.0, 0.0, True, 1e-4, 1, False,
-            np.ones((1, 1)), np.zeros((1, 1)), one, one.copy(), one.copy(), 0, 1,
+            np.ones((1, 1)), np.zeros((1, 1)), one, one.copy(), one.copy(), 1,
         )  # fmt: skip
         _end_errors(np.zeros((1, 1)), np.ones(1), point, np.zeros(1), 1)
         _compiled = True
@@ -454,11 +424,10 @@ def _solve_cyclic(
     numba.set_num_threads(threads)
     try:
         clock = time.perf_counter()
-        arguments = (
+        _cyclic_batch(
             lengths_arg, starts, points, *constants, method == "iccd", zc, zs, cycles,
-            position_updates, moves,
+            position_updates, moves, threads,
         )  # fmt: skip
-        _run_rows(arguments, rows, threads)
         elapsed = time.perf_counter() - clock
         # As solve: numpy's atan2 (the C library's differs in the last bit), then the compiled
         # wrap and forward-kinematics error.
