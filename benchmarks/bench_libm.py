@@ -1,12 +1,13 @@
-"""The step's own ``sin``/``cos`` and ``tanh`` (``chain_env._libm``) against ``math``'s.
+"""The step's own ``sin``/``cos``, ``tanh`` and ``log1p`` (``chain_env._libm``) against ``math``'s.
 
 The compiled step keeps its own branch-free elementary functions for one reason: speed. The C
-library's ``sin``, ``cos`` and ``tanh`` are opaque calls, so a loop over the chains that uses
-them cannot be vectorised. This script times both in the loop shapes of the step
+library's ``sin``, ``cos``, ``tanh`` and ``log1p`` are opaque calls, so a loop over the chains
+that uses them cannot be vectorised. This script times both in the loop shapes of the step
 (``chain_env._step``), over a ``(rows, chains)`` block laid out as the step's state:
 
 * ``sincos``: ``cos q`` and ``sin q`` of every joint of every chain (joints mode, ``n`` rows);
-* ``tanh``: the fine offset ``tanh(d / (10 eps))`` of every chain (two rows).
+* ``tanh``: the fine offset ``tanh(d / (10 eps))`` of every chain (two rows);
+* ``log1p``: the ``"log"`` reward's ``log1p(e / eps)`` of every chain (one row).
 
 Each is timed with ``chain_env._libm``'s function and with ``math``'s, in the same compiled
 loop, best of ``--repeat``; the script prints millions of values per second and the ratio, and
@@ -25,7 +26,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 
-from chain_env._libm import sincos, tanh
+from chain_env._libm import log1p, sincos, tanh
 
 
 @numba.njit(cache=True)
@@ -56,6 +57,20 @@ def _tanh_math(x: np.ndarray, out: np.ndarray, unused: np.ndarray) -> None:
     for i in range(x.shape[0]):
         for r in range(x.shape[1]):
             out[i, r] = math.tanh(x[i, r])
+
+
+@numba.njit(cache=True, error_model="numpy")  # log1p is inlined: the caller's error model
+def _log1p_own(x: np.ndarray, out: np.ndarray, unused: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        for r in range(x.shape[1]):
+            out[i, r] = log1p(x[i, r])
+
+
+@numba.njit(cache=True)
+def _log1p_math(x: np.ndarray, out: np.ndarray, unused: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        for r in range(x.shape[1]):
+            out[i, r] = math.log1p(x[i, r])
 
 
 Loop = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
@@ -97,6 +112,8 @@ def main(argv: list[str] | None = None) -> None:
         "sincos": (_sincos_own, _sincos_math, angles),
         # Offsets over 10 eps: mostly far (saturated), some near the target.
         "tanh": (_tanh_own, _tanh_math, rng.normal(0.0, 30.0, (2, args.chains))),
+        # Errors over eps: from the limit (1) to 2 L / eps (2000 for L = 10, eps = 0.01).
+        "log1p": (_log1p_own, _log1p_math, rng.uniform(1.0, 2000.0, (1, args.chains))),
     }  # fmt: skip
     print(f"{args.chains} chains; Mvalues/s (best of {args.repeat}), same compiled loop")
     print(f"{'function':8} {'values':>7} {'project':>9} {'math':>9} {'ratio':>6} {'max ulp':>8}")
@@ -105,7 +122,7 @@ def main(argv: list[str] | None = None) -> None:
         t_own, own_a, own_b = _best(own, x, args.repeat, calls)
         t_libm, libm_a, libm_b = _best(libm, x, args.repeat, calls)
         ulp = _ulp(own_a, libm_a)
-        if name == "sincos":  # both outputs (tanh's second array is unused)
+        if name == "sincos":  # both outputs (the others' second array is unused)
             ulp = max(ulp, _ulp(own_b, libm_b))
         print(
             f"{name:8} {x.size:7d} {x.size / t_own / 1e6:9.0f} {x.size / t_libm / 1e6:9.0f} "

@@ -6,7 +6,11 @@ sub-env steps per second, next to Gymnasium's native ``CartPoleVectorEnv`` at th
 and their ratio, for three episode lengths:
 
 * ``never``: the default cap (``10000 n`` cycles), so that (almost) no episode ends;
-* ``20``: ``max_cycles=20``, the sub-envs truncate every 20 steps and reset;
+* ``20``: ``max_cycles=20``, the sub-envs truncate every 20 steps and reset: they start
+  together, so most end together (one step in 20 resets nearly all of them), and the few that
+  terminate early fall out of step and end in the steps between;
+* ``20s``: the same, with the sub-envs' episodes staggered beforehand (sub-env ``k`` reset at
+  step ``k mod 20``), so that about ``num_envs / 20`` end at every step, as CartPole's do;
 * ``50n``: ``max_cycles=50 n``, the training horizon of a joints-mode suite id.
 
 Every figure is one ``step`` of the whole batch as a training loop calls it: the action
@@ -71,6 +75,14 @@ def chain_actions(rng: np.random.Generator, shape: tuple[int, ...]) -> list[np.n
     return list(batches)
 
 
+def stagger(env: NLinkChainVectorEnv, actions: Sequence[Any], period: int) -> None:
+    """Reset sub-env ``k`` at step ``k mod period``: episodes out of step with each other."""
+    phase = np.arange(env.num_envs) % period
+    for step in range(period):
+        env.step(actions[step % len(actions)])
+        env.reset(options={"reset_mask": phase == step})
+
+
 class Case:
     """One env timed in turns with the others: its rates and its episode count."""
 
@@ -106,7 +118,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     rng = np.random.default_rng(0)
     n = args.n_links
     modes = [("joints", "ccd"), ("cyclic", "ccd"), ("cyclic", "iccd")]
-    lengths: list[tuple[str, int | None]] = [("never", None), ("20", 20), ("50n", 50 * n)]
+    lengths: list[tuple[str, int | None]] = [
+        ("never", None),
+        ("20", 20),
+        ("20s", 20),
+        ("50n", 50 * n),
+    ]
     print(
         f"n_links={n}, autoreset {args.autoreset_mode}; sub-env steps/s, {args.statistic} of "
         f"{args.repeats} x {args.seconds} s; load average {os.getloadavg()[0]:.2f}"
@@ -134,6 +151,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 env.reset(seed=0)
                 actions = chain_actions(rng, env.action_space.shape)
                 env.step(actions[0])  # compile (or load the cached kernels) outside the timing
+                if label == "20s":
+                    stagger(env, actions, 20)
                 cases[label] = Case(env, actions)
             for _ in range(args.repeats):  # in turns, so all see the same machine load
                 cartpole.run(args.seconds)

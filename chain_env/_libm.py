@@ -10,6 +10,9 @@ are branch-free versions of the classic algorithms, accurate to a few ulp:
   to the C library beyond (the loops do the same in a second, rarely taken pass).
 * ``tanh`` (:func:`tanh`): Cephes' rational form below 0.625, ``1 - 2 / (e^{2|x|} + 1)`` above
   with a reduced Taylor ``exp``; within 3 ulp.
+* ``log1p`` (:func:`log1p`, the ``"log"`` reward's): fdlibm's (as musl writes it), the
+  exponent taken from the bits of ``1 + x`` and the rounding of ``1 + x`` corrected, the
+  special cases as selects; within 1 ulp.
 * :func:`norm`: ``sqrt(a^2 + b^2)``, ``hypot`` where the squares would under- or overflow.
 * :func:`clip`: selects, not branches.
 * :func:`next_double`: a draw of a NumPy bit generator, through the C function that
@@ -40,6 +43,7 @@ __all__ = [
     "SQ_LOW",
     "TRIG_LIMIT",
     "clip",
+    "log1p",
     "next_double",
     "norm",
     "sincos",
@@ -75,6 +79,17 @@ _TP2 = -1.61468768441708447952e03
 _TQ0 = 1.12811678491632931402e02
 _TQ1 = 2.23548839060100448583e03
 _TQ2 = 4.84406305325125486048e03
+# fdlibm's log1p: where 1 + x falls in [sqrt(2) / 2, sqrt(2)) (x in (-_NEAR_LOW, _NEAR_HIGH),
+# the bounds of its tests on the high word of x) the series runs on x itself, no rounding.
+_NEAR_HIGH = 0.4142136573791504  # bits 0x3FDA827A00000000
+_NEAR_LOW = 0.292893648147583  # bits 0x3FD2BEC500000000
+_LG1 = 6.666666666666735130e-01  # fdlibm e_log.c: log(1 + f) = f - f^2 / 2 + s (f^2 / 2 + R)
+_LG2 = 3.999999999940941908e-01
+_LG3 = 2.857142874366239149e-01
+_LG4 = 2.222219843214978396e-01
+_LG5 = 1.818357216161805012e-01
+_LG6 = 1.531383769920937332e-01
+_LG7 = 1.479819860511658591e-01
 # sqrt(dx^2 + dy^2) is exact enough (1 ulp) unless the squares under- or overflow.
 SQ_LOW = 1e-280
 SQ_HIGH = 1e280
@@ -157,6 +172,74 @@ def tanh(x: float) -> float:  # pragma: no cover - compiled
     small = x + x * s * (((_TP0 * s + _TP1) * s + _TP2) / (((s + _TQ0) * s + _TQ1) * s + _TQ2))
     small = x if x == 0.0 else small  # tanh(-0.0) = -0.0
     return small if z < _TANH_SMALL else large
+
+
+@intrinsic
+def _bits(typingctx: Any, x: Any) -> Any:  # pragma: no cover - compiled
+    """The IEEE bits of a float64 as an int64 (a bit cast: vectorises, unlike ``frexp``)."""
+    if not isinstance(x, types.Float):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        value = context.cast(builder, args[0], signature.args[0], types.float64)
+        return builder.bitcast(value, ir.IntType(64))
+
+    return types.int64(x), codegen
+
+
+@intrinsic
+def _from_bits(typingctx: Any, bits: Any) -> Any:  # pragma: no cover - compiled
+    """The float64 of the IEEE bits ``bits`` (int64), :func:`_bits`' inverse."""
+    if not isinstance(bits, types.Integer):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        value = context.cast(builder, args[0], signature.args[0], types.int64)
+        return builder.bitcast(value, ir.DoubleType())
+
+    return types.float64(bits), codegen
+
+
+# Inlined into its callers' numba IR: LLVM's inliner leaves a function this size (two
+# divisions) a call, which stops the callers' loops from vectorising. The inlined divisions
+# take the caller's error model: callers compile with error_model="numpy" (no ZeroDivisionError
+# check, which would branch; log1p(-1) divides by zero on purpose).
+@njit(inline="always", **_JIT)
+def log1p(x: float) -> float:  # pragma: no cover - compiled
+    """``log(1 + x)``, branch-free: fdlibm's algorithm (musl's ``log1p``), selects for its tests.
+
+    ``1 + x = 2^k (1 + f)`` with ``1 + f`` in ``[sqrt(2) / 2, sqrt(2))``: ``k`` and ``1 + f``
+    from the bits of ``u = 1 + x`` (the high word shifted so that the exponent field rounds at
+    ``sqrt(2)``), ``c = (1 + x - u) / u`` the first-order correction for the rounding of ``u``
+    (exact: ``u - x`` or ``u - 1`` is, by Sterbenz's lemma); ``f = x``, ``k = 0`` where ``1 + x``
+    is already in the interval. ``log(1 + f) = f - f^2 / 2 + s (f^2 / 2 + R(s^2))``,
+    ``s = f / (2 + f)``, then ``+ k ln 2`` in two parts. ``+-0``, ``inf`` and NaN return ``x``,
+    ``-1`` gives ``-inf`` and ``x < -1`` NaN, as the C library's.
+    """
+    u = 1.0 + x
+    ubits = _bits(u)
+    # High word + (1.0's - sqrt(2) / 2's): the exponent field is now k of u / sqrt(2) rounded down.
+    high = (ubits >> 32) + (0x3FF00000 - 0x3FE6A09E)
+    k = (high >> 20) - 0x3FF
+    # For k >= 2 (x >= 1) u - x is exact, below u - 1 is; the rounding no longer matters (and c
+    # would underflow) once k >= 54. One division either way: a select, not a branch.
+    c = 1.0 - (u - x) if k >= 2 else x - (u - 1.0)
+    c = (c if k < 54 else 0.0) / u
+    reduced = _from_bits((((high & 0xFFFFF) + 0x3FE6A09E) << 32) | (ubits & 0xFFFFFFFF))
+    near = -_NEAR_LOW < x < _NEAR_HIGH
+    f = x if near else reduced - 1.0
+    c = 0.0 if near else c
+    dk = 0.0 if near else np.float64(k)
+    hfsq = 0.5 * f * f
+    s = f / (2.0 + f)
+    z = s * s
+    w = z * z
+    t1 = w * (_LG2 + w * (_LG4 + w * _LG6))
+    t2 = z * (_LG1 + w * (_LG3 + w * (_LG5 + w * _LG7)))
+    y = s * (hfsq + (t2 + t1)) + (dk * _LN2_LO + c) - hfsq + f + dk * _LN2_HI
+    y = x if x == 0.0 or not x < math.inf else y  # +-0 (sign kept), inf, NaN
+    y = -math.inf if x == -1.0 else y
+    return math.nan if x < -1.0 else y
 
 
 @njit(**_JIT)

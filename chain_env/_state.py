@@ -1,9 +1,9 @@
 """The layout of the compiled step's state: which row of which array holds what.
 
-One set of kernels (:mod:`chain_env._step`) advances ``m`` chains at once: the single env
-runs them with ``m = 1``, the vector env with ``m = num_envs``. Their state is a structure of
-arrays, one column per chain, so that the kernels' stages are loops over the chains that LLVM
-vectorises. The arrays:
+One set of kernels (:mod:`chain_env._step`, the episode starts :mod:`chain_env._reset`'s)
+advances ``m`` chains at once: the single env runs them with ``m = 1``, the vector env with
+``m = num_envs``. Their state is a structure of arrays, one column per chain, so that the
+kernels' stages are loops over the chains that LLVM vectorises. The arrays:
 
 ``state`` (float64, ``(float_rows(n), m)`` = ``(7n + 5, m)``; the vector env pads the columns,
 :func:`columns`)
@@ -14,10 +14,12 @@ vectorises. The arrays:
     ``[0, n)``          joint angles ``q_i`` [rad], unwrapped
     ``[n, 2n)``         ``cos q_i`` (recomputed from ``q_i`` whenever it changes)
     ``[2n, 3n)``        ``sin q_i``
-    ``[3n, 4n)``        ``cos theta_i``, ``theta_i = q_0 + ... + q_i`` (cyclic mode)
-    ``[4n, 5n)``        ``sin theta_i`` (cyclic mode)
+    ``[3n, 4n)``        ``cos theta_i``, ``theta_i = q_0 + ... + q_i`` (cyclic mode; in
+                        joints mode row ``3n`` accumulates them, the others are unused)
+    ``[4n, 5n)``        ``sin theta_i`` (cyclic mode; joints mode: as ``cos``)
     ``[5n, 7n)``        joint ``i``'s position ``p_i`` at rows ``5n + 2i``, ``5n + 2i + 1``
-                        (cyclic mode; valid up to the lowest joint moved since a rebuild)
+                        (cyclic mode, unused in joints mode; valid up to the lowest joint
+                        moved since a rebuild)
     ``7n + END``        end point ``p_n`` (x, y)
     ``7n + TARGET``     target ``t`` (x, y)
     ``7n + ERROR``      error ``|p_n - t|``

@@ -14,15 +14,20 @@ length:
 the vector environment call it inside their kernels, and :func:`compute_reward` (batched over
 any shape, used by the goal environment's ``compute_reward`` and by anyone recomputing
 rewards) loops over it, so all of them agree bit for bit.
+
+``log1p`` is :func:`chain_env._libm.log1p` (within 1 ulp of the C library's; the normaliser
+uses it too, so ``e = 2 L`` gives exactly ``-1``), and :func:`step_reward` is written as
+selects, every case computed, not as branches: the loop of the vector env's kernel over the
+sub-envs then vectorises (a C-library ``log1p`` is a call per sub-env, which stops it).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import numpy.typing as npt
 from numba import njit
+
+from chain_env._libm import log1p
 
 __all__ = [
     "REWARD_TYPES",
@@ -56,14 +61,20 @@ def reward_code(reward_type: object) -> int:
 @njit(**_JIT)
 def log_scale(total_length: float, error_limit: float) -> float:  # pragma: no cover - compiled
     """The ``"log"`` reward's normaliser ``log(1 + 2 L / eps)``."""
-    return math.log1p(2.0 * total_length / error_limit)
+    return log1p(2.0 * total_length / error_limit)
 
 
-@njit(**_JIT)
+# Inlined into its callers (numba IR), as log1p is: LLVM would not inline a function this size,
+# and a call stops the callers' loops from vectorising. The callers compile with
+# error_model="numpy" (the inlined divisions take the caller's error model).
+@njit(inline="always", **_JIT)
 def step_reward(
     error: float, error_limit: float, total_length: float, scale: float, code: int
 ) -> float:  # pragma: no cover - compiled
     """The reward of a step that leaves the error at ``error`` (module docstring).
+
+    Branch-free: each case is computed and the result selected, so that a loop over errors
+    vectorises; a caller that knows ``code`` (a constant) lets LLVM drop the other cases.
 
     Args:
         error: ``e = |p_n - t|`` after the step.
@@ -72,13 +83,11 @@ def step_reward(
         scale: :func:`log_scale` of ``L`` and ``eps``.
         code: :func:`reward_code` of the reward type.
     """
-    if error < error_limit:
-        return 0.0 if code == SPARSE else SUCCESS_BONUS
-    if code == LOG:
-        return -math.log1p(error / error_limit) / scale
-    if code == DENSE:
-        return -error / total_length
-    return -1.0
+    log = -log1p(error / error_limit) / scale
+    dense = -error / total_length
+    failed = log if code == LOG else (dense if code == DENSE else -1.0)
+    reached = 0.0 if code == SPARSE else SUCCESS_BONUS
+    return reached if error < error_limit else failed
 
 
 @njit(**_JIT)
@@ -86,8 +95,12 @@ def _rewards_into(
     errors: np.ndarray, out: np.ndarray, error_limit: float, total_length: float, code: int
 ) -> None:  # pragma: no cover - compiled
     scale = log_scale(total_length, error_limit)
-    for k in range(errors.shape[0]):
-        out[k] = step_reward(errors[k], error_limit, total_length, scale, code)
+    if code == LOG:  # the constant lets LLVM drop the other cases: a lean vectorised loop
+        for k in range(errors.shape[0]):
+            out[k] = step_reward(errors[k], error_limit, total_length, scale, LOG)
+    else:
+        for k in range(errors.shape[0]):
+            out[k] = step_reward(errors[k], error_limit, total_length, scale, code)
 
 
 def compute_reward(

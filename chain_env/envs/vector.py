@@ -36,10 +36,13 @@ Cost per sub-env step
     vectorises. ``"joints"`` mode moves every joint: ``n`` vectorised ``sincos`` and the link
     directions as complex products, O(n). ``"cyclic"`` mode moves joint ``j`` only: one
     ``sincos`` and a rotation of the end point about ``p_j``, with the joint positions rebuilt
-    once per pass, amortised O(1) (see :mod:`chain_env._step`). An automatic reset costs
-    about one sub-env step in ``NEXT_STEP`` mode (its draws, and the rebuild of the chain in
-    cyclic mode) and two to three in ``SAME_STEP`` mode (the final observation and info too,
-    and ``final_obs`` needs one array object per episode that ends);
+    once per pass, amortised O(1) (see :mod:`chain_env._step`); the reward's ``log1p`` is
+    branch-free too (:mod:`chain_env._libm`). An automatic reset costs about one sub-env step
+    in ``NEXT_STEP`` mode (its draws, and the rebuild of the chain in cyclic mode) and two to
+    four in ``SAME_STEP`` mode (the final observation and info too, and ``final_obs`` needs
+    one array object per episode that ends, about 80 ns each), plus, in ``SAME_STEP`` mode, a
+    fixed cost in every step where some sub-env ends (the full-width final info arrays, their
+    views and the object array: about 8 us at 1024 sub-envs, most of it Python's);
     ``benchmarks/bench_vector.py`` measures episodes of 20 and ``50 n`` steps.
 
 Autoreset (``autoreset_mode``, default ``NEXT_STEP`` as in ``CartPoleVectorEnv``)
@@ -51,9 +54,9 @@ Autoreset (``autoreset_mode``, default ``NEXT_STEP`` as in ``CartPoleVectorEnv``
       ``info["final_info"]`` (dict of arrays) hold the last step's, with Gymnasium's masks
       ``info["_final_obs"]`` and ``info["_final_info"]`` (this is the layout of
       ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)``). The SB3 adapter uses this mode. The
-      compiled step copies out the final observations and infos before it resets; this env
-      turns them into Gymnasium's layout with a few array copies (``final_obs`` holds views
-      of one fresh block).
+      compiled step copies out the final observations and infos before it resets, into
+      arrays that this env hands out at once in Gymnasium's layout (``final_obs`` holds views
+      of one fresh block); the steps where no sub-env ends allocate none of them.
     * ``DISABLED``: nothing resets by itself; call ``reset(options={"reset_mask": mask})``.
       Stepping a sub-env that has ended continues its episode (its cycle count keeps growing).
 
@@ -110,6 +113,7 @@ _AUTORESET_CODES = {
     AutoresetMode.NEXT_STEP: _step.NEXT_STEP,
     AutoresetMode.SAME_STEP: _step.SAME_STEP,
 }
+_FEW = 16  # final_obs: up to this many ended sub-envs, set one by one
 _F32 = np.dtype(np.float32)
 _F64 = np.dtype(np.float64)
 
@@ -214,11 +218,10 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         self._rows_out = np.zeros((3, m), dtype=np.int64)
         self._same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         self._final_obs = np.zeros((m if self._same_step else 0, size), dtype=np.float32)
-        self._no_final = (  # the final infos' placeholders in the other modes
-            np.zeros(0, dtype=np.float64),
-            np.zeros((3, 0), dtype=np.int64),
-            np.zeros((0, 0), dtype=np.bool_),
-        )
+        # The final infos' arrays for the next step that ends a sub-env: fresh, handed out only
+        # by that step (then replaced), so that the steps where nothing ends allocate none.
+        # Placeholders in the other modes.
+        self._spare_final = self._new_final_arrays()
         self._has_reset = False
 
     # --- read-only properties (the single env's, batched) ------------------------------------
@@ -323,16 +326,11 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         self._require_reset()
         a = self._validate_actions(actions)
         m = self.num_envs
-        keys = self._info_keys
-        flags = np.empty((3 + len(keys), m), dtype=np.bool_)  # fresh outputs of the kernel
+        flags = np.empty((3 + len(self._info_keys), m), dtype=np.bool_)  # fresh outputs
         values = np.empty(4 * m, dtype=np.float64)
         counts = np.empty((3, m), dtype=np.int64)
-        if self._same_step:  # the final infos, written if a sub-env ends (SyncVectorEnv's layout)
-            final_values = np.empty(3 * m, dtype=np.float64)
-            final_counts = np.empty((3, m), dtype=np.int64)
-            final_flags = np.empty((1 + len(keys) + 2, m), dtype=np.bool_)
-        else:
-            final_values, final_counts, final_flags = self._no_final
+        # SAME_STEP: the final infos, written if a sub-env ends (SyncVectorEnv's layout).
+        final_values, final_counts, final_flags = self._spare_final
         # One compiled call steps every sub-env and resets those that end (autoreset_mode);
         # what it cannot draw (a target sampler, a sub-env without a known generator) it lists.
         bad, ended, left = _step.step_batch(
@@ -373,6 +371,7 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         final = None
         if ended and self._same_step:
             final = self._final_entries(ended, final_values, final_counts, final_flags)
+            self._spare_final = self._new_final_arrays()  # those are handed out now
         if left:  # the resets the kernel left (rewards and flags stay the kernel's)
             rows = self._rows_out[1, :left].copy()
             self._reset_rows(rows, None, None, None)
@@ -618,6 +617,17 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
         if self._cyclic:
             info["next_joint"][rows] = self._counters[_state.NEXT, rows]
 
+    def _new_final_arrays(
+        self,
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
+        """Fresh arrays for the kernel's final infos (``SAME_STEP``), else empty placeholders."""
+        m = self.num_envs if self._same_step else 0
+        return (
+            np.empty(3 * m, dtype=np.float64),
+            np.empty((3, m), dtype=np.int64),
+            np.empty((1 + len(self._info_keys) + 2 if m else 0, m), dtype=np.bool_),
+        )
+
     def _final_entries(
         self,
         ended: int,
@@ -629,14 +639,23 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
 
         The kernel copied their last observations out (in the order of ``_rows_out[0]``) and
         wrote the full-width final infos ``values``, ``counts``, ``flags`` (zeros where a
-        sub-env did not end, as ``SyncVectorEnv`` builds them); arranged here as Gymnasium's
-        layout, on arrays of this step's own.
+        sub-env did not end, as ``SyncVectorEnv`` builds them): fresh arrays, handed out here
+        in Gymnasium's layout. ``final_obs`` holds row views of one fresh block: creating them
+        (about 80 ns each) is most of what an episode's end costs here.
         """
         m = self.num_envs
-        rows = self._rows_out[0, :ended]
         block = self._final_obs[:ended].copy()
-        final_obs = np.empty(m, dtype=object)  # None where a sub-env did not end
-        final_obs[rows] = np.fromiter(block, dtype=object, count=ended)  # row views of block
+        if ended == m:  # every sub-env ended (they started together): no None to scatter over
+            final_obs = np.fromiter(block, dtype=object, count=m)
+        else:
+            final_obs = np.empty(m, dtype=object)  # None where a sub-env did not end
+            if ended <= _FEW:  # plain stores; fancy indexing costs about 1 us to set up
+                for k, r in enumerate(self._rows_out[0, :ended].tolist()):
+                    final_obs[r] = block[k]
+            else:
+                rows = self._rows_out[0, :ended]
+                final_obs[rows] = np.fromiter(block, dtype=object, count=ended)
+        # (Indexing, not unpacking: each row view costs about 60 ns, an unpacking more.)
         final_info: dict[str, Any] = {
             "error": values[:m],
             "is_success": flags[0],

@@ -148,6 +148,31 @@ def test_short_episodes_equal_single_envs(kwargs: dict[str, Any], mode: Autorese
     sync.close()
 
 
+@pytest.mark.parametrize("kwargs", [SHORT_CONFIGS[0], SHORT_CONFIGS[5]])
+def test_same_step_many_ends_equal_sync_and_outputs_stay_valid(kwargs: dict[str, Any]) -> None:
+    """40 sub-envs: scattered ends, few and many at a time (the two final_obs paths), or all
+    of them together (rows that are one run: the starts' vectorised stores); and every output
+    is still what it was later on (the env reuses buffers only until it hands them out)."""
+    venv, sync = pair(kwargs, AutoresetMode.SAME_STEP, num_envs=40)
+    assert_same(venv.reset(seed=3), sync.reset(seed=3))
+    rng = np.random.default_rng(3)
+    kept = []
+    counts = set()
+    for _ in range(120):
+        actions = mixed_actions(rng, venv, p_random=0.9)
+        ours = venv.step(actions)
+        assert_same(ours, sync.step(actions))
+        kept.append((ours, copy.deepcopy(ours)))
+        counts.add(int((ours[2] | ours[3]).sum()))
+    if kwargs is SHORT_CONFIGS[5]:
+        assert counts == {0, 40}
+    else:
+        assert any(0 < c <= 16 for c in counts) and any(16 < c < 40 for c in counts), counts
+    for returned, snapshot in kept:
+        assert_same(returned, snapshot)
+    sync.close()
+
+
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("kwargs", [SHORT_CONFIGS[0], SHORT_CONFIGS[2], SHORT_CONFIGS[3]])
 def test_target_sampler_falls_back_to_python(kwargs: dict[str, Any], mode: AutoresetMode) -> None:

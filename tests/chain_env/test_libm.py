@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from chain_env import _libm
@@ -55,6 +56,60 @@ def test_tanh_is_within_3_ulp_of_the_c_library() -> None:
     for x in xs.tolist():
         assert ulps64(_libm.tanh(x), math.tanh(x)) <= 3, x
     assert math.copysign(1.0, _libm.tanh(-0.0)) == -1.0
+
+
+@numba.njit(error_model="numpy")
+def _log1p_both(x: np.ndarray, own: np.ndarray, libm: np.ndarray) -> None:
+    # The project's log1p and the C library's (numba's math.log1p) in one vectorisable loop.
+    for i in range(x.shape[0]):
+        own[i] = _libm.log1p(x[i])
+        libm[i] = math.log1p(x[i])
+
+
+def test_log1p_is_within_1_ulp_of_the_c_library() -> None:
+    """The reward's branch-free log1p over the reward's range and far beyond (1 ulp measured
+    over 4e7 values: uniform in [0, 1], [0, 2000], log-uniform 1e-300..1e300, (-1, 0) and
+    around the bounds of its ``f = x`` branch)."""
+    rng = np.random.default_rng(2)
+    n = 200_000
+    xs = np.concatenate(
+        [
+            rng.uniform(0.0, 1.0, n),
+            rng.uniform(0.0, 2000.0, n),  # e / eps of the reward (e <= 2 L, L / eps ~ 1e3)
+            10.0 ** rng.uniform(-16.0, 12.0, n),
+            10.0 ** rng.uniform(-300.0, 300.0, n),
+            -rng.uniform(0.0, 1.0, n),
+            rng.uniform(0.40, 0.43, n),  # the f = x branch ends at 0.41421...
+            rng.uniform(-0.30, -0.28, n),  # ... and at -0.29289...
+            np.nextafter(_libm._NEAR_HIGH, [-1.0, 2.0]),
+            np.nextafter(-_libm._NEAR_LOW, [-1.0, 2.0]),
+            [_libm._NEAR_HIGH, -_libm._NEAR_LOW, math.sqrt(2.0) - 1.0, 1.0, 2.0, 3.0],
+            [2.0**52, 2.0**53, 2.0**53 + 2.0, 2.0**54, 1e300, np.finfo(np.float64).max],
+            [5e-324, 1e-320, 1e-300, 2.0**-53, 2.0**-52, 1e-8, -1e-8, -0.5, -1.0 + 2.0**-53],
+        ]
+    )
+    own = np.empty_like(xs)
+    libm = np.empty_like(xs)
+    _log1p_both(xs, own, libm)
+    # Same sign (log1p keeps x's), so the int64 views are ordered alike: their gap is in ulp.
+    ulps = np.abs(own.view(np.int64) - libm.view(np.int64))
+    worst = int(np.argmax(ulps))
+    assert ulps.max() <= 1, (xs[worst], own[worst], libm[worst])
+    # The scalar function (each call compiled on its own) gives the loop's values.
+    sample = zip(xs[::997].tolist(), own[::997].tolist(), strict=True)
+    assert all(_libm.log1p(x) == v for x, v in sample)
+
+
+def test_log1p_special_values() -> None:
+    # As the C library: +-0 keep their sign, inf and NaN are themselves, -1 is -inf, below NaN.
+    for x in (0.0, -0.0, 5e-324, -5e-324, math.inf):
+        assert _libm.log1p(x) == math.log1p(x)
+        assert math.copysign(1.0, _libm.log1p(x)) == math.copysign(1.0, x)
+    assert math.isnan(_libm.log1p(math.nan))
+    assert _libm.log1p(-1.0) == -math.inf
+    assert math.isnan(_libm.log1p(-1.5)) and math.isnan(_libm.log1p(-math.inf))
+    assert _libm.log1p(1.0) == math.log(2.0)
+    assert _libm.log1p(np.finfo(np.float64).max) == math.log1p(np.finfo(np.float64).max)
 
 
 def test_norm_and_clip() -> None:

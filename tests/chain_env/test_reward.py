@@ -83,11 +83,20 @@ def test_env_rewards_are_the_definition_bit_for_bit(reward_type: str, mode: str)
     assert np.array_equal(np.array(vec_rewards), expected_vec)
 
 
-def test_the_compiled_log_reward_is_numpys_within_two_ulp() -> None:
-    # 0.1.0 computed the log reward with numpy's (SIMD) log1p; the compiled definition uses the
-    # C library's. They may differ in the last bits only.
-    errors = np.random.default_rng(0).uniform(0.01, 20.0, 200_000)
-    numpy_reward = -np.log1p(errors / 0.01) / math.log1p(2 * 10.0 / 0.01)
-    compiled = reward.compute_reward(errors, 10.0, 0.01, "log")
-    ulps = np.abs(compiled.view(np.int64) - numpy_reward.view(np.int64))
-    assert ulps.max() <= 2
+@pytest.mark.parametrize(("total", "eps"), [(10.0, 0.01), (1.0, 0.01), (55.0, 0.01), (3.0, 0.5)])
+def test_the_compiled_log_reward_is_numpys_and_the_c_librarys_within_two_ulp(
+    total: float, eps: float
+) -> None:
+    # 0.1.0 computed the log reward with numpy's (SIMD) log1p, 0.2.0 with the C library's; the
+    # compiled definition uses chain_env._libm.log1p (within 1 ulp of the C library's), for
+    # the error and the normaliser. The rewards differ in the last bits only: at most 2 ulp
+    # against either, measured over 1.3e7 errors; e = 2 L gives exactly -1 (the same log1p).
+    errors = np.random.default_rng(0).uniform(eps, 2 * total, 200_000)
+    compiled = reward.compute_reward(errors, total, eps, "log")
+    scale = math.log1p(2 * total / eps)
+    numpy_reward = -np.log1p(errors / eps) / scale
+    c_reward = np.array([-math.log1p(e / eps) for e in errors.tolist()]) / scale
+    for expected in (numpy_reward, c_reward):
+        ulps = np.abs(compiled.view(np.int64) - expected.view(np.int64))
+        assert ulps.max() <= 2
+    assert float(reward.compute_reward(2 * total, total, eps, "log")) == -1.0

@@ -1,0 +1,631 @@
+"""Episode starts of the compiled step (numba): draws, the cached rows, the first observation.
+
+:mod:`chain_env._step` steps the chains; this module starts their episodes, for the vector
+env's resets (automatic or not) and the single env's: :func:`reset_rows` starts chains from
+the ``q`` and targets in the state, :func:`draw_rows` draws those first. It also holds the
+observation stages a start ends with, which the step ends with too (:func:`_finish`,
+:func:`_pivot_rows`, :func:`_store_observation`; :mod:`chain_env._step` imports them), and
+the autoreset helpers of :func:`chain_env._step.step_batch`. The state's layout is
+:mod:`chain_env._state`'s.
+
+* Draws: each chain draws from its own ``np.random.Generator``, through the C ``next_double``
+  of its bit generator (:func:`chain_env._libm.next_double`; the addresses are the ``rngs``
+  rows of :mod:`chain_env._state`), the values and the order of
+  :func:`chain_env.task.sample_targets` and :func:`~chain_env.task.sample_angles`
+  (``Generator.uniform`` is ``low + (high - low) * next_double()``; the target's ``cos`` and
+  ``sin`` are the C library's, as NumPy's are), so the generators end where the single env's
+  do (``tests/chain_env/test_autoreset.py`` checks both).
+* A start rebuilds a chain's cached rows from ``q`` stage by stage over the chains that start
+  (one state row at a time, not chain by chain down the columns: fewer cache conflicts), the
+  straight start's as the constants they are (a row of consecutive chains, as those that
+  started together end together, by vectorised stores), then its error and observation; over
+  the span of the chains when they are dense in it, since those stages give every other chain
+  what it already has. Joints mode rebuilds only what its stages read (the ``cos``/``sin``
+  rows and the end point): they recompute everything else from ``q``.
+* ``NEXT_STEP``: a chain that ended is flagged; the next step draws and prepares it
+  (:func:`_restart_flagged`) before moving the others, and its own stages observe it,
+  unmoved. ``SAME_STEP``: the chains that ended have their final observation and info copied
+  out (:func:`_final_outputs`), then start, in the same call.
+
+Loops over a range of chains that does not start at a constant 0 index with unsigned integers:
+numba wraps negative signed indices around (a select per access), which turns a loop's
+contiguous loads and stores into gathers and scatters (4x slower over 1024 chains).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from chain_env._libm import (
+    SQ_HIGH,
+    SQ_LOW,
+    TRIG_LIMIT,
+    clip,
+    next_double,
+    norm,
+    sincos,
+    tanh,
+)
+from chain_env._state import (
+    CYCLES,
+    LOW,
+    NEXT,
+    PARAM_COUNT,
+    PARAM_CYCLIC,
+    PARAM_ICCD,
+    PARAM_INV_FINE,
+    PARAM_INV_TOTAL,
+    PARAM_R2_LOW,
+    PARAM_R2_SPAN,
+    PARAM_RANDOM_START,
+    PARAM_RANDOM_TARGET,
+    PARAM_TARGET_X,
+    PARAM_TARGET_Y,
+    PASS_END,
+    RESTARTED,
+    RNG_NEXT_DOUBLE,
+    RNG_STATE,
+    SCRATCH_NEW,
+    SCRATCH_TASK,
+    SKIP,
+    SKIPPED,
+    TARGET,
+    UPDATES,
+)
+
+__all__ = ["draw_rows", "reset_rows"]
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+# A start's last stages run over the span of its chains when they fill at least 1 / DENSE of
+# it: one vectorised pass costs about as much per chain as a quarter of a chain-by-chain pass.
+DENSE = 4
+
+
+# --- observation: the last stages of a step and of a start ------------------------------
+
+
+@njit(**_JIT)
+def _finish(
+    state: np.ndarray, params: np.ndarray, scratch: np.ndarray, n: int, r0: int, r1: int
+) -> None:  # pragma: no cover - compiled
+    """Error and the 8 task rows of the observation of chains ``r0 .. r1-1``, into the scratch.
+
+    Vectorised: the results go to contiguous float64 rows of the scratch (a separate array,
+    so that LLVM needs few run-time alias checks); :func:`_store_observation` copies them into
+    the (row-major) observation.
+    """
+    inv = params[PARAM_INV_TOTAL]
+    inv_fine = params[PARAM_INV_FINE]
+    X = 7 * n
+    T = SCRATCH_TASK
+    odd = 0
+    for r in range(np.uint64(r0), np.uint64(r1)):  # unsigned: module docstring
+        x = state[X, r]
+        y = state[X + 1, r]
+        tx = state[X + 2, r]
+        ty = state[X + 3, r]
+        dx = tx - x
+        dy = ty - y
+        scratch[T, r] = clip(x * inv, -1.0, 1.0)
+        scratch[T + 1, r] = clip(y * inv, -1.0, 1.0)
+        scratch[T + 2, r] = clip(tx * inv, -1.0, 1.0)
+        scratch[T + 3, r] = clip(ty * inv, -1.0, 1.0)
+        scratch[T + 4, r] = clip(dx * inv, -2.0, 2.0)
+        scratch[T + 5, r] = clip(dy * inv, -2.0, 2.0)
+        scratch[T + 6, r] = tanh(dx * inv_fine)
+        scratch[T + 7, r] = tanh(dy * inv_fine)
+        s = dx * dx + dy * dy
+        odd += not (SQ_LOW < s < SQ_HIGH)
+        state[X + 4, r] = math.sqrt(s)
+    if odd:
+        for r in range(np.uint64(r0), np.uint64(r1)):
+            dx = state[X + 2, r] - state[X, r]
+            dy = state[X + 3, r] - state[X + 1, r]
+            state[X + 4, r] = norm(dx, dy)
+
+
+@njit(**_JIT)
+def _pivot_rows(
+    state: np.ndarray,
+    counters: np.ndarray,
+    scratch: np.ndarray,
+    n: int,
+    r0: int,
+    r1: int,
+) -> None:  # pragma: no cover - compiled
+    """The last two cyclic rows (direction from ``p_n - p_j`` to ``t - p_j``) into the scratch."""
+    X = 7 * n
+    T = SCRATCH_TASK
+    for r in range(np.uint64(r0), np.uint64(r1)):  # unsigned: module docstring
+        j = counters[NEXT, r]
+        px = state[5 * n + 2 * j, r]
+        py = state[5 * n + 2 * j + 1, r]
+        ux = state[X, r] - px
+        uy = state[X + 1, r] - py
+        wx = state[X + 2, r] - px
+        wy = state[X + 3, r] - py
+        cross = ux * wy - uy * wx
+        dot = ux * wx + uy * wy
+        size = norm(cross, dot)
+        if size > 0.0:
+            scratch[T + 8, r] = dot / size
+            scratch[T + 9, r] = cross / size
+        else:
+            scratch[T + 8, r] = 1.0
+            scratch[T + 9, r] = cross
+
+
+@njit(**_JIT)
+def _store_observation(
+    state: np.ndarray,
+    counters: np.ndarray,
+    scratch: np.ndarray,
+    obs: np.ndarray,
+    n: int,
+    r0: int,
+    r1: int,
+    angles: bool,
+) -> None:  # pragma: no cover - compiled
+    """Copy the task rows (and, if ``angles``, every ``cos``/``sin q_i``) into ``obs``."""
+    T = SCRATCH_TASK
+    rows = 10 if obs.shape[1] > 2 * n + 8 else 8
+    for r in range(np.uint64(r0), np.uint64(r1)):  # unsigned: module docstring
+        if counters[SKIP, r] == SKIPPED:  # its reset is left to the caller: keep its last row
+            continue
+        if angles:
+            for i in range(n):
+                obs[r, i] = state[n + i, r]
+                obs[r, n + i] = state[2 * n + i, r]
+        for k in range(8):
+            obs[r, 2 * n + k] = scratch[T + k, r]
+        if rows == 10:
+            obs[r, 3 * n + 8] = scratch[T + 8, r]
+            obs[r, 3 * n + 9] = scratch[T + 9, r]
+
+
+# --- episode starts ---------------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def _runs(rows: np.ndarray, count: int) -> tuple[np.ndarray, int]:  # pragma: no cover - compiled
+    """The runs of consecutive columns in ``rows[:count]`` (increasing): starts and lengths.
+
+    Sub-envs that started together end together, so a start's chains are mostly long runs
+    (the few that terminated early break them): :func:`_fill` fills each run of a row by
+    vectorised stores instead of one indexed store per chain. Returns ``(runs, number)``,
+    ``runs[0]`` the first columns, ``runs[1]`` the lengths.
+    """
+    runs = np.empty((2, max(count, 1)), dtype=np.int64)
+    number = 0
+    for k in range(count):
+        r = rows[k]
+        if number and r == runs[0, number - 1] + runs[1, number - 1]:
+            runs[1, number - 1] += 1
+        else:
+            runs[0, number] = r
+            runs[1, number] = 1
+            number += 1
+    return runs, number
+
+
+@njit(**_JIT)
+def _fill(
+    array: np.ndarray, row: int, value: float, runs: np.ndarray, number: int
+) -> None:  # pragma: no cover - compiled
+    """``array[row, c] = value`` for the columns ``c`` of the runs ``runs[:, :number]``."""
+    for j in range(number):
+        start = runs[0, j]
+        length = runs[1, j]
+        if length == 1:
+            array[row, start] = value
+        else:
+            for r in range(np.uint64(start), np.uint64(start + length)):  # module docstring
+                array[row, r] = value
+
+
+@njit(**_JIT)
+def _draw(
+    state: np.ndarray, params: np.ndarray, rngs: np.ndarray, rows: np.ndarray, count: int
+) -> None:  # pragma: no cover - compiled
+    """The targets and ``q`` of chains ``rows[:count]``, as ``NLinkChainEnv.reset`` draws them.
+
+    Each chain draws from its own generator (``rngs``), in the single env's order: the
+    target first (:func:`chain_env.task.sample_targets`: ``sqrt`` of a uniform squared radius,
+    a uniform angle in ``[-pi, pi)``, the C library's ``cos`` and ``sin``, which NumPy's are
+    here), then ``q_0 .. q_{n-1}`` (:func:`chain_env.task.sample_angles`), each only if random.
+    Drawing all the targets before the angles keeps every chain's own order.
+    """
+    n = params.shape[0] - PARAM_COUNT
+    low = -math.pi
+    span = math.pi - low  # high - low, as Generator.uniform computes it
+    t = 7 * n + TARGET
+    random_target = params[PARAM_RANDOM_TARGET] != 0.0
+    for k in range(count):
+        r = rows[k]
+        if random_target:
+            function = rngs[RNG_NEXT_DOUBLE, r]
+            address = rngs[RNG_STATE, r]
+            u = next_double(function, address)
+            radius = math.sqrt(params[PARAM_R2_LOW] + params[PARAM_R2_SPAN] * u)
+            angle = low + span * next_double(function, address)
+            state[t, r] = radius * math.cos(angle)
+            state[t + 1, r] = radius * math.sin(angle)
+        else:
+            state[t, r] = params[PARAM_TARGET_X]
+            state[t + 1, r] = params[PARAM_TARGET_Y]
+    if params[PARAM_RANDOM_START] == 0.0:
+        runs, number = _runs(rows, count)
+        for i in range(n):
+            _fill(state, i, 0.0, runs, number)
+        return
+    for i in range(n):
+        for k in range(count):
+            r = rows[k]
+            u = next_double(rngs[RNG_NEXT_DOUBLE, r], rngs[RNG_STATE, r])
+            state[i, r] = low + span * u
+
+
+@njit(**_JIT)
+def _restart_counters(
+    counters: np.ndarray, params: np.ndarray, rows: np.ndarray, count: int
+) -> None:  # pragma: no cover - compiled
+    """The counters and schedule of chains ``rows[:count]`` at a start (joint ``n - 1``, pass 1)."""
+    n = params.shape[0] - PARAM_COUNT
+    last = n - 1 if params[PARAM_ICCD] != 0.0 else 0
+    runs, number = _runs(rows, count)
+    _fill(counters, CYCLES, 0, runs, number)
+    _fill(counters, UPDATES, 0, runs, number)
+    _fill(counters, NEXT, n - 1, runs, number)
+    _fill(counters, PASS_END, last, runs, number)
+    _fill(counters, LOW, n, runs, number)
+
+
+@njit(**_JIT)
+def _end_points_of(
+    state: np.ndarray, params: np.ndarray, rows: np.ndarray, count: int
+) -> None:  # pragma: no cover - compiled
+    """The end points of chains ``rows[:count]``, as :func:`chain_env._step._end_points` sums.
+
+    Joints mode: its start needs no more, since its stages recompute everything from ``q``;
+    it leaves the cyclic rows (directions and joint positions) alone, as a joints step does.
+    """
+    n = params.shape[0] - PARAM_COUNT
+    C = 3 * n
+    S = 4 * n
+    X = 7 * n
+    Y = 7 * n + 1
+    length = params[PARAM_COUNT]
+    for k in range(count):
+        r = rows[k]
+        c = state[n, r]
+        s = state[2 * n, r]
+        state[C, r] = c
+        state[S, r] = s
+        state[X, r] = 0.0 + length * c
+        state[Y, r] = 0.0 + length * s
+    for i in range(1, n):
+        length = params[PARAM_COUNT + i]
+        for k in range(count):
+            r = rows[k]
+            cq = state[n + i, r]
+            sq = state[2 * n + i, r]
+            pc = state[C, r]
+            ps = state[S, r]
+            c = pc * cq - ps * sq
+            s = ps * cq + pc * sq
+            state[C, r] = c
+            state[S, r] = s
+            state[X, r] = state[X, r] + length * c
+            state[Y, r] = state[Y, r] + length * s
+
+
+@njit(**_JIT)
+def _prepare(
+    state: np.ndarray,
+    counters: np.ndarray,
+    params: np.ndarray,
+    scratch: np.ndarray,
+    obs: np.ndarray,
+    rows: np.ndarray,
+    count: int,
+    straight: bool,
+) -> None:  # pragma: no cover - compiled
+    """Start the episodes of chains ``rows[:count]`` from their ``q``, short of the task rows.
+
+    The cached rows up to the end point (:func:`chain_env._step._rebuild`'s products and
+    sums, stage by stage; in joints mode only the ``cos``/``sin`` rows and the end point,
+    :func:`_end_points_of`), the joints' observation entries, the counters and the schedule
+    (joint ``n - 1``, pass 1). The error and the task rows are :func:`_finish`'s and
+    :func:`_store_observation`'s. Uses the scratch rows of the cyclic move's new angles.
+    ``straight``: every ``q`` is ``+0.0`` (:func:`_prepare_straight`, the same values).
+    """
+    n = params.shape[0] - PARAM_COUNT
+    if straight:
+        _prepare_straight(state, counters, params, obs, rows, count)
+        return
+    Q, SIN, COS = SCRATCH_NEW, SCRATCH_NEW + 1, SCRATCH_NEW + 2
+    for i in range(n):
+        # q_i of the chains gathered into a scratch row, so that sincos runs vectorised.
+        moved = 0
+        for k in range(count):
+            q = state[i, rows[k]]
+            scratch[Q, k] = q
+            moved += q != 0.0
+        if moved:
+            big = 0
+            for k in range(count):
+                q = scratch[Q, k]
+                s, c = sincos(q)
+                big += abs(q) > TRIG_LIMIT
+                scratch[SIN, k] = s
+                scratch[COS, k] = c
+            if big:
+                for k in range(count):
+                    q = scratch[Q, k]
+                    if abs(q) > TRIG_LIMIT:
+                        scratch[SIN, k] = math.sin(q)
+                        scratch[COS, k] = math.cos(q)
+        for k in range(count):
+            r = rows[k]
+            # All zero (the straight start): sincos(+-0.0) is (+-0.0, 1.0) exactly.
+            s = scratch[SIN, k] if moved else scratch[Q, k]
+            c = scratch[COS, k] if moved else 1.0
+            state[n + i, r] = c
+            state[2 * n + i, r] = s
+            obs[r, i] = c
+            obs[r, n + i] = s
+    if params[PARAM_CYCLIC] == 0.0:
+        _end_points_of(state, params, rows, count)
+        _restart_counters(counters, params, rows, count)
+        return
+    for k in range(count):
+        state[5 * n, rows[k]] = 0.0
+        state[5 * n + 1, rows[k]] = 0.0
+    for i in range(n):
+        length = params[PARAM_COUNT + i]
+        for k in range(count):
+            r = rows[k]
+            c = state[n + i, r]
+            s = state[2 * n + i, r]
+            if i > 0:
+                pc = state[3 * n + i - 1, r]
+                ps = state[4 * n + i - 1, r]
+                c, s = pc * c - ps * s, ps * c + pc * s
+            state[3 * n + i, r] = c
+            state[4 * n + i, r] = s
+            state[5 * n + 2 * i + 2, r] = state[5 * n + 2 * i, r] + length * c
+            state[5 * n + 2 * i + 3, r] = state[5 * n + 2 * i + 1, r] + length * s
+    _restart_counters(counters, params, rows, count)
+    _one_hot_start(params, obs, rows, count)
+
+
+@njit(**_JIT)
+def _one_hot_start(
+    params: np.ndarray, obs: np.ndarray, rows: np.ndarray, count: int
+) -> None:  # pragma: no cover - compiled
+    """Cyclic mode: the next-joint entries of the observation at a start (joint ``n - 1``)."""
+    if params[PARAM_CYCLIC] == 0.0:
+        return
+    n = params.shape[0] - PARAM_COUNT
+    hot = 2 * n + 8
+    for k in range(count):
+        r = rows[k]
+        for i in range(n - 1):
+            obs[r, hot + i] = 0.0
+        obs[r, hot + n - 1] = 1.0
+
+
+@njit(**_JIT)
+def _prepare_straight(
+    state: np.ndarray,
+    counters: np.ndarray,
+    params: np.ndarray,
+    obs: np.ndarray,
+    rows: np.ndarray,
+    count: int,
+) -> None:  # pragma: no cover - compiled
+    """:func:`_prepare` of chains whose ``q`` is ``+0.0`` (the straight start): constants only.
+
+    The values :func:`_prepare` computes from ``q = +0.0``, exactly: ``(cos, sin) = (1, +0)``,
+    directions ``1 * 1 - 0 * 0 = 1`` and ``0 * 1 + 1 * 0 = +0``, joint ``i + 1`` at
+    ``(x_i + l_i * 1, y_i + l_i * 0) = (x_i + l_i, +0)``; the same for every chain. Rows of
+    consecutive chains (:func:`_runs`) are filled by vectorised stores.
+    """
+    n = params.shape[0] - PARAM_COUNT
+    cyclic = params[PARAM_CYCLIC] != 0.0
+    runs, number = _runs(rows, count)
+    if cyclic:
+        _fill(state, 5 * n, 0.0, runs, number)
+        _fill(state, 5 * n + 1, 0.0, runs, number)
+    x = 0.0
+    for i in range(n):
+        x = x + params[PARAM_COUNT + i] * 1.0
+        _fill(state, n + i, 1.0, runs, number)
+        _fill(state, 2 * n + i, 0.0, runs, number)
+        if cyclic:
+            _fill(state, 3 * n + i, 1.0, runs, number)
+            _fill(state, 4 * n + i, 0.0, runs, number)
+            _fill(state, 5 * n + 2 * i + 2, x, runs, number)
+            _fill(state, 5 * n + 2 * i + 3, 0.0, runs, number)
+    if not cyclic:  # _end_points_of's values: the last link's direction, the end point
+        _fill(state, 3 * n, 1.0, runs, number)
+        _fill(state, 4 * n, 0.0, runs, number)
+        _fill(state, 7 * n, x, runs, number)
+        _fill(state, 7 * n + 1, 0.0, runs, number)
+    for k in range(count):  # the observation is row-major: chain by chain
+        r = rows[k]
+        for i in range(n):
+            obs[r, i] = 1.0
+        for i in range(n):
+            obs[r, n + i] = 0.0
+    _restart_counters(counters, params, rows, count)
+    _one_hot_start(params, obs, rows, count)
+
+
+@njit(**_JIT)
+def _start(
+    state: np.ndarray,
+    counters: np.ndarray,
+    params: np.ndarray,
+    scratch: np.ndarray,
+    obs: np.ndarray,
+    rows: np.ndarray,
+    count: int,
+    span: bool,
+    straight: bool,
+) -> None:  # pragma: no cover - compiled
+    """Start the episodes of chains ``rows[:count]`` from the ``q`` and target in ``state``.
+
+    :func:`_prepare`, then the error and the whole observation row; clears the skip flags.
+    With ``span`` (every other chain's observation is that of its state: right after a
+    step), where the chains are dense enough in their span, the last stages run vectorised
+    over the whole span, which gives the other chains what they have. ``straight``: as
+    :func:`_prepare`'s.
+    """
+    n = params.shape[0] - PARAM_COUNT
+    _prepare(state, counters, params, scratch, obs, rows, count, straight)
+    cyclic = params[PARAM_CYCLIC] != 0.0
+    low = high = 0
+    for k in range(count):
+        r = rows[k]
+        counters[SKIP, r] = 0
+        low = r if k == 0 or r < low else low
+        high = r + 1 if r >= high else high
+    if span and DENSE * count >= high - low:
+        _finish(state, params, scratch, n, low, high)
+        if cyclic:
+            _pivot_rows(state, counters, scratch, n, low, high)
+        _store_observation(state, counters, scratch, obs, n, low, high, False)
+        return
+    for k in range(count):
+        r = rows[k]
+        _finish(state, params, scratch, n, r, r + 1)
+        if cyclic:
+            _pivot_rows(state, counters, scratch, n, r, r + 1)
+        _store_observation(state, counters, scratch, obs, n, r, r + 1, False)
+
+
+# --- autoreset helpers of chain_env._step.step_batch ----------------------------------------
+
+
+@njit(**_JIT)
+def _restart_flagged(
+    state: np.ndarray,
+    counters: np.ndarray,
+    params: np.ndarray,
+    scratch: np.ndarray,
+    obs: np.ndarray,
+    rngs: np.ndarray,
+    restart: np.ndarray,
+    m: int,
+) -> None:  # pragma: no cover - compiled
+    """``NEXT_STEP``: draw and prepare the chains flagged ``SKIPPED`` that have a generator.
+
+    They ended at the last step and start again through this step's own stages: drawn and
+    prepared now, flagged ``RESTARTED``, then not moved but observed. ``restart`` is scratch
+    (the rows drawn); the chains without a generator stay ``SKIPPED``, for the caller.
+    """
+    count = 0
+    for r in range(m):
+        if counters[SKIP, r] == SKIPPED and rngs[RNG_NEXT_DOUBLE, r] != 0:
+            restart[count] = r
+            count += 1
+            counters[SKIP, r] = RESTARTED
+    if count == 0:
+        return
+    _draw(state, params, rngs, restart, count)
+    if params[PARAM_CYCLIC] != 0.0:  # the cyclic stages update a chain: prepare it
+        straight = params[PARAM_RANDOM_START] == 0.0  # then _draw has set q = +0.0
+        _prepare(state, counters, params, scratch, obs, restart, count, straight)
+    else:  # the joints stages compute all of it from q
+        _restart_counters(counters, params, restart, count)
+
+
+@njit(**_JIT)
+def _final_outputs(
+    obs: np.ndarray,
+    flags: np.ndarray,
+    values: np.ndarray,
+    out_counts: np.ndarray,
+    ended_rows: np.ndarray,
+    ended: int,
+    final_obs: np.ndarray,
+    final_values: np.ndarray,
+    final_counts: np.ndarray,
+    final_flags: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """``SAME_STEP``: the last observation and info of the chains ``ended_rows[:ended]``.
+
+    Before they start again: their observation rows into ``final_obs[:ended]``, in that order,
+    and :func:`chain_env._step.step_batch`'s info outputs into the final ones in
+    ``SyncVectorEnv``'s layout, zeros where a sub-env did not end: cleared (LLVM makes memsets
+    of these loops), then the entries of the chains that ended (scattered stores: a few per
+    step, unless a batch that started together ends together).
+    """
+    m = flags.shape[1]
+    size = obs.shape[1]
+    for k in range(ended):
+        r = ended_rows[k]
+        for j in range(size):
+            final_obs[k, j] = obs[r, j]
+    for j in range(final_values.shape[0]):
+        final_values[j] = 0.0
+    for i in range(final_counts.shape[0]):
+        for j in range(m):
+            final_counts[i, j] = 0
+    for i in range(final_flags.shape[0]):
+        for j in range(m):
+            final_flags[i, j] = False
+    for k in range(ended):
+        r = ended_rows[k]
+        final_values[r] = values[m + r]
+        final_values[m + 2 * r] = values[2 * m + 2 * r]
+        final_values[m + 2 * r + 1] = values[2 * m + 2 * r + 1]
+        for i in range(final_counts.shape[0]):
+            final_counts[i, r] = out_counts[i, r]
+        final_flags[0, r] = flags[2, r]
+        for i in range(1, final_flags.shape[0]):
+            final_flags[i, r] = True
+
+
+# --- entry points -----------------------------------------------------------------------------
+
+
+@njit(**_JIT)
+def reset_rows(
+    state: np.ndarray,
+    counters: np.ndarray,
+    params: np.ndarray,
+    scratch: np.ndarray,
+    obs: np.ndarray,
+    rows: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Start the episodes of chains ``rows`` from the ``q`` and target already in ``state``.
+
+    Rebuilds the cached rows (those its mode reads), the error and the whole observation
+    row; resets the counters and the schedule (joint ``n - 1``, pass 1) and clears the skip
+    flag.
+    """
+    _start(state, counters, params, scratch, obs, rows, rows.shape[0], False, False)
+
+
+@njit(**_JIT)
+def draw_rows(
+    state: np.ndarray,
+    counters: np.ndarray,
+    params: np.ndarray,
+    scratch: np.ndarray,
+    obs: np.ndarray,
+    rngs: np.ndarray,
+    rows: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Draw the targets and ``q`` of chains ``rows`` from their generators, then start them.
+
+    ``rngs`` (:mod:`chain_env._state`) must hold a generator for every row of ``rows``.
+    """
+    _draw(state, params, rngs, rows, rows.shape[0])
+    straight = params[PARAM_RANDOM_START] == 0.0  # then _draw has set q = +0.0
+    _start(state, counters, params, scratch, obs, rows, rows.shape[0], False, straight)
