@@ -165,7 +165,7 @@ CurriculumName = Literal["none", "distance"]
 VecBackend = Literal["native", "dummy"]
 Activation = Literal["tanh", "relu"]
 LrSchedule = Literal["constant", "linear"]
-FeatureName = Literal["raw", "kinematic"]
+FeatureName = Literal["raw", "kinematic", "shared"]
 
 _T = TypeVar("_T", int, float)
 
@@ -262,7 +262,9 @@ class Args:
     target_kl: FloatOrNone = None
     """Stop an update's epochs early beyond this approximate KL, in (0, 1000] (none: never)."""
     features: FeatureName = "kinematic"
-    """Policy input: the env observation ('raw') or it plus per-joint kinematic features."""
+    """Policy: an MLP on the observation ('raw') or on it plus per-joint kinematic features
+    ('kinematic'), or the size-generalising residual policy on the named joint ('shared',
+    cyclic mode: one set of weights for any n, see baselines.learned)."""
     net_arch: tuple[int, ...] = (128, 128)
     """Hidden layer sizes of the (separate) policy and value networks: 1 to 16, each 1 to 4096."""
     activation: Activation = "tanh"
@@ -366,11 +368,18 @@ class Args:
             )
 
     def _validate_combinations(self) -> None:
-        if self.features == "kinematic" and self.normalize:
+        if self.features in ("kinematic", "shared") and self.normalize:
             raise ArgsError(
                 "normalize",
-                "features 'kinematic' recompute the chain from the raw observation inside the "
-                "policy, so they need normalize off (pass --no-normalize), got normalize=True",
+                f"features {self.features!r} recompute the chain from the raw observation "
+                "inside the policy, so they need normalize off (pass --no-normalize), got "
+                "normalize=True",
+            )
+        if self.features == "shared" and self.action_mode != "cyclic":
+            raise ArgsError(
+                "features",
+                "features 'shared' act on the joint a cyclic step names: they need "
+                f"action_mode 'cyclic', got {self.action_mode!r}",
             )
         if self.curriculum != "none" and self.target != "random":
             raise ArgsError(

@@ -29,7 +29,7 @@ from baselines.episodes import (
 from baselines.policies import CCDPolicy, ICCDPolicy
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 from train.config import Args, StartName, read_run_args
-from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy, load_policy
+from train.policy import MODEL_FILE, VECNORM_FILE, load_policy
 
 __all__ = ["EPISODES_CSV", "EVAL_CSV", "EVAL_MD", "evaluate_policies", "evaluate_run"]
 
@@ -39,7 +39,7 @@ EPISODES_CSV = "episodes.csv"
 
 
 def evaluate_policies(
-    policy: PPOPolicy,
+    policy: Any,
     args: Args,
     episodes: int,
     seed: int,
@@ -100,7 +100,16 @@ def evaluate_run(
     cap = args.benchmark_max_cycles if max_cycles is None else max_cycles
     # The run's own statistics, by the path its config names (normalised runs only).
     normalized = args.normalize or args.normalize_reward
-    policy = load_policy(directory / MODEL_FILE, directory / VECNORM_FILE if normalized else None)
+    policy: Any
+    if args.features == "shared":
+        # The exported actor: the same weights, no unpickling, a compiled forward pass.
+        from baselines.learned import load_learned
+
+        policy = load_learned(args.max_step_deg, directory / "learned")
+    else:
+        policy = load_policy(
+            directory / MODEL_FILE, directory / VECNORM_FILE if normalized else None
+        )
     rows = evaluate_policies(policy, args, n_episodes, eval_seed, cap, eval_start)
     table = summarize_by_policy(rows)
     _write_tables(directory, rows, table, args, eval_seed, eval_start)

@@ -32,6 +32,7 @@ features, a training horizon of 50 n cycles (joints mode) or 100 n (cyclic mode)
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import sys
@@ -57,6 +58,7 @@ from train.curriculum import TargetCurriculum, radius_fraction_at
 from train.evaluate import EPISODES_CSV, EVAL_CSV, EVAL_MD, evaluate_run
 from train.policy import MODEL_FILE, VECNORM_FILE, KinematicFeatures, PPOPolicy, load_policy
 from train.sb3_vec import make_sb3_vec_env
+from train.shared import LEARNED_SUBDIR, SharedCyclicPolicy, export_run
 
 # Args, evaluate_run and load_policy are defined in train.config, train.evaluate and
 # train.policy; they are re-exported here, where README.md and docs/ppo.md name them.
@@ -426,7 +428,7 @@ def train(
         if args.lr_schedule == "linear":
             lr = _linear_schedule(args.learning_rate)
         model = PPO(
-            "MlpPolicy",
+            SharedCyclicPolicy if args.features == "shared" else "MlpPolicy",
             venv,
             learning_rate=lr,
             n_steps=args.n_steps,
@@ -453,6 +455,19 @@ def train(
         )
         wall = time.perf_counter() - start
         model.save(run_dir / MODEL_FILE)
+        if args.features == "shared":
+            export_run(
+                model.policy,
+                run_dir / LEARNED_SUBDIR,
+                schedule=args.schedule,
+                max_step_deg=(args.max_step_deg,),
+                provenance={
+                    "trained_n_links": args.n_links,
+                    "seed": args.seed,
+                    "timesteps": int(model.num_timesteps),
+                    "run": run_dir.name,
+                },
+            )
         if args.normalize or args.normalize_reward:
             venv.save(str(run_dir / VECNORM_FILE))
         vecnormalize = venv if isinstance(venv, VecNormalize) else None
@@ -493,7 +508,9 @@ def _policy_kwargs(args: Args, arch: list[int], activation: Any) -> dict[str, An
         "activation_fn": activation,
         "log_std_init": args.log_std_init,
     }
-    if args.features == "kinematic":
+    if args.features == "shared":
+        kwargs["max_step"] = math.radians(args.max_step_deg)
+    elif args.features == "kinematic":
         kwargs["features_extractor_class"] = KinematicFeatures
         kwargs["features_extractor_kwargs"] = {"n_links": args.n_links}
     return kwargs

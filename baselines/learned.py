@@ -1,0 +1,545 @@
+"""The size-generalising learned policy: one set of weights for a chain of any ``n``.
+
+In cyclic mode an action turns the one joint ``j`` that the schedule names, so a policy that
+sees only that joint's situation (and a few global quantities) has weights that do not depend
+on ``n``. :class:`CyclicActor` is that policy:
+
+* :func:`cyclic_joint_features` reads, from the raw cyclic observation of any ``n`` (its size
+  ``3 n + 10`` gives ``n``), the named joint's quantities: the CCD angle ``phi`` of joint ``j``
+  (the observation's last two entries), its lever ``|p_n - p_j|`` and target distance
+  ``|t - p_j|`` (forward kinematics of the observed angles, unit links), its place in the chain
+  ``j / (n - 1)``, the error on a log scale of the error limit, and how far a full step of
+  joint ``j`` moves the end point compared with the error;
+* a shared network (``trunk`` then ``head``, two outputs ``g`` and ``b``) maps them to the
+  action ``a = c (1 + g) + b`` where ``c = phi / max_step`` is CCD's own action (the env clips
+  ``a`` to ``[-1, 1]``, as CCD clips its angle to the max step). With ``g = b = 0`` the policy
+  is CCD; training learns where to turn more (over-relaxation, ``g > 0``), less (damping) or
+  across CCD's choice (``b``). A residual policy on a known controller (Silver et al. 2018,
+  "Residual Policy Learning"; Johannink et al. 2019): the network starts from CCD's
+  behaviour instead of from noise, and what it learns is the departure from CCD.
+
+The same module is the actor of the SB3 policy that trains it
+(:class:`train.shared.SharedCyclicPolicy`) and the policy shipped with the package
+(:func:`load_learned`): a ``state_dict`` file loaded with ``torch.load(weights_only=True)`` and
+a JSON of its settings beside it, so loading runs no code from the files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from chain_env.constants import DEFAULT_ERROR_LIMIT
+
+__all__ = [
+    "FEATURES_VERSION",
+    "LEARNED_DIR",
+    "N_CYCLIC_FEATURES",
+    "SETTINGS_FILE",
+    "WEIGHTS_FILE",
+    "CyclicActor",  # noqa: F822  (built on first access: importing needs no torch)
+    "LearnedPolicy",
+    "LearnedSettings",
+    "UnsupportedSettingsError",
+    "build_mlp",
+    "cyclic_joint_features",
+    "load_learned",
+    "n_links_of_cyclic_observation",
+    "save_learned",
+]
+
+LEARNED_DIR = Path(__file__).parent / "data" / "learned"
+"""Where the shipped policy lies: :data:`WEIGHTS_FILE` and :data:`SETTINGS_FILE`."""
+WEIGHTS_FILE = "cyclic_shared.pt"
+"""The actor's ``state_dict`` (tensors only; read with ``torch.load(weights_only=True)``)."""
+SETTINGS_FILE = "cyclic_shared.json"
+"""The policy's settings (:class:`LearnedSettings`) and how it was made."""
+FEATURES_VERSION = 1
+"""Version of :func:`cyclic_joint_features`; a settings file of another version is refused."""
+N_CYCLIC_FEATURES = 11
+"""Inputs of the shared network (:func:`cyclic_joint_features`, without the CCD action)."""
+_LOG_SCALE = 5.0  # natural logs of lengths over the error limit span about -5..10 here
+
+
+def n_links_of_cyclic_observation(size: int) -> int:
+    """The ``n`` of a cyclic observation of ``size = 3 n + 10`` entries.
+
+    Raises:
+        ValueError: If ``size`` is not ``3 n + 10`` for some ``n >= 1``.
+    """
+    n, rest = divmod(int(size) - 10, 3)
+    if rest or n < 1:
+        raise ValueError(
+            f"a cyclic observation has 3 n + 10 entries (n >= 1), got {size}: "
+            "is this a joints-mode observation?"
+        )
+    return n
+
+
+def cyclic_joint_features(
+    obs: Any, max_step: float, error_limit: float = DEFAULT_ERROR_LIMIT
+) -> tuple[Any, Any]:
+    """CCD's action and the named joint's features, from raw cyclic observations of any ``n``.
+
+    Unit links are assumed (the paper's chains: ``L = n``), as the observation's lengths are
+    divided by ``L``.
+
+    Args:
+        obs: A float tensor ``(batch, 3 n + 10)`` of ``NLinkChain-v0`` cyclic observations.
+        max_step: The env's max step [rad].
+        error_limit: The env's error limit (absolute length).
+
+    Returns:
+        ``(ccd_action, features)``: tensors ``(batch, 1)`` (``phi / max_step``, unclipped) and
+        ``(batch, N_CYCLIC_FEATURES)``: the CCD action clipped to ``[-1, 1]``, ``phi / pi``,
+        ``cos phi``, ``sin phi``, ``j / (n - 1)`` (0 for ``n = 1``), the lever ``|p_n - p_j| / L``,
+        the target distance ``|t - p_j| / L``, the error ``e / L``, ``log(e / eps) / 5``,
+        ``log(r max_step / e) / 5`` clipped to ``[-2, 2]`` (how many full steps of joint ``j``
+        the error is, on a log scale) and the fine offset's norm over ``sqrt 2``.
+    """
+    import torch
+
+    n = n_links_of_cyclic_observation(obs.shape[-1])
+    cos_q, sin_q = obs[:, :n], obs[:, n : 2 * n]
+    end = obs[:, 2 * n : 2 * n + 2]
+    target = obs[:, 2 * n + 2 : 2 * n + 4]
+    offset = obs[:, 2 * n + 4 : 2 * n + 6]
+    fine = obs[:, 2 * n + 6 : 2 * n + 8]
+    joint = obs[:, 2 * n + 8 : 3 * n + 8].argmax(dim=1)
+    ccd_cos, ccd_sin = obs[:, 3 * n + 8], obs[:, 3 * n + 9]
+
+    theta = torch.cumsum(torch.atan2(sin_q, cos_q), dim=1)
+    links = torch.stack((torch.cos(theta), torch.sin(theta)), dim=-1) / n
+    # p_j = sum of the links below j: the exclusive cumulative sum, gathered at j.
+    below = torch.cumsum(links, dim=1) - links
+    p_j = below[torch.arange(obs.shape[0]), joint]
+    lever = torch.linalg.vector_norm(end - p_j, dim=1)
+    reach = torch.linalg.vector_norm(target - p_j, dim=1)
+    error = torch.linalg.vector_norm(offset, dim=1)
+
+    phi = torch.atan2(ccd_sin, ccd_cos)
+    ccd_action = phi / max_step
+    tiny = 1e-12
+    eps_over_l = error_limit / n
+    log_error = torch.log(torch.clamp(error / eps_over_l, min=tiny)) / _LOG_SCALE
+    step_ratio = torch.log(torch.clamp(lever * max_step, min=tiny) / torch.clamp(error, min=tiny))
+    place = joint.to(obs.dtype) / max(n - 1, 1)
+    features = torch.stack(
+        (
+            torch.clamp(ccd_action, -1.0, 1.0),
+            phi / math.pi,
+            ccd_cos,
+            ccd_sin,
+            place,
+            lever,
+            reach,
+            error,
+            log_error,
+            torch.clamp(step_ratio / _LOG_SCALE, -2.0, 2.0),
+            torch.linalg.vector_norm(fine, dim=1) / math.sqrt(2.0),
+        ),
+        dim=1,
+    )
+    return ccd_action[:, None], features
+
+
+@numba.njit(cache=True)
+def _forward_rows(
+    obs: npt.NDArray[np.float32],
+    params: npt.NDArray[np.float64],
+    sizes: npt.NDArray[np.int64],
+    relu: bool,
+    max_step: float,
+    error_limit: float,
+) -> npt.NDArray[np.float64]:
+    """The actor's mean action for each row of ``obs``, in float64 (compiled).
+
+    ``params`` holds every layer's weight (row-major ``(out, in)``, as torch stores it) then its
+    bias; ``sizes`` the layer widths from :data:`N_CYCLIC_FEATURES` to the head's 2. The
+    features are :func:`cyclic_joint_features`' (a test ties the two).
+    """
+    batch, size = obs.shape
+    n = (size - 10) // 3
+    width = 0
+    for k in range(sizes.shape[0]):
+        width = max(width, sizes[k])
+    x = np.empty(width)
+    y = np.empty(width)
+    out = np.empty(batch)
+    for r in range(batch):
+        row = obs[r]
+        joint = 0
+        best = row[2 * n + 8]
+        for i in range(1, n):
+            if row[2 * n + 8 + i] > best:
+                best = row[2 * n + 8 + i]
+                joint = i
+        # p_j from the observed (cos q_i, sin q_i) as unit complex numbers: their running
+        # product is the links' absolute direction, with no transcendental function.
+        zc, zs = 1.0, 0.0
+        px = 0.0
+        py = 0.0
+        for i in range(joint):
+            c, s = float(row[i]), float(row[n + i])
+            norm = math.sqrt(c * c + s * s)
+            if norm > 0.0:
+                c, s = c / norm, s / norm
+            else:
+                c, s = 1.0, 0.0
+            zc, zs = zc * c - zs * s, zc * s + zs * c
+            px += zc
+            py += zs
+        px /= n
+        py /= n
+        ux, uy = row[2 * n] - px, row[2 * n + 1] - py
+        wx, wy = row[2 * n + 2] - px, row[2 * n + 3] - py
+        lever = math.sqrt(ux * ux + uy * uy)
+        reach = math.sqrt(wx * wx + wy * wy)
+        ox, oy = float(row[2 * n + 4]), float(row[2 * n + 5])
+        error = math.sqrt(ox * ox + oy * oy)
+        fx, fy = float(row[2 * n + 6]), float(row[2 * n + 7])
+        ccd_cos, ccd_sin = float(row[3 * n + 8]), float(row[3 * n + 9])
+        phi = math.atan2(ccd_sin, ccd_cos)
+        ccd = phi / max_step
+        tiny = 1e-12
+        x[0] = min(max(ccd, -1.0), 1.0)
+        x[1] = phi / math.pi
+        x[2] = ccd_cos
+        x[3] = ccd_sin
+        x[4] = joint / max(n - 1, 1)
+        x[5] = lever
+        x[6] = reach
+        x[7] = error
+        x[8] = math.log(max(error / (error_limit / n), tiny)) / _LOG_SCALE
+        ratio = math.log(max(lever * max_step, tiny) / max(error, tiny)) / _LOG_SCALE
+        x[9] = min(max(ratio, -2.0), 2.0)
+        x[10] = math.sqrt(fx * fx + fy * fy) / math.sqrt(2.0)
+        at = 0
+        layers = sizes.shape[0] - 1
+        for k in range(layers):
+            fan_in, fan_out = sizes[k], sizes[k + 1]
+            bias = at + fan_in * fan_out
+            for o in range(fan_out):
+                acc = params[bias + o]
+                for i in range(fan_in):
+                    acc += params[at + o * fan_in + i] * x[i]
+                if k < layers - 1:
+                    acc = max(acc, 0.0) if relu else math.tanh(acc)
+                y[o] = acc
+            at = bias + fan_out
+            for o in range(fan_out):
+                x[o] = y[o]
+        out[r] = ccd * (1.0 + x[0]) + x[1]
+    return out
+
+
+def build_mlp(sizes: Sequence[int], activation: str | type) -> Any:
+    """``Linear, activation`` pairs through ``sizes`` (an ``nn.Sequential``, as SB3 builds).
+
+    ``activation`` is ``"tanh"``, ``"relu"`` or a torch module class.
+    """
+    import itertools
+
+    from torch import nn
+
+    act = (
+        {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
+        if isinstance(activation, str)
+        else activation
+    )
+    layers: list[Any] = []
+    for fan_in, fan_out in itertools.pairwise(sizes):
+        layers += [nn.Linear(fan_in, fan_out), act()]
+    return nn.Sequential(*layers)
+
+
+def _actor_class() -> type:
+    """:class:`CyclicActor`, defined on first use so that importing this module needs no torch."""
+    global _ACTOR
+    if _ACTOR is not None:
+        return _ACTOR
+    import torch
+    from torch import nn
+
+    class _CyclicActor(nn.Module):
+        """The shared network on the named joint's features (see the module docstring).
+
+        ``forward(obs)`` gives the mean action ``(batch, 1)``, unclipped; ``trunk`` and ``head``
+        are the SB3 policy's ``mlp_extractor.policy_net`` and ``action_net``.
+        """
+
+        def __init__(
+            self,
+            net_arch: Sequence[int],
+            activation: str,
+            max_step: float,
+            error_limit: float = DEFAULT_ERROR_LIMIT,
+        ) -> None:
+            super().__init__()
+            self.trunk = build_mlp([N_CYCLIC_FEATURES, *net_arch], activation)
+            self.head = nn.Linear(int(net_arch[-1]) if net_arch else N_CYCLIC_FEATURES, 2)
+            self.max_step = float(max_step)
+            self.error_limit = float(error_limit)
+
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            ccd_action, features = cyclic_joint_features(obs, self.max_step, self.error_limit)
+            return residual_action(ccd_action, self.head(self.trunk(features)))
+
+    _ACTOR = _CyclicActor
+    return _ACTOR
+
+
+_ACTOR: type | None = None
+
+
+def residual_action(ccd_action: Any, gain_bias: Any) -> Any:
+    """``a = c (1 + g) + b``: CCD's action ``c`` ``(batch, 1)`` and the head's ``(g, b)``."""
+    return ccd_action * (1.0 + gain_bias[:, :1]) + gain_bias[:, 1:2]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "CyclicActor":
+        return _actor_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+class UnsupportedSettingsError(ValueError):
+    """The learned policy was not made for these settings (names them and what it supports)."""
+
+
+@dataclass(frozen=True)
+class LearnedSettings:
+    """What the shipped policy is and where it acts (the JSON beside its weights)."""
+
+    action_mode: str = "cyclic"
+    """The env's action mode (``"cyclic"``)."""
+    schedule: str = "ccd"
+    """The cyclic schedule it was trained with and acts in."""
+    max_step_deg: tuple[float, ...] = (10.0,)
+    """The max steps [deg] it supports: those it was trained or validated at."""
+    min_links: int = 2
+    """The shortest chain it supports."""
+    max_links: int = 1000
+    """The longest chain it supports."""
+    error_limit: float = DEFAULT_ERROR_LIMIT
+    """The error limit its features are scaled by (the benchmark's)."""
+    net_arch: tuple[int, ...] = (64, 64)
+    """Hidden layer sizes of the shared network."""
+    activation: str = "tanh"
+    """Its activation (``"tanh"`` or ``"relu"``)."""
+    features_version: int = FEATURES_VERSION
+    """:data:`FEATURES_VERSION` of the features it was trained on."""
+    provenance: Mapping[str, Any] = field(default_factory=dict)
+    """How it was made (training settings, seed, steps, evaluation); informative only."""
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], source: str = "settings") -> LearnedSettings:
+        """Settings from a parsed JSON object; unknown or ill-typed entries are refused.
+
+        Raises:
+            ValueError: Naming the entry (and ``source``) that is unknown, missing a value of
+                the right type, or of another features version.
+        """
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown entries {unknown}")
+        kwargs = dict(data)
+        try:
+            if "max_step_deg" in kwargs:
+                kwargs["max_step_deg"] = tuple(float(v) for v in kwargs["max_step_deg"])
+            if "net_arch" in kwargs:
+                kwargs["net_arch"] = tuple(int(v) for v in kwargs["net_arch"])
+            for name in ("min_links", "max_links", "features_version"):
+                if name in kwargs and (
+                    isinstance(kwargs[name], bool) or not isinstance(kwargs[name], int)
+                ):
+                    raise TypeError(f"{name} must be an integer, got {kwargs[name]!r}")
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: {exc}") from None
+        settings = cls(**kwargs)
+        if settings.features_version != FEATURES_VERSION:
+            raise ValueError(
+                f"{source}: features_version {settings.features_version} is not this "
+                f"package's {FEATURES_VERSION}"
+            )
+        if settings.action_mode != "cyclic":
+            raise ValueError(f"{source}: action_mode {settings.action_mode!r} is not 'cyclic'")
+        return settings
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object of :meth:`from_json`."""
+        data = asdict(self)
+        data["max_step_deg"] = list(self.max_step_deg)
+        data["net_arch"] = list(self.net_arch)
+        data["provenance"] = dict(self.provenance)
+        return data
+
+    def check(self, n_links: int, max_step_deg: float, action_mode: str = "cyclic") -> None:
+        """Refuse settings the policy was not made for.
+
+        Raises:
+            UnsupportedSettingsError: Naming the setting and what the policy supports.
+        """
+        if action_mode != self.action_mode:
+            raise UnsupportedSettingsError(
+                f"the learned policy acts in {self.action_mode!r} mode, not {action_mode!r}"
+            )
+        if isinstance(n_links, bool) or not self.min_links <= int(n_links) <= self.max_links:
+            raise UnsupportedSettingsError(
+                f"the learned policy supports n_links {self.min_links}..{self.max_links}, "
+                f"got {n_links!r}"
+            )
+        if not any(math.isclose(float(max_step_deg), v) for v in self.max_step_deg):
+            shown = ", ".join(f"{v:g}" for v in self.max_step_deg)
+            raise UnsupportedSettingsError(
+                f"the learned policy supports max_step_deg {shown}, got {max_step_deg!r}"
+            )
+
+
+class LearnedPolicy:
+    """The shipped policy bound to one max step, with SB3's ``predict`` on any ``n``.
+
+    ``predict`` takes one raw cyclic observation or a batch (all of one ``n``) and returns the
+    deterministic actions clipped to ``[-1, 1]``, one batched forward pass per call (the
+    lockstep evaluation's unit), on one torch thread's worth of work.
+    """
+
+    def __init__(self, actor: Any, settings: LearnedSettings, max_step_deg: float) -> None:
+        self.actor = actor.eval()
+        self.settings = settings
+        self.max_step_deg = float(max_step_deg)
+        layers = [*actor.trunk, actor.head]
+        linear = [m for m in layers if hasattr(m, "weight")]
+        self._sizes = np.array(
+            [linear[0].in_features, *(m.out_features for m in linear)], dtype=np.int64
+        )
+        self._params = np.concatenate(
+            [
+                np.concatenate(
+                    (m.weight.detach().double().numpy().ravel(), m.bias.detach().double().numpy())
+                )
+                for m in linear
+            ]
+        )
+        self._relu = settings.activation == "relu"
+
+    def check(self, n_links: int, max_step_deg: float, action_mode: str = "cyclic") -> None:
+        """:meth:`LearnedSettings.check`, and the max step this object was bound to."""
+        self.settings.check(n_links, max_step_deg, action_mode)
+        if not math.isclose(float(max_step_deg), self.max_step_deg):
+            raise UnsupportedSettingsError(
+                f"this policy object acts at max_step_deg {self.max_step_deg:g}, "
+                f"got {max_step_deg!r}: load_learned(max_step_deg={max_step_deg!r})"
+            )
+
+    def predict(
+        self,
+        observation: npt.ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[npt.NDArray[np.float32], None]:
+        """Actions ``(1,)`` for one observation ``(3 n + 10,)``, or ``(batch, 1)`` for a batch.
+
+        ``state``, ``episode_start`` and ``deterministic`` are SB3's signature; the policy has
+        no memory and no noise.
+
+        Raises:
+            ValueError: If the observation is not a cyclic observation of a supported ``n``.
+        """
+        obs = np.ascontiguousarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        batch = obs.reshape(1, -1) if single else obs
+        if batch.ndim != 2:
+            raise ValueError(f"observation must be 1-D or 2-D, got shape {obs.shape}")
+        n = n_links_of_cyclic_observation(batch.shape[1])
+        self.settings.check(n, self.max_step_deg)
+        mean = _forward_rows(
+            batch,
+            self._params,
+            self._sizes,
+            self._relu,
+            math.radians(self.max_step_deg),
+            self.settings.error_limit,
+        )
+        actions = np.clip(mean, -1.0, 1.0).astype(np.float32)[:, None]
+        return (actions[0] if single else actions), None
+
+
+def _build_actor(settings: LearnedSettings, max_step_deg: float) -> Any:
+    return _actor_class()(
+        settings.net_arch,
+        settings.activation,
+        math.radians(max_step_deg),
+        settings.error_limit,
+    )
+
+
+def load_learned(max_step_deg: float = 10.0, directory: str | Path | None = None) -> LearnedPolicy:
+    """The shipped learned policy (or one saved by :func:`save_learned`) at ``max_step_deg``.
+
+    Reads :data:`SETTINGS_FILE` (JSON) and :data:`WEIGHTS_FILE` with
+    ``torch.load(weights_only=True)``: tensors only, no unpickling of code.
+
+    Args:
+        max_step_deg: The env's max step [deg]; must be one the policy supports.
+        directory: Where the two files lie; ``None``: the package's :data:`LEARNED_DIR`.
+
+    Raises:
+        UnsupportedSettingsError: If the policy does not support ``max_step_deg``.
+        ValueError: If a file is missing or malformed, or its weights do not fit its settings.
+    """
+    import torch
+
+    folder = LEARNED_DIR if directory is None else Path(directory)
+    settings_path, weights_path = folder / SETTINGS_FILE, folder / WEIGHTS_FILE
+    for path in (settings_path, weights_path):
+        if not path.is_file():
+            raise ValueError(f"no learned policy file {str(path)!r}")
+    try:
+        data = json.loads(settings_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{str(settings_path)!r} is not readable JSON: {exc}") from None
+    settings = LearnedSettings.from_json(data, source=str(settings_path))
+    if not any(math.isclose(float(max_step_deg), v) for v in settings.max_step_deg):
+        settings.check(settings.min_links, max_step_deg)
+    try:
+        state = torch.load(weights_path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises UnpicklingError, RuntimeError, EOFError, ...
+        raise ValueError(f"{str(weights_path)!r} is not a tensors-only state dict: {exc}") from None
+    actor = _build_actor(settings, max_step_deg)
+    try:
+        actor.load_state_dict(state)
+    except (RuntimeError, TypeError, AttributeError) as exc:
+        raise ValueError(
+            f"{str(weights_path)!r} does not fit the settings in {str(settings_path)!r}: {exc}"
+        ) from None
+    return LearnedPolicy(actor, settings, max_step_deg)
+
+
+def save_learned(actor: Any, settings: LearnedSettings, directory: str | Path) -> Path:
+    """Write ``actor``'s ``state_dict`` and ``settings`` into ``directory``; returns it.
+
+    The weights are saved as plain tensors (contiguous, detached, on the CPU), so that
+    :func:`load_learned` reads them with ``weights_only=True``.
+    """
+    import torch
+
+    folder = Path(directory)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous().clone() for k, v in actor.state_dict().items()}
+    torch.save(state, folder / WEIGHTS_FILE)
+    text = json.dumps(settings.to_json(), indent=2, sort_keys=True) + "\n"
+    (folder / SETTINGS_FILE).write_text(text, encoding="utf-8")
+    return folder
