@@ -248,6 +248,7 @@ def run_episodes_lockstep(
     max_cycles: int | None,
     *,
     name: str = "PPO",
+    observer: Observer | None = None,
 ) -> list[dict[str, Any]]:
     """:func:`run_episodes` with the episodes run side by side, one batched ``predict`` a step.
 
@@ -259,6 +260,28 @@ def run_episodes_lockstep(
     trajectories can differ from :func:`run_episodes` in the last digits; a row-wise policy
     gives identical rows. ``time_s`` is the episode's share of the lockstep wall time.
 
+    Each episode is reset through the env's wrapper stack (its checks included) and then
+    stepped as the bare env (``env.unwrapped.step``), which truncates itself at the cap: the
+    wrappers of ``NLinkChain-v0`` (order enforcing, the passive checker) only check, so the
+    rows are those of the wrapped env, at a lower cost per step.
+
+    Args:
+        policy: An object with SB3's ``predict`` that takes a batch ``(k, obs_size)`` and
+            returns ``(k, action_size)`` actions.
+        env_kwargs: Keyword arguments of ``gymnasium.make("NLinkChain-v0", ...)``, without
+            ``max_cycles``.
+        episodes: Number of episodes, >= 1 (run side by side, one env each).
+        seed: Seed of the first episode, >= 0.
+        max_cycles: The cap in env steps; ``None`` for the env's default ``10000 n``.
+        name: The ``policy`` column.
+        observer: Called as in :func:`run_episodes` (``observer(episode, step, env, info,
+            done)`` after each reset and step, ``env`` the episode's wrapped env), but the
+            episodes interleave: after the resets of every episode, then step by step over the
+            unfinished ones in episode order. It must not step the env.
+
+    Returns:
+        One row per episode (:data:`EPISODE_COLUMNS`), in episode order.
+
     Raises:
         ValueError: On ``episodes < 1``, a bad ``seed`` or ``max_cycles`` in ``env_kwargs``.
     """
@@ -267,27 +290,48 @@ def run_episodes_lockstep(
     kwargs = _env_kwargs(env_kwargs, max_cycles)
     envs = [gymnasium.make(ENV_ID, **kwargs) for _ in range(episodes)]
     try:
-        first = [env.reset(seed=seed + e) for e, env in enumerate(envs)]
-        obs = np.stack([o for o, _ in first])
         bases = [env.unwrapped for env in envs]
+        first = [env.reset(seed=seed + e) for e, env in enumerate(envs)]
         targets = [b.target for b in bases]
-        returns = np.zeros(episodes)
-        elapsed = np.zeros(episodes)
-        infos: list[dict[str, Any]] = [info for _, info in first]
+        infos: list[Mapping[str, Any]] = [info for _, info in first]
+        returns = [0.0] * episodes
+        elapsed = [0.0] * episodes
         # A start already within the error limit is reached in 0 cycles, as in solve().
         active = [e for e in range(episodes) if not infos[e]["is_success"]]
+        if observer is not None:
+            running = set(active)
+            for e in range(episodes):
+                observer(e, 0, envs[e], infos[e], e not in running)
+        # The batch holds the unfinished episodes only, in episode order: it is compacted on
+        # the steps where some finish, not indexed on every step.
+        obs = np.stack([first[e][0] for e in active]) if active else np.empty((0, 0))
+        steppers = [bases[e].step for e in active]
+        share = 0.0  # wall time per episode so far, the same for every unfinished episode
+        steps = 0
         while active:
             tic = time.perf_counter()
-            actions, _ = policy.predict(obs[active], deterministic=True)
-            still = []
-            for k, e in enumerate(active):
-                o, reward, terminated, truncated, infos[e] = envs[e].step(actions[k])
-                obs[e] = o
-                returns[e] += float(reward)
-                if not (terminated or truncated):
-                    still.append(e)
-            elapsed[active] += (time.perf_counter() - tic) / len(active)
-            active = still
+            actions, _ = policy.predict(obs, deterministic=True)
+            steps += 1
+            ended: list[int] = []
+            for k, step in enumerate(steppers):
+                e = active[k]
+                o, reward, terminated, truncated, info = step(actions[k])
+                obs[k] = o
+                returns[e] += reward
+                if terminated or truncated:
+                    infos[e] = info
+                    ended.append(k)
+                if observer is not None:
+                    observer(e, steps, envs[e], info, terminated or truncated)
+            share += (time.perf_counter() - tic) / len(active)
+            if ended:
+                for k in ended:
+                    elapsed[active[k]] = share
+                gone = set(ended)
+                keep = [k for k in range(len(active)) if k not in gone]
+                active = [active[k] for k in keep]
+                steppers = [steppers[k] for k in keep]
+                obs = obs[keep]
         return [
             _episode_row(name, e, seed + e, infos[e], returns[e], elapsed[e], targets[e], bases[e])
             for e in range(episodes)

@@ -10,13 +10,14 @@ on ``n``. :class:`CyclicActor` is that policy:
   ``|t - p_j|`` (forward kinematics of the observed angles, unit links), its place in the chain
   ``j / (n - 1)``, the error on a log scale of the error limit, and how far a full step of
   joint ``j`` moves the end point compared with the error;
-* a shared network (``trunk`` then ``head``, two outputs ``g`` and ``b``) maps them to the
-  action ``a = c (1 + g) + b`` where ``c = phi / max_step`` is CCD's own action (the env clips
-  ``a`` to ``[-1, 1]``, as CCD clips its angle to the max step). With ``g = b = 0`` the policy
-  is CCD; training learns where to turn more (over-relaxation, ``g > 0``), less (damping) or
-  across CCD's choice (``b``). A residual policy on a known controller (Silver et al. 2018,
-  "Residual Policy Learning"; Johannink et al. 2019): the network starts from CCD's
-  behaviour instead of from noise, and what it learns is the departure from CCD.
+* a shared network (``trunk`` then ``head``, one output ``g``) maps them to the action
+  ``a = c (1 + clip(g, -1, 1))`` where ``c = phi / max_step`` is CCD's own action (the env clips
+  ``a`` to ``[-1, 1]``, as CCD clips its angle to the max step). With ``g = 0`` the policy is
+  CCD; training learns where to turn further (over-relaxation, up to twice CCD's angle) or
+  less (damping, down to not at all). The learned part is a gain on a known controller, a
+  residual policy in the sense of Silver et al. (2018), "Residual Policy Learning": it starts
+  from CCD's behaviour, keeps CCD's direction and its fixed point at the target, and what it
+  learns is how far to depart from CCD's step.
 
 The same module is the actor of the SB3 policy that trains it
 (:class:`train.shared.SharedCyclicPolicy`) and the policy shipped with the package
@@ -163,7 +164,7 @@ def _forward_rows(
     """The actor's mean action for each row of ``obs``, in float64 (compiled).
 
     ``params`` holds every layer's weight (row-major ``(out, in)``, as torch stores it) then its
-    bias; ``sizes`` the layer widths from :data:`N_CYCLIC_FEATURES` to the head's 2. The
+    bias; ``sizes`` the layer widths from :data:`N_CYCLIC_FEATURES` to the head's 1. The
     features are :func:`cyclic_joint_features`' (a test ties the two).
     """
     batch, size = obs.shape
@@ -237,7 +238,7 @@ def _forward_rows(
             at = bias + fan_out
             for o in range(fan_out):
                 x[o] = y[o]
-        out[r] = ccd * (1.0 + x[0]) + x[1]
+        out[r] = ccd * (1.0 + min(max(x[0], -1.0), 1.0))
     return out
 
 
@@ -285,7 +286,7 @@ def _actor_class() -> type:
         ) -> None:
             super().__init__()
             self.trunk = build_mlp([N_CYCLIC_FEATURES, *net_arch], activation)
-            self.head = nn.Linear(int(net_arch[-1]) if net_arch else N_CYCLIC_FEATURES, 2)
+            self.head = nn.Linear(int(net_arch[-1]) if net_arch else N_CYCLIC_FEATURES, 1)
             self.max_step = float(max_step)
             self.error_limit = float(error_limit)
 
@@ -300,9 +301,9 @@ def _actor_class() -> type:
 _ACTOR: type | None = None
 
 
-def residual_action(ccd_action: Any, gain_bias: Any) -> Any:
-    """``a = c (1 + g) + b``: CCD's action ``c`` ``(batch, 1)`` and the head's ``(g, b)``."""
-    return ccd_action * (1.0 + gain_bias[:, :1]) + gain_bias[:, 1:2]
+def residual_action(ccd_action: Any, gain: Any) -> Any:
+    """``a = c (1 + clip(g, -1, 1))``: CCD's action ``c`` and the network's gain ``g``."""
+    return ccd_action * (1.0 + gain.clamp(-1.0, 1.0))
 
 
 def __getattr__(name: str) -> Any:

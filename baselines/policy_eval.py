@@ -1,8 +1,17 @@
-"""``nlink-eval policies``: baseline policies (and a PPO model) on the same seeded episodes.
+"""``nlink-eval policies``: baseline policies (and network policies) on the same seeded episodes.
 
 The episodes, their rows and the summary are those of :mod:`baselines.episodes`; this module
 picks the policies, writes ``policies.csv`` and formats ``policies.md`` (and, with
-``animate``, the GIFs of :mod:`baselines.animate`).
+``animate``, the GIFs of :mod:`baselines.animate`). The baseline policies run one episode at
+a time (:func:`~baselines.episodes.run_episodes`: they read the env's exact state); the
+network policies (a PPO model, the learned policy) run the episodes in lockstep
+(:func:`~baselines.episodes.run_episodes_lockstep`: one batched ``predict`` per step).
+
+The learned policy (:mod:`baselines.learned`, ``learned=True``; ``learned_dir`` for another
+exported policy directory) acts in cyclic mode with its own schedule, at any ``n_links`` and
+``max_step_deg`` it supports; other settings are refused (:class:`UnsupportedSettingsError`)
+before any episode. It may run beside a PPO model: both then run under the same settings
+(the PPO run's, when its ``config.json`` gives them).
 
 A PPO model is given as a run directory of ``nlink-train ppo`` or its ``model.zip``
 (:func:`read_ppo_run`). The run's ``config.json`` beside the model fixes the settings it is
@@ -23,27 +32,41 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
-from baselines.episodes import EPISODE_COLUMNS, run_episodes, summarize_by_policy
+from baselines.episodes import (
+    EPISODE_COLUMNS,
+    run_episodes,
+    run_episodes_lockstep,
+    summarize_by_policy,
+)
+from baselines.learned import UnsupportedSettingsError
 from chain_env import task
 from chain_env.constants import DEFAULT_ERROR_LIMIT
+
+if TYPE_CHECKING:
+    from baselines.learned import LearnedPolicy
 
 __all__ = [
     "ANIMATION_DIR",
     "DEFAULT_POLICIES_OUT",
+    "LEARNED_NAME",
     "PPO_WARNING",
     "RUN_CONFIG_FILE",
     "RUN_SETTINGS",
     "PPORun",
     "PoliciesRun",
     "SettingsError",
+    "UnsupportedSettingsError",
+    "load_learned_for",
     "read_ppo_run",
     "resolve_settings",
     "run_policies",
 ]
 
 DEFAULT_POLICIES_OUT = Path("results/policies")
+LEARNED_NAME = "Learned"
+"""The ``policy`` column of the learned policy's rows."""
 ANIMATION_DIR = "animations"
 """Subdirectory of the output that ``animate`` writes its GIFs into."""
 
@@ -384,6 +407,54 @@ def check_model_spaces(model: Any, path: str | Path, n_links: int, action_mode: 
         )
 
 
+def load_learned_for(
+    settings: Mapping[str, Any], directory: str | Path | None = None
+) -> LearnedPolicy:
+    """The learned policy of ``directory`` (the shipped one for ``None``), checked for ``settings``.
+
+    Args:
+        settings: ``n_links``, ``max_step_deg`` and ``action_mode`` of the evaluation.
+        directory: An exported policy directory (:func:`baselines.learned.save_learned`), or
+            ``None`` for the package's shipped policy.
+
+    Returns:
+        The policy, bound to ``settings["max_step_deg"]``.
+
+    Raises:
+        UnsupportedSettingsError: A ``ValueError`` naming the setting the policy does not
+            support, what it supports and the policy's directory (the action mode first, then
+            the max step, then ``n_links``).
+        ValueError: If the policy's files are missing or malformed, naming the file.
+    """
+    from baselines.learned import LEARNED_DIR, load_learned
+
+    folder = LEARNED_DIR if directory is None else Path(directory)
+    where = f"learned policy {str(folder)!r}"
+    n_links, max_step_deg = settings["n_links"], settings["max_step_deg"]
+    action_mode = settings["action_mode"]
+    try:
+        if action_mode != "cyclic":
+            # Every learned policy acts in cyclic mode (its settings file can say nothing else).
+            raise UnsupportedSettingsError(
+                f"the learned policy acts in 'cyclic' mode, not {action_mode!r}"
+            )
+        policy = load_learned(max_step_deg, folder)
+        policy.check(n_links, max_step_deg, action_mode)
+    except UnsupportedSettingsError as exc:
+        raise UnsupportedSettingsError(f"{exc} ({where})") from None
+    return policy
+
+
+def _learned_note(policy: LearnedPolicy, directory: str | Path | None) -> str:
+    """How ``policies.md`` describes the learned policy: its directory, schedule and network."""
+    from baselines.learned import LEARNED_DIR
+
+    settings = policy.settings
+    where = f"the shipped policy {LEARNED_DIR}" if directory is None else str(directory)
+    net = "x".join(str(width) for width in settings.net_arch) or "linear"
+    return f"{where} (schedule {settings.schedule}, network {net} {settings.activation})"
+
+
 class PoliciesRun(NamedTuple):
     """What :func:`run_policies` returns."""
 
@@ -410,19 +481,25 @@ def run_policies(
     max_cycles: int | None = None,
     animate: bool = False,
     progress: bool = False,
+    learned: bool = False,
+    learned_dir: str | Path | None = None,
 ) -> PoliciesRun:
-    """Evaluate the baseline policies (and a PPO model) on the same seeded episodes.
+    """Evaluate the baseline policies (and a PPO model, the learned policy) on the same episodes.
 
     In cyclic mode each cyclic policy runs in an env with its own schedule (CCD in a ``ccd``
-    env, iCCD in an ``iccd`` env); the episodes (targets) are the same since the schedule draws
-    nothing from the RNG. A PPO model runs in an env with its run's settings (in cyclic mode
-    with the schedule it was trained with), the settings of every policy.
+    env, iCCD in an ``iccd`` env, the learned policy in its settings' schedule); the episodes
+    (targets) are the same since the schedule draws nothing from the RNG. A PPO model runs in
+    an env with its run's settings (in cyclic mode with the schedule it was trained with), the
+    settings of every policy. The baselines run one episode at a time, the PPO model and the
+    learned policy in lockstep (:func:`~baselines.episodes.run_episodes_lockstep`).
 
     Every check runs before the first episode, in this order: the output path is not a file;
     the PPO model (:func:`read_ppo_run`); the settings given against its run's ``config.json``
-    (:func:`resolve_settings`); the model is loaded; settings still missing (no
-    ``config.json``); the model's observation and action shapes against the settings; the
-    output directory is created and its files writable.
+    (:func:`resolve_settings`); the learned policy against the settings
+    (:func:`load_learned_for`), when they are known before the PPO model is loaded; the model
+    is loaded; settings still missing (no ``config.json``); the model's observation and action
+    shapes against the settings; the learned policy, if not checked yet; the output directory
+    is created and its files writable.
 
     Args:
         n_links: Links of the chain; ``None`` takes the PPO run's.
@@ -440,6 +517,11 @@ def run_policies(
             into ``out/animations/`` (:func:`baselines.animate.animate_policies`).
         progress: Show progress on stderr: a tqdm bar over the episodes when stderr is a
             terminal, else one line per policy's block of episodes.
+        learned: Also evaluate the shipped learned policy (:mod:`baselines.learned`), named
+            :data:`LEARNED_NAME`; it needs cyclic mode and an ``n_links`` and ``max_step_deg``
+            it supports.
+        learned_dir: Evaluate the learned policy exported into this directory instead of the
+            shipped one (``cyclic_shared.json`` and ``cyclic_shared.pt``); implies ``learned``.
 
     Returns:
         The paths of ``policies.csv``, ``policies.md`` and the GIFs, and the rows.
@@ -447,9 +529,13 @@ def run_policies(
     Raises:
         SettingsError: A ``ValueError``: settings that conflict with the PPO run's
             ``config.json``, are missing, or do not apply (nothing ran, nothing was written).
+        UnsupportedSettingsError: A ``ValueError``: settings the learned policy does not
+            support (joints mode, its ``n_links`` range, its max steps), named with the
+            policy's directory (nothing ran, nothing was written).
         ValueError: On bad arguments, a PPO path that holds no model or not an SB3 model zip,
-            a model that cannot act in the env of these settings, or an output directory that
-            cannot be written (all before any episode).
+            a model that cannot act in the env of these settings, learned policy files that
+            are missing or malformed, or an output directory that cannot be written (all
+            before any episode).
     """
     out_dir = Path(out)
     if out_dir.exists() and not out_dir.is_dir():
@@ -464,9 +550,14 @@ def run_policies(
         "action_mode": action_mode,
         "schedule": ppo_schedule,
     }
+    learned = learned or learned_dir is not None
     run = None if ppo is None else read_ppo_run(ppo)
     # Conflicts with the run are refused before the model is unpickled.
     settings = resolve_settings(given, run, check_missing=run is None)
+    learned_policy = None
+    if learned and all(settings[k] is not None for k in ("n_links", "max_step_deg", "action_mode")):
+        # Known already (no PPO model, or its config.json): checked before any unpickling.
+        learned_policy = load_learned_for(settings, learned_dir)
     model = None
     if run is not None:
         warnings.warn(PPO_WARNING, stacklevel=2)
@@ -478,9 +569,12 @@ def run_policies(
             raise ValueError(f"PPO model {str(run.model)!r} could not be loaded: {exc!r}") from None
         settings = resolve_settings(given, run)
         check_model_spaces(model, run.model, settings["n_links"], settings["action_mode"])
+    if learned and learned_policy is None:
+        learned_policy = load_learned_for(settings, learned_dir)
     n_links, max_step_deg = settings["n_links"], settings["max_step_deg"]
     action_mode = settings["action_mode"]
     names = [name for name, _, _ in _baseline_policies(action_mode)]
+    names += [LEARNED_NAME] if learned_policy is not None else []
     names += ["PPO"] if model is not None else []
     gif_files: list[str] = []
     if animate:
@@ -499,19 +593,25 @@ def run_policies(
     cyclic = action_mode == "cyclic"
     rows: list[dict[str, Any]] = []
     runs: list[tuple[str, Any, dict[str, Any]]] = []
-    blocks: list[tuple[str, Any, dict[str, Any]]] = []
+    # (name, policy, env kwargs, lockstep): the baselines read the env's exact state, one
+    # episode at a time; the network policies act on batches of observations.
+    blocks: list[tuple[str, Any, dict[str, Any], bool]] = []
     for name, factory, schedule in _baseline_policies(action_mode):
         # The schedule only means something in cyclic mode (the env warns otherwise).
         kwargs = dict(base_kwargs, schedule=schedule) if cyclic else base_kwargs
-        blocks.append((name, factory, kwargs))
+        blocks.append((name, factory, kwargs, False))
+    if learned_policy is not None:  # cyclic mode only (load_learned_for)
+        kwargs = dict(base_kwargs, schedule=learned_policy.settings.schedule)
+        blocks.append((LEARNED_NAME, learned_policy, kwargs, True))
     if model is not None:
         kwargs = dict(base_kwargs, schedule=settings["schedule"]) if cyclic else base_kwargs
-        blocks.append(("PPO", model, kwargs))
+        blocks.append(("PPO", model, kwargs, True))
     shown = _Progress(progress, len(blocks), episodes)
     try:
-        for name, policy, kwargs in blocks:
+        for name, policy, kwargs, lockstep in blocks:
             start = time.perf_counter()
-            block = run_episodes(
+            runner = run_episodes_lockstep if lockstep else run_episodes
+            block = runner(
                 policy, kwargs, episodes, seed, max_cycles, name=name, observer=shown.observer
             )
             shown.block_done(name, block, time.perf_counter() - start)
@@ -534,6 +634,8 @@ def run_policies(
         "seeds": f"{seed}..{seed + episodes - 1}",
         "cap": rows[0]["max_cycles"] if rows else max_cycles,
     }
+    if learned_policy is not None:
+        report_settings[LEARNED_NAME] = _learned_note(learned_policy, learned_dir)
     if run is not None:
         report_settings["PPO"] = _ppo_note(run, settings)
     md_path = out_dir / "policies.md"
@@ -557,8 +659,8 @@ def run_policies(
 class _Progress:
     """The progress of :func:`run_policies` on stderr: a bar on a terminal, else a line a block.
 
-    The bar counts episodes (through ``run_episodes``' observer); the lines name each policy
-    as its block of episodes finishes.
+    The bar counts episodes (through the observer of ``run_episodes`` and
+    ``run_episodes_lockstep``); the lines name each policy as its block of episodes finishes.
     """
 
     def __init__(self, enabled: bool, blocks: int, episodes: int) -> None:
@@ -579,7 +681,7 @@ class _Progress:
 
     @property
     def observer(self) -> Any:
-        """``run_episodes``' observer that counts finished episodes, or ``None`` without a bar."""
+        """The episode runners' observer that counts finished episodes; ``None`` without a bar."""
         if self.bar is None:
             return None
         bar = self.bar

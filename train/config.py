@@ -103,6 +103,10 @@ MAX_EPISODE_CYCLES = 2**31 - 1
 """Largest training or evaluation cycle cap: counts, and ``n`` times them, fit int64."""
 MAX_EVAL_EPISODES = 100_000
 """Most evaluation episodes (the lockstep evaluation holds one env per episode)."""
+MAX_EVAL_SIZES = 16
+"""Most extra chain lengths of a zero-shot evaluation (``eval_n_links``)."""
+MAX_EVAL_N_LINKS = 1000
+"""Longest chain of a zero-shot evaluation (the shipped policy's own bound)."""
 MAX_HIDDEN_LAYERS = 16
 """Most hidden layers in ``net_arch``."""
 MAX_HIDDEN_SIZE = 4096
@@ -293,17 +297,24 @@ class Args:
     """Start configuration of the evaluation episodes."""
     eval_max_cycles: IntOrNone = None
     """Evaluation episode cycle cap, 1 to 2**31 - 1 (none: the benchmark cap 10000 * n_links)."""
+    eval_n_links: tuple[int, ...] = ()
+    """Also evaluate zero-shot at these chain lengths, up to 16 of 1 to 1000 (features 'shared'
+    only: one set of weights acts at any n); the run's own n_links is always evaluated."""
     verbose: int = 0
     """SB3 verbosity: 0 silent, 1 training statistics, 2 debug."""
 
     def __post_init__(self) -> None:
         if isinstance(self.net_arch, list):
             self.net_arch = tuple(self.net_arch)
+        if isinstance(self.eval_n_links, list):
+            self.eval_n_links = tuple(self.eval_n_links)
         # numpy scalars become Python numbers, so that to_json() is plain JSON.
         for f in dataclasses.fields(self):
             setattr(self, f.name, _plain(getattr(self, f.name)))
         if isinstance(self.net_arch, tuple):
             self.net_arch = tuple(_plain(h) for h in self.net_arch)
+        if isinstance(self.eval_n_links, tuple):
+            self.eval_n_links = tuple(_plain(h) for h in self.eval_n_links)
         if not _DEFER_VALIDATION.get():
             self.validate()
 
@@ -325,6 +336,7 @@ class Args:
             if value is not None or name not in _OPTIONAL:
                 _check_int(name, value, low, high)
         self._validate_net_arch()
+        self._validate_eval_n_links()
         for name, (low, high, low_open) in FLOAT_BOUNDS.items():
             value = getattr(self, name)
             if value is not None or name not in _OPTIONAL:
@@ -353,6 +365,35 @@ class Args:
                 f"got {_short_repr(arch)}",
             )
 
+    def _validate_eval_n_links(self) -> None:
+        sizes = self.eval_n_links
+        if (
+            not isinstance(sizes, tuple)
+            or len(sizes) > MAX_EVAL_SIZES
+            or any(
+                isinstance(n, bool)
+                or not isinstance(n, (int, np.integer))
+                or not 1 <= n <= MAX_EVAL_N_LINKS
+                for n in sizes
+            )
+        ):
+            raise ArgsError(
+                "eval_n_links",
+                f"eval_n_links must be up to {MAX_EVAL_SIZES} integers in "
+                f"[1, {MAX_EVAL_N_LINKS}], got {_short_repr(sizes)}",
+            )
+
+    @property
+    def eval_sizes(self) -> tuple[int, ...]:
+        """The chain lengths the evaluation runs at: ``n_links``, then ``eval_n_links``."""
+        return tuple(dict.fromkeys((self.n_links, *self.eval_n_links)))
+
+    def eval_cap(self, n_links: int) -> int:
+        """Evaluation cap at ``n_links``: ``eval_max_cycles`` or the benchmark's ``10000 n``."""
+        if self.eval_max_cycles is not None:
+            return self.eval_max_cycles
+        return MAX_CYCLES_PER_LINK * n_links
+
     def _validate_out_dir(self) -> None:
         out = self.out_dir
         ok = isinstance(out, str) and out and "\0" not in out
@@ -374,6 +415,12 @@ class Args:
                 f"features {self.features!r} recompute the chain from the raw observation "
                 "inside the policy, so they need normalize off (pass --no-normalize), got "
                 "normalize=True",
+            )
+        if self.eval_n_links and self.features != "shared":
+            raise ArgsError(
+                "eval_n_links",
+                "eval_n_links evaluates one set of weights at other chain lengths, which only "
+                f"features 'shared' has: got features {self.features!r}",
             )
         if self.features == "shared" and self.action_mode != "cyclic":
             raise ArgsError(
@@ -450,9 +497,7 @@ class Args:
         The benchmark's cap per link (``docs/semantics.md``, "A cycle") is
         :data:`chain_env.constants.MAX_CYCLES_PER_LINK`.
         """
-        if self.eval_max_cycles is not None:
-            return self.eval_max_cycles
-        return MAX_CYCLES_PER_LINK * self.n_links
+        return self.eval_cap(self.n_links)
 
     def env_kwargs(self, max_cycles: int, target: Any, start: str) -> dict[str, Any]:
         """Constructor kwargs of ``NLinkChain-v0`` for this run."""
@@ -471,6 +516,7 @@ class Args:
         """The fields as JSON-friendly values (tuples become lists)."""
         out = dataclasses.asdict(self)
         out["net_arch"] = list(self.net_arch)
+        out["eval_n_links"] = list(self.eval_n_links)
         return out
 
     @classmethod

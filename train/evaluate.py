@@ -6,7 +6,8 @@ lockstep and CCD and iCCD in cyclic mode one episode at a time, all on the episo
 ``nlink-eval policies`` (:mod:`baselines.episodes`), and writes into the run directory
 
 * ``episodes.csv``: one row per policy and episode (:data:`baselines.episodes.EPISODE_COLUMNS`);
-* ``eval.csv``: one summary row per policy (:data:`baselines.episodes.SUMMARY_COLUMNS`);
+* ``eval.csv``: one summary row per chain length and policy (:data:`EVAL_COLUMNS`: the
+  run's ``n_links``, then each of ``eval_n_links`` for a size-generalising policy);
 * ``eval.md``: the summary as a Markdown table.
 
 **Warning:** the model is unpickled on load: evaluate only runs you trust.
@@ -31,11 +32,20 @@ from chain_env.constants import DEFAULT_ERROR_LIMIT
 from train.config import Args, StartName, read_run_args
 from train.policy import MODEL_FILE, VECNORM_FILE, load_policy
 
-__all__ = ["EPISODES_CSV", "EVAL_CSV", "EVAL_MD", "evaluate_policies", "evaluate_run"]
+__all__ = [
+    "EPISODES_CSV",
+    "EVAL_COLUMNS",
+    "EVAL_CSV",
+    "EVAL_MD",
+    "evaluate_policies",
+    "evaluate_run",
+]
 
 EVAL_CSV = "eval.csv"
 EVAL_MD = "eval.md"
 EPISODES_CSV = "episodes.csv"
+EVAL_COLUMNS: tuple[str, ...] = ("n_links", *SUMMARY_COLUMNS)
+"""The columns of ``eval.csv``: the chain length evaluated, then the policy's summary."""
 
 
 def evaluate_policies(
@@ -45,6 +55,7 @@ def evaluate_policies(
     seed: int,
     max_cycles: int,
     start: StartName = "straight",
+    n_links: int | None = None,
 ) -> list[dict[str, Any]]:
     """PPO, CCD and iCCD on the same seeded episodes, those of ``nlink-eval policies``.
 
@@ -54,10 +65,14 @@ def evaluate_policies(
     their own schedule (``CCDPolicy``, ``ICCDPolicy``) through
     :func:`baselines.episodes.run_episodes`.
 
+    ``n_links`` (default the run's) evaluates a size-generalising policy (``features
+    "shared"``) zero-shot at another chain length.
+
     Returns:
         The episode rows of every policy (:data:`baselines.episodes.EPISODE_COLUMNS`).
     """
-    common = {"n_links": args.n_links, "max_step_deg": args.max_step_deg, "start": start}
+    n = args.n_links if n_links is None else n_links
+    common = {"n_links": n, "max_step_deg": args.max_step_deg, "start": start}
     ppo_kwargs = dict(
         common, action_mode=args.action_mode, schedule=args.schedule, reward_type=args.reward_type
     )
@@ -97,7 +112,6 @@ def evaluate_run(
     n_episodes = args.eval_episodes if episodes is None else episodes
     eval_seed = args.eval_seed if seed is None else seed
     eval_start = args.eval_start if start is None else start
-    cap = args.benchmark_max_cycles if max_cycles is None else max_cycles
     # The run's own statistics, by the path its config names (normalised runs only).
     normalized = args.normalize or args.normalize_reward
     policy: Any
@@ -110,8 +124,13 @@ def evaluate_run(
         policy = load_policy(
             directory / MODEL_FILE, directory / VECNORM_FILE if normalized else None
         )
-    rows = evaluate_policies(policy, args, n_episodes, eval_seed, cap, eval_start)
-    table = summarize_by_policy(rows)
+    rows: list[dict[str, Any]] = []
+    table: list[dict[str, Any]] = []
+    for n in args.eval_sizes:
+        cap = args.eval_cap(n) if max_cycles is None else max_cycles
+        block = evaluate_policies(policy, args, n_episodes, eval_seed, cap, eval_start, n)
+        rows += block
+        table += [{"n_links": n, **summary} for summary in summarize_by_policy(block)]
     _write_tables(directory, rows, table, args, eval_seed, eval_start)
     return table
 
@@ -129,7 +148,7 @@ def _write_tables(
         writer.writeheader()
         writer.writerows(rows)
     with (directory / EVAL_CSV).open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(SUMMARY_COLUMNS))
+        writer = csv.DictWriter(fh, fieldnames=list(EVAL_COLUMNS))
         writer.writeheader()
         writer.writerows(table)
     (directory / EVAL_MD).write_text(_markdown(table, args, seed, start))
@@ -137,23 +156,33 @@ def _write_tables(
 
 def _markdown(table: Sequence[dict[str, Any]], args: Args, seed: int, start: str) -> str:
     episodes = table[0]["episodes"]
-    cap = table[0]["max_cycles"]
+    sizes = sorted({row["n_links"] for row in table}, key=list(args.eval_sizes).index)
+    caps = ", ".join(
+        f"{next(r['max_cycles'] for r in table if r['n_links'] == n)} at n = {n}" for n in sizes
+    )
+    zero_shot = (
+        f" The policy was trained at n = {args.n_links} and is evaluated zero-shot at the "
+        "other lengths (the same weights)."
+        if len(sizes) > 1
+        else ""
+    )
     header = (
         f"# PPO vs CCD and iCCD on NLinkChain-v0\n\n"
-        f"n = {args.n_links}, max step {args.max_step_deg:g} deg, {episodes} episodes "
-        f"(reset seeds {seed}..{seed + episodes - 1}, random reachable targets, start "
-        f"{start}), success = error < {DEFAULT_ERROR_LIMIT:g} within {cap} cycles. PPO trained "
-        f"in '{args.action_mode}' mode for {args.total_timesteps} timesteps (seed {args.seed}, "
-        f"features '{args.features}'). Cycle percentiles are over the successful episodes.\n\n"
+        f"n = {', '.join(str(n) for n in sizes)}, max step {args.max_step_deg:g} deg, "
+        f"{episodes} episodes (reset seeds {seed}..{seed + episodes - 1}, random reachable "
+        f"targets, start {start}), success = error < {DEFAULT_ERROR_LIMIT:g} within {caps} "
+        f"cycles. PPO trained in '{args.action_mode}' mode for {args.total_timesteps} timesteps "
+        f"(seed {args.seed}, features '{args.features}').{zero_shot} Cycle percentiles are over "
+        "the successful episodes.\n\n"
     )
     lines = [
-        "| policy | mode | success | median cycles | p90 cycles | median joint updates "
+        "| n | policy | mode | success | median cycles | p90 cycles | median joint updates "
         "| median final error |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        "|---:|---|---|---:|---:|---:|---:|---:|",
     ]
     for row in table:
         lines.append(
-            f"| {row['policy']} | {row['action_mode']} | {row['successes']} / "
+            f"| {row['n_links']} | {row['policy']} | {row['action_mode']} | {row['successes']} / "
             f"{row['episodes']} ({100 * row['success_rate']:.0f} %) "
             f"| {row['cycles_median']:.0f} | {row['cycles_p90']:.0f} "
             f"| {row['joint_updates_median']:.0f} | {row['final_error_median']:.3g} |"

@@ -58,7 +58,7 @@ from train.curriculum import TargetCurriculum, radius_fraction_at
 from train.evaluate import EPISODES_CSV, EVAL_CSV, EVAL_MD, evaluate_run
 from train.policy import MODEL_FILE, VECNORM_FILE, KinematicFeatures, PPOPolicy, load_policy
 from train.sb3_vec import make_sb3_vec_env
-from train.shared import LEARNED_SUBDIR, SharedCyclicPolicy, export_run
+from train.shared import LEARNED_SUBDIR, CCDGainVecEnv, SharedCyclicPolicy, export_run
 
 # Args, evaluate_run and load_policy are defined in train.config, train.evaluate and
 # train.policy; they are re-exported here, where README.md and docs/ppo.md name them.
@@ -269,6 +269,8 @@ def make_train_env(args: Args) -> VecEnv:
             wrapper_class=TargetCurriculum if curriculum else None,
             wrapper_kwargs={"radius_fraction": args.curriculum_start} if curriculum else None,
         )
+    if args.features == "shared":
+        venv = CCDGainVecEnv(venv, math.radians(args.max_step_deg))
     if args.normalize or args.normalize_reward:
         venv = VecNormalize(
             venv,

@@ -1,12 +1,20 @@
 """SB3 side of the size-generalising cyclic policy (``nlink-train ppo --features shared``).
 
-:class:`SharedCyclicPolicy` is an ``ActorCriticPolicy`` whose actor is
-:class:`baselines.learned.CyclicActor` piece for piece: the features extractor computes CCD's
-action and the named joint's features (:func:`baselines.learned.cyclic_joint_features`), the
-actor's MLP is the ``trunk``, ``action_net`` the two-output ``head``, and the Gaussian's mean
-is the residual action ``c (1 + g) + b``. The critic has its own MLP on the same features. No
-weight depends on ``n``: :func:`export_actor` copies the actor into a :class:`CyclicActor`
-that acts on chains of any length, and :func:`export_run` writes it as the shipped files.
+The learned policy (:mod:`baselines.learned`) turns the named joint by ``c (1 + g)``, CCD's
+action ``c`` times a learned gain. PPO learns the gain itself:
+
+* :class:`CCDGainVecEnv` wraps the training ``VecEnv`` so that the agent's action is the gain
+  ``g`` in ``[-1, 1]``, turned into the env's action ``clip(c (1 + g), -1, 1)`` with ``c`` read
+  from the last observation, as the shipped policy reads it. PPO's Gaussian noise is then noise
+  on the gain, proportional to CCD's step: near the target the exploring agent still moves by
+  hundredths of a degree, where additive noise on the angle would throw it off.
+* :class:`SharedCyclicPolicy` is SB3's ``ActorCriticPolicy`` with
+  :class:`CyclicJointFeatures` (the named joint's features,
+  :func:`baselines.learned.cyclic_joint_features`) and nothing of size ``n``: its actor MLP is
+  the shipped ``trunk``, its ``action_net`` the ``head`` (SB3 starts it near zero, so the
+  untrained mean gain is 0: CCD).
+* :func:`export_actor` copies the actor into a :class:`baselines.learned.CyclicActor`, which
+  acts on chains of any length in the plain env; :func:`export_run` writes the shipped files.
 """
 
 from __future__ import annotations
@@ -16,42 +24,76 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium
+import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from torch import nn
 
 from baselines.learned import (
     N_CYCLIC_FEATURES,
     LearnedSettings,
-    build_mlp,
     cyclic_joint_features,
     n_links_of_cyclic_observation,
-    residual_action,
     save_learned,
 )
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 
 __all__ = [
     "LEARNED_SUBDIR",
+    "CCDGainVecEnv",
     "CyclicJointFeatures",
-    "ResidualExtractor",
     "SharedCyclicPolicy",
     "export_actor",
     "export_run",
 ]
 
-
 LEARNED_SUBDIR = "learned"
 """Where a ``--features shared`` run keeps its exported actor (the shipped-policy files)."""
 
 
-class CyclicJointFeatures(BaseFeaturesExtractor):
-    """CCD's action (column 0) and the named joint's features, for the shared policy.
+class CCDGainVecEnv(VecEnvWrapper):
+    """The agent acts with a gain ``g`` on CCD's step: env action ``clip(c (1 + g), -1, 1)``.
 
-    No parameters and nothing of size ``n``: the same extractor reads cyclic observations of
-    any length.
+    ``c = phi / max_step`` is CCD's action, ``phi`` the angle of the last observation's two CCD
+    entries (cos, sin of ``p_n - p_j -> t - p_j``), exactly what
+    :class:`baselines.learned.CyclicActor` computes from the same float32 observation. The
+    gain is clipped to ``[-1, 1]`` first. Observations, rewards and infos pass unchanged.
     """
+
+    def __init__(self, venv: VecEnv, max_step: float) -> None:
+        super().__init__(venv)
+        self.n_links = n_links_of_cyclic_observation(int(venv.observation_space.shape[0]))
+        self.max_step = float(max_step)
+        self._ccd = np.zeros((venv.num_envs, 1), dtype=np.float32)
+
+    def _remember(self, obs: np.ndarray) -> None:
+        n = self.n_links
+        # float32 as the policy's torch features compute it, then widened for the product.
+        phi = np.arctan2(obs[:, 3 * n + 9], obs[:, 3 * n + 8]).astype(np.float32)
+        self._ccd = (phi / np.float32(self.max_step))[:, None]
+
+    def reset(self) -> Any:
+        """Reset the wrapped env and remember CCD's action for the first step."""
+        obs = self.venv.reset()
+        self._remember(obs)
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Send ``clip(c (1 + clip(g)), -1, 1)`` for the gains ``actions``."""
+        gain = np.clip(np.asarray(actions, dtype=np.float32).reshape(-1, 1), -1.0, 1.0)
+        self.venv.step_async(np.clip(self._ccd * (1.0 + gain), -1.0, 1.0))
+
+    def step_wait(self) -> Any:
+        """Step, and remember CCD's action in the new (or, after an end, reset) observation."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        self._remember(obs)
+        return obs, rewards, dones, infos
+
+
+class CyclicJointFeatures(BaseFeaturesExtractor):
+    """The named joint's features for the shared policy (no parameters, any ``n``)."""
 
     def __init__(
         self,
@@ -60,54 +102,20 @@ class CyclicJointFeatures(BaseFeaturesExtractor):
         error_limit: float = DEFAULT_ERROR_LIMIT,
     ) -> None:
         n_links_of_cyclic_observation(int(observation_space.shape[0]))  # a cyclic observation
-        super().__init__(observation_space, features_dim=1 + N_CYCLIC_FEATURES)
+        super().__init__(observation_space, features_dim=N_CYCLIC_FEATURES)
         self.max_step = float(max_step)
         self.error_limit = float(error_limit)
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        """``(batch, 1 + N_CYCLIC_FEATURES)``: CCD's action, then the network's inputs."""
-        ccd_action, features = cyclic_joint_features(observations, self.max_step, self.error_limit)
-        return torch.cat((ccd_action, features), dim=1)
-
-
-class ResidualExtractor(nn.Module):
-    """SB3's ``mlp_extractor`` for the shared policy: CCD's action rides along the actor latent.
-
-    ``forward_actor`` returns ``(trunk(features), ccd_action)`` concatenated, so that
-    :meth:`SharedCyclicPolicy._get_action_dist_from_latent` can form the residual mean; the
-    critic sees the features only.
-    """
-
-    def __init__(
-        self, feature_dim: int, pi: list[int], vf: list[int], activation_fn: type[nn.Module]
-    ) -> None:
-        super().__init__()
-        inputs = feature_dim - 1
-        self.policy_net = build_mlp([inputs, *pi], activation_fn)
-        self.value_net = build_mlp([inputs, *vf], activation_fn)
-        self.latent_dim_pi = (pi[-1] if pi else inputs) + 1
-        self.latent_dim_vf = vf[-1] if vf else inputs
-
-    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Actor and critic latents."""
-        return self.forward_actor(features), self.forward_critic(features)
-
-    def forward_actor(self, features: torch.Tensor) -> torch.Tensor:
-        """``trunk(features)`` with CCD's action appended as the last column."""
-        return torch.cat((self.policy_net(features[:, 1:]), features[:, :1]), dim=1)
-
-    def forward_critic(self, features: torch.Tensor) -> torch.Tensor:
-        """The critic's latent."""
-        return self.value_net(features[:, 1:])
+        """``(batch, N_CYCLIC_FEATURES)``."""
+        return cyclic_joint_features(observations, self.max_step, self.error_limit)[1]
 
 
 class SharedCyclicPolicy(ActorCriticPolicy):
-    """PPO's actor-critic with the residual, size-independent actor of cyclic mode.
+    """PPO's actor-critic on the named joint's features; its action is CCD's gain.
 
-    Extra keyword arguments: ``max_step`` [rad] and ``error_limit`` (the env's), passed to
-    :class:`CyclicJointFeatures`. ``net_arch`` is a list (shared sizes) or ``{"pi", "vf"}``.
-    The head starts near zero (orthogonal, gain 0.01), so the untrained policy's mean action is
-    CCD's.
+    Extra keyword arguments: ``max_step`` [rad] and ``error_limit`` (the env's), for
+    :class:`CyclicJointFeatures`. Train it on a :class:`CCDGainVecEnv`.
     """
 
     def __init__(
@@ -121,35 +129,10 @@ class SharedCyclicPolicy(ActorCriticPolicy):
         **kwargs: Any,
     ) -> None:
         if not isinstance(action_space, gymnasium.spaces.Box) or action_space.shape != (1,):
-            raise ValueError(
-                f"the shared policy acts in cyclic mode (1 action), got {action_space}"
-            )
+            raise ValueError(f"the shared policy acts in cyclic mode (1 action), got {action_space}")
         kwargs["features_extractor_class"] = CyclicJointFeatures
         kwargs["features_extractor_kwargs"] = {"max_step": max_step, "error_limit": error_limit}
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
-
-    def _build_mlp_extractor(self) -> None:
-        arch = self.net_arch
-        if isinstance(arch, dict):
-            pi, vf = list(arch.get("pi", [])), list(arch.get("vf", []))
-        else:
-            pi = vf = list(arch)
-        self.mlp_extractor = ResidualExtractor(self.features_dim, pi, vf, self.activation_fn)
-
-    def _build(self, lr_schedule: Any) -> None:
-        super()._build(lr_schedule)
-        hidden = self.mlp_extractor.latent_dim_pi - 1
-        self.action_net = nn.Linear(hidden, 2)
-        nn.init.orthogonal_(self.action_net.weight, gain=0.01)
-        nn.init.zeros_(self.action_net.bias)
-        # The optimizer must hold the new head's parameters, not the replaced one's.
-        self.optimizer = self.optimizer_class(
-            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
-        )
-
-    def _get_action_dist_from_latent(self, latent_pi: torch.Tensor) -> Any:
-        mean = residual_action(latent_pi[:, -1:], self.action_net(latent_pi[:, :-1]))
-        return self.action_dist.proba_distribution(mean, self.log_std)
 
 
 def export_actor(policy: SharedCyclicPolicy) -> Any:

@@ -82,7 +82,7 @@ __all__ = [
     "Trial",
     "main",
     "read_runs_csv",
-    "run_row",
+    "run_rows",
     "run_sweep",
 ]
 
@@ -118,6 +118,7 @@ RUN_COLUMNS: tuple[str, ...] = (
     "run",
     "env_id",
     "n_links",
+    "train_n_links",
     "max_step_deg",
     "action_mode",
     "schedule",
@@ -143,7 +144,9 @@ RUN_COLUMNS: tuple[str, ...] = (
     "train_fps",
     "eval_wall_s",
 )
-"""The columns of ``runs.csv``: the run directory (relative to the sweep's), the settings
+"""The columns of ``runs.csv``: the run directory (relative to the sweep's), the chain length
+evaluated (``n_links``; a size-generalising run trained at ``train_n_links`` has one row per
+length of its ``eval_n_links``, evaluated zero-shot), the settings
 (``overrides``: the trainer settings that differ from ``nlink-train ppo``'s defaults, as JSON),
 the timesteps trained, PPO's evaluation (:data:`baselines.episodes.SUMMARY_COLUMNS`), CCD's
 and iCCD's success and median cycles on the same episodes, and the wall times."""
@@ -153,6 +156,7 @@ TIME_COLUMNS: tuple[str, ...] = ("train_wall_s", "train_fps", "eval_wall_s")
 _INT_COLUMNS = frozenset(
     {
         "n_links",
+        "train_n_links",
         "seed",
         "total_timesteps",
         "num_envs",
@@ -388,13 +392,20 @@ def _read_config(run_dir: Path) -> dict[str, Any] | None:
     return config if isinstance(config, dict) and isinstance(config.get("args"), dict) else None
 
 
-def _read_eval(run_dir: Path) -> dict[str, dict[str, str]] | None:
+def _read_eval(run_dir: Path, args: Args) -> dict[int, dict[str, dict[str, str]]] | None:
+    """``eval.csv`` by chain length and policy; ``None`` unless every length has all three."""
+    tables: dict[int, dict[str, dict[str, str]]] = {}
     try:
         with (run_dir / "eval.csv").open(newline="", encoding="utf-8") as handle:
-            table = {row.get("policy", ""): row for row in csv.DictReader(handle)}
-    except (OSError, UnicodeDecodeError, csv.Error):
+            for row in csv.DictReader(handle):
+                n = int(row.get("n_links") or args.n_links)
+                tables.setdefault(n, {})[row.get("policy", "")] = row
+    except (OSError, UnicodeDecodeError, csv.Error, ValueError):
         return None
-    return table if {"PPO", "CCD", "iCCD"} <= set(table) else None
+    complete = set(tables) == set(args.eval_sizes) and all(
+        {"PPO", "CCD", "iCCD"} <= set(table) for table in tables.values()
+    )
+    return tables if complete else None
 
 
 def _differences(saved: Mapping[str, Any], args: Args) -> list[tuple[str, Any, Any]]:
@@ -417,14 +428,18 @@ def _finished(run_dir: Path, args: Args) -> tuple[bool, list[tuple[str, Any, Any
         return False, []
     if not (run_dir / "model.zip").is_file() or not (run_dir / "eval.md").is_file():
         return False, []
-    table = _read_eval(run_dir)
-    if table is None:
-        return False, []
     differences = _differences(config["args"], args)
     if differences:
         return True, differences
+    tables = _read_eval(run_dir, args)
+    if tables is None:
+        return False, []
     try:
-        complete = all(int(row["episodes"]) == args.eval_episodes for row in table.values())
+        complete = all(
+            int(row["episodes"]) == args.eval_episodes
+            for table in tables.values()
+            for row in table.values()
+        )
     except (KeyError, ValueError):
         complete = False
     return complete, []
@@ -437,54 +452,68 @@ def _number(text: Any) -> float:
         return math.nan
 
 
-def run_row(sweep_dir: str | Path, trial: Trial) -> dict[str, Any]:
-    """The ``runs.csv`` row of a finished trial, from its run directory's files.
+def run_rows(sweep_dir: str | Path, trial: Trial) -> list[dict[str, Any]]:
+    """The ``runs.csv`` rows of a finished trial, one per chain length it was evaluated at.
 
     Raises:
         ValueError: If the run directory does not hold a finished run's files.
     """
     run_dir = Path(sweep_dir) / trial.run
+    args = trial.args
     config = _read_config(run_dir)
-    table = _read_eval(run_dir)
-    if config is None or table is None:
+    tables = _read_eval(run_dir, args)
+    if config is None or tables is None:
         raise ValueError(f"{str(run_dir)!r} holds no finished run (config.json and eval.csv)")
+    eval_wall: dict[int, float] = {}
     try:
         with (run_dir / "episodes.csv").open(newline="", encoding="utf-8") as handle:
-            eval_wall = sum(_number(row.get("time_s")) for row in csv.DictReader(handle))
-    except (OSError, UnicodeDecodeError, csv.Error):
-        eval_wall = math.nan
-    args = trial.args
-    ppo, ccd, iccd = table["PPO"], table["CCD"], table["iCCD"]
-    row: dict[str, Any] = {
-        "run": trial.run,
-        "env_id": args.env_id,
-        "n_links": args.n_links,
-        "max_step_deg": args.max_step_deg,
-        "action_mode": args.action_mode,
-        "schedule": args.schedule,
-        "seed": args.seed,
-        "total_timesteps": args.total_timesteps,
-        "num_envs": args.num_envs,
-        "eval_episodes": args.eval_episodes,
-        "eval_seed": args.eval_seed,
-        "eval_max_cycles": args.benchmark_max_cycles,
-        "overrides": _overrides(args),
-        "timesteps": int(config.get("timesteps", 0)),
-        "successes": int(ppo["successes"]),
-        "success_rate": _number(ppo["success_rate"]),
-        "cycles_median": _number(ppo["cycles_median"]),
-        "cycles_p90": _number(ppo["cycles_p90"]),
-        "joint_updates_median": _number(ppo["joint_updates_median"]),
-        "final_error_median": _number(ppo["final_error_median"]),
-        "ccd_success_rate": _number(ccd["success_rate"]),
-        "ccd_cycles_median": _number(ccd["cycles_median"]),
-        "iccd_success_rate": _number(iccd["success_rate"]),
-        "iccd_cycles_median": _number(iccd["cycles_median"]),
-        "train_wall_s": _number(config.get("train_wall_s")),
-        "train_fps": _number(config.get("train_fps")),
-        "eval_wall_s": round(eval_wall, 3),
-    }
-    return row
+            for episode in csv.DictReader(handle):
+                n = int(episode.get("n_links") or args.n_links)
+                eval_wall[n] = eval_wall.get(n, 0.0) + _number(episode.get("time_s"))
+    except (OSError, UnicodeDecodeError, csv.Error, ValueError):
+        eval_wall = {}
+    rows = []
+    for n in args.eval_sizes:
+        table = tables[n]
+        ppo, ccd, iccd = table["PPO"], table["CCD"], table["iCCD"]
+        rows.append(
+            {
+                "run": trial.run,
+                "env_id": args.env_id,
+                "n_links": n,
+                "train_n_links": args.n_links,
+                "max_step_deg": args.max_step_deg,
+                "action_mode": args.action_mode,
+                "schedule": args.schedule,
+                "seed": args.seed,
+                "total_timesteps": args.total_timesteps,
+                "num_envs": args.num_envs,
+                "eval_episodes": args.eval_episodes,
+                "eval_seed": args.eval_seed,
+                "eval_max_cycles": args.eval_cap(n),
+                "overrides": _overrides(args),
+                "timesteps": int(config.get("timesteps", 0)),
+                "successes": int(ppo["successes"]),
+                "success_rate": _number(ppo["success_rate"]),
+                "cycles_median": _number(ppo["cycles_median"]),
+                "cycles_p90": _number(ppo["cycles_p90"]),
+                "joint_updates_median": _number(ppo["joint_updates_median"]),
+                "final_error_median": _number(ppo["final_error_median"]),
+                "ccd_success_rate": _number(ccd["success_rate"]),
+                "ccd_cycles_median": _number(ccd["cycles_median"]),
+                "iccd_success_rate": _number(iccd["success_rate"]),
+                "iccd_cycles_median": _number(iccd["cycles_median"]),
+                "train_wall_s": _number(config.get("train_wall_s")),
+                "train_fps": _number(config.get("train_fps")),
+                "eval_wall_s": round(eval_wall.get(n, math.nan), 3),
+            }
+        )
+    return rows
+
+
+def _flatten(finished: Mapping[int, Sequence[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """The rows of the finished trials, in grid order."""
+    return [row for index in sorted(finished) for row in finished[index]]
 
 
 def _csv_value(value: Any) -> str:
@@ -1156,7 +1185,7 @@ def _run_locked(
 ) -> SweepResult:
     from train import leaderboard as board
 
-    finished: dict[int, dict[str, Any]] = {}
+    finished: dict[int, list[dict[str, Any]]] = {}
     stale: list[Trial] = []
     for trial in trials:
         run_dir = out / trial.run
@@ -1169,7 +1198,7 @@ def _run_locked(
                 "out",
             )
         if done:
-            finished[trial.index] = run_row(out, trial)
+            finished[trial.index] = run_rows(out, trial)
         elif run_dir.exists():
             stale.append(trial)
     todo = [t for t in trials if t.index not in finished]
@@ -1184,7 +1213,7 @@ def _run_locked(
     with session as ray:  # connected (or refused) before anything is discarded
         for trial in stale:
             shutil.rmtree(out / trial.run, ignore_errors=True)
-        _write_runs_csv(runs_csv, [finished[i] for i in sorted(finished)])
+        _write_runs_csv(runs_csv, _flatten(finished))
         if ray is not None:
             cluster = int(ray.cluster_resources().get("CPU", 1))
             used_workers = workers or max(1, cluster)
@@ -1194,21 +1223,22 @@ def _run_locked(
 
         def sink(trial: Trial, files: Mapping[str, bytes] | None, error: str | None) -> None:
             nonlocal computed
-            row = None
+            rows = None
             if error is None:
                 try:
                     if files is not None:
                         _unpack(files, out / trial.run, trial.args)
-                    row = run_row(out, trial)
+                    rows = run_rows(out, trial)
                 except (OSError, ValueError, KeyError) as exc:
                     error = f"{type(exc).__name__}: {exc}"
-            if row is None:
+            if rows is None:
                 failed.append((trial.label, error or "unknown error"))
             else:
-                finished[trial.index] = row
+                finished[trial.index] = rows
                 computed += 1
-                _append_runs_csv(runs_csv, row)
-            progress.finished(trial.index, row, error)
+                for row in rows:
+                    _append_runs_csv(runs_csv, row)
+            progress.finished(trial.index, None if rows is None else rows[0], error)
 
         try:
             if todo and ray is not None:
@@ -1223,11 +1253,11 @@ def _run_locked(
                 _run_local(todo, used_workers, progress, sink)
         except KeyboardInterrupt:
             progress.close()
-            _write_runs_csv(runs_csv, [finished[i] for i in sorted(finished)])
+            _write_runs_csv(runs_csv, _flatten(finished))
             raise SweepInterruptedError(len(finished), len(trials)) from None
         finally:
             progress.close()
-    rows = [finished[i] for i in sorted(finished)]
+    rows = _flatten(finished)
     _write_runs_csv(runs_csv, rows)
     result_board = board.write_leaderboard(rows, out, reps=reps) if rows else None
     return SweepResult(

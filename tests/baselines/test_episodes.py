@@ -97,6 +97,43 @@ def test_lockstep_episodes_equal_the_sequential_loop_for_a_rowwise_policy() -> N
         run_episodes_lockstep(policy, kwargs, 0, 0, 10)
 
 
+def test_lockstep_stops_at_the_cap_like_the_sequential_loop() -> None:
+    # The bare env is stepped: it truncates itself at the cap, with the wrapped env's rows.
+    kwargs = {"n_links": 30, "max_step_deg": 1.0, "action_mode": "cyclic", "schedule": "iccd"}
+    policy = _RowwiseCCD(math.radians(1.0))
+    rows = run_episodes_lockstep(policy, kwargs, 3, 0, 7, name="rowwise")
+    assert [(r["success"], r["cycles"], r["max_cycles"]) for r in rows] == [(False, 7, 7)] * 3
+    for a, b in zip(rows, run_episodes(policy, kwargs, 3, 0, 7, name="rowwise"), strict=True):
+        assert {k: v for k, v in a.items() if k != "time_s"} == {
+            k: v for k, v in b.items() if k != "time_s"
+        }
+        assert a["time_s"] > 0.0
+
+
+def test_lockstep_calls_the_observer_as_the_sequential_loop_does() -> None:
+    kwargs = {"n_links": 4, "max_step_deg": 10.0, "action_mode": "cyclic", "start": "random"}
+    policy = _RowwiseCCD(math.radians(10.0))
+    calls: dict[str, list[tuple[int, int, int, bool]]] = {"lockstep": [], "sequential": []}
+
+    def observer(key: str) -> Any:
+        def observe(episode: int, step: int, env: Any, info: Any, done: bool) -> None:
+            assert env.unwrapped.n_links == 4 and info["cycles"] == step
+            calls[key].append((episode, step, int(info["cycles"]), done))
+
+        return observe
+
+    rows = run_episodes_lockstep(policy, kwargs, 5, 11, 60, observer=observer("lockstep"))
+    run_episodes(policy, kwargs, 5, 11, 60, observer=observer("sequential"))
+    assert len({r["cycles"] for r in rows}) > 1  # the episodes end at different steps
+    # The same calls, interleaved by step instead of episode after episode.
+    assert sorted(calls["lockstep"]) == sorted(calls["sequential"])
+    steps = [step for _, step, _, _ in calls["lockstep"]]
+    assert steps == sorted(steps)
+    # One done per episode, at its last step.
+    done = [(e, step) for e, step, _, d in calls["lockstep"] if d]
+    assert sorted(done) == [(r["episode"], r["cycles"]) for r in rows]
+
+
 # --- summaries ---------------------------------------------------------------------------------
 
 

@@ -75,6 +75,7 @@ def _no_episodes(monkeypatch) -> None:
         raise AssertionError("an episode ran before the settings were checked")
 
     monkeypatch.setattr(policy_eval, "run_episodes", no_work)
+    monkeypatch.setattr(policy_eval, "run_episodes_lockstep", no_work)
 
 
 def _policy_rows(out) -> list[dict[str, str]]:
@@ -323,3 +324,135 @@ def test_animate_output_is_checked_before_any_episode(tmp_path, capsys, monkeypa
               "--seed", "0", "--animate", "--out", str(out)])  # fmt: skip
     assert exit_info.value.code == 2
     assert "CCDPolicy.gif" in capsys.readouterr().err
+
+
+# --- --learned: the size-generalising learned policy ---------------------------------------------
+
+
+def _learned_dir(folder: Path, **settings) -> Path:
+    """A learned policy with a zero head (CCD's action rule), as ``save_learned`` exports it.
+
+    ``settings`` are :class:`~baselines.learned.LearnedSettings` fields (``max_step_deg=(15.0,)``).
+    """
+    import math
+
+    torch = pytest.importorskip("torch")
+    from baselines.learned import CyclicActor, LearnedSettings, save_learned
+
+    torch.manual_seed(0)
+    actor = CyclicActor([16, 16], "tanh", math.radians(10.0))  # load_learned rebinds the step
+    torch.nn.init.zeros_(actor.head.weight)
+    torch.nn.init.zeros_(actor.head.bias)
+    return save_learned(actor, LearnedSettings(net_arch=(16, 16), **settings), folder)
+
+
+def test_learned_runs_beside_ccd_and_iccd(tmp_path, capsys):
+    policy = _learned_dir(tmp_path / "learned")
+    out = tmp_path / "out"
+    assert main(["policies", "--learned", "--learned-dir", str(policy), "--n-links", "4",
+                 "--max-step-deg", "10", "--episodes", "3", "--seed", "2",
+                 "--out", str(out)]) == 0  # fmt: skip
+    rows = _policy_rows(out)
+    assert [r["policy"] for r in rows] == ["CCDPolicy"] * 3 + ["ICCDPolicy"] * 3 + ["Learned"] * 3
+    by_policy = {name: [r for r in rows if r["policy"] == name] for name in ("CCDPolicy",
+                                                                            "Learned")}  # fmt: skip
+    for row in rows:
+        assert (row["n_links"], row["action_mode"], row["max_cycles"]) == ("4", "cyclic", "40000")
+    assert {r["schedule"] for r in by_policy["Learned"]} == {"ccd"}  # its settings' schedule
+    # The same seeded episodes; a zero head is CCD's rule, so it reaches what CCD reaches.
+    for learned, ccd in zip(by_policy["Learned"], by_policy["CCDPolicy"], strict=True):
+        assert (learned["target_x"], learned["target_y"]) == (ccd["target_x"], ccd["target_y"])
+        assert learned["success"] == ccd["success"]
+    text = (out / "policies.md").read_text(encoding="utf-8")
+    assert "| Learned | " in text and f"Learned = {policy} (schedule ccd" in text
+
+
+def test_learned_dir_implies_learned_and_its_schedule_is_used(tmp_path):
+    policy = _learned_dir(tmp_path / "learned", schedule="iccd")
+    run = run_policies(3, 10.0, 2, 0, learned_dir=policy, out=tmp_path / "out", max_cycles=50)
+    learned = [r for r in run.rows if r["policy"] == "Learned"]
+    assert len(learned) == 2 and {r["schedule"] for r in learned} == {"iccd"}
+
+
+@pytest.mark.parametrize(
+    ("flags", "settings", "words"),
+    [
+        (["--n-links", "1"], {}, "supports n_links 2..1000, got 1"),
+        (["--n-links", "6"], {"max_links": 5}, "supports n_links 2..5, got 6"),
+        (["--max-step-deg", "5"], {}, "supports max_step_deg 10, got 5"),
+        (["--action-mode", "joints"], {}, "acts in 'cyclic' mode, not 'joints'"),
+        (["--action-mode", "joints", "--max-step-deg", "5"], {}, "not 'joints'"),
+    ],
+)  # fmt: skip
+def test_settings_the_learned_policy_does_not_support_exit_2_before_any_episode(
+    tmp_path, capsys, monkeypatch, flags, settings, words
+):
+    _no_episodes(monkeypatch)
+    policy = _learned_dir(tmp_path / "learned", **settings)
+    out = tmp_path / "out"
+    given = {"--n-links": "4", "--max-step-deg": "10"}
+    given.update(dict(zip(flags[::2], flags[1::2], strict=True)))
+    with pytest.raises(SystemExit) as exit_info:
+        main(["policies", "--episodes", "1", "--seed", "0", "--learned-dir", str(policy),
+              "--out", str(out), *[part for item in given.items() for part in item]])  # fmt: skip
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert words in err and f"learned policy {str(policy)!r}" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_missing_or_broken_learned_policy_exits_2(tmp_path, capsys, monkeypatch):
+    from baselines.learned import UnsupportedSettingsError
+
+    _no_episodes(monkeypatch)
+    out = tmp_path / "out"
+    argv = ["policies", "--n-links", "4", "--max-step-deg", "10", "--episodes", "1", "--seed",
+            "0", "--out", str(out), "--learned-dir"]  # fmt: skip
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, str(tmp_path / "nowhere")])
+    assert exit_info.value.code == 2
+    assert "no learned policy file" in capsys.readouterr().err
+    broken = _learned_dir(tmp_path / "broken")
+    (broken / "cyclic_shared.json").write_text('{"dropout": 0.5}', encoding="utf-8")
+    with pytest.raises(SystemExit) as exit_info:
+        main([*argv, str(broken)])
+    assert exit_info.value.code == 2
+    assert "unknown entries ['dropout']" in capsys.readouterr().err
+    # In Python: the same refusals, UnsupportedSettingsError for a setting.
+    with pytest.raises(UnsupportedSettingsError, match="not 'joints'"):
+        run_policies(4, 10.0, 1, 0, action_mode="joints", learned=True,
+                     learned_dir=_learned_dir(tmp_path / "ok"), out=out)  # fmt: skip
+    assert not out.exists()
+
+
+def test_learned_runs_beside_a_ppo_model_under_its_run_settings(ppo_runs, tmp_path, capsys,
+                                                                monkeypatch):  # fmt: skip
+    # The cyclic run: n = 3, 15 degrees, iCCD; the learned policy (15 degrees) acts beside it.
+    policy = _learned_dir(tmp_path / "learned", max_step_deg=(15.0,))
+    out = tmp_path / "out"
+    assert main(["policies", "--episodes", "2", "--seed", "3", "--max-cycles", "30",
+                 "--ppo", str(ppo_runs["cyclic"]), "--learned-dir", str(policy),
+                 "--out", str(out)]) == 0  # fmt: skip
+    rows = _policy_rows(out)
+    assert list(dict.fromkeys(r["policy"] for r in rows)) == [
+        "CCDPolicy", "ICCDPolicy", "Learned", "PPO"]  # fmt: skip
+    assert {(r["n_links"], r["schedule"]) for r in rows if r["policy"] == "Learned"} == {
+        ("3", "ccd")}  # fmt: skip
+    assert {r["schedule"] for r in rows if r["policy"] == "PPO"} == {"iccd"}
+    # A joints-mode run's settings are refused for the learned policy, before the episodes.
+    _no_episodes(monkeypatch)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["policies", "--episodes", "1", "--seed", "0", "--ppo", str(ppo_runs["joints"]),
+              "--learned-dir", str(policy), "--out", str(tmp_path / "joints")])  # fmt: skip
+    assert exit_info.value.code == 2
+    assert "acts in 'cyclic' mode, not 'joints'" in capsys.readouterr().err
+
+
+def test_the_progress_bar_counts_lockstep_episodes(tmp_path, capsys, monkeypatch):
+    from baselines import policy_eval
+
+    monkeypatch.setattr(policy_eval, "_stderr_is_terminal", lambda: True)
+    policy = _learned_dir(tmp_path / "learned")
+    run_policies(3, 10.0, 4, 0, learned_dir=policy, out=tmp_path / "out", max_cycles=40,
+                 progress=True)  # fmt: skip
+    assert "12/12" in capsys.readouterr().err  # CCD, iCCD and Learned: 4 episodes each

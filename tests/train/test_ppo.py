@@ -111,8 +111,9 @@ def test_nlink_train_ppo_end_to_end(
     with (run_dir / "eval.csv").open() as fh:
         reader = csv.DictReader(fh)
         table = list(reader)
-    assert reader.fieldnames == list(SUMMARY_COLUMNS)
+    assert reader.fieldnames == ["n_links", *SUMMARY_COLUMNS]
     assert [r["policy"] for r in table] == ["PPO", "CCD", "iCCD"]
+    assert {r["n_links"] for r in table} == {"3"}
     assert all(int(r["episodes"]) == 3 for r in table)
     with (run_dir / "episodes.csv").open() as fh:
         episodes = list(csv.DictReader(fh))

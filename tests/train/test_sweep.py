@@ -169,7 +169,7 @@ def test_a_worker_without_the_sweep_directory_sends_the_run_back(
     assert queue.items == [(1, 0), (1, 2048)]
     assert places[0] != trial.args.out_dir  # a temporary directory of the worker
     sweep._unpack(files, tmp_path / trial.run, trial.args)
-    row = sweep.run_row(tmp_path, trial)
+    (row,) = sweep.run_rows(tmp_path, trial)
     expected = _rows(local_sweep)[1]
     assert {k: sweep._csv_value(v) for k, v in row.items()} == expected
     config = json.loads((tmp_path / trial.run / "config.json").read_text())
