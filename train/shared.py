@@ -129,7 +129,9 @@ class SharedCyclicPolicy(ActorCriticPolicy):
         **kwargs: Any,
     ) -> None:
         if not isinstance(action_space, gymnasium.spaces.Box) or action_space.shape != (1,):
-            raise ValueError(f"the shared policy acts in cyclic mode (1 action), got {action_space}")
+            raise ValueError(
+                f"the shared policy acts in cyclic mode (1 action), got {action_space}"
+            )
         kwargs["features_extractor_class"] = CyclicJointFeatures
         kwargs["features_extractor_kwargs"] = {"max_step": max_step, "error_limit": error_limit}
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
