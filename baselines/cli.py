@@ -153,6 +153,24 @@ def _add_paper_parser(subparsers: Any) -> None:
             "distribution.csv holds no rows, or with --resume is left as it is)"
         ),
     )
+    parser.add_argument(
+        "--learned",
+        action="store_true",
+        help=(
+            "also evaluate the shipped learned cyclic policy (baselines/data/learned) on the "
+            "paper's points, every n and every max step of the grid it supports (the others "
+            "are listed as not evaluated), into DIR/learned.csv (appended as each episode ends; "
+            "--resume applies), and add its rows and standing to report.md; a policy whose "
+            "files are missing or that fits none of the grid exits 2 before any solve"
+        ),
+    )
+    parser.add_argument(
+        "--learned-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="evaluate the exported policy in DIR instead of the shipped one (implies --learned)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=functools.partial(_paper_command, parser))
 
@@ -184,6 +202,8 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
                 progress=not args.no_progress,
                 targets=args.targets,
                 study_workers=args.workers,
+                learned=args.learned,
+                learned_dir=args.learned_dir,
             )
     except ValueError as exc:  # bad arguments or output paths: nothing was solved
         parser.error(str(exc))
@@ -246,6 +266,38 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
             file=sys.stderr,
         )
         return 1
+    if run.learned is not None:
+        return _paper_learned_lines(prog, run)
+    return 0
+
+
+def _paper_learned_lines(prog: str, run: Any) -> int:
+    """Print what ``--learned`` did; 1 if rows it wrote went missing, else 0."""
+    notes = run.learned_dropped_lines
+    if notes:
+        print(
+            f"dropped {len(notes)} line(s) of the old learned.csv (the policy's episodes among "
+            "them were run again):"
+        )
+        for note in notes[:_MAX_NOTES]:
+            print(f"  {note}")
+        if len(notes) > _MAX_NOTES:
+            print(f"  ... and {len(notes) - _MAX_NOTES} more")
+    skipped = "; ".join(run.learned_not_evaluated)
+    print(
+        f"learned: {run.learned_computed} episodes run, {run.learned_resumed} resumed "
+        f"({len(run.learned_rows)} rows, policy {run.learned_identity})"
+        + (f"; not evaluated: {skipped}" if skipped else "")
+        + f"\nlearned: {run.learned}"
+    )
+    if run.learned_lost:
+        print(
+            f"{prog}: error: {run.learned_lost} of the rows this run wrote are not in "
+            f"{run.learned}: another process changed it during the run; rerun with --resume "
+            "to recompute them",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -261,16 +313,18 @@ _POLICY_FLAGS = {
 def _add_policies_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "policies",
-        help="run the baseline policies (and a PPO model) on seeded episodes",
+        help="run the baseline policies (and a PPO model, the learned policy) on seeded episodes",
         description=(
             "Run CCDPolicy, ICCDPolicy (and the comparator policies that fit the action mode) "
-            "and optionally an SB3 PPO model through gymnasium.make('NLinkChain-v0') on the "
-            "same episodes (reset(seed=SEED + e), random targets), up to the cap. Writes "
-            "DIR/policies.csv (one row per policy and episode) and DIR/policies.md, and with "
-            "--animate DIR/animations/*.gif. With --ppo, the run's config.json (beside the "
-            "model) sets --n-links, --max-step-deg, --action-mode and --schedule: each may be "
-            "left out, and one that differs from the run's is refused (exit 2) before any "
-            "episode; without a config.json they are required."
+            "and optionally an SB3 PPO model and the learned policy through "
+            "gymnasium.make('NLinkChain-v0') on the same episodes (reset(seed=SEED + e), "
+            "random targets), up to the cap. Writes DIR/policies.csv (one row per policy and "
+            "episode) and DIR/policies.md, and with --animate DIR/animations/*.gif. With --ppo, "
+            "the run's config.json (beside the model) sets --n-links, --max-step-deg, "
+            "--action-mode and --schedule: each may be left out, and one that differs from the "
+            "run's is refused (exit 2) before any episode; without a config.json they are "
+            "required. --learned (or --learned-dir) adds the learned policy, in cyclic mode "
+            "with its own schedule; settings it does not support exit 2 before any episode."
         ),
     )
     run_default = "default: the --ppo run's config.json"
@@ -328,6 +382,27 @@ def _add_policies_parser(subparsers: Any) -> None:
         ),
     )
     parser.add_argument(
+        "--learned",
+        action="store_true",
+        help=(
+            "also evaluate the learned policy shipped with the package (policy 'Learned'): "
+            "one set of weights for any --n-links it supports, in cyclic mode with its own "
+            "schedule; an --n-links, --max-step-deg or --action-mode it does not support "
+            "exits 2 before any episode. Combines with --ppo (both run under the same settings)"
+        ),
+    )
+    parser.add_argument(
+        "--learned-dir",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help=(
+            "evaluate the learned policy exported into DIR (cyclic_shared.json and "
+            "cyclic_shared.pt, e.g. a training run's learned/ folder) instead of the shipped "
+            "one; implies --learned. Its weights are read as tensors only: nothing is unpickled"
+        ),
+    )
+    parser.add_argument(
         "--animate",
         action="store_true",
         help=(
@@ -376,6 +451,8 @@ def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace)
                 max_cycles=args.max_cycles,
                 animate=args.animate,
                 progress=not args.no_progress,
+                learned=args.learned,
+                learned_dir=args.learned_dir,
             )
     except SettingsError as exc:
         parser.error(exc.describe(_POLICY_FLAGS))

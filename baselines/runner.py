@@ -16,9 +16,15 @@ process: one unit per size ``n`` of the grid, each of one
 threads: by default every available core), its rows appended to ``distribution.csv`` and
 flushed when the unit is done. ``resume`` applies to it too
 (:func:`baselines.distribution.prepare_distribution`: the rows of a unit are kept when they are
-all there and ran under the grid's settings; any other unit runs again whole). Last it writes
-``report.md`` and the figures (:func:`baselines.report.write_report`) from the rows of both
-files.
+all there and ran under the grid's settings; any other unit runs again whole). With
+``learned`` (``nlink-eval paper --learned``) the learned policy is loaded before anything else
+(:func:`baselines.learned_paper.load_suite`: a missing or unsupported policy is refused before
+any solve), and, after the study and under the same lock, evaluated on the paper's points one
+size ``n`` at a time in lockstep (:func:`baselines.learned_paper.evaluate_unit`), each row
+appended to ``learned.csv`` and flushed as its episode ends, with ``results.csv``'s resume
+rules (:func:`baselines.learned_paper.prepare_learned`). Without it ``learned.csv`` is not
+touched. Last it writes ``report.md`` and the figures (:func:`baselines.report.write_report`)
+from the rows of these files.
 
 Ctrl-C (``SIGINT``) raises :class:`PaperInterrupted` (a :class:`KeyboardInterrupt`) carrying
 how many solves this run wrote; the workers ignore ``SIGINT`` and are stopped by the runner, so
@@ -63,8 +69,20 @@ from baselines.distribution import (
     units,
 )
 from baselines.grid import PAPER_GRID, QUICK_GRID, Grid
+from baselines.learned_paper import (
+    LEARNED_NAME,
+    LearnedAppender,
+    LearnedKey,
+    LearnedRow,
+    LearnedSuite,
+    evaluate_unit,
+    load_suite,
+    prepare_learned,
+    read_learned,
+)
 from baselines.report import write_report
 from baselines.report.figures import paper_figures
+from baselines.report.learned import LearnedReport
 from baselines.results_csv import (
     Key,
     ResultAppender,
@@ -77,6 +95,7 @@ from baselines.results_csv import (
 __all__ = [
     "DEFAULT_PAPER_OUT",
     "DISTRIBUTION_NAME",
+    "LEARNED_NAME",
     "LOCK_NAME",
     "REPORT_NAME",
     "RESULTS_NAME",
@@ -481,6 +500,18 @@ class PaperRun:
         distribution_lost: Rows of the study written by this call that are not (as written)
             in ``distribution.csv`` at the end: another process changed it. 0 normally.
         study_workers: Threads of the study's batches (0 when it had nothing to run).
+        learned: Path of ``learned.csv`` (``None`` without ``learned``).
+        learned_identity: The learned policy's identity (``None`` without ``learned``).
+        learned_rows: Every row of the policy's evaluation in ``learned.csv`` (kept and new),
+            read back from it, in evaluation order.
+        learned_computed: Episodes run by this call whose rows are in ``learned.csv`` as
+            written.
+        learned_resumed: Episodes taken from an earlier run (``--resume``).
+        learned_dropped_lines: Why each line of the earlier ``learned.csv`` was dropped.
+        learned_lost: Rows of the evaluation written by this call that are not (as written)
+            in ``learned.csv`` at the end: another process changed it. 0 normally.
+        learned_not_evaluated: What of the grid the policy does not support, one phrase each
+            (not evaluated).
     """
 
     results: Path
@@ -501,6 +532,14 @@ class PaperRun:
     distribution_dropped_lines: tuple[str, ...] = ()
     distribution_lost: int = 0
     study_workers: int = 0
+    learned: Path | None = None
+    learned_identity: str | None = None
+    learned_rows: tuple[LearnedRow, ...] = ()
+    learned_computed: int = 0
+    learned_resumed: int = 0
+    learned_dropped_lines: tuple[str, ...] = ()
+    learned_lost: int = 0
+    learned_not_evaluated: tuple[str, ...] = ()
 
 
 def _check_workers(workers: object) -> int:
@@ -538,6 +577,8 @@ def run_paper(
     grid: Grid | None = None,
     targets: int | None = None,
     study_workers: int | None = None,
+    learned: bool = False,
+    learned_dir: str | Path | None = None,
 ) -> PaperRun:
     """Run the paper's evaluation into ``out`` (what ``nlink-eval paper`` does).
 
@@ -558,6 +599,10 @@ def run_paper(
             ``None`` for the grid's (1000, or 100 with ``quick``).
         study_workers: Threads of the study's compiled batches; ``None`` for every available
             core. More than :func:`available_cores` warns and uses that many.
+        learned: Also evaluate the shipped learned policy on the paper's points (every n and
+            every max step of the grid it supports) into ``learned.csv``, and report it.
+        learned_dir: Evaluate the exported policy in this directory instead (implies
+            ``learned``).
 
     Returns:
         A :class:`PaperRun`.
@@ -565,7 +610,9 @@ def run_paper(
     Raises:
         ValueError: On bad arguments (``workers < 1``, ``targets < 0``, ``out`` not a
             directory this process can write, a foreign ``results.csv`` or
-            ``distribution.csv`` with ``resume``), before any solve.
+            ``distribution.csv`` with ``resume``), and with ``learned`` a policy whose files are
+            missing or malformed or that supports none of the grid's cells
+            (:class:`~baselines.learned.UnsupportedSettingsError`), before any solve.
         OutputBusyError: If another run holds ``out``'s lock.
         SolveError: If a solve raised; the finished rows are kept in ``results.csv`` (and
             ``distribution.csv``).
@@ -580,11 +627,13 @@ def run_paper(
     chosen = grid if grid is not None else (QUICK_GRID if quick else PAPER_GRID)
     if targets is not None:
         chosen = dataclasses.replace(chosen, targets=targets)  # validated by Grid
-    out_dir = prepare_output_dir(
-        out, files=(RESULTS_NAME, DISTRIBUTION_NAME, REPORT_NAME), directories=("figures",)
-    )
+    suite = load_suite(chosen, learned_dir) if learned or learned_dir is not None else None
+    files = (RESULTS_NAME, DISTRIBUTION_NAME, REPORT_NAME)
+    if suite is not None:
+        files += (LEARNED_NAME,)
+    out_dir = prepare_output_dir(out, files=files, directories=("figures",))
     with output_lock(out_dir):
-        return _run_locked(out_dir, chosen, workers, resume, progress, study_workers)
+        return _run_locked(out_dir, chosen, workers, resume, progress, study_workers, suite)
 
 
 def _run_study(
@@ -617,6 +666,79 @@ def _run_study(
         bar.close()
 
 
+def _learned_todo(
+    suite: LearnedSuite, kept: Mapping[LearnedKey, LearnedRow]
+) -> dict[int, dict[float, list[int]]]:
+    """The episodes left to run: size -> step -> points (sizes with none left omitted)."""
+    todo: dict[int, dict[float, list[int]]] = {}
+    for key in suite.keys():
+        if key not in kept:
+            _, n, step, point = key
+            todo.setdefault(n, {}).setdefault(step, []).append(point)
+    return todo
+
+
+def _run_learned(
+    path: Path,
+    grid: Grid,
+    suite: LearnedSuite,
+    todo: Mapping[int, Mapping[float, Sequence[int]]],
+    progress: bool,
+    ours: dict[LearnedKey, LearnedRow],
+) -> None:
+    """Run the learned policy's episodes ``todo``, one size at a time, appending to ``path``.
+
+    Each row is appended, and flushed, as its episode ends, and recorded in ``ours``.
+    """
+    total = len(suite.n_values)
+    bar = _progress(total, total - len(todo), progress, "nlink-eval learned", "n")
+    try:
+        with LearnedAppender(path) as appender:
+
+            def sink(row: LearnedRow) -> None:
+                appender.write(row)
+                ours[row.key] = row
+
+            for n, unit in todo.items():
+                try:
+                    evaluate_unit(suite, grid, n, unit, sink)
+                except Exception as exc:
+                    raise SolveError(f"learned policy unit n = {n} failed: {exc!r}") from exc
+                bar.update(1)
+    finally:
+        bar.close()
+
+
+def _learned_written(
+    path: Path, ours: Mapping[LearnedKey, LearnedRow]
+) -> tuple[dict[LearnedKey, LearnedRow], int]:
+    """The rows of ``learned.csv`` by key, and how many of ``ours`` are in it as written."""
+    try:
+        rows, _ = read_learned(path)
+    except (OSError, ValueError):
+        return {}, 0
+    in_file: dict[LearnedKey, LearnedRow] = {}
+    for row in rows:
+        in_file.setdefault(row.key, row)
+    return in_file, sum(in_file.get(key) == row for key, row in ours.items())
+
+
+def _learned_info(
+    suite: LearnedSuite, computed: int, resumed: int, wall_s: float, rows: Sequence[LearnedRow]
+) -> str:
+    reached = sum(row.reached for row in rows)
+    text = (
+        f"policy {suite.identity} from {str(suite.directory)!r}: {computed} of "
+        f"{len(suite.keys())} point episodes computed, {resumed} taken from an earlier run "
+        f"(--resume), {reached} of {len(rows)} reached, in {wall_s:.1f} s of wall time "
+        "(lockstep, this process)"
+    )
+    skipped = suite.not_evaluated()
+    if skipped:
+        text += "; not evaluated: " + "; ".join(skipped)
+    return text
+
+
 def _run_locked(
     out_dir: Path,
     grid: Grid,
@@ -624,16 +746,23 @@ def _run_locked(
     resume: bool,
     progress: bool,
     study_workers: int | None = None,
+    suite: LearnedSuite | None = None,
 ) -> PaperRun:
     start = time.perf_counter()
     results = out_dir / RESULTS_NAME
     distribution = out_dir / DISTRIBUTION_NAME
+    learned_path = out_dir / LEARNED_NAME
     ours: dict[Key, ResultRow] = {}
     kept: dict[Key, ResultRow] = {}
     study_ours: dict[DistKey, DistributionRow] = {}
+    learned_ours: dict[LearnedKey, LearnedRow] = {}
+    learned_kept: dict[LearnedKey, LearnedRow] = {}
+    learned_notes: list[str] = []
     try:
         kept, notes = _prepare_results(results, resume, grid)
         study_kept, study_notes = prepare_distribution(distribution, resume, grid)
+        if suite is not None:
+            learned_kept, learned_notes = prepare_learned(learned_path, resume, grid, suite)
         keys = grid.keys()
         todo = [key for key in keys if key not in kept]
         used = max(1, min(workers, len(todo)))
@@ -680,6 +809,24 @@ def _run_locked(
             all(study_in_file.get(key) == study_ours.get(key) for key in expected_keys(grid, n))
             for n in study_todo
         )
+        learned_rows: tuple[LearnedRow, ...] = ()
+        learned_report: LearnedReport | None = None
+        learned_written = learned_resumed = 0
+        learned_text = ""
+        if suite is not None:
+            learned_start = time.perf_counter()
+            learned_todo = _learned_todo(suite, learned_kept)
+            _run_learned(learned_path, grid, suite, learned_todo, progress, learned_ours)
+            learned_wall = time.perf_counter() - learned_start
+            learned_in_file, learned_written = _learned_written(learned_path, learned_ours)
+            learned_rows = tuple(
+                learned_in_file[key] for key in suite.keys() if key in learned_in_file
+            )
+            learned_resumed = sum(key in learned_kept for key in suite.keys())
+            learned_report = LearnedReport.from_suite(suite, learned_rows)
+            learned_text = _learned_info(
+                suite, learned_written, learned_resumed, learned_wall, learned_rows
+            )
         cores = os.cpu_count() or 1
         run_info = {
             "this run": (
@@ -690,13 +837,20 @@ def _run_locked(
             "distribution study": _study_info(
                 grid, units_computed, len(sizes) - len(study_todo), study_wall, threads
             ),
+            **({"learned policy": learned_text} if suite is not None else {}),
             "machine": (
                 f"{platform.machine()}, {cores} cores, Python {platform.python_version()}, "
                 f"numpy {np.__version__}"
             ),
         }
         report, figures = write_report(
-            out_dir, grid_rows, grid, run_info, distribution=study_rows, drawn=paper_drawn
+            out_dir,
+            grid_rows,
+            grid,
+            run_info,
+            distribution=study_rows,
+            drawn=paper_drawn,
+            learned=learned_report,
         )
     except KeyboardInterrupt:
         # The file held the kept rows alone, then this run's: count the new ones there (a row
@@ -723,6 +877,14 @@ def _run_locked(
         distribution_dropped_lines=tuple(study_notes),
         distribution_lost=len(study_ours) - study_written,
         study_workers=threads,
+        learned=learned_path if suite is not None else None,
+        learned_identity=suite.identity if suite is not None else None,
+        learned_rows=learned_rows,
+        learned_computed=learned_written,
+        learned_resumed=learned_resumed,
+        learned_dropped_lines=tuple(learned_notes),
+        learned_lost=len(learned_ours) - learned_written,
+        learned_not_evaluated=tuple(suite.not_evaluated()) if suite is not None else (),
     )
 
 

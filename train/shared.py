@@ -34,6 +34,7 @@ from torch import nn
 from baselines.learned import (
     N_CYCLIC_FEATURES,
     LearnedSettings,
+    build_mlp,
     cyclic_joint_features,
     n_links_of_cyclic_observation,
     save_learned,
@@ -42,11 +43,18 @@ from chain_env.constants import DEFAULT_ERROR_LIMIT
 
 __all__ = [
     "LEARNED_SUBDIR",
+    "N_JOINT_FEATURES",
     "CCDGainVecEnv",
     "CyclicJointFeatures",
+    "JointsFeatures",
+    "PooledJointsExtractor",
     "SharedCyclicPolicy",
+    "SharedJointsPolicy",
     "export_actor",
     "export_run",
+    "joints_features",
+    "joints_policy_at",
+    "n_links_of_joints_observation",
 ]
 
 LEARNED_SUBDIR = "learned"
@@ -172,3 +180,188 @@ def export_run(
         provenance=provenance,
     )
     return save_learned(actor, settings, directory)
+
+
+# ---------------------------------------------------------------------------------------------
+# Joints mode: every joint moves, one shared network per joint, joints see each other by pooling
+# ---------------------------------------------------------------------------------------------
+
+N_JOINT_FEATURES = 14
+"""Per-joint inputs of the joints-mode shared policy (:func:`joints_features`)."""
+
+
+def n_links_of_joints_observation(size: int) -> int:
+    """The ``n`` of a joints-mode observation of ``size = 2 n + 8`` entries.
+
+    Raises:
+        ValueError: If ``size`` is not ``2 n + 8`` for some ``n >= 1``.
+    """
+    n, rest = divmod(int(size) - 8, 2)
+    if rest or n < 1:
+        raise ValueError(f"a joints-mode observation has 2 n + 8 entries (n >= 1), got {size}")
+    return n
+
+
+def joints_features(obs: torch.Tensor, error_limit: float = DEFAULT_ERROR_LIMIT) -> torch.Tensor:
+    """Per-joint features ``(batch, n, N_JOINT_FEATURES)`` of joints-mode observations of any n.
+
+    For joint ``i`` (unit links, lengths over ``L``): the lever ``u = p_n - p_i`` and the target
+    direction ``w = t - p_i`` (2 each), cos and sin of CCD's angle from ``u`` to ``w`` (``(1,
+    0)`` where either is zero), the Jacobian-transpose terms ``cross(u, d)`` and ``cross(u,
+    f)`` for the offset ``d`` and fine offset ``f``, its place ``i / (n - 1)``; and, the same
+    for every joint, ``d``, ``f`` and ``log(e / eps) / 5``.
+    """
+    n = n_links_of_joints_observation(obs.shape[-1])
+    theta = torch.cumsum(torch.atan2(obs[:, n : 2 * n], obs[:, :n]), dim=1)
+    links = torch.stack((torch.cos(theta), torch.sin(theta)), dim=-1) / n
+    joints = torch.cumsum(links, dim=1) - links  # p_0 .. p_{n-1} over L
+    end = obs[:, None, 2 * n : 2 * n + 2]
+    target = obs[:, None, 2 * n + 2 : 2 * n + 4]
+    offset = obs[:, 2 * n + 4 : 2 * n + 6]
+    fine = obs[:, 2 * n + 6 : 2 * n + 8]
+    u = end - joints
+    w = target - joints
+    cross = u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
+    dot = (u * w).sum(dim=-1)
+    norm = torch.sqrt(cross * cross + dot * dot)
+    zero = norm <= 1e-12
+    safe = torch.where(zero, torch.ones_like(norm), norm)
+    ccd_cos = torch.where(zero, torch.ones_like(norm), dot / safe)
+    ccd_sin = torch.where(zero, torch.zeros_like(norm), cross / safe)
+    jt_coarse = u[..., 0] * offset[:, None, 1] - u[..., 1] * offset[:, None, 0]
+    jt_fine = u[..., 0] * fine[:, None, 1] - u[..., 1] * fine[:, None, 0]
+    place = torch.arange(n, dtype=obs.dtype) / max(n - 1, 1)
+    error = torch.linalg.vector_norm(offset, dim=1)
+    log_error = torch.log(torch.clamp(error / (error_limit / n), min=1e-12)) / 5.0
+    batch = obs.shape[0]
+    per_joint = torch.stack(
+        (ccd_cos, ccd_sin, jt_coarse * n, jt_fine, place.expand(batch, n)), dim=-1
+    )
+    shared = torch.cat((offset, fine, log_error[:, None]), dim=1)[:, None, :].expand(batch, n, 5)
+    return torch.cat((u * n / max(n, 1), w, per_joint, shared), dim=-1)
+
+
+class JointsFeatures(BaseFeaturesExtractor):
+    """:func:`joints_features`, flattened to ``(batch, n * N_JOINT_FEATURES)`` for SB3."""
+
+    def __init__(
+        self, observation_space: gymnasium.spaces.Box, error_limit: float = DEFAULT_ERROR_LIMIT
+    ) -> None:
+        n = n_links_of_joints_observation(int(observation_space.shape[0]))
+        super().__init__(observation_space, features_dim=n * N_JOINT_FEATURES)
+        self.error_limit = float(error_limit)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        """The per-joint features, flattened joint after joint."""
+        return joints_features(observations, self.error_limit).flatten(1)
+
+
+class PooledJointsExtractor(nn.Module):
+    """Per-joint encoder shared by every joint, a mean over joints, per-joint actor latents.
+
+    ``e_i = encoder(x_i)``, ``c = mean_i e_i``; the actor's latent of joint ``i`` is
+    ``actor(e_i, c)`` (so each joint sees the others through ``c``), the critic's is
+    ``critic(c)``. Every weight is shared over joints, none depends on ``n``.
+    """
+
+    def __init__(self, hidden: list[int], activation_fn: type[nn.Module]) -> None:
+        super().__init__()
+        width = hidden[-1]
+        self.encoder = build_mlp([N_JOINT_FEATURES, *hidden], activation_fn)
+        self.actor = build_mlp([2 * width, width], activation_fn)
+        self.critic = build_mlp([width, width], activation_fn)
+        self.width = width
+        self.latent_dim_pi = width  # per joint; the per-joint action head reads it
+        self.latent_dim_vf = width
+
+    def _encode(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = features.reshape(features.shape[0], -1, N_JOINT_FEATURES)
+        e = self.encoder(x)
+        return e, e.mean(dim=1)
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actor latents ``(batch, n, width)`` and critic latent ``(batch, width)``."""
+        e, context = self._encode(features)
+        return self._actor(e, context), self.critic(context)
+
+    def _actor(self, e: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        return self.actor(torch.cat((e, context[:, None, :].expand_as(e)), dim=-1))
+
+    def forward_actor(self, features: torch.Tensor) -> torch.Tensor:
+        """Actor latents ``(batch, n, width)``."""
+        e, context = self._encode(features)
+        return self._actor(e, context)
+
+    def forward_critic(self, features: torch.Tensor) -> torch.Tensor:
+        """Critic latent ``(batch, width)``."""
+        return self.critic(self._encode(features)[1])
+
+
+class _PerJointHead(nn.Module):
+    """One linear map from a joint's latent to its action, the same for every joint."""
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(width, 1)
+
+    def forward(self, latent: torch.Tensor) -> torch.Tensor:
+        return self.linear(latent).squeeze(-1)
+
+
+class SharedJointsPolicy(ActorCriticPolicy):
+    """PPO's actor-critic for joints mode whose weights do not depend on ``n``.
+
+    Per-joint features (:func:`joints_features`), :class:`PooledJointsExtractor`, a per-joint
+    linear action head and one log standard deviation shared by every joint. The same state
+    dict loads into the policy of any ``n`` (:func:`joints_policy_at`). ``net_arch`` is the
+    encoder's hidden sizes (a list, or ``{"pi": [...]}``).
+    """
+
+    def __init__(
+        self,
+        observation_space: gymnasium.spaces.Space,
+        action_space: gymnasium.spaces.Space,
+        lr_schedule: Any,
+        *args: Any,
+        error_limit: float = DEFAULT_ERROR_LIMIT,
+        **kwargs: Any,
+    ) -> None:
+        n = n_links_of_joints_observation(int(observation_space.shape[0]))
+        if not isinstance(action_space, gymnasium.spaces.Box) or action_space.shape != (n,):
+            raise ValueError(
+                f"a joints-mode policy of n = {n} acts with {n} actions, got {action_space}"
+            )
+        kwargs["features_extractor_class"] = JointsFeatures
+        kwargs["features_extractor_kwargs"] = {"error_limit": error_limit}
+        super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+
+    def _build_mlp_extractor(self) -> None:
+        arch = self.net_arch
+        hidden = list(arch.get("pi", [64, 64])) if isinstance(arch, dict) else list(arch)
+        self.mlp_extractor = PooledJointsExtractor(hidden, self.activation_fn)
+
+    def _build(self, lr_schedule: Any) -> None:
+        super()._build(lr_schedule)
+        self.action_net = _PerJointHead(self.mlp_extractor.width)
+        nn.init.orthogonal_(self.action_net.linear.weight, gain=0.01)
+        nn.init.zeros_(self.action_net.linear.bias)
+        self.log_std = nn.Parameter(torch.full((1,), float(self.log_std_init)))
+        # The optimizer must hold the replaced head and log std, not the originals.
+        self.optimizer = self.optimizer_class(
+            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+
+def joints_policy_at(policy: SharedJointsPolicy, n_links: int) -> SharedJointsPolicy:
+    """``policy``'s weights in a policy for chains of ``n_links`` (its spaces, same weights)."""
+    from chain_env import task
+
+    low, high = task.observation_bounds(n_links, False)
+    obs_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
+    act_space = gymnasium.spaces.Box(-1.0, 1.0, (n_links,), dtype=np.float32)
+    kwargs = dict(policy._get_constructor_parameters())
+    for name in ("observation_space", "action_space", "lr_schedule"):
+        kwargs.pop(name, None)
+    other = type(policy)(obs_space, act_space, lambda _: 0.0, **kwargs)
+    other.load_state_dict(policy.state_dict())
+    return other.eval()

@@ -11,6 +11,7 @@ It knows nothing of how the rows were computed (that is :mod:`baselines.runner`)
 * :mod:`~baselines.report.claims`: the shape study and the paper's claims with our verdicts;
 * :mod:`~baselines.report.distribution`: the distribution study over random targets (tables,
   figure, and its word on each claim);
+* :mod:`~baselines.report.learned`: the learned policy on the points (``--learned``);
 * :mod:`~baselines.report.figures`: the paper's Fig. 2-8 and a comparator figure;
 * :mod:`~baselines.report.build`: :func:`build_report` (the Markdown text) and
   :func:`write_report` (``report.md`` and the figures).

@@ -2,7 +2,8 @@
 
 The sections: the run, Tables 1-4 and the agreement (:mod:`baselines.report.tables`), the shape
 study (:mod:`baselines.report.claims`), the distribution over random targets
-(:mod:`baselines.report.distribution`), the claims (:mod:`baselines.report.claims`), the
+(:mod:`baselines.report.distribution`), with ``--learned`` the learned policy on the points
+(:mod:`baselines.report.learned`), the claims (:mod:`baselines.report.claims`), the
 comparators, the figures (:mod:`baselines.report.figures`).
 """
 
@@ -18,6 +19,7 @@ from baselines.report.claims import claims_section, shape_section
 from baselines.report.data import ReportData
 from baselines.report.distribution import distribution_section
 from baselines.report.figures import make_figures, study_figure
+from baselines.report.learned import LearnedReport, learned_section
 from baselines.report.markdown import format_step, method_label
 from baselines.report.paper_data import PAPER_TABLES, PaperTime, load_paper_times
 from baselines.report.tables import agreement_section, comparators_section, paper_table
@@ -72,6 +74,7 @@ def build_report(
     figures: Mapping[str, str] | None = None,
     run_info: Mapping[str, Any] | None = None,
     distribution: Iterable[DistributionRow] | None = None,
+    learned: LearnedReport | None = None,
 ) -> str:
     """The Markdown text of ``report.md``.
 
@@ -83,6 +86,8 @@ def build_report(
         run_info: ``name -> value`` facts about the run, listed at the top.
         distribution: The distribution study's rows (``distribution.csv``); rows outside the
             grid's study are ignored.
+        learned: The learned policy's evaluation (``nlink-eval paper --learned``): its section
+            after the distribution's and its word in the claims; ``None`` leaves both out.
 
     Returns:
         The report.
@@ -136,8 +141,11 @@ def build_report(
     lines.append("")
     lines += ["## Distribution over random targets", ""]
     lines += distribution_section(data)
+    if learned is not None:
+        lines += ["## The learned policy on the paper's points", ""]
+        lines += learned_section(data, learned)
     lines += ["## The paper's claims against our numbers", ""]
-    lines += claims_section(data, shape_facts)
+    lines += claims_section(data, shape_facts, learned=learned)
     lines += ["## Comparators", ""]
     lines += comparators_section(data)
     if figures:
@@ -154,6 +162,7 @@ def write_report(
     run_info: Mapping[str, Any] | None = None,
     distribution: Iterable[DistributionRow] | None = None,
     drawn: Mapping[str, Path] | None = None,
+    learned: LearnedReport | None = None,
 ) -> tuple[Path, dict[str, Path]]:
     """Write ``out_dir/report.md`` and the figures (under ``out_dir/figures``).
 
@@ -165,6 +174,7 @@ def write_report(
         distribution: The distribution study's rows, for its section, figure and claims.
         drawn: The figures of :func:`~baselines.report.figures.paper_figures`, already drawn
             from these ``rows`` into ``out_dir/figures``; ``None`` draws them here.
+        learned: The learned policy's evaluation, for its section and claims (``None``: none).
 
     Returns:
         The report's path and the figures (title -> path).
@@ -179,7 +189,7 @@ def write_report(
         figures = dict(drawn)
         figures.update(study_figure(out / "figures", rows, grid, paper, distribution=study))
     relative = {title: path.relative_to(out).as_posix() for title, path in figures.items()}
-    text = build_report(rows, grid, paper, relative, run_info, distribution=study)
+    text = build_report(rows, grid, paper, relative, run_info, distribution=study, learned=learned)
     report = out / "report.md"
     report.write_text(text, encoding="utf-8")
     return report, figures

@@ -16,7 +16,9 @@ the other does, and is **undecided** on a tie. Claims 3 and 4 are judged on the 
 
 Where the report has the distribution study's rows, each claim also says what the distribution
 over random targets finds, and whether the claim holds on it as well as on the three points (or
-the shape study): :func:`baselines.report.distribution.claim_lines`.
+the shape study): :func:`baselines.report.distribution.claim_lines`. With ``--learned`` a last
+subsection says where the learned policy stands against CCD and iCCD on the points
+(:func:`baselines.report.learned.learned_claim_lines`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import numpy as np
 
 from baselines.report.data import ReportData, Tally, chain, cost, paper_cost
 from baselines.report.distribution import claim_lines
+from baselines.report.learned import LearnedReport, learned_claim_lines
 from baselines.report.markdown import (
     MISSING,
     NOT_REACHED,
@@ -281,12 +284,16 @@ def shape_section(data: ReportData) -> tuple[list[str], dict[str, Any]]:
     return lines, facts
 
 
-def claims_section(data: ReportData, shape_facts: Mapping[str, Any]) -> list[str]:
+def claims_section(
+    data: ReportData, shape_facts: Mapping[str, Any], learned: LearnedReport | None = None
+) -> list[str]:
     """The paper's claims 1-5, each with our verdict, then where the times come from.
 
     Args:
         data: The rows and the paper's cells.
         shape_facts: What :func:`shape_section` found.
+        learned: The learned policy's evaluation (``--learned``): where it stands against CCD
+            and iCCD, after claim 5; ``None`` leaves that out.
     """
     grid = data.grid
     lines: list[str] = []
@@ -464,6 +471,8 @@ def claims_section(data: ReportData, shape_facts: Mapping[str, Any]) -> list[str
         lines.append("No data: the shape study is incomplete.")
         lines.append("")
     lines += claim_lines(data, 5)
+    if learned is not None:
+        lines += learned_claim_lines(data, learned)
     lines += ["### Where the times come from", ""]
     lines += _time_model(data)
     lines.append("")
