@@ -277,6 +277,13 @@ def _read_run_settings(config: Path) -> tuple[dict[str, Any], str | None]:
             "without its VecNormalize statistics; evaluate it with "
             "train.evaluate.evaluate_run(run_dir), which restores them",
         )
+    if args.get("features") == "shared" and args.get("action_mode") == "cyclic":
+        raise _run_config_error(
+            config,
+            "its model acts with a gain on CCD's step, not with the env's action (features "
+            "'shared', cyclic mode); evaluate its exported policy with --learned-dir "
+            f"{str(config.parent / 'learned')!r}",
+        )
     n_links = args.get("n_links")
     if isinstance(n_links, bool) or not isinstance(n_links, int) or n_links < 1:
         raise _run_config_error(config, f"args.n_links must be an integer >= 1, got {n_links!r}")

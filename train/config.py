@@ -267,8 +267,9 @@ class Args:
     """Stop an update's epochs early beyond this approximate KL, in (0, 1000] (none: never)."""
     features: FeatureName = "kinematic"
     """Policy: an MLP on the observation ('raw') or on it plus per-joint kinematic features
-    ('kinematic'), or the size-generalising residual policy on the named joint ('shared',
-    cyclic mode: one set of weights for any n, see baselines.learned)."""
+    ('kinematic'), or a size-generalising policy, one set of weights for any n ('shared': in
+    cyclic mode a learned gain on CCD's step for the named joint, baselines.learned; in joints
+    mode a network shared by every joint with mean pooling, train.shared)."""
     net_arch: tuple[int, ...] = (128, 128)
     """Hidden layer sizes of the (separate) policy and value networks: 1 to 16, each 1 to 4096."""
     activation: Activation = "tanh"
@@ -422,12 +423,7 @@ class Args:
                 "eval_n_links evaluates one set of weights at other chain lengths, which only "
                 f"features 'shared' has: got features {self.features!r}",
             )
-        if self.features == "shared" and self.action_mode != "cyclic":
-            raise ArgsError(
-                "features",
-                "features 'shared' act on the joint a cyclic step names: they need "
-                f"action_mode 'cyclic', got {self.action_mode!r}",
-            )
+
         if self.curriculum != "none" and self.target != "random":
             raise ArgsError(
                 "curriculum",

@@ -30,7 +30,7 @@ from baselines.episodes import (
 from baselines.policies import CCDPolicy, ICCDPolicy
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 from train.config import Args, StartName, read_run_args
-from train.policy import MODEL_FILE, VECNORM_FILE, load_policy
+from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy, load_policy
 
 __all__ = [
     "EPISODES_CSV",
@@ -115,7 +115,7 @@ def evaluate_run(
     # The run's own statistics, by the path its config names (normalised runs only).
     normalized = args.normalize or args.normalize_reward
     policy: Any
-    if args.features == "shared":
+    if args.features == "shared" and args.action_mode == "cyclic":
         # The exported actor: the same weights, no unpickling, a compiled forward pass.
         from baselines.learned import load_learned
 
@@ -128,11 +128,37 @@ def evaluate_run(
     table: list[dict[str, Any]] = []
     for n in args.eval_sizes:
         cap = args.eval_cap(n) if max_cycles is None else max_cycles
-        block = evaluate_policies(policy, args, n_episodes, eval_seed, cap, eval_start, n)
+        acting = policy
+        if n != args.n_links and isinstance(policy, PPOPolicy):
+            # A joints-mode shared policy: the same weights in the policy of this n.
+            from train.shared import joints_policy_at
+
+            acting = _NetworkAt(joints_policy_at(policy.model.policy, n))
+        block = evaluate_policies(acting, args, n_episodes, eval_seed, cap, eval_start, n)
         rows += block
         table += [{"n_links": n, **summary} for summary in summarize_by_policy(block)]
     _write_tables(directory, rows, table, args, eval_seed, eval_start)
     return table
+
+
+class _NetworkAt:
+    """An SB3 policy network with ``predict`` on raw observations (clipped actions)."""
+
+    def __init__(self, network: Any) -> None:
+        self.network = network
+
+    def predict(self, observation: Any, deterministic: bool = True, **_: Any) -> tuple[Any, None]:
+        import numpy as np
+        import torch
+
+        obs = np.asarray(observation, dtype=np.float32)
+        single = obs.ndim == 1
+        with torch.no_grad():
+            actions = self.network._predict(
+                torch.as_tensor(obs.reshape(1, -1) if single else obs), deterministic=True
+            ).numpy()
+        actions = np.clip(actions, -1.0, 1.0)
+        return (actions[0] if single else actions), None
 
 
 def _write_tables(

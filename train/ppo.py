@@ -58,7 +58,13 @@ from train.curriculum import TargetCurriculum, radius_fraction_at
 from train.evaluate import EPISODES_CSV, EVAL_CSV, EVAL_MD, evaluate_run
 from train.policy import MODEL_FILE, VECNORM_FILE, KinematicFeatures, PPOPolicy, load_policy
 from train.sb3_vec import make_sb3_vec_env
-from train.shared import LEARNED_SUBDIR, CCDGainVecEnv, SharedCyclicPolicy, export_run
+from train.shared import (
+    LEARNED_SUBDIR,
+    CCDGainVecEnv,
+    SharedCyclicPolicy,
+    SharedJointsPolicy,
+    export_run,
+)
 
 # Args, evaluate_run and load_policy are defined in train.config, train.evaluate and
 # train.policy; they are re-exported here, where README.md and docs/ppo.md name them.
@@ -269,7 +275,7 @@ def make_train_env(args: Args) -> VecEnv:
             wrapper_class=TargetCurriculum if curriculum else None,
             wrapper_kwargs={"radius_fraction": args.curriculum_start} if curriculum else None,
         )
-    if args.features == "shared":
+    if args.features == "shared" and args.action_mode == "cyclic":
         venv = CCDGainVecEnv(venv, math.radians(args.max_step_deg))
     if args.normalize or args.normalize_reward:
         venv = VecNormalize(
@@ -430,7 +436,7 @@ def train(
         if args.lr_schedule == "linear":
             lr = _linear_schedule(args.learning_rate)
         model = PPO(
-            SharedCyclicPolicy if args.features == "shared" else "MlpPolicy",
+            _policy_class(args),
             venv,
             learning_rate=lr,
             n_steps=args.n_steps,
@@ -457,7 +463,7 @@ def train(
         )
         wall = time.perf_counter() - start
         model.save(run_dir / MODEL_FILE)
-        if args.features == "shared":
+        if args.features == "shared" and args.action_mode == "cyclic":
             export_run(
                 model.policy,
                 run_dir / LEARNED_SUBDIR,
@@ -504,14 +510,22 @@ def _discard_partial_run(run_dir: Path) -> None:
             pass
 
 
+def _policy_class(args: Args) -> Any:
+    if args.features != "shared":
+        return "MlpPolicy"
+    return SharedCyclicPolicy if args.action_mode == "cyclic" else SharedJointsPolicy
+
+
 def _policy_kwargs(args: Args, arch: list[int], activation: Any) -> dict[str, Any]:
     kwargs: dict[str, Any] = {
         "net_arch": {"pi": arch, "vf": arch},
         "activation_fn": activation,
         "log_std_init": args.log_std_init,
     }
-    if args.features == "shared":
+    if args.features == "shared" and args.action_mode == "cyclic":
         kwargs["max_step"] = math.radians(args.max_step_deg)
+    elif args.features == "shared":
+        kwargs["net_arch"] = list(arch)
     elif args.features == "kinematic":
         kwargs["features_extractor_class"] = KinematicFeatures
         kwargs["features_extractor_kwargs"] = {"n_links": args.n_links}
