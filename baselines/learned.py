@@ -326,7 +326,7 @@ class LearnedSettings:
     """The cyclic schedule it was trained with and acts in."""
     max_step_deg: tuple[float, ...] = (10.0,)
     """The max steps [deg] it supports: those it was trained or validated at."""
-    min_links: int = 2
+    min_links: int = 1
     """The shortest chain it supports."""
     max_links: int = 1000
     """The longest chain it supports."""

@@ -143,6 +143,14 @@ class SharedCyclicPolicy(ActorCriticPolicy):
         kwargs["features_extractor_class"] = CyclicJointFeatures
         kwargs["features_extractor_kwargs"] = {"max_step": max_step, "error_limit": error_limit}
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        self.max_step = float(max_step)
+        self.error_limit = float(error_limit)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        # SB3 rebuilds a saved policy from these: keep the features' settings among them.
+        data = super()._get_constructor_parameters()
+        data.update(max_step=self.max_step, error_limit=self.error_limit)
+        return data
 
 
 def export_actor(policy: SharedCyclicPolicy) -> Any:
@@ -334,6 +342,13 @@ class SharedJointsPolicy(ActorCriticPolicy):
         kwargs["features_extractor_class"] = JointsFeatures
         kwargs["features_extractor_kwargs"] = {"error_limit": error_limit}
         super().__init__(observation_space, action_space, lr_schedule, *args, **kwargs)
+        self.error_limit = float(error_limit)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        # SB3 rebuilds a saved policy (and joints_policy_at another n) from these.
+        data = super()._get_constructor_parameters()
+        data.update(error_limit=self.error_limit)
+        return data
 
     def _build_mlp_extractor(self) -> None:
         arch = self.net_arch

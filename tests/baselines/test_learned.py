@@ -147,7 +147,7 @@ def test_a_zero_head_reaches_the_targets_ccd_reaches(zero_policy) -> None:
 
 
 def test_predict_refuses_what_it_was_not_made_for(tmp_path) -> None:
-    folder, _ = _save(tmp_path / "policy", max_links=20)
+    folder, _ = _save(tmp_path / "policy", min_links=2, max_links=20)
     policy = load_learned(MAX_STEP_DEG, folder)
     joints = np.zeros((2, 3 * 10 + 8), dtype=np.float32)  # 3 n + 8: a joints-mode observation
     with pytest.raises(ValueError, match="joints-mode observation"):

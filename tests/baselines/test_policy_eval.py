@@ -377,8 +377,8 @@ def test_learned_dir_implies_learned_and_its_schedule_is_used(tmp_path):
 @pytest.mark.parametrize(
     ("flags", "settings", "words"),
     [
-        (["--n-links", "1"], {}, "supports n_links 2..1000, got 1"),
-        (["--n-links", "6"], {"max_links": 5}, "supports n_links 2..5, got 6"),
+        (["--n-links", "1"], {"min_links": 2}, "supports n_links 2..1000, got 1"),
+        (["--n-links", "6"], {"max_links": 5}, "supports n_links 1..5, got 6"),
         (["--max-step-deg", "5"], {}, "supports max_step_deg 10, got 5"),
         (["--action-mode", "joints"], {}, "acts in 'cyclic' mode, not 'joints'"),
         (["--action-mode", "joints", "--max-step-deg", "5"], {}, "not 'joints'"),
