@@ -19,6 +19,7 @@ action ``c`` times a learned gain. PPO learns the gain itself:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,7 @@ __all__ = [
     "joints_features",
     "joints_policy_at",
     "n_links_of_joints_observation",
+    "ship_run",
 ]
 
 LEARNED_SUBDIR = "learned"
@@ -188,6 +190,52 @@ def export_run(
         provenance=provenance,
     )
     return save_learned(actor, settings, directory)
+
+
+def ship_run(run_dir: str | Path, directory: str | Path | None = None) -> Path:
+    """Copy a trained cyclic shared run's exported policy as the shipped files.
+
+    The weights are copied as they are; the settings get as provenance the run's directory
+    name, its ``Args`` (``config.json``) and its evaluation (``eval.csv``, every length it was
+    evaluated at), so the shipped JSON says how the policy was made and what it reached.
+
+    Args:
+        run_dir: A run of ``nlink-train ppo --features shared --action-mode cyclic``.
+        directory: Where to write; ``None``: the package's ``baselines/data/learned/``.
+
+    Raises:
+        ValueError: If ``run_dir`` holds no trained cyclic shared run with its exported policy.
+    """
+    import csv
+    import json
+    import shutil
+
+    from baselines.learned import LEARNED_DIR, SETTINGS_FILE, WEIGHTS_FILE, load_learned
+
+    run = Path(run_dir)
+    try:
+        config = json.loads((run / "config.json").read_text(encoding="utf-8"))
+        args = config["args"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{str(run)!r} holds no run's config.json ({exc})") from None
+    if config.get("status") != "trained" or args.get("features") != "shared":
+        raise ValueError(f"{str(run)!r} is not a trained run of features 'shared'")
+    source = run / LEARNED_SUBDIR
+    policy = load_learned(args["max_step_deg"], source)  # refuses malformed files
+    evaluation = []
+    if (run / "eval.csv").is_file():
+        with (run / "eval.csv").open(newline="", encoding="utf-8") as handle:
+            evaluation = list(csv.DictReader(handle))
+    target = LEARNED_DIR if directory is None else Path(directory)
+    target.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(source / WEIGHTS_FILE, target / WEIGHTS_FILE)
+    provenance = dict(policy.settings.provenance)
+    provenance.update(run=run.name, args=args, timesteps=config.get("timesteps"))
+    provenance["evaluation"] = evaluation
+    settings = dataclasses.replace(policy.settings, provenance=provenance)
+    text = json.dumps(settings.to_json(), indent=2, sort_keys=True) + "\n"
+    (target / SETTINGS_FILE).write_text(text, encoding="utf-8")
+    return target
 
 
 # ---------------------------------------------------------------------------------------------

@@ -37,6 +37,7 @@ from train.shared import (
     export_actor,
     export_run,
     joints_policy_at,
+    ship_run,
 )
 
 MAX_STEP_DEG = 10.0
@@ -479,3 +480,15 @@ def test_shared_run_exports_and_evaluates_zero_shot(tmp_path: Path) -> None:
     for row in sweep_rows:
         assert row["ccd_success_rate"] == pytest.approx(float(by_n[row["n_links"]]["success_rate"]))
     assert dataclasses.replace(args, eval_n_links=()).eval_sizes == (4,)
+
+    # Shipping the run: the same weights, and the run's settings and evaluation as provenance.
+    shipped = ship_run(run_dir, tmp_path / "shipped")
+    policy = load_learned(10.0, shipped)
+    np.testing.assert_array_equal(policy.predict(obs)[0], loaded.predict(obs)[0])
+    provenance = policy.settings.provenance
+    assert provenance["args"]["eval_n_links"] == [3, 6] and provenance["run"] == run_dir.name
+    assert [(int(r["n_links"]), r["policy"]) for r in provenance["evaluation"]] == pairs
+    with pytest.raises(ValueError, match="not a trained run of features 'shared'"):
+        config["args"]["features"] = "kinematic"
+        (run_dir / "config.json").write_text(json.dumps(config))
+        ship_run(run_dir, tmp_path / "other")
