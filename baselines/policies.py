@@ -11,26 +11,35 @@ observation gives one action, a batch of one (``(1, obs_dim)``, a one-env ``VecE
 change the trajectory).
 
 * :class:`CCDPolicy`, :class:`ICCDPolicy`: the CCD cycle (``docs/semantics.md``) for the joint
-  the schedule names at the environment's current cycle count, ``action = delta / max_step``.
-  In cyclic mode the environment moves that joint (its schedule must be the policy's); in
-  joints mode the action is zero except at that joint. Driven through the environment they give
-  the cycles, reached flag and final ``q`` (modulo 2 pi) of :func:`baselines.solve` on the same
-  episode.
+  ``j`` the schedule names at the environment's current cycle count, ``action = delta /
+  max_step``: ``delta`` is ``atan2(cross(u, w), dot(u, w))`` with ``u = p_n - p_j`` and
+  ``w = t - p_j``, clipped to the max step. In cyclic mode the environment moves that joint (its
+  schedule must be the policy's); in joints mode the action is zero except at that joint. Driven
+  through the environment they give the cycles, reached flag and final ``q`` (modulo 2 pi) of
+  :func:`baselines.solve` on the same episode. ``p_j`` and ``p_n`` come from one compiled pass
+  over ``q`` (no array), with the float64 operations of
+  :func:`chain_env.kinematics.forward_kinematics` in its order; the cosines, sines and
+  ``atan2`` are the C library's (numpy's ``arctan2`` can differ from it in the last bit). The
+  settings (``n``, link lengths, max step, action mode) are fixed when the environment is built
+  and are read once, when the policy is; ``q``, the target and the cycle count are read at
+  every call.
 * :class:`JacobianTransposePolicy`, :class:`DLSPolicy` (joints mode only): the clipped step of
   :func:`baselines.jacobian.jacobian_delta` over ``max_step``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
+import numba
 import numpy as np
 import numpy.typing as npt
 
 from baselines.jacobian import JacobianMode, jacobian_delta
-from chain_env.kinematics import forward_kinematics, signed_angle
+from chain_env.kinematics import FloatArray
 from chain_env.schedules import Schedule, joint_at
 
 __all__ = ["CCDPolicy", "DLSPolicy", "ICCDPolicy", "JacobianTransposePolicy"]
@@ -70,7 +79,8 @@ class _ChainPolicy:
         self._dict_obs = isinstance(space, gymnasium.spaces.Dict)
         self._obs_shape = tuple((space["observation"] if self._dict_obs else space).shape)
 
-    def _delta(self, joint_q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    def _action(self) -> npt.NDArray[np.float64]:
+        """The action for the environment's current state, shape ``(action_dim,)``."""
         raise NotImplementedError  # pragma: no cover
 
     def predict(
@@ -103,7 +113,7 @@ class _ChainPolicy:
                     f"got {type(observation).__name__}"
                 )
             observation = observation["observation"]
-        obs_shape = np.shape(observation)
+        obs_shape = observation.shape if type(observation) is np.ndarray else np.shape(observation)
         if obs_shape == self._obs_shape:
             batched = False
         elif obs_shape == (1, *self._obs_shape):
@@ -113,9 +123,62 @@ class _ChainPolicy:
                 f"observation must have shape {self._obs_shape} or {(1, *self._obs_shape)} "
                 f"(one environment), got shape {obs_shape}"
             )
-        env = self._unwrapped
-        action = self._delta(env.q) / env.max_step
+        action = self._action()
         return (action[None, :] if batched else action), state
+
+
+@numba.njit(cache=True)
+def _ccd_delta(
+    q: FloatArray, lengths: FloatArray, tx: float, ty: float, joint: int, max_step: float
+) -> float:
+    """The CCD cycle's change of ``joint``: ``atan2(cross(u, w), dot(u, w))`` clipped to the step.
+
+    ``u = p_n - p_joint`` and ``w = t - p_joint``, the positions of one pass over the links:
+    ``theta_i = q_0 + ... + q_i`` and ``p_{i+1} = p_i + l_i (cos theta_i, sin theta_i)`` summed
+    in turn from ``p_1 = l_0 (cos q_0, sin q_0)`` (``p_0`` the origin), the float64 operations
+    of :func:`chain_env.kinematics.forward_kinematics` and
+    :func:`~chain_env.kinematics.signed_angle` in their order, without an array (so ``cross``
+    and ``dot`` are numpy's bit for bit); ``cos``, ``sin`` and ``atan2`` are the C library's.
+
+    Args:
+        q: Joint angles [rad], shape ``(n,)``.
+        lengths: Link lengths, shape ``(n,)``.
+        tx: Target x.
+        ty: Target y.
+        joint: The joint ``j``, ``0 <= j < n``.
+        max_step: The max step [rad], > 0.
+
+    Returns:
+        The angle [rad] clipped to ``[-max_step, max_step]`` (as ``min(max(angle, -max_step),
+        max_step)``); 0 where ``u`` or ``w`` is zero.
+    """
+    theta = 0.0
+    px = 0.0
+    py = 0.0
+    bx = 0.0
+    by = 0.0
+    for i in range(q.shape[0]):
+        if i == joint:
+            bx = px
+            by = py
+        if i == 0:
+            theta = q[0]
+            px = lengths[0] * math.cos(theta)
+            py = lengths[0] * math.sin(theta)
+        else:
+            theta += q[i]
+            px += lengths[i] * math.cos(theta)
+            py += lengths[i] * math.sin(theta)
+    ux = px - bx
+    uy = py - by
+    wx = tx - bx
+    wy = ty - by
+    angle = math.atan2(ux * wy - uy * wx, ux * wx + uy * wy)
+    if angle < -max_step:
+        return -max_step
+    if angle > max_step:
+        return max_step
+    return angle
 
 
 class _CyclicPolicy(_ChainPolicy):
@@ -129,21 +192,24 @@ class _CyclicPolicy(_ChainPolicy):
                 f"{type(self).__name__} follows schedule {self.schedule!r} but the environment "
                 f"moves joints in schedule {unwrapped.schedule!r}"
             )
+        # The environment's settings are frozen (its ChainConfig): read them once.
+        self._n = int(unwrapped.n_links)
+        self._lengths = np.ascontiguousarray(unwrapped.link_lengths, dtype=np.float64)
+        self._step = float(unwrapped.max_step)
+        self._cyclic = unwrapped.action_mode == "cyclic"
 
-    def _delta(self, joint_q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    def _action(self) -> npt.NDArray[np.float64]:
         env = self._unwrapped
-        n = env.n_links
+        n = self._n
         joint = joint_at(self.schedule, env.cycles, n)
-        positions = forward_kinematics(joint_q, env.link_lengths)
-        target = env.target
+        tx, ty = env.target.tolist()
+        step = self._step
         # The CCD cycle: turn joint `joint` towards the target, by at most the max step.
-        step = env.max_step
-        angle = float(signed_angle(positions[n] - positions[joint], target - positions[joint]))
-        delta = min(max(angle, -step), step)
-        if env.action_mode == "cyclic":
-            return np.array([delta])
+        action = _ccd_delta(env.q, self._lengths, tx, ty, joint, step) / step
+        if self._cyclic:
+            return np.array([action])
         out = np.zeros(n)
-        out[joint] = delta
+        out[joint] = action
         return out
 
 
@@ -179,9 +245,10 @@ class _JacobianPolicy(_ChainPolicy):
     modes = ("joints",)
     mode: JacobianMode = "jt"
 
-    def _delta(self, joint_q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    def _action(self) -> npt.NDArray[np.float64]:
         env = self._unwrapped
-        return jacobian_delta(self.mode, env.link_lengths, joint_q, env.target, env.max_step)
+        step = env.max_step
+        return jacobian_delta(self.mode, env.link_lengths, env.q, env.target, step) / step
 
 
 class JacobianTransposePolicy(_JacobianPolicy):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -10,7 +11,8 @@ import pytest
 
 import chain_env  # noqa: F401  (registers NLinkChain-v0)
 from baselines import CCDPolicy, DLSPolicy, ICCDPolicy, JacobianTransposePolicy, solve
-from chain_env.kinematics import wrap_angle
+from baselines.policies import _ccd_delta
+from chain_env.kinematics import forward_kinematics, wrap_angle
 
 POLICIES = {"ccd": CCDPolicy, "iccd": ICCDPolicy, "jt": JacobianTransposePolicy, "dls": DLSPolicy}
 
@@ -84,6 +86,26 @@ def test_cyclic_policies_from_random_starts_and_caps(method: str) -> None:
         expected = solve(method, 7, target, 5.0, q0=q0, link_lengths=lengths, max_cycles=150)
         assert (cycles, reached) == (expected.cycles, expected.reached)
         assert np.abs(wrap_angle(q - expected.q)).max() < 1e-9
+
+
+def test_compiled_delta_is_the_numpy_forward_kinematics() -> None:
+    # The compiled pass does forward_kinematics' float64 operations in its order: the cross and
+    # dot products are numpy's bit for bit, and the angle is the C library's atan2 of them.
+    rng = np.random.default_rng(5)
+    for case in range(300):
+        n = int(rng.integers(1, 60))
+        q = rng.uniform(-np.pi, np.pi, n) * (1.0 if case % 3 else 1e-3)
+        lengths = rng.uniform(0.5, 1.5, n) if case % 2 else np.ones(n)
+        target = rng.uniform(-n, n, 2)
+        joint = int(rng.integers(0, n))
+        step = float(rng.choice([np.radians(1.0), np.radians(10.0), np.pi, 2 * np.pi]))
+        p = forward_kinematics(q, lengths)
+        u, w = p[n] - p[joint], target - p[joint]
+        angle = math.atan2(u[0] * w[1] - u[1] * w[0], u[0] * w[0] + u[1] * w[1])
+        expected = min(max(angle, -step), step)
+        assert _ccd_delta(q, lengths, *target.tolist(), joint, step) == expected
+    # A zero w (the target on the joint) does not move it: atan2(0, 0) = 0.
+    assert _ccd_delta(np.zeros(2), np.ones(2), 1.0, 0.0, 1, 0.1) == 0.0
 
 
 JACOBIAN_CASES = [
