@@ -7,7 +7,8 @@ trainer's, :class:`train.config.Args`) and writes into its output directory ``DI
 * ``DIR/runs/n<N>__<mode>__<step>deg/NLinkChain-v0__ppo__<seed>/``: one standard run
   directory per trial (``model.zip``, ``config.json``, ``episodes.csv``, ``eval.csv``,
   ``eval.md``; :mod:`train.ppo`, :mod:`train.evaluate`);
-* ``DIR/runs.csv``: one row per finished run (:data:`RUN_COLUMNS`: its settings, its
+* ``DIR/runs.csv``: one row per finished run and chain length it was evaluated at (a
+  size-generalising run's ``eval_n_links``) (:data:`RUN_COLUMNS`: its settings, its
   evaluation, CCD's and iCCD's on the same episodes, and its wall times), appended as each
   trial finishes and rewritten in grid order at the end;
 * ``DIR/leaderboard.csv``, ``DIR/leaderboard.md`` and ``DIR/performance_profile.png``: the
@@ -1329,7 +1330,8 @@ def build_parser(prog: str = _PROG) -> argparse.ArgumentParser:
             "Train and evaluate one nlink-train ppo run per trial of the grid n-links x "
             "max-step-deg x action-mode x seeds, on a process pool or a Ray cluster. Writes "
             "DIR/runs/n<N>__<mode>__<step>deg/NLinkChain-v0__ppo__<seed>/ (one standard run "
-            "directory per trial), DIR/runs.csv (one row per run: settings and evaluation), "
+            "directory per trial), DIR/runs.csv (one row per run and length evaluated: settings "
+            "and evaluation), "
             "DIR/leaderboard.csv and .md (IQM and 95 % stratified-bootstrap CIs over the "
             "seeds, rliable) and DIR/performance_profile.png. Rerunning the same command "
             "resumes: finished runs are kept, unfinished ones run again."
