@@ -28,6 +28,7 @@ __all__ = [
     "Codec",
     "bounds_for",
     "codec_for",
+    "load_record",
 ]
 
 
@@ -234,3 +235,34 @@ def bounds_for(hint: Any) -> tuple[Bounds, ...]:
     if typing.get_origin(hint) is not Annotated:
         return ()
     return tuple(mark for mark in typing.get_args(hint)[1:] if isinstance(mark, Bounds))
+
+
+def load_record(
+    cls: Callable[..., Any],
+    codecs: Mapping[str, Codec],
+    record: Mapping[str | None, Any],
+    validate: bool = True,
+) -> Any:
+    """A row dataclass from one CSV record (as :class:`csv.DictReader` gives it).
+
+    Every column of ``codecs`` is parsed by its codec; with ``validate`` the row's
+    ``violations()`` must be empty.
+
+    Raises:
+        ValueError: On a missing column, a surplus field or a value that does not parse, naming
+            it, or (with ``validate``) a value the schema rules out, naming the rule.
+    """
+    values: dict[str, Any] = {}
+    for name, codec in codecs.items():
+        text = record.get(name)
+        if text is None:
+            raise ValueError(f"column {name!r} is missing")
+        values[name] = codec.load(text, name)
+    if None in record:  # DictReader puts surplus fields under the key None
+        raise ValueError(f"row has more fields than the header: {record[None]!r}")
+    row = cls(**values)
+    if validate:
+        problems = row.violations()
+        if problems:
+            raise ValueError("impossible row: " + "; ".join(problems))
+    return row

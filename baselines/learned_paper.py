@@ -50,6 +50,7 @@ from baselines.csv_fields import (
     Codec,
     bounds_for,
     codec_for,
+    load_record,
 )
 from baselines.grid import Grid
 from baselines.results_csv import ResultAppender, scan_csv, write_csv
@@ -170,20 +171,7 @@ class LearnedRow:
             ValueError: On a missing column or a value that does not parse, naming it, or (with
                 ``validate``) a value the schema rules out, naming the rule.
         """
-        values: dict[str, Any] = {}
-        for name, codec in _CODECS.items():
-            text = record.get(name)
-            if text is None:
-                raise ValueError(f"column {name!r} is missing")
-            values[name] = codec.load(text, name)
-        if None in record:  # DictReader puts surplus fields under the key None
-            raise ValueError(f"row has more fields than the header: {record[None]!r}")  # type: ignore[index]
-        row = cls(**values)
-        if validate:
-            problems = row.violations()
-            if problems:
-                raise ValueError("impossible row: " + "; ".join(problems))
-        return row
+        return load_record(cls, _CODECS, record, validate)  # type: ignore[arg-type]
 
 
 _HINTS = typing.get_type_hints(LearnedRow, include_extras=True)

@@ -232,7 +232,9 @@ def no_report(monkeypatch):
     """``run_paper`` writes no report (it is tested elsewhere): the runs take a second."""
     from baselines import runner
 
-    def write_report(out_dir, rows, grid, run_info=None, distribution=None, drawn=None):
+    def write_report(
+        out_dir, rows, grid, run_info=None, distribution=None, drawn=None, learned=None
+    ):
         return Path(out_dir) / "report.md", {}
 
     monkeypatch.setattr(runner, "write_report", write_report)
