@@ -266,10 +266,7 @@ class Args:
     target_kl: FloatOrNone = None
     """Stop an update's epochs early beyond this approximate KL, in (0, 1000] (none: never)."""
     features: FeatureName = "kinematic"
-    """Policy: an MLP on the observation ('raw') or on it plus per-joint kinematic features
-    ('kinematic'), or a size-generalising policy, one set of weights for any n ('shared': in
-    cyclic mode a learned gain on CCD's step for the named joint, baselines.learned; in joints
-    mode a network shared by every joint with mean pooling, train.shared)."""
+    """Policy: MLP on the observation ('raw'), + joint geometry ('kinematic'), any n ('shared')."""
     net_arch: tuple[int, ...] = (128, 128)
     """Hidden layer sizes of the (separate) policy and value networks: 1 to 16, each 1 to 4096."""
     activation: Activation = "tanh"
@@ -299,8 +296,7 @@ class Args:
     eval_max_cycles: IntOrNone = None
     """Evaluation episode cycle cap, 1 to 2**31 - 1 (none: the benchmark cap 10000 * n_links)."""
     eval_n_links: tuple[int, ...] = ()
-    """Also evaluate zero-shot at these chain lengths, up to 16 of 1 to 1000 (features 'shared'
-    only: one set of weights acts at any n); the run's own n_links is always evaluated."""
+    """Also evaluate zero-shot at these n, up to 16 of 1 to 1000 (features 'shared' only)."""
     verbose: int = 0
     """SB3 verbosity: 0 silent, 1 training statistics, 2 debug."""
 

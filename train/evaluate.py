@@ -183,8 +183,11 @@ def _write_tables(
 def _markdown(table: Sequence[dict[str, Any]], args: Args, seed: int, start: str) -> str:
     episodes = table[0]["episodes"]
     sizes = sorted({row["n_links"] for row in table}, key=list(args.eval_sizes).index)
-    caps = ", ".join(
-        f"{next(r['max_cycles'] for r in table if r['n_links'] == n)} at n = {n}" for n in sizes
+    cap_of = {n: next(r["max_cycles"] for r in table if r["n_links"] == n) for n in sizes}
+    caps = (
+        str(cap_of[sizes[0]])
+        if len(sizes) == 1
+        else ", ".join(f"{cap_of[n]} at n = {n}" for n in sizes)
     )
     zero_shot = (
         f" The policy was trained at n = {args.n_links} and is evaluated zero-shot at the "
