@@ -74,7 +74,8 @@ def _wait_for_the_group_to_end(group: int) -> None:
 
 
 def _leave_work(results: Path, rows: int = 30) -> None:
-    """Keep the first ``rows`` rows and half of the next line, so the next run has work left.
+    """Keep the first ``rows`` rows and half of the next line, so the next run has work left;
+    empty the distribution study's file (its header kept).
 
     A run signalled late (writing its report) may have finished every solve; this puts the
     file back to an earlier state of an interrupted run.
@@ -83,6 +84,12 @@ def _leave_work(results: Path, rows: int = 30) -> None:
     if len(lines) > rows + 2:
         cut = lines[rows + 1]
         results.write_bytes(b"".join(lines[: rows + 1]) + cut[: len(cut) // 2])
+    # The distribution study is work left too (its rows are only resumed, not compared here):
+    # without it a resumed run may end before a signal sent from a loaded machine lands.
+    study = results.parent / "distribution.csv"
+    if study.exists():
+        header = study.read_bytes().splitlines(keepends=True)[:1]
+        study.write_bytes(b"".join(header))
 
 
 def _no_time(row):
