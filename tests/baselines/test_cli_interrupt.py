@@ -5,7 +5,8 @@ subprocesses (each in its own session, so that Ctrl-C can reach its whole proces
 terminal's would): SIGKILL with 1 worker, Ctrl-C with 1 and with 2 workers, SIGKILL of the
 runner alone with 2 workers (its workers must leave by themselves). Each run is signalled as
 soon as it has appended a row (a run has work left: the file is cut back to 30 rows and half
-a line before each); while the first one runs, a second writer is refused. A last
+a line, and the distribution study's file to its header, before each; a run that still ends
+before its signal lands is run again); while the first one runs, a second writer is refused. A last
 ``--resume`` completes the grid, and ``results.csv`` then holds every solve exactly once, with
 the values of a clean run in every column but ``time_s``.
 """
@@ -30,6 +31,7 @@ from baselines.runner import RESULTS_NAME
 
 REPO = Path(__file__).resolve().parents[2]
 WAIT_S = 120  # generous bounds on a loaded machine; nothing asserts on time
+ATTEMPTS = 3  # runs of one kind of signal: a run may end before its signal lands
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "killpg"), reason="POSIX process groups")
 
@@ -106,29 +108,34 @@ def test_killed_and_interrupted_runs_resume_to_every_solve_once(quick_run, tmp_p
         (signal.SIGINT, 2, True),
         (signal.SIGKILL, 2, False),
     ):
-        if not first:
-            _leave_work(results)
-        before = len({row.key for _, row in scan_results(results)[0]}) if not first else 0
-        process = _start(out, workers, resume=not first)
-        try:
-            _wait_for_a_new_row(process, results, _lines(results))
-            if first:  # a second writer on the same directory is refused, naming it
-                assert main(["paper", "--quick", "--resume", "--out", str(out)]) == 2
-                assert str(out) in capsys.readouterr().err
-                first = False
-            if whole_group:
-                os.killpg(process.pid, sig)  # Ctrl-C reaches the workers too
-            else:
-                process.send_signal(sig)
-            _, err = process.communicate(timeout=WAIT_S)
-            _wait_for_the_group_to_end(process.pid)
-        finally:
-            if process.poll() is None or sig == signal.SIGKILL:
-                try:
-                    os.killpg(process.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                process.wait()
+        for _ in range(ATTEMPTS):
+            if not first:
+                _leave_work(results)
+            before = len({row.key for _, row in scan_results(results)[0]}) if not first else 0
+            process = _start(out, workers, resume=not first)
+            try:
+                _wait_for_a_new_row(process, results, _lines(results))
+                if first:  # a second writer on the same directory is refused, naming it
+                    assert main(["paper", "--quick", "--resume", "--out", str(out)]) == 2
+                    assert str(out) in capsys.readouterr().err
+                    first = False
+                if whole_group:
+                    os.killpg(process.pid, sig)  # Ctrl-C reaches the workers too
+                else:
+                    process.send_signal(sig)
+                _, err = process.communicate(timeout=WAIT_S)
+                _wait_for_the_group_to_end(process.pid)
+            finally:
+                if process.poll() is None or sig == signal.SIGKILL:
+                    try:
+                        os.killpg(process.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+                    process.wait()
+            if process.returncode != 0:
+                break
+            # The run ended before the signal landed (the test process was descheduled
+            # between the row and the signal): cut the file back and signal a new run.
         if sig == signal.SIGKILL:
             assert process.returncode == -signal.SIGKILL
             continue
