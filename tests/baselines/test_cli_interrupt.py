@@ -43,10 +43,19 @@ def _lines(path: Path) -> int:
         return 0
 
 
+# A terminal's shell starts a job with Ctrl-C at its default; a process started with SIGINT
+# ignored (as the test runner's state may leave it) would inherit that and could not be
+# interrupted at all, so the child restores Python's handler before the CLI runs.
+_CHILD = (
+    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "from baselines.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+
+
 def _start(out: Path, workers: int, resume: bool) -> subprocess.Popen[str]:
     argv = ["paper", "--quick", "--no-progress", "--workers", str(workers), "--out", str(out)]
     return subprocess.Popen(
-        [sys.executable, "-m", "baselines.cli", *argv, *(["--resume"] if resume else [])],
+        [sys.executable, "-c", _CHILD, *argv, *(["--resume"] if resume else [])],
         cwd=REPO,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
