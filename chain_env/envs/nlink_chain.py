@@ -152,8 +152,9 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
 
     - v0: initial version (0.1.0). Since 0.2.0, within v0: settings through
       :class:`~chain_env.config.ChainConfig` and bounded to what float64 / int64 carry
-      (``docs/decisions.md``, "Numeric bounds"); the ``"log"`` reward's ``log1p`` is the C
-      library's (last-bit differences from 0.1.0); the suite ids of
+      (``docs/decisions.md``, "Numeric bounds"); the ``"log"`` reward's ``log1p`` is the
+      project's own (``chain_env._libm``, within 1 ulp of the C library's; last-bit
+      differences from 0.1.0); the suite ids of
       :mod:`chain_env.registration`; ``NLinkChainGoal-v0`` episodes of 50 steps by default.
 
     ## Example
