@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 from collections.abc import Sequence
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from baselines.episodes import (
@@ -133,32 +134,19 @@ def evaluate_run(
             # A joints-mode shared policy: the same weights in the policy of this n.
             from train.shared import joints_policy_at
 
-            acting = _NetworkAt(joints_policy_at(policy.model.policy, n))
+            network = joints_policy_at(policy.model.policy, n)
+            # PPOPolicy acts through a model's policy and spaces: this n's.
+            model = SimpleNamespace(
+                policy=network,
+                observation_space=network.observation_space,
+                action_space=network.action_space,
+            )
+            acting = PPOPolicy(model)
         block = evaluate_policies(acting, args, n_episodes, eval_seed, cap, eval_start, n)
         rows += block
         table += [{"n_links": n, **summary} for summary in summarize_by_policy(block)]
     _write_tables(directory, rows, table, args, eval_seed, eval_start)
     return table
-
-
-class _NetworkAt:
-    """An SB3 policy network with ``predict`` on raw observations (clipped actions)."""
-
-    def __init__(self, network: Any) -> None:
-        self.network = network
-
-    def predict(self, observation: Any, deterministic: bool = True, **_: Any) -> tuple[Any, None]:
-        import numpy as np
-        import torch
-
-        obs = np.asarray(observation, dtype=np.float32)
-        single = obs.ndim == 1
-        with torch.no_grad():
-            actions = self.network._predict(
-                torch.as_tensor(obs.reshape(1, -1) if single else obs), deterministic=True
-            ).numpy()
-        actions = np.clip(actions, -1.0, 1.0)
-        return (actions[0] if single else actions), None
 
 
 def _write_tables(

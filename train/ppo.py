@@ -524,8 +524,6 @@ def _policy_kwargs(args: Args, arch: list[int], activation: Any) -> dict[str, An
     }
     if args.features == "shared" and args.action_mode == "cyclic":
         kwargs["max_step"] = math.radians(args.max_step_deg)
-    elif args.features == "shared":
-        kwargs["net_arch"] = list(arch)
     elif args.features == "kinematic":
         kwargs["features_extractor_class"] = KinematicFeatures
         kwargs["features_extractor_kwargs"] = {"n_links": args.n_links}
