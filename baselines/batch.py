@@ -5,7 +5,8 @@ same cycles, reached flag, position and joint updates, final error and ``q``, bi
 Only ``time_s`` differs (one wall time for the whole batch).
 
 * ``"ccd"`` and ``"iccd"`` run in one compiled call (numba ``prange`` over the rows, each row
-  the one-solve kernel of ``solve``, :func:`baselines.kernels.solve_cyclic`), spread over the
+  the cycles of the one-solve kernel of ``solve``, two rows at a time per thread:
+  :func:`baselines.kernels.solve_cyclic_rows`), spread over the
   available cores (``workers`` caps the threads); then numpy's ``arctan2`` of the final joints
   and :func:`baselines.kernels.end_error` of every row, in a second compiled call, as ``solve``
   does for one.
@@ -39,7 +40,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from baselines.kernels import end_error, solve_cyclic
+from baselines.kernels import end_error, solve_cyclic_rows
 from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
 from baselines.solve import _chain_of, _check_method, _solve_sequence
 from chain_env.constants import DEFAULT_ERROR_LIMIT
@@ -352,20 +353,15 @@ def _cyclic_batch(
     """Row ``k``: :func:`~baselines.kernels.solve_cyclic` from ``q0[k]`` to ``targets[k]``.
 
     ``zc[k]``, ``zs[k]`` receive the row's final joints (cos and sin). The ``stride`` threads
-    take every ``stride``-th row (thread ``s`` the rows ``s, s + stride, ...``), so that a
-    batch whose hard targets come together (sorted by radius, say) still shares the work
-    evenly.
+    take every ``stride``-th row (thread ``s`` the rows ``s, s + stride, ...``, two at a time:
+    :func:`~baselines.kernels.solve_cyclic_rows`), so that a batch whose hard targets come
+    together (sorted by radius, say) still shares the work evenly.
     """
-    rows = targets.shape[0]
     for s in numba.prange(stride):
-        for k in range(s, rows, stride):
-            c, p, m = solve_cyclic(
-                lengths, q0[k], targets[k, 0], targets[k, 1], cos_step, sin_step, clamp,
-                limit_sq, max_cycles, iccd, zc[k], zs[k],
-            )  # fmt: skip
-            cycles[k] = c
-            position_updates[k] = p
-            moves[k] = m
+        solve_cyclic_rows(
+            lengths, q0, targets, cos_step, sin_step, clamp, limit_sq, max_cycles, iccd, zc, zs,
+            cycles, position_updates, moves, np.int64(s), stride,
+        )  # fmt: skip
 
 
 @numba.njit(parallel=True, cache=True, nogil=True)

@@ -45,6 +45,7 @@ __all__ = [
     "pairwise_sum",
     "run_cyclic",
     "solve_cyclic",
+    "solve_cyclic_rows",
 ]
 
 IntArray = npt.NDArray[np.int64]
@@ -63,19 +64,100 @@ def _rebuild(
 ) -> None:
     """Recompute absolute rotations and positions of links ``start..n-1`` (and the end point)."""
     n = lengths.shape[0]
+    # The running rotation and position stay in registers: read back from the arrays, each link
+    # would wait for the store of the one before it.
+    if start == 0:
+        rot_c = 1.0
+        rot_s = 0.0
+        x = px[0]
+        y = py[0]
+    else:
+        rot_c = ac[start - 1]
+        rot_s = a_s[start - 1]
+        x = px[start]
+        y = py[start]
     for j in range(start, n):
+        c = zc[j]
+        s = zs[j]
         # One Newton step towards |z| = 1 keeps the unit complex joints from drifting in length.
-        scale = 0.5 * (3.0 - (zc[j] * zc[j] + zs[j] * zs[j]))
-        zc[j] *= scale
-        zs[j] *= scale
+        scale = 0.5 * (3.0 - (c * c + s * s))
+        c *= scale
+        s *= scale
+        zc[j] = c
+        zs[j] = s
         if j == 0:
-            ac[0] = zc[0]
-            a_s[0] = zs[0]
+            rot_c, rot_s = c, s
         else:
-            ac[j] = ac[j - 1] * zc[j] - a_s[j - 1] * zs[j]
-            a_s[j] = ac[j - 1] * zs[j] + a_s[j - 1] * zc[j]
-        px[j + 1] = px[j] + lengths[j] * ac[j]
-        py[j + 1] = py[j] + lengths[j] * a_s[j]
+            rot_c, rot_s = rot_c * c - rot_s * s, rot_c * s + rot_s * c
+        ac[j] = rot_c
+        a_s[j] = rot_s
+        x = x + lengths[j] * rot_c
+        y = y + lengths[j] * rot_s
+        px[j + 1] = x
+        py[j + 1] = y
+
+
+@numba.njit(inline="always")
+def _cycle(
+    i: int,
+    ex: float,
+    ey: float,
+    tx: float,
+    ty: float,
+    px: FloatArray,
+    py: FloatArray,
+    zc: FloatArray,
+    zs: FloatArray,
+    cos_step: float,
+    sin_step: float,
+    clamp: bool,
+    cos_sq: float,
+) -> tuple[float, float, bool]:
+    """One cycle at joint ``i``: rotate ``(zc[i], zs[i])`` and move the end point ``(ex, ey)``.
+
+    ``(px[i], py[i])`` is the joint's position (it does not move during a pass). Returns the new
+    end point and whether the joint moved.
+    """
+    bx = px[i]
+    by = py[i]
+    ux = ex - bx
+    uy = ey - by
+    wx = tx - bx
+    wy = ty - by
+    uu = ux * ux + uy * uy
+    ww = wx * wx + wy * wy
+    prod = uu * ww
+    d = ux * wx + uy * wy
+    c = ux * wy - uy * wx
+    if not (prod > 0.0 and (c != 0.0 or d < 0.0)):
+        return ex, ey, False
+    # |delta| > max_step  <=>  d < cos_step |u| |w|, decided on squares.
+    if not clamp:
+        clamped = False
+    elif cos_step >= 0.0:
+        clamped = d < 0.0 or d * d < cos_sq * prod
+    else:
+        clamped = d < 0.0 and d * d > cos_sq * prod
+    if clamped:
+        rc = cos_step
+        rs = math.copysign(sin_step, c)
+        ex = bx + rc * ux - rs * uy
+        ey = by + rs * ux + rc * uy
+    else:
+        # 1 / |w| depends only on the fixed joint, not on the moving end point, so the CPU
+        # computes it off the cycle-to-cycle dependency chain.
+        inv_w = 1.0 / math.sqrt(ww)
+        norm_u = math.sqrt(uu)
+        k = norm_u * inv_w
+        ex = bx + wx * k
+        ey = by + wy * k
+        inv = inv_w / norm_u  # 1 / (|u| |w|)
+        rc = d * inv
+        rs = c * inv
+    zci = zc[i]
+    zc[i] = zci * rc - zs[i] * rs
+    zs[i] = zci * rs + zs[i] * rc
+    return ex, ey, True
 
 
 @numba.njit(cache=True)
@@ -144,44 +226,10 @@ def cyclic_kernel(
         # The pass is cut short where the cap falls, so the loop needs no per-cycle cap test.
         lowest = n - min(window, max_cycles - cycles)
         for i in range(n - 1, lowest - 1, -1):
-            bx = px[i]
-            by = py[i]
-            ux = ex - bx
-            uy = ey - by
-            wx = tx - bx
-            wy = ty - by
-            uu = ux * ux + uy * uy
-            ww = wx * wx + wy * wy
-            prod = uu * ww
-            d = ux * wx + uy * wy
-            c = ux * wy - uy * wx
-            if prod > 0.0 and (c != 0.0 or d < 0.0):
-                # |delta| > max_step  <=>  d < cos_step |u| |w|, decided on squares.
-                if not clamp:
-                    clamped = False
-                elif cos_step >= 0.0:
-                    clamped = d < 0.0 or d * d < cos_sq * prod
-                else:
-                    clamped = d < 0.0 and d * d > cos_sq * prod
-                if clamped:
-                    rc = cos_step
-                    rs = math.copysign(sin_step, c)
-                    ex = bx + rc * ux - rs * uy
-                    ey = by + rs * ux + rc * uy
-                else:
-                    # 1 / |w| depends only on the fixed joint, not on the moving end point, so
-                    # the CPU computes it off the cycle-to-cycle dependency chain.
-                    inv_w = 1.0 / math.sqrt(ww)
-                    norm_u = math.sqrt(uu)
-                    k = norm_u * inv_w
-                    ex = bx + wx * k
-                    ey = by + wy * k
-                    inv = inv_w / norm_u  # 1 / (|u| |w|)
-                    rc = d * inv
-                    rs = c * inv
-                zci = zc[i]
-                zc[i] = zci * rc - zs[i] * rs
-                zs[i] = zci * rs + zs[i] * rc
+            ex, ey, moved = _cycle(
+                i, ex, ey, tx, ty, px, py, zc, zs, cos_step, sin_step, clamp, cos_sq
+            )
+            if moved:
                 dirty = i
                 moves += 1
             cycles += 1
@@ -231,6 +279,238 @@ def solve_cyclic(
         np.empty(0, dtype=np.int64), np.empty(2),
     )  # fmt: skip
     return cycles, position_updates, moves
+
+
+# A row's place in the two-row loop of :func:`solve_cyclic_rows`: (row, end x, end y, target x,
+# target y, next joint, lowest joint of the pass, iCCD window, lowest joint moved since the last
+# rebuild, cycles, position updates, joint moves). Row -1: the slot is empty.
+_Slot = tuple[int, float, float, float, float, int, int, int, int, int, int, int]
+# The settings of every row: (cos_step, sin_step, clamp, cos_step**2, limit_sq, max_cycles, iccd).
+_Settings = tuple[float, float, bool, float, float, int, bool]
+
+
+@numba.njit(cache=True)
+def _store_row(
+    row: int,
+    zc: FloatArray,
+    zs: FloatArray,
+    counts: tuple[int, int, int],
+    zc_out: FloatArray,
+    zs_out: FloatArray,
+    cycles_out: IntArray,
+    updates_out: IntArray,
+    moves_out: IntArray,
+) -> None:
+    """Write a finished row's joints and counters (cycles, position updates, joint moves)."""
+    zc_out[row, :] = zc
+    zs_out[row, :] = zs
+    cycles_out[row], updates_out[row], moves_out[row] = counts
+
+
+@numba.njit(cache=True)
+def _take_row(
+    row: int,
+    stride: int,
+    lengths: FloatArray,
+    q0: FloatArray,
+    targets: FloatArray,
+    settings: _Settings,
+    zc: FloatArray,
+    zs: FloatArray,
+    ac: FloatArray,
+    a_s: FloatArray,
+    px: FloatArray,
+    py: FloatArray,
+    zc_out: FloatArray,
+    zs_out: FloatArray,
+    cycles_out: IntArray,
+    updates_out: IntArray,
+    moves_out: IntArray,
+) -> tuple[_Slot, int]:
+    """Start the first of the rows ``row, row + stride, ...`` that needs a cycle.
+
+    A row already within the limit (or with a cap of 0) is finished on the spot, as
+    :func:`cyclic_kernel` finishes it. Returns the slot and the row after it.
+    """
+    limit_sq, max_cycles, iccd = settings[4], settings[5], settings[6]
+    n = lengths.shape[0]
+    while row < targets.shape[0]:
+        for j in range(n):
+            zc[j] = math.cos(q0[row, j])
+            zs[j] = math.sin(q0[row, j])
+        _rebuild(lengths, zc, zs, ac, a_s, px, py, 0)
+        ex = px[n]
+        ey = py[n]
+        tx = targets[row, 0]
+        ty = targets[row, 1]
+        dx = ex - tx
+        dy = ey - ty
+        if dx * dx + dy * dy < limit_sq or max_cycles <= 0:
+            _store_row(row, zc, zs, (0, 0, 0), zc_out, zs_out, cycles_out, updates_out, moves_out)
+            row += stride
+            continue
+        window = n if not iccd else 1
+        lowest = n - min(window, max_cycles)
+        return (row, ex, ey, tx, ty, n - 1, lowest, window, n, 0, 0, 0), row + stride
+    return (-1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, n, 0, 0, 0), row
+
+
+@numba.njit(inline="always")
+def _slot_cycle(
+    slot: _Slot,
+    px: FloatArray,
+    py: FloatArray,
+    zc: FloatArray,
+    zs: FloatArray,
+    settings: _Settings,
+    n: int,
+) -> tuple[_Slot, bool, bool]:
+    """One cycle of the slot's row, as :func:`cyclic_kernel` runs it.
+
+    Returns the slot, whether the row reached the target and whether it must turn (reached, or
+    at the end of its pass: :func:`_slot_turn`). The turn is a separate, called function:
+    with its branches inlined here, numba kept a reference count update per array per cycle
+    (about 5x slower).
+    """
+    row, ex, ey, tx, ty, i, lowest, window, dirty, cycles, updates, moves = slot
+    cos_step, sin_step, clamp, cos_sq, limit_sq, _, _ = settings
+    ex, ey, moved = _cycle(i, ex, ey, tx, ty, px, py, zc, zs, cos_step, sin_step, clamp, cos_sq)
+    if moved:
+        dirty = i
+        moves += 1
+    cycles += 1
+    updates += n - i
+    dx = ex - tx
+    dy = ey - ty
+    reached = dx * dx + dy * dy < limit_sq
+    slot = (row, ex, ey, tx, ty, i - 1, lowest, window, dirty, cycles, updates, moves)
+    return slot, reached, reached or i == lowest
+
+
+@numba.njit(cache=True)
+def _slot_turn(
+    slot: _Slot,
+    reached: bool,
+    next_row: int,
+    stride: int,
+    lengths: FloatArray,
+    q0: FloatArray,
+    targets: FloatArray,
+    settings: _Settings,
+    zc: FloatArray,
+    zs: FloatArray,
+    ac: FloatArray,
+    a_s: FloatArray,
+    px: FloatArray,
+    py: FloatArray,
+    zc_out: FloatArray,
+    zs_out: FloatArray,
+    cycles_out: IntArray,
+    updates_out: IntArray,
+    moves_out: IntArray,
+) -> tuple[_Slot, int]:
+    """The turn :func:`_slot_cycle` asked for: the next pass, or the next row.
+
+    The next pass starts as :func:`cyclic_kernel` starts it. A row that reached the target or
+    the cap is stored and the slot takes the next row. Returns the slot and the next row.
+    """
+    row, ex, ey, tx, ty, _, lowest, window, dirty, cycles, updates, moves = slot
+    max_cycles, iccd = settings[5], settings[6]
+    n = lengths.shape[0]
+    if not reached:
+        if iccd:
+            window = window + 1 if window < n else 1
+        if cycles < max_cycles:
+            if dirty < n:
+                _rebuild(lengths, zc, zs, ac, a_s, px, py, dirty)
+                ex = px[n]
+                ey = py[n]
+                dirty = n
+            lowest = n - min(window, max_cycles - cycles)
+            slot = (row, ex, ey, tx, ty, n - 1, lowest, window, dirty, cycles, updates, moves)
+            return slot, next_row
+    counts = (cycles, updates, moves)
+    _store_row(row, zc, zs, counts, zc_out, zs_out, cycles_out, updates_out, moves_out)
+    return _take_row(
+        next_row, stride, lengths, q0, targets, settings, zc, zs, ac, a_s, px, py, zc_out,
+        zs_out, cycles_out, updates_out, moves_out,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def solve_cyclic_rows(
+    lengths: FloatArray,
+    q0: FloatArray,
+    targets: FloatArray,
+    cos_step: float,
+    sin_step: float,
+    clamp: bool,
+    limit_sq: float,
+    max_cycles: int,
+    iccd: bool,
+    zc_out: FloatArray,
+    zs_out: FloatArray,
+    cycles_out: IntArray,
+    updates_out: IntArray,
+    moves_out: IntArray,
+    first: int,
+    stride: int,
+) -> None:
+    """:func:`solve_cyclic` on the rows ``first, first + stride, ...``, two at a time.
+
+    Two rows advance in turn, one cycle each, so that the CPU overlaps their dependency chains
+    (a row's cycle waits on its previous cycle's end point); a finished row's slot takes the
+    next row. Each row does :func:`cyclic_kernel`'s operations in its order, so row ``k`` is bit
+    for bit ``solve_cyclic(lengths, q0[k], *targets[k], ...)``.
+
+    Args:
+        lengths: Link lengths, shape ``(n,)``.
+        q0: Start angles, shape ``(N, n)``.
+        targets: Shape ``(N, 2)``.
+        cos_step: ``cos(max_step)``.
+        sin_step: ``sin(max_step)``.
+        clamp: ``max_step < pi``.
+        limit_sq: ``error_limit ** 2``.
+        max_cycles: The cycle cap.
+        iccd: Which schedule.
+        zc_out: Shape ``(N, n)``; row ``k`` receives the final ``cos q``.
+        zs_out: Shape ``(N, n)``; the final ``sin q``.
+        cycles_out: Shape ``(N,)``; cycles run.
+        updates_out: Shape ``(N,)``; position updates.
+        moves_out: Shape ``(N,)``; joint moves.
+        first: The first row.
+        stride: The step between rows.
+    """
+    n = lengths.shape[0]
+    settings = (cos_step, sin_step, clamp, cos_step * cos_step, limit_sq, max_cycles, iccd)
+    # Each slot's own joints, absolute rotations and positions (see _rebuild).
+    zc_a, zs_a, ac_a, as_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    px_a, py_a = np.zeros(n + 1), np.zeros(n + 1)
+    zc_b, zs_b, ac_b, as_b = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    px_b, py_b = np.zeros(n + 1), np.zeros(n + 1)
+    slot_a, row = _take_row(
+        first, stride, lengths, q0, targets, settings, zc_a, zs_a, ac_a, as_a, px_a, py_a,
+        zc_out, zs_out, cycles_out, updates_out, moves_out,
+    )  # fmt: skip
+    slot_b, row = _take_row(
+        row, stride, lengths, q0, targets, settings, zc_b, zs_b, ac_b, as_b, px_b, py_b,
+        zc_out, zs_out, cycles_out, updates_out, moves_out,
+    )  # fmt: skip
+    while slot_a[0] >= 0 or slot_b[0] >= 0:
+        if slot_a[0] >= 0:
+            slot_a, reached, turn = _slot_cycle(slot_a, px_a, py_a, zc_a, zs_a, settings, n)
+            if turn:
+                slot_a, row = _slot_turn(
+                    slot_a, reached, row, stride, lengths, q0, targets, settings, zc_a, zs_a,
+                    ac_a, as_a, px_a, py_a, zc_out, zs_out, cycles_out, updates_out, moves_out,
+                )  # fmt: skip
+        if slot_b[0] >= 0:
+            slot_b, reached, turn = _slot_cycle(slot_b, px_b, py_b, zc_b, zs_b, settings, n)
+            if turn:
+                slot_b, row = _slot_turn(
+                    slot_b, reached, row, stride, lengths, q0, targets, settings, zc_b, zs_b,
+                    ac_b, as_b, px_b, py_b, zc_out, zs_out, cycles_out, updates_out, moves_out,
+                )  # fmt: skip
 
 
 @numba.njit(cache=True)
