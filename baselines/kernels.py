@@ -368,7 +368,7 @@ def _slot_cycle(
     """One cycle of the slot's row, as :func:`cyclic_kernel` runs it.
 
     Returns the slot, whether the row reached the target and whether it must turn (reached, or
-    at the end of its pass: :func:`_slot_turn`). The turn is a separate, called function:
+    at the end of its pass: :func:`_next_pass`). The turn is a separate, called function:
     with its branches inlined here, numba kept a reference count update per array per cycle
     (about 5x slower).
     """
@@ -387,10 +387,45 @@ def _slot_cycle(
     return slot, reached, reached or i == lowest
 
 
-@numba.njit(cache=True)
-def _slot_turn(
+@numba.njit(inline="always")
+def _next_pass(
     slot: _Slot,
     reached: bool,
+    lengths: FloatArray,
+    zc: FloatArray,
+    zs: FloatArray,
+    ac: FloatArray,
+    a_s: FloatArray,
+    px: FloatArray,
+    py: FloatArray,
+    settings: _Settings,
+) -> tuple[_Slot, bool]:
+    """The turn :func:`_slot_cycle` asked for, unless the row is done: its next pass.
+
+    The pass starts as :func:`cyclic_kernel` starts it. Returns the slot and whether the row
+    goes on (``False``: it reached the target or the cap, for :func:`_next_row`).
+    """
+    row, ex, ey, tx, ty, _, lowest, window, dirty, cycles, updates, moves = slot
+    if reached:
+        return slot, False
+    max_cycles, iccd = settings[5], settings[6]
+    n = lengths.shape[0]
+    if iccd:
+        window = window + 1 if window < n else 1
+    if cycles >= max_cycles:
+        return slot, False
+    if dirty < n:
+        _rebuild(lengths, zc, zs, ac, a_s, px, py, dirty)
+        ex = px[n]
+        ey = py[n]
+        dirty = n
+    lowest = n - min(window, max_cycles - cycles)
+    return (row, ex, ey, tx, ty, n - 1, lowest, window, dirty, cycles, updates, moves), True
+
+
+@numba.njit(cache=True)
+def _next_row(
+    slot: _Slot,
     next_row: int,
     stride: int,
     lengths: FloatArray,
@@ -409,26 +444,8 @@ def _slot_turn(
     updates_out: IntArray,
     moves_out: IntArray,
 ) -> tuple[_Slot, int]:
-    """The turn :func:`_slot_cycle` asked for: the next pass, or the next row.
-
-    The next pass starts as :func:`cyclic_kernel` starts it. A row that reached the target or
-    the cap is stored and the slot takes the next row. Returns the slot and the next row.
-    """
-    row, ex, ey, tx, ty, _, lowest, window, dirty, cycles, updates, moves = slot
-    max_cycles, iccd = settings[5], settings[6]
-    n = lengths.shape[0]
-    if not reached:
-        if iccd:
-            window = window + 1 if window < n else 1
-        if cycles < max_cycles:
-            if dirty < n:
-                _rebuild(lengths, zc, zs, ac, a_s, px, py, dirty)
-                ex = px[n]
-                ey = py[n]
-                dirty = n
-            lowest = n - min(window, max_cycles - cycles)
-            slot = (row, ex, ey, tx, ty, n - 1, lowest, window, dirty, cycles, updates, moves)
-            return slot, next_row
+    """Store the slot's finished row and start the next one; returns the slot and the row after."""
+    row, _, _, _, _, _, _, _, _, cycles, updates, moves = slot
     counts = (cycles, updates, moves)
     _store_row(row, zc, zs, counts, zc_out, zs_out, cycles_out, updates_out, moves_out)
     return _take_row(
@@ -500,17 +517,25 @@ def solve_cyclic_rows(
         if slot_a[0] >= 0:
             slot_a, reached, turn = _slot_cycle(slot_a, px_a, py_a, zc_a, zs_a, settings, n)
             if turn:
-                slot_a, row = _slot_turn(
-                    slot_a, reached, row, stride, lengths, q0, targets, settings, zc_a, zs_a,
-                    ac_a, as_a, px_a, py_a, zc_out, zs_out, cycles_out, updates_out, moves_out,
-                )  # fmt: skip
+                slot_a, more = _next_pass(
+                    slot_a, reached, lengths, zc_a, zs_a, ac_a, as_a, px_a, py_a, settings
+                )
+                if not more:
+                    slot_a, row = _next_row(
+                        slot_a, row, stride, lengths, q0, targets, settings, zc_a, zs_a, ac_a,
+                        as_a, px_a, py_a, zc_out, zs_out, cycles_out, updates_out, moves_out,
+                    )  # fmt: skip
         if slot_b[0] >= 0:
             slot_b, reached, turn = _slot_cycle(slot_b, px_b, py_b, zc_b, zs_b, settings, n)
             if turn:
-                slot_b, row = _slot_turn(
-                    slot_b, reached, row, stride, lengths, q0, targets, settings, zc_b, zs_b,
-                    ac_b, as_b, px_b, py_b, zc_out, zs_out, cycles_out, updates_out, moves_out,
-                )  # fmt: skip
+                slot_b, more = _next_pass(
+                    slot_b, reached, lengths, zc_b, zs_b, ac_b, as_b, px_b, py_b, settings
+                )
+                if not more:
+                    slot_b, row = _next_row(
+                        slot_b, row, stride, lengths, q0, targets, settings, zc_b, zs_b, ac_b,
+                        as_b, px_b, py_b, zc_out, zs_out, cycles_out, updates_out, moves_out,
+                    )  # fmt: skip
 
 
 @numba.njit(cache=True)
