@@ -137,6 +137,31 @@ def test_a_start_within_the_limit_takes_no_cycle(method):
     assert_batch_is_solve(batch, method, 4, np.array([at_start, [1.0, 2.0]]), 10.0, q0=q0)
 
 
+@pytest.mark.parametrize("method", COMPILED_METHODS)
+@pytest.mark.parametrize("rows", [1, 2, 3, 9])
+@pytest.mark.parametrize("workers", [1, 2])
+def test_rows_of_every_length_side_by_side(method, rows, workers):
+    # One thread solves its rows two at a time and a finished row's place takes the next: rows
+    # that end at once (reached at the start), early, late and at the cap, in mixed orders.
+    n = 5
+    q0 = np.array([0.3, -0.2, 0.5, 0.1, -0.4])
+    rng = np.random.default_rng(20 + rows)
+    kinds = [
+        end_point(q0, np.ones(n)) + np.array([0.0, 0.004]),  # within the limit at the start
+        np.array([5.5, 0.0]),  # unreachable: runs to the cap
+        *sample_targets(rng, np.ones(n), 3),
+    ]
+    targets = np.array([kinds[k] for k in rng.integers(0, len(kinds), rows)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the unreachable rows' warning
+        for cap in (1, 2, 7, 400):
+            batch = solve_batch(method, n, targets, 10.0, q0=q0, max_cycles=cap, workers=workers)
+            assert batch.cycles.max() <= cap
+            assert_batch_is_solve(batch, method, n, targets, 10.0, q0=q0, max_cycles=cap)
+            moves = [solve(method, n, t, 10.0, q0=q0, max_cycles=cap).extra for t in targets]
+            assert batch.extra["joint_moves"].tolist() == [m["joint_moves"] for m in moves]
+
+
 @pytest.mark.parametrize("method", ["jt", "dls", "fabrik"])
 def test_other_methods_loop_over_solve(method):
     rng = np.random.default_rng(5)
