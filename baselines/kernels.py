@@ -1,8 +1,10 @@
 """Compiled CCD and iCCD kernels (numba): an amortised O(1) update per cycle.
 
 One kernel, :func:`cyclic_kernel`, runs both joint schedules (``docs/semantics.md``, "A
-cycle" and "Joint schedules"); :func:`run_cyclic` is its typed Python front end. The cycle is
-the contract's, computed without a transcendental function:
+cycle" and "Joint schedules"); :func:`run_cyclic` is its typed Python front end, and
+:func:`solve_cyclic_rows` runs the rows of a batch two at a time with the same cycle
+(:func:`_cycle`), so that one row's dependency chain fills the other's wait. The cycle is the
+contract's, computed without a transcendental function:
 
 * Joint rotations are kept as unit complex numbers ``z_i = (cos q_i, sin q_i)``; the absolute
   rotation of link ``i`` is ``z_0 z_1 ... z_i``.
