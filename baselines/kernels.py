@@ -311,6 +311,7 @@ def _store_row(
 
 @numba.njit(cache=True)
 def _take_row(
+    slot: _Slot,
     row: int,
     stride: int,
     lengths: FloatArray,
@@ -329,11 +330,15 @@ def _take_row(
     updates_out: IntArray,
     moves_out: IntArray,
 ) -> tuple[_Slot, int]:
-    """Start the first of the rows ``row, row + stride, ...`` that needs a cycle.
+    """Store the slot's finished row (if any) and start the next row that needs a cycle.
 
-    A row already within the limit (or with a cap of 0) is finished on the spot, as
-    :func:`cyclic_kernel` finishes it. Returns the slot and the row after it.
+    The next row is the first of ``row, row + stride, ...`` that needs one: a row within the
+    limit at its start (or with a cap of 0) is finished on the spot, as :func:`cyclic_kernel`
+    finishes it. Returns the slot (row -1: none left) and the row after.
     """
+    if slot[0] >= 0:
+        counts = (slot[9], slot[10], slot[11])
+        _store_row(slot[0], zc, zs, counts, zc_out, zs_out, cycles_out, updates_out, moves_out)
     limit_sq, max_cycles, iccd = settings[4], settings[5], settings[6]
     n = lengths.shape[0]
     while row < targets.shape[0]:
@@ -405,7 +410,7 @@ def _next_pass(
     """The turn :func:`_slot_cycle` asked for, unless the row is done: its next pass.
 
     The pass starts as :func:`cyclic_kernel` starts it. Returns the slot and whether the row
-    goes on (``False``: it reached the target or the cap, for :func:`_next_row`).
+    goes on (``False``: it reached the target or the cap, for :func:`_take_row`).
     """
     row, ex, ey, tx, ty, _, lowest, window, dirty, cycles, updates, moves = slot
     if reached:
@@ -423,37 +428,6 @@ def _next_pass(
         dirty = n
     lowest = n - min(window, max_cycles - cycles)
     return (row, ex, ey, tx, ty, n - 1, lowest, window, dirty, cycles, updates, moves), True
-
-
-@numba.njit(cache=True)
-def _next_row(
-    slot: _Slot,
-    next_row: int,
-    stride: int,
-    lengths: FloatArray,
-    q0: FloatArray,
-    targets: FloatArray,
-    settings: _Settings,
-    zc: FloatArray,
-    zs: FloatArray,
-    ac: FloatArray,
-    a_s: FloatArray,
-    px: FloatArray,
-    py: FloatArray,
-    zc_out: FloatArray,
-    zs_out: FloatArray,
-    cycles_out: IntArray,
-    updates_out: IntArray,
-    moves_out: IntArray,
-) -> tuple[_Slot, int]:
-    """Store the slot's finished row and start the next one; returns the slot and the row after."""
-    row, _, _, _, _, _, _, _, _, cycles, updates, moves = slot
-    counts = (cycles, updates, moves)
-    _store_row(row, zc, zs, counts, zc_out, zs_out, cycles_out, updates_out, moves_out)
-    return _take_row(
-        next_row, stride, lengths, q0, targets, settings, zc, zs, ac, a_s, px, py, zc_out,
-        zs_out, cycles_out, updates_out, moves_out,
-    )  # fmt: skip
 
 
 @numba.njit(cache=True)
@@ -507,12 +481,13 @@ def solve_cyclic_rows(
     px_a, py_a = np.zeros(n + 1), np.zeros(n + 1)
     zc_b, zs_b, ac_b, as_b = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     px_b, py_b = np.zeros(n + 1), np.zeros(n + 1)
+    empty = (-1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, n, 0, 0, 0)
     slot_a, row = _take_row(
-        first, stride, lengths, q0, targets, settings, zc_a, zs_a, ac_a, as_a, px_a, py_a,
+        empty, first, stride, lengths, q0, targets, settings, zc_a, zs_a, ac_a, as_a, px_a, py_a,
         zc_out, zs_out, cycles_out, updates_out, moves_out,
     )  # fmt: skip
     slot_b, row = _take_row(
-        row, stride, lengths, q0, targets, settings, zc_b, zs_b, ac_b, as_b, px_b, py_b,
+        empty, row, stride, lengths, q0, targets, settings, zc_b, zs_b, ac_b, as_b, px_b, py_b,
         zc_out, zs_out, cycles_out, updates_out, moves_out,
     )  # fmt: skip
     while slot_a[0] >= 0 or slot_b[0] >= 0:
@@ -523,7 +498,7 @@ def solve_cyclic_rows(
                     slot_a, reached, lengths, zc_a, zs_a, ac_a, as_a, px_a, py_a, settings
                 )
                 if not more:
-                    slot_a, row = _next_row(
+                    slot_a, row = _take_row(
                         slot_a, row, stride, lengths, q0, targets, settings, zc_a, zs_a, ac_a,
                         as_a, px_a, py_a, zc_out, zs_out, cycles_out, updates_out, moves_out,
                     )  # fmt: skip
@@ -534,7 +509,7 @@ def solve_cyclic_rows(
                     slot_b, reached, lengths, zc_b, zs_b, ac_b, as_b, px_b, py_b, settings
                 )
                 if not more:
-                    slot_b, row = _next_row(
+                    slot_b, row = _take_row(
                         slot_b, row, stride, lengths, q0, targets, settings, zc_b, zs_b, ac_b,
                         as_b, px_b, py_b, zc_out, zs_out, cycles_out, updates_out, moves_out,
                     )  # fmt: skip
