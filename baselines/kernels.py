@@ -490,6 +490,8 @@ def solve_cyclic_rows(
         empty, row, stride, lengths, q0, targets, settings, zc_b, zs_b, ac_b, as_b, px_b, py_b,
         zc_out, zs_out, cycles_out, updates_out, moves_out,
     )  # fmt: skip
+    # The two slots' steps are written out: folded into one inlined helper that takes every
+    # array, they cost a reference count update per array per cycle (see _slot_cycle).
     while slot_a[0] >= 0 or slot_b[0] >= 0:
         if slot_a[0] >= 0:
             slot_a, reached, turn = _slot_cycle(slot_a, px_a, py_a, zc_a, zs_a, settings, n)
