@@ -6,9 +6,9 @@ Only ``time_s`` differs (one wall time for the whole batch).
 
 * ``"ccd"`` and ``"iccd"`` run in one compiled call (numba ``prange`` over the rows, each row
   the cycles of the one-solve kernel of ``solve``, two rows at a time per thread:
-  :func:`baselines.kernels.solve_cyclic_rows`), spread over the
-  available cores (``workers`` caps the threads); then numpy's ``arctan2`` of the final joints
-  and :func:`baselines.kernels.end_error` of every row, in a second compiled call, as ``solve``
+  :func:`baselines.kernels.solve_cyclic_rows`), spread over the available cores (``workers``
+  caps the threads); then numpy's ``arctan2`` of the final joints and
+  :func:`baselines.kernels.end_error` of every row, in a second compiled call, as ``solve``
   does for one.
 * The other methods (``"jt"``, ``"dls"``, ``"fabrik"``, ``"two_joint"``) loop over the solver
   of :func:`baselines.solve.solve` in this thread.
