@@ -339,7 +339,7 @@ def _take_row(
     if slot[0] >= 0:
         counts = (slot[9], slot[10], slot[11])
         _store_row(slot[0], zc, zs, counts, zc_out, zs_out, cycles_out, updates_out, moves_out)
-    limit_sq, max_cycles, iccd = settings[4], settings[5], settings[6]
+    _, _, _, _, limit_sq, max_cycles, iccd = settings
     n = lengths.shape[0]
     while row < targets.shape[0]:
         for j in range(n):
@@ -415,7 +415,7 @@ def _next_pass(
     row, ex, ey, tx, ty, _, lowest, window, dirty, cycles, updates, moves = slot
     if reached:
         return slot, False
-    max_cycles, iccd = settings[5], settings[6]
+    _, _, _, _, _, max_cycles, iccd = settings
     n = lengths.shape[0]
     if iccd:
         window = window + 1 if window < n else 1

@@ -157,9 +157,8 @@ def test_rows_of_every_length_side_by_side(method, rows, workers):
         for cap in (1, 2, 7, 400):
             batch = solve_batch(method, n, targets, 10.0, q0=q0, max_cycles=cap, workers=workers)
             assert batch.cycles.max() <= cap
+            # Every field of every row, ``extra`` (the joint moves) included.
             assert_batch_is_solve(batch, method, n, targets, 10.0, q0=q0, max_cycles=cap)
-            moves = [solve(method, n, t, 10.0, q0=q0, max_cycles=cap).extra for t in targets]
-            assert batch.extra["joint_moves"].tolist() == [m["joint_moves"] for m in moves]
 
 
 @pytest.mark.parametrize("method", ["jt", "dls", "fabrik"])
