@@ -40,6 +40,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from baselines.cores import check_workers
 from baselines.kernels import end_error, solve_cyclic_rows
 from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
 from baselines.solve import _chain_of, _check_method, _solve_sequence
@@ -294,23 +295,6 @@ def _check_starts(q0: object, rows: int, n: int) -> FloatArray:
     return np.ascontiguousarray(starts)
 
 
-def _check_workers(workers: object) -> int:
-    from baselines.runner import available_cores
-
-    cores = available_cores()
-    if workers is None:
-        return cores
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be None or an integer >= 1, got {workers!r}")
-    if workers > cores:
-        warnings.warn(
-            f"workers={workers} exceeds the {cores} CPU core(s) available: using {cores}",
-            stacklevel=3,
-        )
-        return cores
-    return int(workers)
-
-
 def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
     # The test of chain_env.task.check_reachable, on every row at once.
     r_min, r_max = reach_limits(lengths)
@@ -546,7 +530,7 @@ def solve_batch(
     lengths = chain.lengths
     points = _check_targets(targets)
     starts = _check_starts(q0, points.shape[0], lengths.shape[0])
-    threads = _check_workers(workers)
+    threads = check_workers(workers)
     _warn_unreachable(points, lengths)
     if name in COMPILED_METHODS:
         return _solve_cyclic(

@@ -35,7 +35,7 @@ import numpy as np
 from bench_kernel import _drive, _trig_solve
 
 from baselines import solve, solve_batch
-from baselines.runner import available_cores
+from baselines.cores import available_cores
 from chain_env.task import sample_targets
 
 

@@ -1,11 +1,11 @@
 """Wall time of the distribution study of ``nlink-eval paper``, unit by unit (one size n each).
 
-Runs :func:`baselines.distribution.run_unit` for every size of the paper's grid (or ``--n``) with
-``--targets`` random targets per cell (the paper grid's 1000 by default) on ``--workers``
-threads (every available core by default), and prints per unit its wall time, the cycles solved
-(targets, paper points and their moved copies, both methods, every step) and the cycles per
-second; then the totals. Nothing is written. The kernels are compiled (or loaded from numba's
-cache) before the clock starts.
+Runs :func:`baselines.evaluation.distribution.run_unit` for every size of the paper's grid (or
+``--n``) with ``--targets`` random targets per cell (the paper grid's 1000 by default) on
+``--workers`` threads (every available core by default), and prints per unit its wall time, the
+cycles solved (targets, paper points and their moved copies, both methods, every step) and the
+cycles per second; then the totals. Nothing is written. The kernels are compiled (or loaded from
+numba's cache) before the clock starts.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_distribution.py [--targets 1000]
 """
@@ -19,9 +19,9 @@ import time
 import numpy as np
 
 from baselines import solve_batch
-from baselines.distribution import run_unit
-from baselines.grid import PAPER_GRID
-from baselines.runner import available_cores
+from baselines.cores import available_cores
+from baselines.evaluation.distribution import run_unit
+from baselines.evaluation.grid import PAPER_GRID
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -3,9 +3,10 @@
 :func:`evaluate_run` is the last step of ``nlink-train ppo`` (and re-evaluates a saved run):
 it loads the run's policy (:func:`train.policy.load_policy`), runs it in its training mode in
 lockstep and CCD and iCCD in cyclic mode one episode at a time, all on the episodes of
-``nlink-eval policies`` (:mod:`baselines.episodes`), and writes into the run directory
+``nlink-eval policies`` (:mod:`baselines.evaluation.episodes`), and writes into the run directory
 
-* ``episodes.csv``: one row per policy and episode (:data:`baselines.episodes.EPISODE_COLUMNS`);
+* ``episodes.csv``: one row per policy and episode
+(:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`);
 * ``eval.csv``: one summary row per chain length and policy (:data:`EVAL_COLUMNS`: the
   run's ``n_links``, then each of ``eval_n_links`` for a size-generalising policy);
 * ``eval.md``: the summary as a Markdown table.
@@ -21,7 +22,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-from baselines.episodes import (
+from baselines.evaluation.episodes import (
     EPISODE_COLUMNS,
     SUMMARY_COLUMNS,
     run_episodes,
@@ -62,15 +63,15 @@ def evaluate_policies(
 
     Episode ``e`` is ``reset(seed=seed + e)`` of ``NLinkChain-v0`` with random targets and the
     given start. PPO acts in its training mode through
-    :func:`baselines.episodes.run_episodes_lockstep`; CCD and iCCD run in cyclic mode with
-    their own schedule (``CCDPolicy``, ``ICCDPolicy``) through
-    :func:`baselines.episodes.run_episodes`.
+    :func:`baselines.evaluation.episodes.run_episodes_lockstep`; CCD and iCCD run in cyclic mode
+    with their own schedule (``CCDPolicy``, ``ICCDPolicy``) through
+    :func:`baselines.evaluation.episodes.run_episodes`.
 
     ``n_links`` (default the run's) evaluates a size-generalising policy (``features
     "shared"``) zero-shot at another chain length.
 
     Returns:
-        The episode rows of every policy (:data:`baselines.episodes.EPISODE_COLUMNS`).
+        The episode rows of every policy (:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`).
     """
     n = args.n_links if n_links is None else n_links
     common = {"n_links": n, "max_step_deg": args.max_step_deg, "start": start}

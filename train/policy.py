@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from baselines.policy_eval import check_model_spaces
+from baselines.evaluation.policy_eval import check_model_spaces
 from chain_env import task
 from train.config import CONFIG_FILE, Args, read_run_args
 

@@ -23,7 +23,7 @@ What a run does, top to bottom (each step's home in brackets):
 5. evaluate the policy, CCD and iCCD on the same seeded random episodes (those of
    ``nlink-eval policies``) under the benchmark's cycle cap (``10000 n``,
    ``docs/semantics.md``) and write ``DIR/episodes.csv``, ``DIR/eval.csv`` and ``DIR/eval.md``
-   [:mod:`train.evaluate`, on :mod:`baselines.episodes`].
+   [:mod:`train.evaluate`, on :mod:`baselines.evaluation.episodes`].
 
 The defaults are the configuration that learns (``docs/ppo.md``): gamma 0.8, kinematic
 features, a training horizon of 50 n cycles (joints mode) or 100 n (cyclic mode).

@@ -149,8 +149,8 @@ RUN_COLUMNS: tuple[str, ...] = (
 evaluated (``n_links``; a size-generalising run trained at ``train_n_links`` has one row per
 length of its ``eval_n_links``, evaluated zero-shot), the settings
 (``overrides``: the trainer settings that differ from ``nlink-train ppo``'s defaults, as JSON),
-the timesteps trained, PPO's evaluation (:data:`baselines.episodes.SUMMARY_COLUMNS`), CCD's
-and iCCD's success and median cycles on the same episodes, and the wall times."""
+the timesteps trained, PPO's evaluation (:data:`baselines.evaluation.episodes.SUMMARY_COLUMNS`),
+CCD's and iCCD's success and median cycles on the same episodes, and the wall times."""
 TIME_COLUMNS: tuple[str, ...] = ("train_wall_s", "train_fps", "eval_wall_s")
 """The columns of ``runs.csv`` that depend on the machine, not on the run's settings."""
 
@@ -1160,7 +1160,7 @@ def run_sweep(
         board.require_rliable()
     except ImportError as exc:
         raise BackendUnavailableError(str(exc)) from exc
-    from baselines.runner import prepare_output_dir
+    from baselines.evaluation.runner import prepare_output_dir
 
     try:
         out_dir = prepare_output_dir(

@@ -11,8 +11,8 @@ import pytest
 
 from baselines import BatchResult, SolveResult, solve, solve_batch
 from baselines.batch import COMPILED_METHODS
+from baselines.cores import available_cores
 from baselines.result import shape_metrics
-from baselines.runner import available_cores
 from chain_env.kinematics import end_point
 from chain_env.task import reach_limits, sample_angles, sample_targets
 

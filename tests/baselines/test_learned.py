@@ -131,7 +131,7 @@ def test_a_zero_head_is_ccds_action_rule(zero_policy) -> None:
 
 def test_a_zero_head_reaches_the_targets_ccd_reaches(zero_policy) -> None:
     from baselines import CCDPolicy
-    from baselines.episodes import run_episodes, run_episodes_lockstep
+    from baselines.evaluation.episodes import run_episodes, run_episodes_lockstep
 
     kwargs = {"n_links": 4, "max_step_deg": MAX_STEP_DEG, "action_mode": "cyclic",
               "schedule": "ccd"}  # fmt: skip

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.cli import main as nlink_eval
-from baselines.episodes import EPISODE_COLUMNS, SUMMARY_COLUMNS
+from baselines.evaluation.cli import main as nlink_eval
+from baselines.evaluation.episodes import EPISODE_COLUMNS, SUMMARY_COLUMNS
 from tests.train.test_policy import observations
 from train import cli, ppo
 from train.config import Args

@@ -425,8 +425,8 @@ def test_ppo_bar_and_hook(tmp_path: Path, tiny_args: Callable[..., Args]) -> Non
 def test_policies_progress_lines_bar_and_no_progress(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from baselines.cli import main as nlink_eval
-    from baselines.policy_eval import run_policies
+    from baselines.evaluation.cli import main as nlink_eval
+    from baselines.evaluation.policy_eval import run_policies
 
     argv = ["policies", "--n-links", "3", "--max-step-deg", "10", "--episodes", "2"]
     argv += ["--seed", "1", "--max-cycles", "40", "--out", str(tmp_path)]

@@ -1,0 +1,606 @@
+"""The distribution study of ``nlink-eval paper``: cycles over random targets, and sensitivity.
+
+The paper reports one count per cell (method, max step, n, point), but a cell's count is
+chaotic: at n = 100, point 1, 10°, CCD takes 706 to 901 cycles when the target moves by 1e-12.
+This study puts each of the paper's cells in a distribution:
+
+* **Random targets.** For each size ``n`` of the grid, ``grid.targets`` targets uniform (in
+  area) over the reachable disc (:func:`chain_env.task.sample_targets`), drawn from
+  ``numpy.random.default_rng([grid.seed, n])`` (:func:`cell_targets`): every method and every
+  max step sees the same targets at a given ``n``, so the methods compare target by target.
+  Each is solved from the straight chain under the grid's error limit and cap, through
+  :func:`baselines.batch.solve_batch`.
+* **Where the paper's point falls.** Each paper point of the grid is solved in the same batch;
+  its percentile among the targets' cycles is the mid-rank :func:`percentile_of`.
+* **Sensitivity.** Each paper point moved by ``grid.sensitivity_radius`` (link lengths) in
+  ``grid.sensitivity_directions`` directions uniform in angle, drawn from
+  ``default_rng([grid.seed, n, index])`` (:func:`moved_points`): the spread of its cycles.
+
+Cycles of a sample that is not reached (the cap, normally) enter every statistic as they
+are: the statistics describe the censored distribution, and the success rate stands beside
+them. Percentiles are numpy's linear interpolation.
+
+One unit of work is one size ``n`` (:meth:`baselines.evaluation.grid.Grid.distribution_cells` gives
+them as ``(step, n)`` cells; a unit is every step and method at one ``n``): one batch per method and
+step, each of ``K + |indices| (1 + D)`` targets. Its rows (:class:`DistributionRow`: one
+``"targets"`` row per method and step, one ``"sensitivity"`` row per paper point besides) are
+appended to ``distribution.csv`` and flushed when the unit is done, so an interrupted run loses
+at most the unit in progress. :func:`prepare_distribution` applies ``results.csv``'s resume
+rules: with ``resume``, the rows that parse, are possible and ran under the grid's settings are
+kept, and a unit any of whose rows is missing or stale is run again whole.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import typing
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import numpy.typing as npt
+
+from baselines.evaluation.csv_fields import (
+    NON_NEGATIVE,
+    POSITIVE,
+    STEP,
+    Bounds,
+    Choice,
+    Codec,
+    bounds_for,
+    codec_for,
+    load_record,
+)
+from baselines.evaluation.grid import Grid
+from baselines.evaluation.results_csv import ResultAppender, scan_csv, write_csv
+from chain_env.kinematics import forward_kinematics
+from chain_env.task import paper_point, sample_targets
+
+__all__ = [
+    "DISTRIBUTION_COLUMNS",
+    "DISTRIBUTION_NAME",
+    "DISTRIBUTION_RULES",
+    "STUDIES",
+    "DistKey",
+    "DistributionAppender",
+    "DistributionRow",
+    "cell_targets",
+    "expected_keys",
+    "moved_points",
+    "percentile_of",
+    "prepare_distribution",
+    "read_distribution",
+    "run_unit",
+    "scan_distribution",
+    "stale_reason",
+    "units",
+    "write_distribution",
+]
+
+DISTRIBUTION_NAME = "distribution.csv"
+STUDIES: tuple[str, ...] = ("targets", "sensitivity")
+
+DistKey = tuple[str, str, int, float, int]
+"""``(method, study, index, max_step_deg, n_links)``: one row of ``distribution.csv``."""
+
+
+def _key(method: str, study: str, index: int, step: float, n_links: int) -> DistKey:
+    return (str(method), str(study), int(index), float(step), int(n_links))
+
+
+# ---------------------------------------------------------------------------------------------
+# The schema
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DistributionRow:
+    """One row of ``distribution.csv``: a sample of solves of one cell, summarised.
+
+    A ``"targets"`` row (``index`` 0, ``radius`` 0) summarises the ``samples`` random targets
+    of its cell (method, max step, n); a ``"sensitivity"`` row summarises paper point
+    ``index`` moved by ``radius`` in ``samples`` directions, and holds the unmoved point's
+    cycles and its percentile among the cell's random targets. Every count statistic is over
+    all samples, the not reached ones at their cycles (the cap): the censored distribution.
+
+    Attributes:
+        method: ``"ccd"`` or ``"iccd"`` (any method of the grid).
+        study: ``"targets"`` or ``"sensitivity"``.
+        index: 0 on a targets row, the paper point (1-3) on a sensitivity row.
+        max_step_deg: The max step [deg].
+        n_links: Number of unit links.
+        seed: The study's seed (targets from ``default_rng([seed, n])``, directions from
+            ``default_rng([seed, n, index])``).
+        samples: Random targets (targets row) or directions (sensitivity row).
+        radius: 0 on a targets row; how far the point was moved [link lengths] otherwise.
+        error_limit: The error limit of every solve.
+        max_cycles: The cap of every solve.
+        reached: Samples reached.
+        success_rate: ``reached / samples``.
+        cycles_min: Fewest cycles of a sample.
+        cycles_p25: 25th percentile of the cycles (linear interpolation).
+        cycles_median: Median of the cycles.
+        cycles_p75: 75th percentile of the cycles.
+        cycles_p90: 90th percentile of the cycles.
+        cycles_max: Most cycles of a sample.
+        updates_median: Median of the position updates (the paper's cost model).
+        bend_median: Median total bend of the final chains [rad] (``sum |q_i|``, ``i >= 1``).
+        shape_shift: Targets rows at a step other than the grid's smallest: the median over the
+            targets of the mean distance between corresponding joints of this step's final
+            chain and the smallest step's, over ``L``; else empty.
+        wins_cycles: Targets rows, with more than one method: targets on which this method
+            reached in fewer cycles than every other method of the grid (a target not reached
+            costs infinity); else empty.
+        wins_updates: The same in position updates.
+        point_cycles: Sensitivity rows: cycles of the unmoved paper point; else empty.
+        point_reached: Sensitivity rows: the unmoved point was reached; else empty.
+        point_percentile: Sensitivity rows: the unmoved point's mid-rank percentile among the
+            cell's random targets (:func:`percentile_of`), 0-100; else empty.
+        differ: Sensitivity rows: moved samples whose cycles differ from ``point_cycles``.
+    """
+
+    method: str
+    study: Annotated[str, Choice(STUDIES)]
+    index: Annotated[int, Bounds(0, 3)]
+    max_step_deg: Annotated[float, STEP, POSITIVE]
+    n_links: Annotated[int, Bounds(1)]
+    seed: Annotated[int, NON_NEGATIVE]
+    samples: Annotated[int, Bounds(1)]
+    radius: Annotated[float, NON_NEGATIVE]
+    error_limit: Annotated[float, POSITIVE]
+    max_cycles: Annotated[int, NON_NEGATIVE]
+    reached: Annotated[int, NON_NEGATIVE]
+    success_rate: Annotated[float, Bounds(0.0, 1.0)]
+    cycles_min: Annotated[int, NON_NEGATIVE]
+    cycles_p25: Annotated[float, NON_NEGATIVE]
+    cycles_median: Annotated[float, NON_NEGATIVE]
+    cycles_p75: Annotated[float, NON_NEGATIVE]
+    cycles_p90: Annotated[float, NON_NEGATIVE]
+    cycles_max: Annotated[int, NON_NEGATIVE]
+    updates_median: Annotated[float, NON_NEGATIVE]
+    bend_median: Annotated[float, NON_NEGATIVE]
+    shape_shift: Annotated[float | None, NON_NEGATIVE] = None
+    wins_cycles: Annotated[int | None, NON_NEGATIVE] = None
+    wins_updates: Annotated[int | None, NON_NEGATIVE] = None
+    point_cycles: Annotated[int | None, NON_NEGATIVE] = None
+    point_reached: bool | None = None
+    point_percentile: Annotated[float | None, Bounds(0.0, 100.0)] = None
+    differ: Annotated[int | None, NON_NEGATIVE] = None
+
+    @property
+    def key(self) -> DistKey:
+        """``(method, study, index, max_step_deg, n_links)``."""
+        return _key(self.method, self.study, self.index, self.max_step_deg, self.n_links)
+
+    @property
+    def cycles_iqr(self) -> float:
+        """The interquartile range of the cycles, ``p75 - p25``."""
+        return self.cycles_p75 - self.cycles_p25
+
+    def to_csv(self) -> dict[str, str]:
+        """The row as CSV strings keyed by :data:`DISTRIBUTION_COLUMNS`."""
+        return {name: codec.dump(getattr(self, name)) for name, codec in _CODECS.items()}
+
+    def violations(self) -> list[str]:
+        """The schema's rules this row breaks (none for a row the study wrote).
+
+        Each field's type rule and :class:`~baselines.evaluation.csv_fields.Bounds` first, then
+        every rule of :data:`DISTRIBUTION_RULES` that fails, by its description.
+        """
+        found: list[str] = []
+        for name, checks in _CHECKS.items():
+            try:
+                for check in checks:
+                    check(getattr(self, name), name)
+            except (ValueError, TypeError) as exc:
+                found.append(str(exc))
+        if found:
+            return found
+        return [text for text, holds in DISTRIBUTION_RULES if not holds(self)]
+
+    @classmethod
+    def from_csv(
+        cls, record: Mapping[str, str | None], *, validate: bool = True
+    ) -> DistributionRow:
+        """Parse one CSV record (as :class:`csv.DictReader` gives it).
+
+        Raises:
+            ValueError: On a missing column or a value that does not parse, naming it, or (with
+                ``validate``) a value the schema rules out, naming the rule.
+        """
+        return load_record(cls, _CODECS, record, validate)  # type: ignore[arg-type]
+
+
+_HINTS = typing.get_type_hints(DistributionRow, include_extras=True)
+_CODECS: dict[str, Codec] = {
+    field.name: codec_for(_HINTS[field.name]) for field in dataclasses.fields(DistributionRow)
+}
+DISTRIBUTION_COLUMNS: tuple[str, ...] = tuple(_CODECS)
+"""The columns of ``distribution.csv``: the fields of :class:`DistributionRow`, in order."""
+
+_CHECKS: dict[str, tuple[Callable[[Any, str], None], ...]] = {
+    name: (_CODECS[name].check, *(bound.check for bound in bounds_for(_HINTS[name])))
+    for name in _CODECS
+}
+_POINT_FIELDS = ("point_cycles", "point_reached", "point_percentile", "differ")
+_TARGET_FIELDS = ("shape_shift", "wins_cycles", "wins_updates")
+
+
+def _kind_fits(row: DistributionRow) -> bool:
+    if row.study == "targets":
+        return row.index == 0 and row.radius == 0.0
+    return row.index >= 1 and row.radius > 0.0
+
+
+def _columns_fit(row: DistributionRow) -> bool:
+    point = [getattr(row, name) is not None for name in _POINT_FIELDS]
+    if row.study == "sensitivity":
+        return all(point) and all(getattr(row, name) is None for name in _TARGET_FIELDS)
+    return not any(point)
+
+
+def _ordered(row: DistributionRow) -> bool:
+    chain = (
+        row.cycles_min, row.cycles_p25, row.cycles_median, row.cycles_p75, row.cycles_p90,
+        row.cycles_max, row.max_cycles,
+    )  # fmt: skip
+    return all(a <= b for a, b in itertools.pairwise(chain))
+
+
+def _at_most_samples(row: DistributionRow) -> bool:
+    counts = (row.reached, row.wins_cycles, row.wins_updates, row.differ)
+    return all(count is None or count <= row.samples for count in counts)
+
+
+DISTRIBUTION_RULES: tuple[tuple[str, Callable[[DistributionRow], bool]], ...] = (
+    (
+        "a targets row must have index 0 and radius 0, a sensitivity row an index 1-3 and a "
+        "radius > 0",
+        _kind_fits,
+    ),
+    (
+        "the point columns must be filled on a sensitivity row and empty on a targets row, "
+        "shape_shift and the wins empty on a sensitivity row",
+        _columns_fit,
+    ),
+    ("reached, the wins and differ must be <= samples", _at_most_samples),
+    ("success_rate must be reached / samples", lambda r: r.success_rate == r.reached / r.samples),
+    (
+        "cycles_min <= p25 <= median <= p75 <= p90 <= cycles_max <= max_cycles must hold",
+        _ordered,
+    ),
+    (
+        "point_cycles must be <= max_cycles",
+        lambda r: r.point_cycles is None or r.point_cycles <= r.max_cycles,
+    ),
+)
+"""The rules between fields of :class:`DistributionRow`: ``(description, holds(row))``."""
+
+
+def scan_distribution(
+    path: str | Path,
+) -> tuple[list[tuple[int, DistributionRow]], list[Any]]:
+    """Read ``distribution.csv`` line by line, as :func:`.results_csv.scan_results`.
+
+    Returns:
+        ``(line number, row)`` of the rows kept and the
+        :class:`~baselines.evaluation.results_csv.DroppedLine` of each line dropped.
+
+    Raises:
+        ValueError: If the header is not :data:`DISTRIBUTION_COLUMNS`.
+    """
+    return scan_csv(path, DISTRIBUTION_COLUMNS, DistributionRow.from_csv, "distribution file")
+
+
+def read_distribution(path: str | Path) -> tuple[list[DistributionRow], int]:
+    """The complete, possible rows of ``distribution.csv`` and the number of lines dropped."""
+    kept, dropped = scan_distribution(path)
+    return [row for _, row in kept], len(dropped)
+
+
+def write_distribution(path: str | Path, rows: Iterable[DistributionRow] = ()) -> None:
+    """Write ``distribution.csv`` whole (header and ``rows``), atomically."""
+    write_csv(path, DISTRIBUTION_COLUMNS, rows)
+
+
+# ---------------------------------------------------------------------------------------------
+# What a grid's study covers, and its settings
+# ---------------------------------------------------------------------------------------------
+
+
+def units(grid: Grid) -> list[int]:
+    """The study's units of work: the sizes ``n`` of the grid (none if ``grid.targets`` is 0)."""
+    return sorted({n for _, n in grid.distribution_cells()}, key=list(grid.n_values).index)
+
+
+def expected_keys(grid: Grid, n_links: int) -> list[DistKey]:
+    """The rows one unit (size ``n_links``) writes, in order."""
+    return [
+        _key(method, study, index, step, n_links)
+        for step in grid.steps
+        for method in grid.methods
+        for study, index in (("targets", 0), *(("sensitivity", i) for i in grid.indices))
+    ]
+
+
+def stale_reason(row: DistributionRow, grid: Grid) -> str | None:
+    """Why a row of one of ``grid``'s units was not run under the grid's settings, if it was not."""
+    targets = row.study == "targets"
+    expected = {
+        "seed": grid.seed,
+        "samples": grid.targets if targets else grid.sensitivity_directions,
+        "radius": 0.0 if targets else grid.sensitivity_radius,
+        "error_limit": grid.error_limit,
+        "max_cycles": grid.cap(row.n_links),
+    }
+    for name, value in expected.items():
+        if getattr(row, name) != value:
+            return f"{name} {getattr(row, name)!r}, the grid's is {value!r}"
+    paired = len(grid.methods) > 1
+    if targets and (row.wins_cycles is not None) != paired:
+        return "its wins were counted against other methods than the grid's"
+    return None
+
+
+def prepare_distribution(
+    path: str | Path, resume: bool, grid: Grid
+) -> tuple[dict[DistKey, DistributionRow], list[str]]:
+    """Start ``distribution.csv``: fresh (replacing any old file) or resumed.
+
+    With ``resume`` the rows of an existing file are kept when they parse and are possible
+    (the first of duplicate keys), and a unit (a size ``n`` of the grid's study) is kept only
+    when every row it writes is there and ran under the grid's settings (:func:`stale_reason`):
+    the rows of any other unit of the grid are dropped, so that it runs again whole. Rows
+    outside the grid's study are kept. The file is rewritten with the kept rows.
+
+    Returns:
+        The kept rows by key, and one note per line dropped (``"line 7: ..."``).
+
+    Raises:
+        ValueError: If ``path`` is a directory, or (with ``resume``) an existing file is not
+            one that ``nlink-eval`` wrote.
+    """
+    target = Path(path)
+    if target.is_dir():
+        raise ValueError(f"{target} is a directory, not a distribution file")
+    kept: dict[DistKey, DistributionRow] = {}
+    lines: dict[DistKey, int] = {}
+    notes: list[str] = []
+    if resume and target.exists() and target.stat().st_size > 0:
+        rows, dropped = scan_distribution(target)
+        notes += [str(line) for line in dropped]
+        for number, row in rows:
+            if row.key in kept:
+                notes.append(f"line {number}: a second row of {row.key}")
+                continue
+            kept[row.key] = row
+            lines[row.key] = number
+        for n in units(grid):
+            keys = expected_keys(grid, n)
+            reasons = {
+                key: why
+                for key in keys
+                if key in kept and (why := stale_reason(kept[key], grid)) is not None
+            }
+            if not reasons and all(key in kept for key in keys):
+                continue
+            for key in keys:
+                if key not in kept:
+                    continue
+                why = reasons.get(key)
+                text = (
+                    f"run under other settings ({why})"
+                    if why is not None
+                    else f"its unit (n = {n}) is run again: a row of it is missing or stale"
+                )
+                notes.append(f"line {lines[key]}: {text}")
+                del kept[key]
+    notes.sort(key=lambda note: int(note.split(":", 1)[0].removeprefix("line ")))
+    write_distribution(target, kept.values())
+    return kept, notes
+
+
+# ---------------------------------------------------------------------------------------------
+# One unit: every step and method at one n
+# ---------------------------------------------------------------------------------------------
+
+
+def cell_targets(grid: Grid, n_links: int) -> npt.NDArray[np.float64]:
+    """The random targets of size ``n_links``, shape ``(grid.targets, 2)`` (seeded, reachable).
+
+    >>> from baselines.evaluation.grid import QUICK_GRID
+    >>> a, b = cell_targets(QUICK_GRID, 10), cell_targets(QUICK_GRID, 10)
+    >>> a.shape, bool((a == b).all()), bool((np.hypot(*a.T) <= 10).all())
+    ((100, 2), True, True)
+    """
+    rng = np.random.default_rng([grid.seed, int(n_links)])
+    return sample_targets(rng, np.ones(int(n_links)), grid.targets)
+
+
+def moved_points(grid: Grid, n_links: int, index: int) -> npt.NDArray[np.float64]:
+    """Paper point ``index`` moved by ``grid.sensitivity_radius`` in seeded random directions.
+
+    Returns:
+        Shape ``(grid.sensitivity_directions, 2)``.
+    """
+    rng = np.random.default_rng([grid.seed, int(n_links), int(index)])
+    angles = rng.uniform(-np.pi, np.pi, size=grid.sensitivity_directions)
+    offsets = grid.sensitivity_radius * np.stack((np.cos(angles), np.sin(angles)), axis=-1)
+    return paper_point(index, np.ones(int(n_links)))[None, :] + offsets
+
+
+def percentile_of(value: float, sample: npt.ArrayLike) -> float:
+    """The mid-rank percentile of ``value`` in ``sample``: ``100 (#less + #equal / 2) / K``.
+
+    0 below every sample, 100 above every one, 50 at the median of distinct values; ties
+    count half.
+
+    >>> percentile_of(5, [1, 5, 9, 9]), percentile_of(0, [1, 2]), percentile_of(3, [1, 2])
+    (37.5, 0.0, 100.0)
+
+    Raises:
+        ValueError: On an empty sample.
+    """
+    values = np.asarray(sample, dtype=np.float64)
+    if values.size == 0:
+        raise ValueError("the sample of percentile_of must not be empty")
+    less = np.count_nonzero(values < value)
+    equal = np.count_nonzero(values == value)
+    return float(100.0 * (less + 0.5 * equal) / values.size)
+
+
+def _total_bend(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    # baselines.result.shape_metrics' total bend, for every row at once: q is wrapped to
+    # (-pi, pi] already, so |wrap(-q_i)| = |q_i|.
+    return np.abs(q[:, 1:]).sum(axis=1)
+
+
+@dataclass(frozen=True)
+class _Sample:
+    """The per-sample outcomes of one slice of a batch."""
+
+    reached: npt.NDArray[np.bool_]
+    cycles: npt.NDArray[np.int64]
+    updates: npt.NDArray[np.int64]
+    q: npt.NDArray[np.float64]
+
+    def take(self, start: int, stop: int) -> _Sample:
+        return _Sample(
+            self.reached[start:stop],
+            self.cycles[start:stop],
+            self.updates[start:stop],
+            self.q[start:stop],
+        )
+
+
+def _summary(sample: _Sample) -> dict[str, Any]:
+    cycles = sample.cycles.astype(np.float64)
+    p25, median, p75, p90 = np.percentile(cycles, [25, 50, 75, 90])
+    reached = int(np.count_nonzero(sample.reached))
+    size = int(cycles.size)
+    return {
+        "samples": size,
+        "reached": reached,
+        "success_rate": reached / size,
+        "cycles_min": int(sample.cycles.min()),
+        "cycles_p25": float(p25),
+        "cycles_median": float(median),
+        "cycles_p75": float(p75),
+        "cycles_p90": float(p90),
+        "cycles_max": int(sample.cycles.max()),
+        "updates_median": float(np.median(sample.updates.astype(np.float64))),
+        "bend_median": float(np.median(_total_bend(sample.q))),
+    }
+
+
+def _costs(sample: _Sample, measure: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+    return np.where(sample.reached, measure.astype(np.float64), np.inf)
+
+
+def _wins(mine: npt.NDArray[np.float64], others: Sequence[npt.NDArray[np.float64]]) -> int:
+    if not others:
+        return 0
+    best_other = np.minimum.reduce(list(others))
+    return int(np.count_nonzero(mine < best_other))
+
+
+def _shape_shift(q: npt.NDArray[np.float64], reference: npt.NDArray[np.float64]) -> float:
+    n = q.shape[1]
+    distance = np.hypot(*np.moveaxis(forward_kinematics(q) - forward_kinematics(reference), -1, 0))
+    return float(np.median(distance.mean(axis=1)) / n)
+
+
+def run_unit(
+    grid: Grid,
+    n_links: int,
+    workers: int | None = None,
+    solver: Callable[..., Any] | None = None,
+) -> list[DistributionRow]:
+    """Solve one unit of the study (every step and method at ``n_links``) into its rows.
+
+    One :func:`baselines.batch.solve_batch` call per method and step, each on the cell's
+    random targets (:func:`cell_targets`), then per paper point of the grid the point and its
+    moved copies (:func:`moved_points`), under the grid's error limit and cap.
+
+    Args:
+        grid: The grid (its methods, steps, indices and study settings).
+        n_links: The size.
+        workers: Threads of each batch; ``None`` for every available core.
+        solver: Replaces :func:`~baselines.batch.solve_batch` (tests).
+
+    Returns:
+        The unit's rows, in :func:`expected_keys` order.
+    """
+    if solver is None:
+        from baselines.batch import solve_batch
+
+        solver = solve_batch
+    n = int(n_links)
+    targets = cell_targets(grid, n)
+    points = [
+        (index, np.vstack((paper_point(index, np.ones(n))[None, :], moved_points(grid, n, index))))
+        for index in grid.indices
+    ]
+    batch_targets = np.vstack((targets, *(block for _, block in points)))
+    k, d = grid.targets, grid.sensitivity_directions
+    settings = {"error_limit": grid.error_limit, "max_cycles": grid.cap(n)}
+    common = {"seed": grid.seed, **settings}
+    outcomes: dict[tuple[str, float], _Sample] = {}
+    for step in grid.steps:
+        for method in grid.methods:
+            batch = solver(method, n, batch_targets, step, workers=workers, **settings)
+            outcomes[(method, float(step))] = _Sample(
+                np.asarray(batch.reached),
+                np.asarray(batch.cycles),
+                np.asarray(batch.position_updates),
+                np.asarray(batch.q),
+            )
+    smallest = float(min(grid.steps))
+    rows: list[DistributionRow] = []
+    for step in map(float, grid.steps):
+        for method in grid.methods:
+            whole = outcomes[(method, step)]
+            sample = whole.take(0, k)
+            others = [outcomes[(m, step)].take(0, k) for m in grid.methods if m != method]
+            extra: dict[str, Any] = {}
+            if step != smallest:
+                extra["shape_shift"] = _shape_shift(sample.q, outcomes[(method, smallest)].q[:k])
+            if others:
+                for name, measure in (("wins_cycles", "cycles"), ("wins_updates", "updates")):
+                    mine = _costs(sample, getattr(sample, measure))
+                    extra[name] = _wins(mine, [_costs(o, getattr(o, measure)) for o in others])
+            cell = {"method": method, "max_step_deg": step, "n_links": n, **common}
+            rows.append(
+                DistributionRow(
+                    study="targets", index=0, radius=0.0, **cell, **_summary(sample), **extra
+                )
+            )
+            for j, (index, _) in enumerate(points):
+                start = k + j * (1 + d)
+                point, moved = whole.take(start, start + 1), whole.take(start + 1, start + 1 + d)
+                point_cycles = int(point.cycles[0])
+                rows.append(
+                    DistributionRow(
+                        study="sensitivity",
+                        index=index,
+                        radius=grid.sensitivity_radius,
+                        **cell,
+                        **_summary(moved),
+                        point_cycles=point_cycles,
+                        point_reached=bool(point.reached[0]),
+                        point_percentile=percentile_of(point_cycles, sample.cycles),
+                        differ=int(np.count_nonzero(moved.cycles != point_cycles)),
+                    )
+                )
+    order = {key: i for i, key in enumerate(expected_keys(grid, n))}
+    return sorted(rows, key=lambda row: order[row.key])
+
+
+class DistributionAppender(ResultAppender):
+    """Appends rows to ``distribution.csv`` (header already written), each one flushed."""
+
+    def __init__(self, path: str | Path) -> None:
+        super().__init__(path, DISTRIBUTION_COLUMNS)

@@ -1,0 +1,393 @@
+"""Seeded episodes of ``NLinkChain-v0``: running a policy, the episode row, the summary.
+
+The one home of the policy evaluation shared by ``nlink-eval policies``
+(:mod:`baselines.evaluation.policy_eval`) and ``nlink-train`` (:mod:`train.evaluate`):
+
+* :func:`run_episodes` runs a policy one episode at a time; it takes a policy object or a
+  factory called with the env, as the baseline policies (``baselines.CCDPolicy``, ...) read the
+  env's exact state;
+* :func:`run_episodes_lockstep` runs the same episodes side by side with one batched
+  ``predict`` per step, for network policies whose per-call cost dominates;
+* both return one row per episode with the columns :data:`EPISODE_COLUMNS`;
+* :func:`summarize` turns the rows of one policy into one row of :data:`SUMMARY_COLUMNS`
+  (:func:`summarize_by_policy` for several): success count and rate, the median and 90th
+  percentile of the cycles over the successful episodes, joint updates and final error as
+  medians over all episodes.
+
+Episode ``e`` of a run with seed ``s`` is ``reset(seed=s + e)``, so two policies given the same
+env settings and seed see the same targets.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol
+
+import gymnasium
+import numpy as np
+
+import chain_env  # noqa: F401  (registers NLinkChain-v0)
+from chain_env.kinematics import validate_count
+
+__all__ = [
+    "EPISODE_COLUMNS",
+    "SUMMARY_COLUMNS",
+    "Observer",
+    "Predictor",
+    "median",
+    "percentile",
+    "run_episodes",
+    "run_episodes_lockstep",
+    "summarize",
+    "summarize_by_policy",
+]
+
+ENV_ID = "NLinkChain-v0"
+
+EPISODE_COLUMNS: tuple[str, ...] = (
+    "policy",
+    "episode",
+    "seed",
+    "success",
+    "cycles",
+    "joint_updates",
+    "final_error",
+    "episode_return",
+    "time_s",
+    "target_x",
+    "target_y",
+    "n_links",
+    "max_step_deg",
+    "action_mode",
+    "schedule",
+    "max_cycles",
+)
+"""The keys of an episode row, in the order of the CSV files that hold them."""
+
+SUMMARY_COLUMNS: tuple[str, ...] = (
+    "policy",
+    "action_mode",
+    "schedule",
+    "episodes",
+    "successes",
+    "success_rate",
+    "cycles_median",
+    "cycles_p90",
+    "joint_updates_median",
+    "final_error_median",
+    "max_cycles",
+)
+"""The keys of a summary row (:func:`summarize`)."""
+
+
+class Predictor(Protocol):
+    """Anything with SB3's ``predict`` (a trained model or a baseline policy)."""
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[Any, Any]:
+        """Return ``(action, next_state)``."""
+        ...
+
+
+class Observer(Protocol):
+    """What :func:`run_episodes` calls after each reset and step (``observer=``)."""
+
+    def __call__(
+        self, episode: int, step: int, env: Any, info: Mapping[str, Any], done: bool
+    ) -> None:
+        """See the ``observer`` argument of :func:`run_episodes`."""
+        ...
+
+
+def _env_kwargs(env_kwargs: Mapping[str, Any], max_cycles: int | None) -> dict[str, Any]:
+    if "max_cycles" in env_kwargs:
+        raise ValueError("pass the cap as max_cycles, not in env_kwargs")
+    kwargs = dict(env_kwargs)
+    if max_cycles is not None:
+        kwargs["max_cycles"] = max_cycles
+    return kwargs
+
+
+def _make_agent(policy: Any, env: Any) -> Any:
+    # A class (CCDPolicy) or any other callable without ``predict`` is a factory taking the
+    # env, since the baseline policies read the env's exact state; anything else is used as is.
+    if isinstance(policy, type) or (callable(policy) and not hasattr(policy, "predict")):
+        return policy(env)
+    if not hasattr(policy, "predict"):
+        raise ValueError(
+            f"policy must have a predict method or build one from the env, got {policy!r}"
+        )
+    return policy
+
+
+def _episode_row(
+    name: str,
+    episode: int,
+    seed: int,
+    info: Mapping[str, Any],
+    episode_return: float,
+    time_s: float,
+    target: Any,
+    base: Any,
+) -> dict[str, Any]:
+    """The row of one finished episode (:data:`EPISODE_COLUMNS`); ``base`` is the bare env."""
+    return {
+        "policy": name,
+        "episode": episode,
+        "seed": seed,
+        "success": bool(info["is_success"]),
+        "cycles": int(info["cycles"]),
+        "joint_updates": int(info["joint_updates"]),
+        "final_error": float(info["error"]),
+        "episode_return": float(episode_return),
+        "time_s": float(time_s),
+        "target_x": float(target[0]),
+        "target_y": float(target[1]),
+        "n_links": int(base.n_links),
+        "max_step_deg": base.config.max_step_deg,
+        "action_mode": str(base.action_mode),
+        "schedule": str(base.schedule),
+        "max_cycles": int(base.max_cycles),
+    }
+
+
+def run_episodes(
+    policy: Predictor | Callable[[Any], Predictor],
+    env_kwargs: Mapping[str, Any],
+    episodes: int,
+    seed: int,
+    max_cycles: int | None,
+    *,
+    name: str | None = None,
+    observer: Observer | None = None,
+) -> list[dict[str, Any]]:
+    """Run ``policy`` on ``episodes`` seeded episodes of ``NLinkChain-v0``, one at a time.
+
+    Episode ``e`` starts with ``reset(seed=seed + e)`` (random targets unless ``env_kwargs``
+    fixes one), so every policy given the same ``env_kwargs`` and ``seed`` sees the same
+    episodes. It runs until the env terminates (reached) or truncates at ``max_cycles`` env
+    steps (cycles in cyclic mode; steps moving every joint in joints mode). An episode whose
+    reset is already within the error limit (``info["is_success"]``) takes no step: 0 cycles,
+    reached, as :func:`baselines.solve` counts it.
+
+    Args:
+        policy: An object with SB3's ``predict(obs, state, episode_start, deterministic)``, or a
+            factory called once with the env (e.g. the class ``CCDPolicy``).
+        env_kwargs: Keyword arguments of ``gymnasium.make("NLinkChain-v0", ...)``, without
+            ``max_cycles``.
+        episodes: Number of episodes, >= 1.
+        seed: Seed of the first episode, >= 0.
+        max_cycles: The cap in env steps; ``None`` for the env's default ``10000 n``.
+        name: The ``policy`` column; default the class name of the policy.
+        observer: Called as ``observer(episode, step, env, info, done)`` after each reset
+            (``step`` 0) and after each step (``step`` env steps so far), ``done`` on the last
+            call of the episode; e.g. to render frames (:mod:`baselines.evaluation.animate`, with
+            ``render_mode="rgb_array"`` in ``env_kwargs``). It must not step the env.
+
+    Returns:
+        One row per episode (:data:`EPISODE_COLUMNS`).
+
+    Raises:
+        ValueError: On ``episodes < 1``, a bad ``seed``, ``max_cycles`` in ``env_kwargs`` or a
+            bad ``policy``.
+    """
+    episodes = validate_count("episodes", episodes)
+    seed = validate_count("seed", seed, minimum=0)
+    env = gymnasium.make(ENV_ID, **_env_kwargs(env_kwargs, max_cycles))
+    try:
+        agent = _make_agent(policy, env)
+        label = name or type(agent).__name__
+        base = env.unwrapped
+        cap = base.max_cycles
+        rows: list[dict[str, Any]] = []
+        for episode in range(episodes):
+            obs, info = env.reset(seed=seed + episode)
+            target = base.target
+            state = None
+            episode_start = np.ones((1,), dtype=bool)
+            # A start already within the error limit is reached in 0 cycles, as in solve().
+            terminated = bool(info["is_success"])
+            truncated = False
+            total = 0.0
+            steps = 0
+            start = time.perf_counter()
+            if observer is not None:
+                observer(episode, 0, env, info, terminated or steps >= cap)
+            # The env truncates itself at its cap; the step count is a guard for one that does not.
+            while not (terminated or truncated) and steps < cap:
+                action, state = agent.predict(
+                    obs, state=state, episode_start=episode_start, deterministic=True
+                )
+                episode_start = np.zeros((1,), dtype=bool)
+                obs, reward, terminated, truncated, info = env.step(action)
+                total += float(reward)
+                steps += 1
+                if observer is not None:
+                    observer(episode, steps, env, info, terminated or truncated or steps >= cap)
+            elapsed = time.perf_counter() - start
+            rows.append(
+                _episode_row(label, episode, seed + episode, info, total, elapsed, target, base)
+            )
+        return rows
+    finally:
+        env.close()
+
+
+def run_episodes_lockstep(
+    policy: Predictor,
+    env_kwargs: Mapping[str, Any],
+    episodes: int,
+    seed: int,
+    max_cycles: int | None,
+    *,
+    name: str = "PPO",
+    observer: Observer | None = None,
+) -> list[dict[str, Any]]:
+    """:func:`run_episodes` with the episodes run side by side, one batched ``predict`` a step.
+
+    Same episodes, same stop rule and the same rows, but one ``policy.predict`` on the batch of
+    unfinished episodes per step instead of one per episode and step: a network's per-call cost
+    dominates an evaluation whose failed episodes run to the ``10000 n`` cap. ``policy`` must
+    act on a batch of observations row by row (no state, no factory). A batched forward pass
+    may round differently from a one-row pass (``~1e-7`` in the action), so individual
+    trajectories can differ from :func:`run_episodes` in the last digits; a row-wise policy
+    gives identical rows. ``time_s`` is the episode's share of the lockstep wall time.
+
+    Each episode is reset through the env's wrapper stack (its checks included) and then
+    stepped as the bare env (``env.unwrapped.step``), which truncates itself at the cap: the
+    wrappers of ``NLinkChain-v0`` (order enforcing, the passive checker) only check, so the
+    rows are those of the wrapped env, at a lower cost per step.
+
+    Args:
+        policy: An object with SB3's ``predict`` that takes a batch ``(k, obs_size)`` and
+            returns ``(k, action_size)`` actions.
+        env_kwargs: Keyword arguments of ``gymnasium.make("NLinkChain-v0", ...)``, without
+            ``max_cycles``.
+        episodes: Number of episodes, >= 1 (run side by side, one env each).
+        seed: Seed of the first episode, >= 0.
+        max_cycles: The cap in env steps; ``None`` for the env's default ``10000 n``.
+        name: The ``policy`` column.
+        observer: Called as in :func:`run_episodes` (``observer(episode, step, env, info,
+            done)`` after each reset and step, ``env`` the episode's wrapped env), but the
+            episodes interleave: after the resets of every episode, then step by step over the
+            unfinished ones in episode order. It must not step the env.
+
+    Returns:
+        One row per episode (:data:`EPISODE_COLUMNS`), in episode order.
+
+    Raises:
+        ValueError: On ``episodes < 1``, a bad ``seed`` or ``max_cycles`` in ``env_kwargs``.
+    """
+    episodes = validate_count("episodes", episodes)
+    seed = validate_count("seed", seed, minimum=0)
+    kwargs = _env_kwargs(env_kwargs, max_cycles)
+    envs = [gymnasium.make(ENV_ID, **kwargs) for _ in range(episodes)]
+    try:
+        bases = [env.unwrapped for env in envs]
+        first = [env.reset(seed=seed + e) for e, env in enumerate(envs)]
+        targets = [b.target for b in bases]
+        infos: list[Mapping[str, Any]] = [info for _, info in first]
+        returns = [0.0] * episodes
+        elapsed = [0.0] * episodes
+        # A start already within the error limit is reached in 0 cycles, as in solve().
+        active = [e for e in range(episodes) if not infos[e]["is_success"]]
+        if observer is not None:
+            running = set(active)
+            for e in range(episodes):
+                observer(e, 0, envs[e], infos[e], e not in running)
+        # The batch holds the unfinished episodes only, in episode order: it is compacted on
+        # the steps where some finish, not indexed on every step.
+        obs = np.stack([first[e][0] for e in active]) if active else np.empty((0, 0))
+        steppers = [bases[e].step for e in active]
+        share = 0.0  # wall time per episode so far, the same for every unfinished episode
+        steps = 0
+        while active:
+            tic = time.perf_counter()
+            actions, _ = policy.predict(obs, deterministic=True)
+            steps += 1
+            ended: list[int] = []
+            for k, step in enumerate(steppers):
+                e = active[k]
+                o, reward, terminated, truncated, info = step(actions[k])
+                obs[k] = o
+                returns[e] += reward
+                if terminated or truncated:
+                    infos[e] = info
+                    ended.append(k)
+                if observer is not None:
+                    observer(e, steps, envs[e], info, terminated or truncated)
+            share += (time.perf_counter() - tic) / len(active)
+            if ended:
+                for k in ended:
+                    elapsed[active[k]] = share
+                gone = set(ended)
+                keep = [k for k in range(len(active)) if k not in gone]
+                active = [active[k] for k in keep]
+                steppers = [steppers[k] for k in keep]
+                obs = obs[keep]
+        return [
+            _episode_row(name, e, seed + e, infos[e], returns[e], elapsed[e], targets[e], bases[e])
+            for e in range(episodes)
+        ]
+    finally:
+        for env in envs:
+            env.close()
+
+
+def median(values: Sequence[float]) -> float:
+    """The median of ``values`` (``numpy.median``); NaN if empty."""
+    if len(values) == 0:
+        return math.nan
+    return float(np.median(np.asarray(values, dtype=np.float64)))
+
+
+def percentile(values: Sequence[float], q: float) -> float:
+    """The ``q``-th percentile of ``values`` (numpy's linear interpolation); NaN if empty."""
+    if len(values) == 0:
+        return math.nan
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q))
+
+
+def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One summary row (:data:`SUMMARY_COLUMNS`) from the episode rows of one policy.
+
+    The cycle median and 90th percentile are over the successful episodes only (NaN without
+    one); joint updates and final error are medians over all episodes. ``action_mode``,
+    ``schedule`` and ``max_cycles`` are those of the first row.
+
+    Raises:
+        ValueError: If ``rows`` is empty or mixes policies.
+    """
+    if not rows:
+        raise ValueError("summarize needs at least one episode row")
+    names = {r["policy"] for r in rows}
+    if len(names) != 1:
+        raise ValueError(f"summarize takes the rows of one policy, got {sorted(names)}")
+    cycles = [float(r["cycles"]) for r in rows if r["success"]]
+    first = rows[0]
+    return {
+        "policy": first["policy"],
+        "action_mode": first["action_mode"],
+        "schedule": first["schedule"],
+        "episodes": len(rows),
+        "successes": len(cycles),
+        "success_rate": len(cycles) / len(rows),
+        "cycles_median": median(cycles),
+        "cycles_p90": percentile(cycles, 90),
+        "joint_updates_median": median([float(r["joint_updates"]) for r in rows]),
+        "final_error_median": median([float(r["final_error"]) for r in rows]),
+        "max_cycles": int(first["max_cycles"]),
+    }
+
+
+def summarize_by_policy(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """:func:`summarize` of each policy in ``rows``, in the order the policies first appear."""
+    names = list(dict.fromkeys(r["policy"] for r in rows))
+    return [summarize([r for r in rows if r["policy"] == name]) for name in names]

@@ -1,0 +1,895 @@
+"""Running a grid of solves into ``results.csv``, then the report: what ``nlink-eval paper`` does.
+
+:func:`run_paper` checks its output directory first (:func:`prepare_output_dir`: created, and
+written to, before any solve), takes the directory's lock (:func:`output_lock`: one writer per
+directory; a second run is refused with :class:`OutputBusyError`), then solves every key of a
+:class:`baselines.evaluation.grid.Grid` (:func:`solve_key`), in this process or in a pool of
+``spawn`` workers (at most one per available core, :func:`available_cores`; each worker compiles or
+loads the numba kernels once), appending and flushing each row as it finishes so that an interrupted
+run loses nothing. ``resume`` keeps the rows of an earlier run that are possible and were run
+under the grid's settings (:func:`prepare_results`) and solves only the missing keys. What the
+run reports it has written is counted in ``results.csv`` itself, read back at the end.
+
+Then, under the same lock, the distribution study (:mod:`baselines.evaluation.distribution`) runs in
+this process: one unit per size ``n`` of the grid, each of one
+:func:`baselines.batch.solve_batch` call per method and step (compiled, over ``study_workers``
+threads: by default every available core), its rows appended to ``distribution.csv`` and
+flushed when the unit is done. ``resume`` applies to it too
+(:func:`baselines.evaluation.distribution.prepare_distribution`: the rows of a unit are kept when
+they are all there and ran under the grid's settings; any other unit runs again whole). With
+``learned`` (``nlink-eval paper --learned``) the learned policy is loaded before anything else
+(:func:`baselines.evaluation.learned_paper.load_suite`: a missing or unsupported policy is refused
+before any solve), and, after the study and under the same lock, evaluated on the paper's points one
+size ``n`` at a time in lockstep (:func:`baselines.evaluation.learned_paper.evaluate_unit`), each
+row appended to ``learned.csv`` and flushed as its episode ends, with ``results.csv``'s resume
+rules (:func:`baselines.evaluation.learned_paper.prepare_learned`). Without it ``learned.csv`` is
+not touched. Last it writes ``report.md`` and the figures
+(:func:`baselines.evaluation.report.write_report`) from the rows of these files.
+
+Ctrl-C (``SIGINT``) raises :class:`PaperInterrupted` (a :class:`KeyboardInterrupt`) carrying
+how many solves this run wrote; the workers ignore ``SIGINT`` and are stopped by the runner, so
+that nothing else is printed. A worker whose runner died (``SIGKILL``) exits by itself.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import multiprocessing
+import os
+import platform
+import signal
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import (
+    FIRST_EXCEPTION,
+    Future,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+    wait,
+)
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.cores import available_cores
+from baselines.evaluation.distribution import (
+    DISTRIBUTION_NAME,
+    DistKey,
+    DistributionAppender,
+    DistributionRow,
+    expected_keys,
+    prepare_distribution,
+    read_distribution,
+    run_unit,
+    units,
+)
+from baselines.evaluation.grid import PAPER_GRID, QUICK_GRID, Grid
+from baselines.evaluation.learned_paper import (
+    LEARNED_NAME,
+    LearnedAppender,
+    LearnedKey,
+    LearnedRow,
+    LearnedSuite,
+    evaluate_unit,
+    load_suite,
+    prepare_learned,
+    read_learned,
+)
+from baselines.evaluation.report import write_report
+from baselines.evaluation.report.figures import paper_figures
+from baselines.evaluation.report.learned import LearnedReport
+from baselines.evaluation.results_csv import (
+    Key,
+    ResultAppender,
+    ResultRow,
+    read_results,
+    scan_results,
+    write_results,
+)
+
+__all__ = [
+    "DEFAULT_PAPER_OUT",
+    "DISTRIBUTION_NAME",
+    "LEARNED_NAME",
+    "LOCK_NAME",
+    "REPORT_NAME",
+    "RESULTS_NAME",
+    "OutputBusyError",
+    "PaperInterrupted",
+    "PaperRun",
+    "SolveError",
+    "output_lock",
+    "prepare_output_dir",
+    "prepare_results",
+    "run_paper",
+    "solve_key",
+]
+
+RESULTS_NAME = "results.csv"
+REPORT_NAME = "report.md"
+FIGURES_NAME = "figures"
+LOCK_NAME = ".nlink-eval.lock"
+"""The lock file of an output directory (:func:`output_lock`); it stays after the run."""
+DEFAULT_PAPER_OUT = Path("results/paper")
+
+
+# ---------------------------------------------------------------------------------------------
+# One solve (runs in the worker processes)
+# ---------------------------------------------------------------------------------------------
+
+_warm: set[str] = set()
+
+
+def _warm_up(method: str) -> None:
+    # The first call of a method in a process compiles (or loads) its numba code; a throwaway
+    # solve keeps that out of the first timed row even for solvers that time their own setup.
+    if method in _warm:
+        return
+    from baselines.solve import solve
+
+    solve(method, 2, (1.0, 1.0), 10.0)
+    _warm.add(method)
+
+
+def solve_key(key: Key, grid: Grid = PAPER_GRID) -> ResultRow:
+    """Run the solve that ``key = (method, task, index, max_step_deg, n_links)`` names.
+
+    Tasks ``"point"`` and ``"shape"`` call :func:`baselines.solve.solve` on paper point
+    ``index``, ``"path"`` calls :func:`baselines.solve.solve_path` on paper path ``index``; all
+    under ``grid``'s settings (by default the contract's, ``docs/semantics.md``: the error
+    limit :data:`~chain_env.constants.DEFAULT_ERROR_LIMIT`, a cap of
+    :data:`~chain_env.constants.MAX_CYCLES_PER_LINK` ``* n`` per solve or waypoint, waypoints
+    every :data:`~chain_env.constants.DEFAULT_PATH_SPACING` link lengths). Shape rows keep
+    their final ``q``.
+
+    Raises:
+        ValueError: On an unknown task (and whatever the solver raises on bad input).
+    """
+    method, task, index, step, n_links = key
+    # Imported in the worker: the report and the CLI code do not depend on the solvers.
+    from baselines.solve import solve, solve_path
+
+    settings = {"error_limit": grid.error_limit, "max_cycles": grid.cap(n_links)}
+    _warm_up(method)
+    if task == "path":
+        result = solve_path(method, n_links, index, step, spacing=grid.path_spacing, **settings)
+    elif task in ("point", "shape"):
+        result = solve(method, n_links, index, step, **settings)
+    else:
+        raise ValueError(f"task must be 'point', 'path' or 'shape', got {task!r}")
+    return ResultRow.from_result(task, index, step, result, keep_q=task == "shape")
+
+
+# ---------------------------------------------------------------------------------------------
+# The output directory: checked before any solve, and locked
+# ---------------------------------------------------------------------------------------------
+
+
+class OutputBusyError(RuntimeError):
+    """Another run holds the output directory's lock (:func:`output_lock`).
+
+    Attributes:
+        directory: The output directory.
+    """
+
+    def __init__(self, directory: Path) -> None:
+        super().__init__(
+            f"{str(directory)!r} is in use by another nlink-eval run (it holds "
+            f"{str(directory / LOCK_NAME)!r}); wait for it to finish or choose another --out"
+        )
+        self.directory = directory
+
+
+def _describe(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def prepare_output_dir(
+    out: str | Path, files: Iterable[str] = (), directories: Iterable[str] = ()
+) -> Path:
+    """Create the output directory ``out`` and check that its outputs can be written.
+
+    The directory is created (with its parents) and a probe file is created in it and removed;
+    each of ``files`` that exists must be a file that opens for appending (nothing is
+    written), and each of ``directories`` that exists a directory that takes a probe file too.
+    This runs before any solve or episode, so that a bad path costs nothing.
+
+    Returns:
+        ``out`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        ValueError: Naming the path, if ``out`` (or one of the outputs in it) is not a
+            directory (a file) that this process can write.
+    """
+    out_dir = Path(out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"output directory {str(out_dir)!r} exists and is not a directory")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(
+            f"cannot create the output directory {str(out_dir)!r}: {_describe(exc)}"
+        ) from None
+    for directory in (out_dir, *(out_dir / name for name in directories)):
+        if not directory.exists():
+            continue
+        if not directory.is_dir():
+            raise ValueError(f"{str(directory)!r} exists and is not a directory")
+        probe = directory / f".nlink-eval-probe-{os.getpid()}"
+        try:
+            probe.touch()
+            probe.unlink()
+        except OSError as exc:
+            raise ValueError(f"cannot write to {str(directory)!r}: {_describe(exc)}") from None
+    for name in files:
+        path = out_dir / name
+        if path.is_dir():
+            raise ValueError(f"{str(path)!r} is a directory, not a file")
+        if path.exists():
+            try:
+                with path.open("ab"):
+                    pass
+            except OSError as exc:
+                raise ValueError(f"cannot write to {str(path)!r}: {_describe(exc)}") from None
+    return out_dir
+
+
+@contextlib.contextmanager
+def output_lock(out_dir: str | Path) -> Iterator[Path]:
+    """Hold the lock of an output directory for the block (one writer per directory).
+
+    The lock is a :mod:`filelock` lock (``flock`` on POSIX) on ``out_dir/.nlink-eval.lock``:
+    it is taken without waiting, and the operating system releases it when its process ends,
+    however it ends (``SIGKILL`` included), so a lock file left behind never blocks a later
+    run. The file itself stays.
+
+    Yields:
+        The lock file's path.
+
+    Raises:
+        OutputBusyError: If another process (or another lock in this one) holds it.
+        ValueError: If the lock file cannot be created.
+    """
+    from filelock import FileLock, Timeout
+
+    path = Path(out_dir) / LOCK_NAME
+    lock = FileLock(str(path), timeout=0)
+    try:
+        lock.acquire()
+    except Timeout:  # a TimeoutError, so an OSError: caught first
+        raise OutputBusyError(Path(out_dir)) from None
+    except OSError as exc:
+        raise ValueError(f"cannot create the lock file {str(path)!r}: {_describe(exc)}") from None
+    try:
+        yield path
+    finally:
+        lock.release()
+
+
+# ---------------------------------------------------------------------------------------------
+# results.csv: fresh or resumed
+# ---------------------------------------------------------------------------------------------
+
+
+def _stale(row: ResultRow, grid: Grid) -> str | None:
+    """Why a row of one of ``grid``'s keys was not run under the grid's settings, if it was not."""
+    if row.error_limit != grid.error_limit:
+        return f"error limit {row.error_limit!r}, the grid's is {grid.error_limit!r}"
+    if row.max_cycles != grid.cap(row.n_links):
+        return f"cap {row.max_cycles}, the grid's is {grid.cap(row.n_links)}"
+    return None
+
+
+def _prepare_results(
+    path: Path, resume: bool, grid: Grid | None
+) -> tuple[dict[Key, ResultRow], list[str]]:
+    if path.is_dir():
+        raise ValueError(f"{path} is a directory, not a results file")
+    kept: dict[Key, ResultRow] = {}
+    notes: list[str] = []
+    if resume and path.exists() and path.stat().st_size > 0:
+        rows, dropped = scan_results(path)
+        notes += [str(line) for line in dropped]
+        grid_keys = set(grid.keys()) if grid is not None else set()
+        for number, row in rows:
+            why = _stale(row, grid) if grid is not None and row.key in grid_keys else None
+            if why is not None:
+                notes.append(f"line {number}: run under other settings ({why})")
+            elif row.key in kept:
+                notes.append(f"line {number}: a second row of {row.key}")
+            else:
+                kept[row.key] = row
+    write_results(path, kept.values())
+    return kept, notes
+
+
+def prepare_results(
+    path: str | Path, resume: bool, grid: Grid | None = None
+) -> tuple[dict[Key, ResultRow], int]:
+    """Start ``results.csv``: fresh (replacing any old file) or resumed.
+
+    With ``resume`` the rows of an existing file are kept when they parse and are possible
+    (:func:`baselines.evaluation.results_csv.scan_results`; the first of duplicate keys), and, with
+    a ``grid``, when a row of one of its keys ran under its settings (error limit and cap). Every
+    other line is dropped, so that its solve is run again; the file is rewritten with the kept
+    rows so that new rows append cleanly.
+
+    Returns:
+        The kept rows by key and the number of lines dropped.
+
+    Raises:
+        ValueError: If ``path`` is a directory, or (with ``resume``) an existing file is not
+            one that ``nlink-eval`` wrote.
+    """
+    kept, notes = _prepare_results(Path(path), resume, grid)
+    return kept, len(notes)
+
+
+# ---------------------------------------------------------------------------------------------
+# Running the solves
+# ---------------------------------------------------------------------------------------------
+
+
+class SolveError(RuntimeError):
+    """A solve of the grid raised; the rows finished before it are in ``results.csv``."""
+
+
+class PaperInterrupted(KeyboardInterrupt):
+    """:func:`run_paper` was interrupted (Ctrl-C); the rows written so far are kept.
+
+    Attributes:
+        results: Path of ``results.csv``.
+        written: Rows this run appended that are in the file (counted there).
+        in_file: Rows in the file in all (kept from an earlier run included).
+    """
+
+    def __init__(self, results: Path, written: int, in_file: int) -> None:
+        super().__init__(
+            f"interrupted: {written} solve(s) of this run written to {results} "
+            f"({in_file} rows in all)"
+        )
+        self.results = results
+        self.written = written
+        self.in_file = in_file
+
+
+def _progress(
+    total: int,
+    initial: int,
+    enabled: bool,
+    desc: str = "nlink-eval paper",
+    unit: str = "solve",
+) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        desc=desc,
+        unit=unit,
+        disable=not enabled,
+        mininterval=0.5,
+        file=sys.stderr,
+    )
+
+
+def _run_serial(keys: Sequence[Key], sink: Callable[[ResultRow], None], grid: Grid) -> None:
+    for key in keys:
+        try:
+            row = solve_key(key, grid)
+        except Exception as exc:
+            raise SolveError(f"solve {key} failed: {exc!r}") from exc
+        sink(row)
+
+
+def _exit_with_parent(parent: int) -> None:  # pragma: no cover - runs in the workers
+    # A worker blocks on its task queue forever once its runner is gone (SIGKILL): leave.
+    while True:
+        time.sleep(0.5)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(parent: int) -> None:  # pragma: no cover - runs in the workers
+    # Ctrl-C reaches the whole process group; the runner alone handles it and stops the pool.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+
+
+@contextlib.contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore ``SIGINT`` while the workers start: they inherit it, so none prints a traceback."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _run_pool(
+    keys: Sequence[Key], workers: int, sink: Callable[[ResultRow], None], grid: Grid
+) -> None:
+    # BLAS threads per worker would oversubscribe the cores the workers already fill.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    context = multiprocessing.get_context("spawn")
+    executor = ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=context,
+        initializer=_init_worker,
+        initargs=(os.getpid(),),
+    )
+    pending: dict[Future[ResultRow], Key] = {}
+    try:
+        with _sigint_ignored():  # the workers are spawned by the first submits
+            for key in keys:
+                pending[executor.submit(solve_key, key, grid)] = key
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_EXCEPTION)
+            for future in done:
+                key = pending.pop(future)
+                exc = future.exception()
+                if exc is not None:
+                    raise SolveError(f"solve {key} failed: {exc!r}") from exc
+                sink(future.result())
+    except BaseException:
+        # Interrupted or failed: stop the running solves now rather than wait for them.
+        for future in pending:
+            future.cancel()
+        processes = getattr(executor, "_processes", None) or {}
+        for process in list(processes.values()):
+            with contextlib.suppress(Exception):
+                process.terminate()
+        raise
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True)
+
+
+@dataclass(frozen=True)
+class PaperRun:
+    """What :func:`run_paper` produced.
+
+    Attributes:
+        results: Path of ``results.csv``.
+        report: Path of ``report.md``.
+        figures: Figure title -> PNG path.
+        rows: Every row of the grid in ``results.csv`` (kept and new), read back from it.
+        computed: Solves run by this call and found in ``results.csv`` at the end.
+        resumed: Rows taken from an earlier run (``--resume``).
+        dropped: Lines of the earlier file dropped (cut short, unparsable, impossible, run
+            under other settings, or duplicates).
+        wall_s: Wall time of the call [s].
+        dropped_lines: Why each was dropped (``"line 7: ..."``).
+        lost: Solves run by this call that are not (or not as written) in ``results.csv`` at
+            the end: another process changed the file. 0 normally.
+        workers: Processes that solved (after the cap of :func:`available_cores`).
+        distribution: Path of ``distribution.csv``.
+        distribution_rows: Every row of the grid's distribution study in it (kept and new),
+            read back from it, in run order.
+        units_computed: Units of the study (sizes ``n``) run by this call whose rows are all
+            in ``distribution.csv`` as written.
+        units_resumed: Units taken whole from an earlier run (``--resume``).
+        distribution_dropped_lines: Why each line of the earlier ``distribution.csv`` was
+            dropped (``"line 7: ..."``).
+        distribution_lost: Rows of the study written by this call that are not (as written)
+            in ``distribution.csv`` at the end: another process changed it. 0 normally.
+        study_workers: Threads of the study's batches (0 when it had nothing to run).
+        learned: Path of ``learned.csv`` (``None`` without ``learned``).
+        learned_identity: The learned policy's identity (``None`` without ``learned``).
+        learned_rows: Every row of the policy's evaluation in ``learned.csv`` (kept and new),
+            read back from it, in evaluation order.
+        learned_computed: Episodes run by this call whose rows are in ``learned.csv`` as
+            written.
+        learned_resumed: Episodes taken from an earlier run (``--resume``).
+        learned_dropped_lines: Why each line of the earlier ``learned.csv`` was dropped.
+        learned_lost: Rows of the evaluation written by this call that are not (as written)
+            in ``learned.csv`` at the end: another process changed it. 0 normally.
+        learned_not_evaluated: What of the grid the policy does not support, one phrase each
+            (not evaluated).
+    """
+
+    results: Path
+    report: Path
+    figures: Mapping[str, Path]
+    rows: tuple[ResultRow, ...]
+    computed: int
+    resumed: int
+    dropped: int
+    wall_s: float
+    dropped_lines: tuple[str, ...] = ()
+    lost: int = 0
+    workers: int = 1
+    distribution: Path | None = None
+    distribution_rows: tuple[DistributionRow, ...] = ()
+    units_computed: int = 0
+    units_resumed: int = 0
+    distribution_dropped_lines: tuple[str, ...] = ()
+    distribution_lost: int = 0
+    study_workers: int = 0
+    learned: Path | None = None
+    learned_identity: str | None = None
+    learned_rows: tuple[LearnedRow, ...] = ()
+    learned_computed: int = 0
+    learned_resumed: int = 0
+    learned_dropped_lines: tuple[str, ...] = ()
+    learned_lost: int = 0
+    learned_not_evaluated: tuple[str, ...] = ()
+
+
+def _check_workers(workers: object) -> int:
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    cores = available_cores()
+    if workers > cores:
+        warnings.warn(
+            f"workers={workers} exceeds the {cores} CPU core(s) available: using {cores}",
+            stacklevel=3,
+        )
+        return cores
+    return workers
+
+
+def _written(results: Path, ours: Mapping[Key, ResultRow]) -> tuple[dict[Key, ResultRow], int]:
+    """The rows of ``results.csv`` by key, and how many of ``ours`` are in it as written."""
+    try:
+        rows, _ = read_results(results)
+    except (OSError, ValueError):
+        return {}, 0
+    in_file: dict[Key, ResultRow] = {}
+    for row in rows:
+        in_file.setdefault(row.key, row)
+    return in_file, sum(in_file.get(key) == row for key, row in ours.items())
+
+
+def run_paper(
+    out: str | Path = DEFAULT_PAPER_OUT,
+    *,
+    workers: int = 1,
+    resume: bool = False,
+    quick: bool = False,
+    progress: bool = True,
+    grid: Grid | None = None,
+    targets: int | None = None,
+    study_workers: int | None = None,
+    learned: bool = False,
+    learned_dir: str | Path | None = None,
+) -> PaperRun:
+    """Run the paper's evaluation into ``out`` (what ``nlink-eval paper`` does).
+
+    Args:
+        out: Output directory (created); ``results.csv``, ``distribution.csv``, ``report.md``
+            and ``figures/``.
+        workers: Processes solving in parallel; 1 solves in this process. More than
+            :func:`available_cores` warns and uses that many.
+        resume: Keep the rows of an existing ``results.csv`` and run only the missing solves
+            (and those whose rows were impossible or run under other settings), and the units
+            of an existing ``distribution.csv`` whose rows are all there and current; without
+            it both files are replaced.
+        quick: Use :data:`~baselines.evaluation.grid.QUICK_GRID` instead of
+            :data:`~baselines.evaluation.grid.PAPER_GRID`.
+        progress: Show a tqdm progress bar (on stderr).
+        grid: Override the grid (tests, custom studies); wins over ``quick``.
+        targets: Random targets per cell of the distribution study, >= 0 (0 skips it);
+            ``None`` for the grid's (1000, or 100 with ``quick``).
+        study_workers: Threads of the study's compiled batches; ``None`` for every available
+            core. More than :func:`available_cores` warns and uses that many.
+        learned: Also evaluate the shipped learned policy on the paper's points (every n and
+            every max step of the grid it supports) into ``learned.csv``, and report it.
+        learned_dir: Evaluate the exported policy in this directory instead (implies
+            ``learned``).
+
+    Returns:
+        A :class:`PaperRun`.
+
+    Raises:
+        ValueError: On bad arguments (``workers < 1``, ``targets < 0``, ``out`` not a
+            directory this process can write, a foreign ``results.csv`` or
+            ``distribution.csv`` with ``resume``), and with ``learned`` a policy whose files are
+            missing or malformed or that supports none of the grid's cells
+            (:class:`~baselines.learned.UnsupportedSettingsError`), before any solve.
+        OutputBusyError: If another run holds ``out``'s lock.
+        SolveError: If a solve raised; the finished rows are kept in ``results.csv`` (and
+            ``distribution.csv``).
+        PaperInterrupted: On Ctrl-C; the finished rows are kept in ``results.csv`` (and the
+            finished units in ``distribution.csv``).
+    """
+    given = workers
+    workers = _check_workers(workers)
+    if study_workers is not None:
+        same = study_workers == given and not isinstance(study_workers, bool)
+        study_workers = workers if same else _check_workers(study_workers)
+    chosen = grid if grid is not None else (QUICK_GRID if quick else PAPER_GRID)
+    if targets is not None:
+        chosen = dataclasses.replace(chosen, targets=targets)  # validated by Grid
+    suite = load_suite(chosen, learned_dir) if learned or learned_dir is not None else None
+    files = (RESULTS_NAME, DISTRIBUTION_NAME, REPORT_NAME)
+    if suite is not None:
+        files += (LEARNED_NAME,)
+    out_dir = prepare_output_dir(out, files=files, directories=("figures",))
+    with output_lock(out_dir):
+        return _run_locked(out_dir, chosen, workers, resume, progress, study_workers, suite)
+
+
+def _run_study(
+    path: Path,
+    grid: Grid,
+    todo: Sequence[int],
+    threads: int,
+    progress: bool,
+    ours: dict[DistKey, DistributionRow],
+) -> None:
+    """Run the units (sizes) ``todo`` of ``grid``'s study, appending their rows to ``path``.
+
+    A unit's rows are appended, each flushed, once the whole unit is solved, and recorded in
+    ``ours``.
+    """
+    total = len(units(grid))
+    bar = _progress(total, total - len(todo), progress, "nlink-eval distribution", "n")
+    try:
+        with DistributionAppender(path) as appender:
+            for n in todo:
+                try:
+                    rows = run_unit(grid, n, workers=threads)
+                except Exception as exc:
+                    raise SolveError(f"distribution unit n = {n} failed: {exc!r}") from exc
+                for row in rows:
+                    appender.write(row)
+                    ours[row.key] = row
+                bar.update(1)
+    finally:
+        bar.close()
+
+
+def _learned_todo(
+    suite: LearnedSuite, kept: Mapping[LearnedKey, LearnedRow]
+) -> dict[int, dict[float, list[int]]]:
+    """The episodes left to run: size -> step -> points (sizes with none left omitted)."""
+    todo: dict[int, dict[float, list[int]]] = {}
+    for key in suite.keys():
+        if key not in kept:
+            _, n, step, point = key
+            todo.setdefault(n, {}).setdefault(step, []).append(point)
+    return todo
+
+
+def _run_learned(
+    path: Path,
+    grid: Grid,
+    suite: LearnedSuite,
+    todo: Mapping[int, Mapping[float, Sequence[int]]],
+    progress: bool,
+    ours: dict[LearnedKey, LearnedRow],
+) -> None:
+    """Run the learned policy's episodes ``todo``, one size at a time, appending to ``path``.
+
+    Each row is appended, and flushed, as its episode ends, and recorded in ``ours``.
+    """
+    total = len(suite.n_values)
+    bar = _progress(total, total - len(todo), progress, "nlink-eval learned", "n")
+    try:
+        with LearnedAppender(path) as appender:
+
+            def sink(row: LearnedRow) -> None:
+                appender.write(row)
+                ours[row.key] = row
+
+            for n, unit in todo.items():
+                try:
+                    evaluate_unit(suite, grid, n, unit, sink)
+                except Exception as exc:
+                    raise SolveError(f"learned policy unit n = {n} failed: {exc!r}") from exc
+                bar.update(1)
+    finally:
+        bar.close()
+
+
+def _learned_written(
+    path: Path, ours: Mapping[LearnedKey, LearnedRow]
+) -> tuple[dict[LearnedKey, LearnedRow], int]:
+    """The rows of ``learned.csv`` by key, and how many of ``ours`` are in it as written."""
+    try:
+        rows, _ = read_learned(path)
+    except (OSError, ValueError):
+        return {}, 0
+    in_file: dict[LearnedKey, LearnedRow] = {}
+    for row in rows:
+        in_file.setdefault(row.key, row)
+    return in_file, sum(in_file.get(key) == row for key, row in ours.items())
+
+
+def _learned_info(
+    suite: LearnedSuite, computed: int, resumed: int, wall_s: float, rows: Sequence[LearnedRow]
+) -> str:
+    reached = sum(row.reached for row in rows)
+    text = (
+        f"policy {suite.identity} from {str(suite.directory)!r}: {computed} of "
+        f"{len(suite.keys())} point episodes computed, {resumed} taken from an earlier run "
+        f"(--resume), {reached} of {len(rows)} reached, in {wall_s:.1f} s of wall time "
+        "(lockstep, this process)"
+    )
+    skipped = suite.not_evaluated()
+    if skipped:
+        text += "; not evaluated: " + "; ".join(skipped)
+    return text
+
+
+def _run_locked(
+    out_dir: Path,
+    grid: Grid,
+    workers: int,
+    resume: bool,
+    progress: bool,
+    study_workers: int | None = None,
+    suite: LearnedSuite | None = None,
+) -> PaperRun:
+    start = time.perf_counter()
+    results = out_dir / RESULTS_NAME
+    distribution = out_dir / DISTRIBUTION_NAME
+    learned_path = out_dir / LEARNED_NAME
+    ours: dict[Key, ResultRow] = {}
+    kept: dict[Key, ResultRow] = {}
+    study_ours: dict[DistKey, DistributionRow] = {}
+    learned_ours: dict[LearnedKey, LearnedRow] = {}
+    learned_kept: dict[LearnedKey, LearnedRow] = {}
+    learned_notes: list[str] = []
+    try:
+        kept, notes = _prepare_results(results, resume, grid)
+        study_kept, study_notes = prepare_distribution(distribution, resume, grid)
+        if suite is not None:
+            learned_kept, learned_notes = prepare_learned(learned_path, resume, grid, suite)
+        keys = grid.keys()
+        todo = [key for key in keys if key not in kept]
+        used = max(1, min(workers, len(todo)))
+        bar = _progress(len(keys), len(keys) - len(todo), progress)
+
+        try:
+            with ResultAppender(results) as appender:
+
+                def sink(row: ResultRow) -> None:
+                    appender.write(row)
+                    ours[row.key] = row
+                    bar.update(1)
+
+                if used == 1:
+                    _run_serial(todo, sink, grid)
+                else:
+                    _run_pool(todo, used, sink, grid)
+        finally:
+            bar.close()
+        solve_wall = time.perf_counter() - start
+        # What this run has written is what the file holds: read it back.
+        in_file, written = _written(results, ours)
+        grid_rows = tuple(in_file[key] for key in keys if key in in_file)
+
+        study_start = time.perf_counter()
+        sizes = units(grid)
+        study_todo = [
+            n for n in sizes if not all(key in study_kept for key in expected_keys(grid, n))
+        ]
+        threads = 0
+        if study_todo:
+            threads = available_cores() if study_workers is None else study_workers
+        # The paper's figures need only the solves: they are drawn in a thread while the
+        # study's compiled batches (which release the GIL) run, instead of after them.
+        with ThreadPoolExecutor(1, thread_name_prefix="nlink-figures") as drawing:
+            drawn = drawing.submit(paper_figures, out_dir / "figures", grid_rows, grid)
+            _run_study(distribution, grid, study_todo, threads, progress, study_ours)
+            study_wall = time.perf_counter() - study_start
+            paper_drawn = drawn.result()
+        study_in_file, study_written = _study_written(distribution, study_ours)
+        study_keys = [key for n in sizes for key in expected_keys(grid, n)]
+        study_rows = tuple(study_in_file[key] for key in study_keys if key in study_in_file)
+        units_computed = sum(
+            all(study_in_file.get(key) == study_ours.get(key) for key in expected_keys(grid, n))
+            for n in study_todo
+        )
+        learned_rows: tuple[LearnedRow, ...] = ()
+        learned_report: LearnedReport | None = None
+        learned_written = learned_resumed = 0
+        learned_text = ""
+        if suite is not None:
+            learned_start = time.perf_counter()
+            learned_todo = _learned_todo(suite, learned_kept)
+            _run_learned(learned_path, grid, suite, learned_todo, progress, learned_ours)
+            learned_wall = time.perf_counter() - learned_start
+            learned_in_file, learned_written = _learned_written(learned_path, learned_ours)
+            learned_rows = tuple(
+                learned_in_file[key] for key in suite.keys() if key in learned_in_file
+            )
+            learned_resumed = sum(key in learned_kept for key in suite.keys())
+            learned_report = LearnedReport.from_suite(suite, learned_rows)
+            learned_text = _learned_info(
+                suite, learned_written, learned_resumed, learned_wall, learned_rows
+            )
+        cores = os.cpu_count() or 1
+        run_info = {
+            "this run": (
+                f"{written} solves computed, {len(keys) - len(todo)} taken from an earlier run "
+                f"(--resume), in {solve_wall:.1f} s of wall time with {used} worker(s)"
+            ),
+            "sum of the solves' own times": f"{sum(r.time_s for r in grid_rows):.2f} s",
+            "distribution study": _study_info(
+                grid, units_computed, len(sizes) - len(study_todo), study_wall, threads
+            ),
+            **({"learned policy": learned_text} if suite is not None else {}),
+            "machine": (
+                f"{platform.machine()}, {cores} cores, Python {platform.python_version()}, "
+                f"numpy {np.__version__}"
+            ),
+        }
+        report, figures = write_report(
+            out_dir,
+            grid_rows,
+            grid,
+            run_info,
+            distribution=study_rows,
+            drawn=paper_drawn,
+            learned=learned_report,
+        )
+    except KeyboardInterrupt:
+        # The file held the kept rows alone, then this run's: count the new ones there (a row
+        # may be in the file before the sink has recorded it).
+        in_file, _ = _written(results, {})
+        written = sum(key not in kept for key in in_file)
+        raise PaperInterrupted(results, written, len(in_file)) from None
+    return PaperRun(
+        results=results,
+        report=report,
+        figures=figures,
+        rows=grid_rows,
+        computed=written,
+        resumed=len(keys) - len(todo),
+        dropped=len(notes),
+        wall_s=time.perf_counter() - start,
+        dropped_lines=tuple(notes),
+        lost=len(ours) - written,
+        workers=used,
+        distribution=distribution,
+        distribution_rows=study_rows,
+        units_computed=units_computed,
+        units_resumed=len(sizes) - len(study_todo),
+        distribution_dropped_lines=tuple(study_notes),
+        distribution_lost=len(study_ours) - study_written,
+        study_workers=threads,
+        learned=learned_path if suite is not None else None,
+        learned_identity=suite.identity if suite is not None else None,
+        learned_rows=learned_rows,
+        learned_computed=learned_written,
+        learned_resumed=learned_resumed,
+        learned_dropped_lines=tuple(learned_notes),
+        learned_lost=len(learned_ours) - learned_written,
+        learned_not_evaluated=tuple(suite.not_evaluated()) if suite is not None else (),
+    )
+
+
+def _study_written(
+    path: Path, ours: Mapping[DistKey, DistributionRow]
+) -> tuple[dict[DistKey, DistributionRow], int]:
+    """The rows of ``distribution.csv`` by key, and how many of ``ours`` are in it as written."""
+    try:
+        rows, _ = read_distribution(path)
+    except (OSError, ValueError):
+        return {}, 0
+    in_file: dict[DistKey, DistributionRow] = {}
+    for row in rows:
+        in_file.setdefault(row.key, row)
+    return in_file, sum(in_file.get(key) == row for key, row in ours.items())
+
+
+def _study_info(grid: Grid, computed: int, resumed: int, wall_s: float, threads: int) -> str:
+    if not grid.distribution_cells():
+        return "skipped (0 targets per cell)"
+    return (
+        f"{computed} of {len(units(grid))} sizes computed, {resumed} taken from an earlier run "
+        f"(--resume); {grid.targets} random targets per cell (seed {grid.seed}), each paper "
+        f"point moved by {grid.sensitivity_radius:g} in {grid.sensitivity_directions} "
+        f"directions; {wall_s:.1f} s of wall time with {max(threads, 1)} thread(s)"
+    )

@@ -1,0 +1,43 @@
+"""Fixtures shared by the tests of the evaluation: real solves of a tiny grid, a quick run."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from baselines.evaluation.grid import Grid
+from baselines.evaluation.results_csv import ResultRow
+
+TINY = Grid(
+    n_values=(10, 20),
+    steps=(1.0, 100.0),
+    indices=(1, 3),
+    comparators=("dls",),
+    shape_n=12,
+    shape_steps=(1.0, 90.0, 180.0),
+)
+
+
+@pytest.fixture(scope="session")
+def tiny_grid() -> Grid:
+    """Two sizes, two steps, two points, one comparator and a 12-link shape study."""
+    return TINY
+
+
+@pytest.fixture(scope="session")
+def tiny_rows() -> list[ResultRow]:
+    """Every solve of :data:`TINY`, run for real."""
+    from baselines.evaluation.runner import solve_key
+
+    return [solve_key(key) for key in TINY.keys()]
+
+
+@pytest.fixture(scope="session")
+def quick_run(tmp_path_factory) -> Path:
+    """The output directory of ``nlink-eval paper --quick`` (do not modify it; copy it)."""
+    from baselines.evaluation.cli import main
+
+    out = tmp_path_factory.mktemp("paper") / "quick"
+    assert main(["paper", "--quick", "--no-progress", "--out", str(out)]) == 0
+    return out
