@@ -25,6 +25,11 @@ The cost model of the paper (``position_updates = sum (n - i)`` over cycles) is 
 the kernel itself does about the same work for every cycle whatever ``i``. The schedules are
 inlined (``chain_env.schedules`` is the definition; a test ties the two through the optional
 joint trace).
+
+The module runs past the house limit of 600 lines (up to 800) on purpose: the two-row loop of
+:func:`solve_cyclic_rows` writes each slot's step out in full, since folded into one inlined
+helper that takes every array numba keeps a reference-count update per array per cycle (five
+times slower), and the one-row and two-row kernels must sit beside the cycle they inline.
 """
 
 from __future__ import annotations
