@@ -32,9 +32,7 @@ kept, and a unit any of whose rows is missing or stale is run again whole.
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
-import typing
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,23 +47,19 @@ from baselines.evaluation.csv_fields import (
     STEP,
     Bounds,
     Choice,
-    Codec,
-    bounds_for,
-    codec_for,
-    load_record,
 )
 from baselines.evaluation.grid import Grid
-from baselines.evaluation.results_csv import ResultAppender, scan_csv, write_csv
+from baselines.evaluation.table import Table
 from chain_env.kinematics import forward_kinematics
 from chain_env.task import paper_point, sample_targets
 
 __all__ = [
+    "DISTRIBUTION",
     "DISTRIBUTION_COLUMNS",
     "DISTRIBUTION_NAME",
     "DISTRIBUTION_RULES",
     "STUDIES",
     "DistKey",
-    "DistributionAppender",
     "DistributionRow",
     "cell_targets",
     "expected_keys",
@@ -182,7 +176,7 @@ class DistributionRow:
 
     def to_csv(self) -> dict[str, str]:
         """The row as CSV strings keyed by :data:`DISTRIBUTION_COLUMNS`."""
-        return {name: codec.dump(getattr(self, name)) for name, codec in _CODECS.items()}
+        return DISTRIBUTION.to_csv(self)
 
     def violations(self) -> list[str]:
         """The schema's rules this row breaks (none for a row the study wrote).
@@ -190,16 +184,7 @@ class DistributionRow:
         Each field's type rule and :class:`~baselines.evaluation.csv_fields.Bounds` first, then
         every rule of :data:`DISTRIBUTION_RULES` that fails, by its description.
         """
-        found: list[str] = []
-        for name, checks in _CHECKS.items():
-            try:
-                for check in checks:
-                    check(getattr(self, name), name)
-            except (ValueError, TypeError) as exc:
-                found.append(str(exc))
-        if found:
-            return found
-        return [text for text, holds in DISTRIBUTION_RULES if not holds(self)]
+        return DISTRIBUTION.violations(self)
 
     @classmethod
     def from_csv(
@@ -211,20 +196,9 @@ class DistributionRow:
             ValueError: On a missing column or a value that does not parse, naming it, or (with
                 ``validate``) a value the schema rules out, naming the rule.
         """
-        return load_record(cls, _CODECS, record, validate)  # type: ignore[arg-type]
+        return DISTRIBUTION.from_csv(record, validate)  # type: ignore[arg-type]
 
 
-_HINTS = typing.get_type_hints(DistributionRow, include_extras=True)
-_CODECS: dict[str, Codec] = {
-    field.name: codec_for(_HINTS[field.name]) for field in dataclasses.fields(DistributionRow)
-}
-DISTRIBUTION_COLUMNS: tuple[str, ...] = tuple(_CODECS)
-"""The columns of ``distribution.csv``: the fields of :class:`DistributionRow`, in order."""
-
-_CHECKS: dict[str, tuple[Callable[[Any, str], None], ...]] = {
-    name: (_CODECS[name].check, *(bound.check for bound in bounds_for(_HINTS[name])))
-    for name in _CODECS
-}
 _POINT_FIELDS = ("point_cycles", "point_reached", "point_percentile", "differ")
 _TARGET_FIELDS = ("shape_shift", "wins_cycles", "wins_updates")
 
@@ -279,6 +253,14 @@ DISTRIBUTION_RULES: tuple[tuple[str, Callable[[DistributionRow], bool]], ...] = 
 )
 """The rules between fields of :class:`DistributionRow`: ``(description, holds(row))``."""
 
+DISTRIBUTION: Table[DistributionRow] = Table(
+    DistributionRow, kind="distribution file", rules=DISTRIBUTION_RULES
+)
+"""The table of the file (:class:`baselines.evaluation.table.Table`)."""
+
+DISTRIBUTION_COLUMNS: tuple[str, ...] = DISTRIBUTION.columns
+"""The columns: the fields of :class:`DistributionRow`, in order."""
+
 
 def scan_distribution(
     path: str | Path,
@@ -292,7 +274,7 @@ def scan_distribution(
     Raises:
         ValueError: If the header is not :data:`DISTRIBUTION_COLUMNS`.
     """
-    return scan_csv(path, DISTRIBUTION_COLUMNS, DistributionRow.from_csv, "distribution file")
+    return DISTRIBUTION.scan(path)
 
 
 def read_distribution(path: str | Path) -> tuple[list[DistributionRow], int]:
@@ -303,7 +285,7 @@ def read_distribution(path: str | Path) -> tuple[list[DistributionRow], int]:
 
 def write_distribution(path: str | Path, rows: Iterable[DistributionRow] = ()) -> None:
     """Write ``distribution.csv`` whole (header and ``rows``), atomically."""
-    write_csv(path, DISTRIBUTION_COLUMNS, rows)
+    DISTRIBUTION.write(path, rows)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -597,10 +579,3 @@ def run_unit(
                 )
     order = {key: i for i, key in enumerate(expected_keys(grid, n))}
     return sorted(rows, key=lambda row: order[row.key])
-
-
-class DistributionAppender(ResultAppender):
-    """Appends rows to ``distribution.csv`` (header already written), each one flushed."""
-
-    def __init__(self, path: str | Path) -> None:
-        super().__init__(path, DISTRIBUTION_COLUMNS)

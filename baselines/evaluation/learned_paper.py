@@ -33,7 +33,6 @@ import dataclasses
 import hashlib
 import math
 import time
-import typing
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,21 +46,17 @@ from baselines.evaluation.csv_fields import (
     STEP,
     Bounds,
     Choice,
-    Codec,
-    bounds_for,
-    codec_for,
-    load_record,
 )
 from baselines.evaluation.grid import Grid
-from baselines.evaluation.results_csv import ResultAppender, scan_csv, write_csv
+from baselines.evaluation.table import Table
 
 __all__ = [
+    "LEARNED",
     "LEARNED_COLUMNS",
     "LEARNED_METHOD",
     "LEARNED_NAME",
     "LEARNED_RULES",
     "PATHS_NOTE",
-    "LearnedAppender",
     "LearnedKey",
     "LearnedRow",
     "LearnedSuite",
@@ -144,7 +139,7 @@ class LearnedRow:
 
     def to_csv(self) -> dict[str, str]:
         """The row as CSV strings keyed by :data:`LEARNED_COLUMNS`."""
-        return {name: codec.dump(getattr(self, name)) for name, codec in _CODECS.items()}
+        return LEARNED.to_csv(self)
 
     def violations(self) -> list[str]:
         """The schema's rules this row breaks (none for a row an episode gave).
@@ -152,16 +147,7 @@ class LearnedRow:
         Each field's type rule and :class:`~baselines.evaluation.csv_fields.Bounds` first, then
         every rule of :data:`LEARNED_RULES` that fails, by its description.
         """
-        found: list[str] = []
-        for name, checks in _CHECKS.items():
-            try:
-                for check in checks:
-                    check(getattr(self, name), name)
-            except (ValueError, TypeError) as exc:
-                found.append(str(exc))
-        if found:
-            return found
-        return [text for text, holds in LEARNED_RULES if not holds(self)]
+        return LEARNED.violations(self)
 
     @classmethod
     def from_csv(cls, record: Mapping[str, str | None], *, validate: bool = True) -> LearnedRow:
@@ -171,20 +157,8 @@ class LearnedRow:
             ValueError: On a missing column or a value that does not parse, naming it, or (with
                 ``validate``) a value the schema rules out, naming the rule.
         """
-        return load_record(cls, _CODECS, record, validate)  # type: ignore[arg-type]
+        return LEARNED.from_csv(record, validate)  # type: ignore[arg-type]
 
-
-_HINTS = typing.get_type_hints(LearnedRow, include_extras=True)
-_CODECS: dict[str, Codec] = {
-    field.name: codec_for(_HINTS[field.name]) for field in dataclasses.fields(LearnedRow)
-}
-LEARNED_COLUMNS: tuple[str, ...] = tuple(_CODECS)
-"""The columns of ``learned.csv``: the fields of :class:`LearnedRow`, in order."""
-
-_CHECKS: dict[str, tuple[Callable[[Any, str], None], ...]] = {
-    name: (_CODECS[name].check, *(bound.check for bound in bounds_for(_HINTS[name])))
-    for name in _CODECS
-}
 
 LEARNED_RULES: tuple[tuple[str, Callable[[LearnedRow], bool]], ...] = (
     (
@@ -197,6 +171,12 @@ LEARNED_RULES: tuple[tuple[str, Callable[[LearnedRow], bool]], ...] = (
 )
 """The rules between fields of :class:`LearnedRow`: ``(description, holds(row))``."""
 
+LEARNED: Table[LearnedRow] = Table(LearnedRow, kind="learned-policy file", rules=LEARNED_RULES)
+"""The table of the file (:class:`baselines.evaluation.table.Table`)."""
+
+LEARNED_COLUMNS: tuple[str, ...] = LEARNED.columns
+"""The columns: the fields of :class:`LearnedRow`, in order."""
+
 
 def scan_learned(path: str | Path) -> tuple[list[tuple[int, LearnedRow]], list[Any]]:
     """Read ``learned.csv`` line by line, as :func:`baselines.evaluation.results_csv.scan_results`.
@@ -208,7 +188,7 @@ def scan_learned(path: str | Path) -> tuple[list[tuple[int, LearnedRow]], list[A
     Raises:
         ValueError: If the header is not :data:`LEARNED_COLUMNS`.
     """
-    return scan_csv(path, LEARNED_COLUMNS, LearnedRow.from_csv, "learned-policy file")
+    return LEARNED.scan(path)
 
 
 def read_learned(path: str | Path) -> tuple[list[LearnedRow], int]:
@@ -219,14 +199,7 @@ def read_learned(path: str | Path) -> tuple[list[LearnedRow], int]:
 
 def write_learned(path: str | Path, rows: Iterable[LearnedRow] = ()) -> None:
     """Write ``learned.csv`` whole (header and ``rows``), atomically."""
-    write_csv(path, LEARNED_COLUMNS, rows)
-
-
-class LearnedAppender(ResultAppender):
-    """Appends rows to ``learned.csv`` (header already written), each one flushed."""
-
-    def __init__(self, path: str | Path) -> None:
-        super().__init__(path, LEARNED_COLUMNS)
+    LEARNED.write(path, rows)
 
 
 # ---------------------------------------------------------------------------------------------

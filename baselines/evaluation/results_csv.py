@@ -20,22 +20,19 @@ every angle of ``q``) is finite and every integer fits int64 (the type's rules, 
 ``Annotated`` :class:`Bounds`, and the rules that tie fields together are :data:`ROW_RULES`.
 :meth:`ResultRow.from_csv` applies them all (:meth:`ResultRow.violations`).
 
-Rows are written whole and flushed one by one (:class:`ResultAppender`). :func:`scan_results`
-reads the file line by line: a last line cut short by an interrupted run, a line that does not
-parse and a row that breaks a rule are dropped one by one, each with its reason, and every
-other row is kept; ``--resume`` then recomputes the solves that were dropped.
+The file's operations are those of its :class:`baselines.evaluation.table.Table`,
+:data:`RESULTS`: rows are written whole and flushed one by one (``RESULTS.appender(path)``);
+:func:`scan_results` reads the file line by line: a last line cut short by an interrupted
+run, a line that does not parse and a row that breaks a rule are dropped one by one, each
+with its reason, and every other row is kept; ``--resume`` then recomputes the solves that
+were dropped.
 """
 
 from __future__ import annotations
 
-import contextlib
-import csv
 import dataclasses
 import math
-import os
-import sys
-import typing
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -48,14 +45,14 @@ from baselines.evaluation.csv_fields import (
     Bounds,
     Choice,
     Codec,
-    bounds_for,
-    codec_for,
 )
+from baselines.evaluation.table import DroppedLine, Table
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 
 __all__ = [
     "CSV_COLUMNS",
     "KEY_COLUMNS",
+    "RESULTS",
     "ROW_RULES",
     "STEP",
     "TASKS",
@@ -64,13 +61,10 @@ __all__ = [
     "Codec",
     "DroppedLine",
     "Key",
-    "ResultAppender",
     "ResultRow",
     "make_key",
     "read_results",
-    "scan_csv",
     "scan_results",
-    "write_csv",
     "write_results",
 ]
 
@@ -172,7 +166,7 @@ class ResultRow:
             keep_q: Store the final joint angles (done for shape rows).
         """
         values = {
-            name: _CODECS[name].coerce(getattr(result, name))
+            name: RESULTS.coerce(name, getattr(result, name))
             for name in CSV_COLUMNS
             if name not in _SOLVE_ARGUMENTS
         }
@@ -182,7 +176,7 @@ class ResultRow:
 
     def to_csv(self) -> dict[str, str]:
         """The row as CSV strings keyed by :data:`CSV_COLUMNS`."""
-        return {name: codec.dump(getattr(self, name)) for name, codec in _CODECS.items()}
+        return RESULTS.to_csv(self)
 
     def violations(self) -> list[str]:
         """The schema's rules this row breaks (none for a row a solve gave).
@@ -190,17 +184,7 @@ class ResultRow:
         The rule of each field's type and its :class:`Bounds` first (one message per field),
         then every rule of :data:`ROW_RULES` that fails, by its description.
         """
-        found: list[str] = []
-        for name, checks in _CHECKS.items():
-            value = getattr(self, name)
-            try:
-                for check in checks:
-                    check(value, name)
-            except (ValueError, TypeError) as exc:
-                found.append(str(exc))
-        if found:  # the rules between fields assume fields that are each possible
-            return found
-        return [text for text, holds in ROW_RULES if not holds(self)]
+        return RESULTS.violations(self)
 
     @classmethod
     def from_csv(cls, record: Mapping[str, str | None], *, validate: bool = True) -> ResultRow:
@@ -215,45 +199,11 @@ class ResultRow:
             ValueError: On a missing column or a value that does not parse, naming it, or a
                 value the schema rules out, naming the rule.
         """
-        text: dict[str, str] = {}
-        for column in CSV_COLUMNS:
-            value = record.get(column)
-            if value is None:
-                raise ValueError(f"column {column!r} is missing")
-            text[column] = value
-        if None in record:  # DictReader puts surplus fields under the key None
-            raise ValueError(f"row has more fields than the header: {record[None]!r}")  # type: ignore[index]
-        values = {name: codec.load(text[name], name) for name, codec in _CODECS.items()}
-        q, n_links = values["q"], values["n_links"]
-        if q is not None and len(q) != n_links:
-            raise ValueError(f"column 'q' has {len(q)} angles for n_links={n_links}")
-        row = cls(**values)
-        if validate:
-            problems = row.violations()
-            if problems:
-                raise ValueError("impossible row: " + "; ".join(problems))
-        return row
+        return RESULTS.from_csv(record, validate)  # type: ignore[arg-type]
 
-
-_HINTS = typing.get_type_hints(ResultRow, include_extras=True)
-_CODECS: dict[str, Codec] = {
-    field.name: codec_for(_HINTS[field.name]) for field in dataclasses.fields(ResultRow)
-}
-
-CSV_COLUMNS: tuple[str, ...] = tuple(_CODECS)
-"""The columns of ``results.csv``: the fields of :class:`ResultRow`, in order."""
 
 _SOLVE_ARGUMENTS = frozenset(("task", "index", "max_step_deg"))
 """The columns that name the grid cell rather than come from the solve's result."""
-
-_CHECKS: dict[str, tuple[Callable[[Any, str], None], ...]] = {
-    field.name: (
-        _CODECS[field.name].check,
-        *(bound.check for bound in bounds_for(_HINTS[field.name])),
-    )
-    for field in dataclasses.fields(ResultRow)
-}
-"""Field -> its type's rule, then its :class:`Bounds`."""
 
 _CYCLIC = ("ccd", "iccd")
 
@@ -314,117 +264,29 @@ to the cap when they do not reach (section 7).
 """
 
 
+def _q_length(values: dict[str, Any]) -> None:
+    q, n_links = values["q"], values["n_links"]
+    if q is not None and len(q) != n_links:
+        raise ValueError(f"column 'q' has {len(q)} angles for n_links={n_links}")
+
+
+RESULTS: Table[ResultRow] = Table(
+    ResultRow, kind="results file", rules=ROW_RULES, prepare=_q_length
+)
+"""The table of ``results.csv`` (:class:`baselines.evaluation.table.Table`)."""
+
+CSV_COLUMNS: tuple[str, ...] = RESULTS.columns
+"""The columns of ``results.csv``: the fields of :class:`ResultRow`, in order."""
+
+
 # ---------------------------------------------------------------------------------------------
 # Reading and writing
 # ---------------------------------------------------------------------------------------------
 
 
-class CsvRow(typing.Protocol):
-    """A row of one of ``nlink-eval``'s CSV files: it writes itself as column -> text."""
-
-    def to_csv(self) -> dict[str, str]:
-        """The row as CSV strings keyed by its file's columns."""
-        ...
-
-
-def _writer(handle: Any, columns: tuple[str, ...] = CSV_COLUMNS) -> csv.DictWriter[str]:
-    return csv.DictWriter(handle, fieldnames=columns)
-
-
-def write_csv(path: str | Path, columns: tuple[str, ...], rows: Iterable[CsvRow] = ()) -> None:
-    """Write a CSV file of ``columns``: the header and ``rows``, replacing the file as a whole.
-
-    It is written to a temporary file named after this process (so that two processes never
-    share one) that then replaces ``path`` (:func:`os.replace`), so the old file survives a
-    crash here; the temporary file is removed if the write fails.
-    """
-    target = Path(path)
-    tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
-    try:
-        with tmp.open("w", newline="", encoding="utf-8") as handle:
-            writer = _writer(handle, columns)
-            writer.writeheader()
-            for row in rows:
-                writer.writerow(row.to_csv())
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-
-
 def write_results(path: str | Path, rows: Iterable[ResultRow] = ()) -> None:
-    """Write ``results.csv``: the header and ``rows``, replacing the file as a whole.
-
-    As :func:`write_csv` writes it (atomically, through a temporary file).
-    """
-    write_csv(path, CSV_COLUMNS, rows)
-
-
-class ResultAppender:
-    """Appends rows to a ``results.csv`` (header already written) and flushes each one.
-
-    ``columns`` names the file's columns for another file of the same kind (the distribution
-    study's ``distribution.csv``); by default those of ``results.csv``.
-    """
-
-    def __init__(self, path: str | Path, columns: tuple[str, ...] = CSV_COLUMNS) -> None:
-        self._handle = Path(path).open("a", newline="", encoding="utf-8")
-        self._writer = _writer(self._handle, columns)
-
-    def write(self, row: CsvRow) -> None:
-        """Append ``row`` whole, terminator included, and flush it."""
-        self._writer.writerow(row.to_csv())
-        self._handle.flush()
-
-    def close(self) -> None:
-        """Close the file."""
-        self._handle.close()
-
-    def __enter__(self) -> ResultAppender:
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.close()
-
-
-@dataclass(frozen=True)
-class DroppedLine:
-    """A line of ``results.csv`` that :func:`scan_results` did not keep.
-
-    Attributes:
-        line: Its line number in the file (the header is line 1).
-        reason: Why: cut short, not UTF-8, not one CSV record of the header's columns, a
-            value that does not parse, or a rule of the schema it breaks.
-    """
-
-    line: int
-    reason: str
-
-    def __str__(self) -> str:
-        return f"line {self.line}: {self.reason}"
-
-
-@contextlib.contextmanager
-def _field_size_limit(limit: int) -> Iterator[None]:
-    """Raise :func:`csv.field_size_limit` to at least ``limit`` for the block (process-wide)."""
-    old = csv.field_size_limit()
-    csv.field_size_limit(min(max(old, limit), sys.maxsize))
-    try:
-        yield
-    finally:
-        csv.field_size_limit(old)
-
-
-def _split_fields(text: str) -> list[str]:
-    """The fields of one CSV line (no terminator); :class:`csv.Error` unless exactly one record."""
-    records = list(csv.reader([text], strict=True))
-    if len(records) != 1:
-        raise csv.Error("not one CSV record")
-    return records[0]
-
-
-_Row = typing.TypeVar("_Row")
+    """Write ``results.csv``: the header and ``rows``, replacing the file as a whole, atomically."""
+    RESULTS.write(path, rows)
 
 
 def scan_results(path: str | Path) -> tuple[list[tuple[int, ResultRow]], list[DroppedLine]]:
@@ -444,71 +306,7 @@ def scan_results(path: str | Path) -> tuple[list[tuple[int, ResultRow]], list[Dr
         ValueError: If the header is not the one :data:`CSV_COLUMNS` describes (not a file
             written by ``nlink-eval``).
     """
-    return scan_csv(path, CSV_COLUMNS, ResultRow.from_csv, "results file")
-
-
-def scan_csv(
-    path: str | Path,
-    columns: tuple[str, ...],
-    parse: Callable[[Mapping[str, str]], _Row],
-    kind: str,
-) -> tuple[list[tuple[int, _Row]], list[DroppedLine]]:
-    """Read a CSV file of ``columns`` line by line, as :func:`scan_results` reads ``results.csv``.
-
-    Args:
-        path: The file.
-        columns: Its header.
-        parse: Column -> text to a row; raises :class:`ValueError` on a value that does not
-            parse or a row the file's schema rules out.
-        kind: What the file is, for the message of a foreign header (``"results file"``).
-
-    Returns:
-        ``(line number, row)`` of the rows kept, in file order, and the lines dropped.
-
-    Raises:
-        ValueError: If the header is not ``columns``.
-    """
-    data = Path(path).read_bytes()
-    lines = data.split(b"\n")
-    dropped: list[DroppedLine] = []
-    # Rows are written whole, terminator included, and flushed one by one: a last line without
-    # its terminator was cut short (a "\r" alone is the first half of the "\r\n" written).
-    last = lines.pop()
-    if last and not last.endswith(b"\r"):
-        dropped.append(DroppedLine(len(lines) + 1, "cut short (no line terminator)"))
-    elif last:
-        lines.append(last)
-    header: tuple[str, ...] = ()
-    if lines:
-        try:
-            header = tuple(_split_fields(lines[0].removesuffix(b"\r").decode("utf-8")))
-        except (UnicodeDecodeError, csv.Error):
-            header = ()
-    if header != columns:
-        raise ValueError(
-            f"{path} is not a {kind} written by nlink-eval: its header is "
-            f"{list(header)}, expected {list(columns)}"
-        )
-    kept: list[tuple[int, _Row]] = []
-    with _field_size_limit(max(map(len, lines)) + 1):
-        for number, raw in enumerate(lines[1:], start=2):
-            line = raw.removesuffix(b"\r")
-            if not line:
-                continue
-            try:
-                fields = _split_fields(line.decode("utf-8"))
-                if len(fields) != len(columns):
-                    raise ValueError(f"{len(fields)} fields, the header has {len(columns)}")
-                record = dict(zip(columns, fields, strict=True))
-                kept.append((number, parse(record)))
-            except UnicodeDecodeError:
-                dropped.append(DroppedLine(number, "not UTF-8 text"))
-            except csv.Error as exc:
-                dropped.append(DroppedLine(number, f"not a CSV record ({exc})"))
-            except ValueError as exc:
-                dropped.append(DroppedLine(number, str(exc)))
-    dropped.sort(key=lambda d: d.line)
-    return kept, dropped
+    return RESULTS.scan(path)
 
 
 def read_results(path: str | Path) -> tuple[list[ResultRow], int]:
@@ -521,5 +319,4 @@ def read_results(path: str | Path) -> tuple[list[ResultRow], int]:
         ValueError: If the header is not the one :data:`CSV_COLUMNS` describes (not a file
             written by ``nlink-eval``).
     """
-    kept, dropped = scan_results(path)
-    return [row for _, row in kept], len(dropped)
+    return RESULTS.read(path)

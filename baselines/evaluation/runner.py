@@ -33,35 +33,24 @@ that nothing else is printed. A worker whose runner died (``SIGKILL``) exits by 
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import multiprocessing
 import os
 import platform
-import signal
-import sys
-import threading
 import time
-import warnings
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import (
-    FIRST_EXCEPTION,
-    Future,
-    ProcessPoolExecutor,
     ThreadPoolExecutor,
-    wait,
 )
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from baselines.cores import available_cores
+from baselines.cores import available_cores, check_workers
 from baselines.evaluation.distribution import (
+    DISTRIBUTION,
     DISTRIBUTION_NAME,
     DistKey,
-    DistributionAppender,
     DistributionRow,
     expected_keys,
     prepare_distribution,
@@ -71,8 +60,8 @@ from baselines.evaluation.distribution import (
 )
 from baselines.evaluation.grid import PAPER_GRID, QUICK_GRID, Grid
 from baselines.evaluation.learned_paper import (
+    LEARNED,
     LEARNED_NAME,
-    LearnedAppender,
     LearnedKey,
     LearnedRow,
     LearnedSuite,
@@ -81,16 +70,17 @@ from baselines.evaluation.learned_paper import (
     prepare_learned,
     read_learned,
 )
+from baselines.evaluation.lock import LOCK_NAME, OutputBusyError, output_lock, prepare_output_dir
+from baselines.evaluation.pool import run_pool
+from baselines.evaluation.progress import Progress
 from baselines.evaluation.report import write_report
 from baselines.evaluation.report.figures import paper_figures
 from baselines.evaluation.report.learned import LearnedReport
 from baselines.evaluation.results_csv import (
+    RESULTS,
     Key,
-    ResultAppender,
     ResultRow,
     read_results,
-    scan_results,
-    write_results,
 )
 
 __all__ = [
@@ -114,8 +104,6 @@ __all__ = [
 RESULTS_NAME = "results.csv"
 REPORT_NAME = "report.md"
 FIGURES_NAME = "figures"
-LOCK_NAME = ".nlink-eval.lock"
-"""The lock file of an output directory (:func:`output_lock`); it stays after the run."""
 DEFAULT_PAPER_OUT = Path("results/paper")
 
 
@@ -167,112 +155,6 @@ def solve_key(key: Key, grid: Grid = PAPER_GRID) -> ResultRow:
 
 
 # ---------------------------------------------------------------------------------------------
-# The output directory: checked before any solve, and locked
-# ---------------------------------------------------------------------------------------------
-
-
-class OutputBusyError(RuntimeError):
-    """Another run holds the output directory's lock (:func:`output_lock`).
-
-    Attributes:
-        directory: The output directory.
-    """
-
-    def __init__(self, directory: Path) -> None:
-        super().__init__(
-            f"{str(directory)!r} is in use by another nlink-eval run (it holds "
-            f"{str(directory / LOCK_NAME)!r}); wait for it to finish or choose another --out"
-        )
-        self.directory = directory
-
-
-def _describe(exc: OSError) -> str:
-    return exc.strerror or str(exc)
-
-
-def prepare_output_dir(
-    out: str | Path, files: Iterable[str] = (), directories: Iterable[str] = ()
-) -> Path:
-    """Create the output directory ``out`` and check that its outputs can be written.
-
-    The directory is created (with its parents) and a probe file is created in it and removed;
-    each of ``files`` that exists must be a file that opens for appending (nothing is
-    written), and each of ``directories`` that exists a directory that takes a probe file too.
-    This runs before any solve or episode, so that a bad path costs nothing.
-
-    Returns:
-        ``out`` as a :class:`~pathlib.Path`.
-
-    Raises:
-        ValueError: Naming the path, if ``out`` (or one of the outputs in it) is not a
-            directory (a file) that this process can write.
-    """
-    out_dir = Path(out)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ValueError(f"output directory {str(out_dir)!r} exists and is not a directory")
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(
-            f"cannot create the output directory {str(out_dir)!r}: {_describe(exc)}"
-        ) from None
-    for directory in (out_dir, *(out_dir / name for name in directories)):
-        if not directory.exists():
-            continue
-        if not directory.is_dir():
-            raise ValueError(f"{str(directory)!r} exists and is not a directory")
-        probe = directory / f".nlink-eval-probe-{os.getpid()}"
-        try:
-            probe.touch()
-            probe.unlink()
-        except OSError as exc:
-            raise ValueError(f"cannot write to {str(directory)!r}: {_describe(exc)}") from None
-    for name in files:
-        path = out_dir / name
-        if path.is_dir():
-            raise ValueError(f"{str(path)!r} is a directory, not a file")
-        if path.exists():
-            try:
-                with path.open("ab"):
-                    pass
-            except OSError as exc:
-                raise ValueError(f"cannot write to {str(path)!r}: {_describe(exc)}") from None
-    return out_dir
-
-
-@contextlib.contextmanager
-def output_lock(out_dir: str | Path) -> Iterator[Path]:
-    """Hold the lock of an output directory for the block (one writer per directory).
-
-    The lock is a :mod:`filelock` lock (``flock`` on POSIX) on ``out_dir/.nlink-eval.lock``:
-    it is taken without waiting, and the operating system releases it when its process ends,
-    however it ends (``SIGKILL`` included), so a lock file left behind never blocks a later
-    run. The file itself stays.
-
-    Yields:
-        The lock file's path.
-
-    Raises:
-        OutputBusyError: If another process (or another lock in this one) holds it.
-        ValueError: If the lock file cannot be created.
-    """
-    from filelock import FileLock, Timeout
-
-    path = Path(out_dir) / LOCK_NAME
-    lock = FileLock(str(path), timeout=0)
-    try:
-        lock.acquire()
-    except Timeout:  # a TimeoutError, so an OSError: caught first
-        raise OutputBusyError(Path(out_dir)) from None
-    except OSError as exc:
-        raise ValueError(f"cannot create the lock file {str(path)!r}: {_describe(exc)}") from None
-    try:
-        yield path
-    finally:
-        lock.release()
-
-
-# ---------------------------------------------------------------------------------------------
 # results.csv: fresh or resumed
 # ---------------------------------------------------------------------------------------------
 
@@ -289,24 +171,13 @@ def _stale(row: ResultRow, grid: Grid) -> str | None:
 def _prepare_results(
     path: Path, resume: bool, grid: Grid | None
 ) -> tuple[dict[Key, ResultRow], list[str]]:
-    if path.is_dir():
-        raise ValueError(f"{path} is a directory, not a results file")
-    kept: dict[Key, ResultRow] = {}
-    notes: list[str] = []
-    if resume and path.exists() and path.stat().st_size > 0:
-        rows, dropped = scan_results(path)
-        notes += [str(line) for line in dropped]
-        grid_keys = set(grid.keys()) if grid is not None else set()
-        for number, row in rows:
-            why = _stale(row, grid) if grid is not None and row.key in grid_keys else None
-            if why is not None:
-                notes.append(f"line {number}: run under other settings ({why})")
-            elif row.key in kept:
-                notes.append(f"line {number}: a second row of {row.key}")
-            else:
-                kept[row.key] = row
-    write_results(path, kept.values())
-    return kept, notes
+    grid_keys = set(grid.keys()) if grid is not None else set()
+
+    def stale(row: ResultRow) -> str | None:
+        return _stale(row, grid) if grid is not None and row.key in grid_keys else None
+
+    resumed = RESULTS.resume(path, resume, stale=stale)
+    return resumed.rows, resumed.notes  # type: ignore[return-value]
 
 
 def prepare_results(
@@ -360,23 +231,9 @@ class PaperInterrupted(KeyboardInterrupt):
 
 
 def _progress(
-    total: int,
-    initial: int,
-    enabled: bool,
-    desc: str = "nlink-eval paper",
-    unit: str = "solve",
-) -> Any:
-    from tqdm import tqdm
-
-    return tqdm(
-        total=total,
-        initial=initial,
-        desc=desc,
-        unit=unit,
-        disable=not enabled,
-        mininterval=0.5,
-        file=sys.stderr,
-    )
+    total: int, initial: int, enabled: bool, desc: str = "nlink-eval paper", unit: str = "solve"
+) -> Progress:
+    return Progress(desc, total, unit=unit, initial=initial, enabled=enabled)
 
 
 def _run_serial(keys: Sequence[Key], sink: Callable[[ResultRow], None], grid: Grid) -> None:
@@ -388,69 +245,21 @@ def _run_serial(keys: Sequence[Key], sink: Callable[[ResultRow], None], grid: Gr
         sink(row)
 
 
-def _exit_with_parent(parent: int) -> None:  # pragma: no cover - runs in the workers
-    # A worker blocks on its task queue forever once its runner is gone (SIGKILL): leave.
-    while True:
-        time.sleep(0.5)
-        if os.getppid() != parent:
-            os._exit(1)
-
-
-def _init_worker(parent: int) -> None:  # pragma: no cover - runs in the workers
-    # Ctrl-C reaches the whole process group; the runner alone handles it and stops the pool.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
-
-
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Ignore ``SIGINT`` while the workers start: they inherit it, so none prints a traceback."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+def _failed(key: Key, exc: BaseException) -> None:
+    raise SolveError(f"solve {key} failed: {exc!r}") from exc
 
 
 def _run_pool(
     keys: Sequence[Key], workers: int, sink: Callable[[ResultRow], None], grid: Grid
 ) -> None:
-    # BLAS threads per worker would oversubscribe the cores the workers already fill.
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    context = multiprocessing.get_context("spawn")
-    executor = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=context,
-        initializer=_init_worker,
-        initargs=(os.getpid(),),
+    run_pool(
+        solve_key,
+        keys,
+        workers,
+        lambda key, row: sink(row),
+        args_of=lambda key: (key, grid),
+        on_error=_failed,
     )
-    pending: dict[Future[ResultRow], Key] = {}
-    try:
-        with _sigint_ignored():  # the workers are spawned by the first submits
-            for key in keys:
-                pending[executor.submit(solve_key, key, grid)] = key
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_EXCEPTION)
-            for future in done:
-                key = pending.pop(future)
-                exc = future.exception()
-                if exc is not None:
-                    raise SolveError(f"solve {key} failed: {exc!r}") from exc
-                sink(future.result())
-    except BaseException:
-        # Interrupted or failed: stop the running solves now rather than wait for them.
-        for future in pending:
-            future.cancel()
-        processes = getattr(executor, "_processes", None) or {}
-        for process in list(processes.values()):
-            with contextlib.suppress(Exception):
-                process.terminate()
-        raise
-    finally:
-        executor.shutdown(wait=True, cancel_futures=True)
 
 
 @dataclass(frozen=True)
@@ -525,16 +334,12 @@ class PaperRun:
 
 
 def _check_workers(workers: object) -> int:
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+    if workers is None:  # check_workers takes None for every core: not here
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    cores = available_cores()
-    if workers > cores:
-        warnings.warn(
-            f"workers={workers} exceeds the {cores} CPU core(s) available: using {cores}",
-            stacklevel=3,
-        )
-        return cores
-    return workers
+    try:
+        return check_workers(workers, stacklevel=4)
+    except ValueError:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}") from None
 
 
 def _written(results: Path, ours: Mapping[Key, ResultRow]) -> tuple[dict[Key, ResultRow], int]:
@@ -634,7 +439,7 @@ def _run_study(
     total = len(units(grid))
     bar = _progress(total, total - len(todo), progress, "nlink-eval distribution", "n")
     try:
-        with DistributionAppender(path) as appender:
+        with DISTRIBUTION.appender(path) as appender:
             for n in todo:
                 try:
                     rows = run_unit(grid, n, workers=threads)
@@ -675,7 +480,7 @@ def _run_learned(
     total = len(suite.n_values)
     bar = _progress(total, total - len(todo), progress, "nlink-eval learned", "n")
     try:
-        with LearnedAppender(path) as appender:
+        with LEARNED.appender(path) as appender:
 
             def sink(row: LearnedRow) -> None:
                 appender.write(row)
@@ -751,7 +556,7 @@ def _run_locked(
         bar = _progress(len(keys), len(keys) - len(todo), progress)
 
         try:
-            with ResultAppender(results) as appender:
+            with RESULTS.appender(results) as appender:
 
                 def sink(row: ResultRow) -> None:
                     appender.write(row)

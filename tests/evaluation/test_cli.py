@@ -144,10 +144,12 @@ SMALL = Grid(n_values=(4,), steps=(10.0,), indices=(1,), comparators=(), shape_n
 @pytest.fixture
 def small_quick(monkeypatch):
     """``--quick`` runs a 6-solve grid, on one core."""
+    from baselines import cores
     from baselines.evaluation import runner
 
     monkeypatch.setattr(runner, "QUICK_GRID", SMALL)
-    monkeypatch.setattr(runner, "available_cores", lambda: 1, raising=False)
+    monkeypatch.setattr(cores, "available_cores", lambda: 1)
+    monkeypatch.setattr(runner, "available_cores", lambda: 1)
 
 
 def test_a_second_writer_exits_2_naming_the_directory(tmp_path, capsys, small_quick):

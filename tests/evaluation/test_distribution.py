@@ -297,10 +297,12 @@ def test_the_cli_validates_targets_and_passes_workers(tmp_path, capsys, monkeypa
             main(["paper", "--targets", bad])
         assert exit_info.value.code == 2
         assert "--targets" in capsys.readouterr().err
+    from baselines import cores
     from baselines.evaluation import runner
 
     monkeypatch.setattr(runner, "QUICK_GRID", SMALL)
-    monkeypatch.setattr(runner, "available_cores", lambda: 2)
+    monkeypatch.setattr(cores, "available_cores", lambda: 2)  # check_workers reads it there
+    monkeypatch.setattr(runner, "available_cores", lambda: 2)  # the study's threads
     calls: list[object] = []
     real = runner.run_unit
 

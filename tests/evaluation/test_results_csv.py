@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from baselines.evaluation.results_csv import (
     CSV_COLUMNS,
     KEY_COLUMNS,
-    ResultAppender,
+    RESULTS,
     ResultRow,
     read_results,
     scan_results,
@@ -86,7 +86,7 @@ def test_the_bytes_written_are_pinned(tmp_path):
         "\r\n"
     )
     assert [p.name for p in tmp_path.iterdir()] == ["results.csv"]  # no temporary file left
-    with ResultAppender(path) as appender:
+    with RESULTS.appender(path) as appender:
         appender.write(point)
     assert read_results(path) == ([_shape_row(), point, point], 0)
 

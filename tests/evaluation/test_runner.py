@@ -199,11 +199,12 @@ def test_rows_lost_to_another_writer_are_not_counted_as_written(tmp_path, monkey
 
 
 def test_workers_are_capped_at_the_available_cores(tmp_path, monkeypatch):
-    from baselines.evaluation import runner
 
-    cores = runner.available_cores()
-    assert 1 <= cores <= (os.cpu_count() or 1)
-    monkeypatch.setattr(runner, "available_cores", lambda: 1)
+    from baselines import cores
+
+    count = cores.available_cores()
+    assert 1 <= count <= (os.cpu_count() or 1)
+    monkeypatch.setattr(cores, "available_cores", lambda: 1)
     for workers in (2, 10**20):
         with pytest.warns(UserWarning, match="exceeds the 1 CPU core"):
             run = run_paper(tmp_path / str(workers), grid=SMALL, workers=workers, progress=False)
