@@ -2,45 +2,78 @@
 
 :class:`Args` is a dataclass whose fields are the flags (``--n-links`` for ``n_links``), each
 documented by the string literal under it; constructing one validates every field (a bad value
-raises ``ValueError`` naming it) and its properties give the derived settings (training and
-evaluation cycle caps, the env's constructor arguments). :func:`parse_args` builds the command
-line from it with ``tyro`` (the field docstrings are the ``--help`` text; without the sources,
-as in a zip import, the flags still work, only the help text is missing).
+raises ``ValueError`` naming it, within the bounds of :mod:`train.bounds`) and its properties
+give the derived settings (training and evaluation cycle caps, the env's constructor
+arguments). :func:`build_parser` builds the argparse command line from it
+(:mod:`train.dataclass_flags`: the field docstrings are the ``--help`` text; without the
+sources, as in a zip import, the flags still work, only the help text is missing).
 
 Flag spellings: booleans ``--normalize`` / ``--no-normalize``; choices by value
 (``--action-mode cyclic``); ``--net-arch 64 64``; optional numbers take a number or ``none``
-(any case, ``--target-kl none``).
+(any case, ``--target-kl none``); ``--out`` (or ``--out-dir``) for ``out_dir`` and
+``--episodes`` (or ``--eval-episodes``) for ``eval_episodes``, the spellings ``nlink-eval``
+and ``nlink-train sweep`` use; ``--no-progress`` hides the progress (no setting of the run).
 
 The run's ``config.json`` holds :meth:`Args.to_json`; :func:`read_run_args` reads it back.
 """
 
 from __future__ import annotations
 
-import contextvars
+import argparse
 import dataclasses
 import json
-import math
 import os
 import sys
 import typing
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal, TypeVar
+from typing import Any, Literal
 
 import numpy as np
-import tyro
-from tyro.constructors import PrimitiveConstructorSpec
 
 from chain_env.constants import MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
 from chain_env.task import observation_size
+from train.bounds import (
+    FLOAT_BOUNDS,
+    INT_BOUNDS,
+    MAX_COEFFICIENT,
+    MAX_EPISODE_CYCLES,
+    MAX_EVAL_EPISODES,
+    MAX_EVAL_N_LINKS,
+    MAX_EVAL_SIZES,
+    MAX_HIDDEN_LAYERS,
+    MAX_HIDDEN_SIZE,
+    MAX_N_EPOCHS,
+    MAX_N_LINKS,
+    MAX_N_STEPS,
+    MAX_NUM_ENVS,
+    MAX_ROLLOUT_VALUES,
+    MAX_SEED,
+    MAX_TORCH_THREADS,
+    MAX_TOTAL_TIMESTEPS,
+    MIN_STEP_DEG,
+    ArgsError,
+    check_float,
+    check_int,
+    plain_number,
+    short_repr,
+)
+from train.dataclass_flags import (
+    FlagParser,
+    add_field_flags,
+    field_values,
+    flag_names,
+)
+from train.dataclass_flags import flag_of as field_flag
 
 __all__ = [
     "CONFIG_FILE",
     "DEFAULT_TRAIN_CYCLES_PER_LINK",
     "DESCRIPTION",
     "ENV_IDS",
+    "FLAG_ALIASES",
     "FLOAT_BOUNDS",
     "INT_BOUNDS",
     "MAX_COEFFICIENT",
@@ -60,6 +93,9 @@ __all__ = [
     "NO_PROGRESS",
     "Args",
     "ArgsError",
+    "add_args_flags",
+    "args_from",
+    "build_parser",
     "flag_of",
     "parse_args",
     "read_run_args",
@@ -82,82 +118,15 @@ NO_PROGRESS = "--no-progress"
 """The flag that hides a command's progress (not an :class:`Args` field: how a command shows
 its work is no setting of the run, so ``config.json`` does not record it)."""
 
-# --- Bounds of the fields (each field's docstring states its own; docs/decisions.md) -------
-# Ints beyond these are refused before anything is built: past them a run would exhaust memory
-# (one allocation per env, step or unit), overflow numpy's 32-bit seeds, or never finish.
-MAX_SEED = 2**32 - 1
-"""Largest seed: numpy's legacy ``np.random.seed`` (and SB3's ``set_random_seed``) take 32 bits."""
-MAX_N_LINKS = 1000
-"""Most links of a trained chain (observations and kinematic features grow with ``n``)."""
-MAX_NUM_ENVS = 2**16
-"""Most parallel training environments."""
-MAX_N_STEPS = 2**20
-"""Longest rollout per environment."""
-MAX_ROLLOUT_VALUES = 2**30
-"""Most float32 values in SB3's rollout buffer (4 GiB; SB3 copies it once more to train)."""
-MAX_TOTAL_TIMESTEPS = 10**12
-"""Most training timesteps (days at a million steps/s; counters stay far inside int64)."""
-MAX_N_EPOCHS = 1000
-"""Most passes over one rollout."""
-MAX_EPISODE_CYCLES = 2**31 - 1
-"""Largest training or evaluation cycle cap: counts, and ``n`` times them, fit int64."""
-MAX_EVAL_EPISODES = 100_000
-"""Most evaluation episodes (the lockstep evaluation holds one env per episode)."""
-MAX_EVAL_SIZES = 16
-"""Most extra chain lengths of a zero-shot evaluation (``eval_n_links``)."""
-MAX_EVAL_N_LINKS = 1000
-"""Longest chain of a zero-shot evaluation (the shipped policy's own bound)."""
-MAX_HIDDEN_LAYERS = 16
-"""Most hidden layers in ``net_arch``."""
-MAX_HIDDEN_SIZE = 4096
-"""Widest hidden layer (a 4096 x 4096 float32 layer is 64 MiB, four times that with Adam)."""
-MAX_TORCH_THREADS = 1024
-"""Most torch threads."""
-MAX_COEFFICIENT = 1000.0
-"""Largest clip range, loss coefficient, gradient-norm clip and target KL (float32 stays finite)."""
-MIN_STEP_DEG = 1e-6
-"""Smallest ``max_step_deg`` [deg]."""
-
-INT_BOUNDS: dict[str, tuple[int, int]] = {
-    "n_links": (1, MAX_N_LINKS),
-    "train_cycles_per_link": (1, MAX_EPISODE_CYCLES),
-    "total_timesteps": (1, MAX_TOTAL_TIMESTEPS),
-    "num_envs": (1, MAX_NUM_ENVS),
-    "seed": (0, MAX_SEED),
-    "n_steps": (1, MAX_N_STEPS),
-    "batch_size": (2, MAX_N_STEPS * MAX_NUM_ENVS),
-    "n_epochs": (1, MAX_N_EPOCHS),
-    "torch_threads": (1, MAX_TORCH_THREADS),
-    "eval_episodes": (0, MAX_EVAL_EPISODES),
-    "eval_seed": (0, MAX_SEED),
-    "eval_max_cycles": (1, MAX_EPISODE_CYCLES),
-    "verbose": (0, 2),
-}
-"""``[low, high]`` of every integer field (``batch_size`` is also at most one rollout)."""
-
-FLOAT_BOUNDS: dict[str, tuple[float, float, bool]] = {
-    "max_step_deg": (MIN_STEP_DEG, 180.0, False),
-    "curriculum_start": (0.0, 2.0, True),
-    "curriculum_fraction": (0.0, 1.0, False),
-    "learning_rate": (0.0, 1.0, True),
-    "gamma": (0.0, 1.0, False),
-    "gae_lambda": (0.0, 1.0, False),
-    "clip_range": (0.0, MAX_COEFFICIENT, True),
-    "ent_coef": (0.0, MAX_COEFFICIENT, False),
-    "vf_coef": (0.0, MAX_COEFFICIENT, False),
-    "max_grad_norm": (0.0, MAX_COEFFICIENT, True),
-    "target_kl": (0.0, MAX_COEFFICIENT, True),
-    "log_std_init": (-20.0, 5.0, False),
-}
-"""``(low, high, low_open)`` of every float field: finite, in ``[low, high]`` or ``(low, high]``."""
-
 # The fields whose None means "the default" (none on the command line).
 _OPTIONAL = frozenset({"train_cycles_per_link", "eval_max_cycles", "target_kl"})
 
-# parse_args sets it while tyro builds the Args, then validates itself (to name the flag).
-_DEFER_VALIDATION: contextvars.ContextVar[bool] = contextvars.ContextVar(
-    "defer_args_validation", default=False
-)
+FLAG_ALIASES: dict[str, tuple[str, ...]] = {
+    "out_dir": ("--out", "--out-dir"),
+    "eval_episodes": ("--episodes", "--eval-episodes"),
+}
+"""Fields whose flags are not (only) their names: ``--out`` and ``--episodes`` as in the other
+commands, the field's own spelling kept as an alias."""
 
 EnvId = Literal["NLinkChain-v0"]
 ActionMode = Literal["joints", "cyclic"]
@@ -171,42 +140,13 @@ Activation = Literal["tanh", "relu"]
 LrSchedule = Literal["constant", "linear"]
 FeatureName = Literal["raw", "kinematic", "shared"]
 
-_T = TypeVar("_T", int, float)
-
-
-def _number_or_none(kind: Callable[[str], _T], metavar: str) -> PrimitiveConstructorSpec:
-    """How the command line reads an optional number: the number, or ``none`` in any case.
-
-    tyro's own spelling of ``None`` is the exact word ``None``; the earlier argparse command
-    line took ``none`` (any case), which this keeps.
-    """
-
-    def from_text(args: list[str]) -> _T | None:
-        text = args[0].strip()
-        return None if text.lower() == "none" else kind(text)
-
-    def is_instance(value: Any) -> bool:
-        return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool))
-
-    return PrimitiveConstructorSpec(
-        nargs=1,
-        metavar=metavar,
-        instance_from_str=from_text,
-        is_instance=is_instance,
-        str_from_instance=lambda value: ["none" if value is None else str(value)],
-    )
-
-
-IntOrNone = Annotated[int | None, _number_or_none(int, "INT|none")]
-FloatOrNone = Annotated[float | None, _number_or_none(float, "FLOAT|none")]
-
 
 @dataclass
 class Args:
     """Configuration of one PPO run; the command line is these fields (see :func:`parse_args`).
 
-    Every field is documented by the string literal under it: ``tyro`` reads these as the help
-    text of the flags. Construction validates every field (:meth:`validate`).
+    Every field is documented by the string literal under it: :func:`build_parser` reads these
+    as the help text of the flags. Construction validates every field (:meth:`validate`).
     """
 
     env_id: EnvId = "NLinkChain-v0"
@@ -231,7 +171,7 @@ class Args:
     """Initial curriculum radius as a fraction of the total length L, in (0, 2]."""
     curriculum_fraction: float = 0.5
     """Fraction of total_timesteps, in [0, 1], over which the curriculum radius grows to 2 L."""
-    train_cycles_per_link: IntOrNone = None
+    train_cycles_per_link: int | None = None
     """Training horizon, max_cycles = this * n <= 2**31 - 1 cycles (none: 50 joints, 100 cyclic)."""
     total_timesteps: int = 1_000_000
     """Environment steps to train for (summed over the parallel environments), 1 to 10**12."""
@@ -263,7 +203,7 @@ class Args:
     """Value-loss coefficient in [0, 1000]."""
     max_grad_norm: float = 0.5
     """Gradient-norm clip in (0, 1000]."""
-    target_kl: FloatOrNone = None
+    target_kl: float | None = None
     """Stop an update's epochs early beyond this approximate KL, in (0, 1000] (none: never)."""
     features: FeatureName = "kinematic"
     """Policy: MLP on the observation ('raw'), + joint geometry ('kinematic'), any n ('shared')."""
@@ -293,7 +233,7 @@ class Args:
     """Seed of the evaluation episodes (targets, and random starts), 0 to 2**32 - 1."""
     eval_start: StartName = "straight"
     """Start configuration of the evaluation episodes."""
-    eval_max_cycles: IntOrNone = None
+    eval_max_cycles: int | None = None
     """Evaluation episode cycle cap, 1 to 2**31 - 1 (none: the benchmark cap 10000 * n_links)."""
     eval_n_links: tuple[int, ...] = ()
     """Also evaluate zero-shot at these n, up to 16 of 1 to 1000 (features 'shared' only)."""
@@ -307,13 +247,12 @@ class Args:
             self.eval_n_links = tuple(self.eval_n_links)
         # numpy scalars become Python numbers, so that to_json() is plain JSON.
         for f in dataclasses.fields(self):
-            setattr(self, f.name, _plain(getattr(self, f.name)))
+            setattr(self, f.name, plain_number(getattr(self, f.name)))
         if isinstance(self.net_arch, tuple):
-            self.net_arch = tuple(_plain(h) for h in self.net_arch)
+            self.net_arch = tuple(plain_number(h) for h in self.net_arch)
         if isinstance(self.eval_n_links, tuple):
-            self.eval_n_links = tuple(_plain(h) for h in self.eval_n_links)
-        if not _DEFER_VALIDATION.get():
-            self.validate()
+            self.eval_n_links = tuple(plain_number(h) for h in self.eval_n_links)
+        self.validate()
 
     def validate(self) -> None:
         """Check every field against its type and bounds (the field docstrings state them).
@@ -331,13 +270,13 @@ class Args:
         for name, (low, high) in INT_BOUNDS.items():
             value = getattr(self, name)
             if value is not None or name not in _OPTIONAL:
-                _check_int(name, value, low, high)
+                check_int(name, value, low, high)
         self._validate_net_arch()
         self._validate_eval_n_links()
         for name, (low, high, low_open) in FLOAT_BOUNDS.items():
             value = getattr(self, name)
             if value is not None or name not in _OPTIONAL:
-                _check_float(name, value, low, high, low_open)
+                check_float(name, value, low, high, low_open)
         self._validate_out_dir()
         for name in ("normalize", "normalize_reward", "tensorboard", "progress_bar", "overwrite"):
             if not isinstance(getattr(self, name), bool):
@@ -359,7 +298,7 @@ class Args:
             raise ArgsError(
                 "net_arch",
                 f"net_arch must be 1 to {MAX_HIDDEN_LAYERS} integers in [1, {MAX_HIDDEN_SIZE}], "
-                f"got {_short_repr(arch)}",
+                f"got {short_repr(arch)}",
             )
 
     def _validate_eval_n_links(self) -> None:
@@ -377,7 +316,7 @@ class Args:
             raise ArgsError(
                 "eval_n_links",
                 f"eval_n_links must be up to {MAX_EVAL_SIZES} integers in "
-                f"[1, {MAX_EVAL_N_LINKS}], got {_short_repr(sizes)}",
+                f"[1, {MAX_EVAL_N_LINKS}], got {short_repr(sizes)}",
             )
 
     @property
@@ -402,7 +341,7 @@ class Args:
         if not ok:
             raise ArgsError(
                 "out_dir",
-                f"out_dir must be a non-empty path without NUL characters, got {_short_repr(out)}",
+                f"out_dir must be a non-empty path without NUL characters, got {short_repr(out)}",
             )
 
     def _validate_combinations(self) -> None:
@@ -519,7 +458,7 @@ class Args:
             ValueError: On an unknown or bad field (a missing one takes its default).
         """
         if not isinstance(saved, Mapping):
-            raise ValueError(f"saved args must be a mapping of fields, got {_short_repr(saved)}")
+            raise ValueError(f"saved args must be a mapping of fields, got {short_repr(saved)}")
         fields = dict(saved)  # a JSON list net_arch becomes a tuple in __post_init__
         unknown = sorted(set(fields) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
@@ -527,65 +466,6 @@ class Args:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # they warned when the run was configured
             return cls(**fields)
-
-
-class ArgsError(ValueError):
-    """A bad :class:`Args` field: a ``ValueError`` whose message names it.
-
-    Attributes:
-        field: The field (``n_links``); :func:`parse_args` names its flag (``--n-links``).
-    """
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(message)
-        self.field = field
-
-
-def _check_int(name: str, value: Any, minimum: int, maximum: int) -> None:
-    ok = (
-        not isinstance(value, bool)
-        and isinstance(value, (int, np.integer))
-        and minimum <= value <= maximum
-    )
-    if not ok:
-        raise ArgsError(
-            name, f"{name} must be an integer in [{minimum}, {maximum}], got {_short_repr(value)}"
-        )
-
-
-def _check_float(name: str, value: Any, low: float, high: float, low_open: bool = False) -> None:
-    ok = (
-        not isinstance(value, bool)
-        and isinstance(value, (int, float, np.floating, np.integer))
-        and math.isfinite(value)
-        and (value > low if low_open else value >= low)
-        and value <= high
-    )
-    if not ok:
-        bracket = "(" if low_open else "["
-        raise ArgsError(
-            name,
-            f"{name} must be a finite number in {bracket}{low:g}, {high:g}], "
-            f"got {_short_repr(value)}",
-        )
-
-
-def _plain(value: Any) -> Any:
-    """A numpy integer or float as the Python number (other values, numpy bools too, as given)."""
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.floating):
-        return float(value)
-    return value
-
-
-def _short_repr(value: Any, limit: int = 80) -> str:
-    """``repr(value)``, cut to ``limit`` characters (a hostile value can be huge)."""
-    try:
-        text = repr(value)
-    except Exception:  # a value whose repr fails is still reported
-        text = f"<{type(value).__name__} object>"
-    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _caller_level() -> int:
@@ -609,8 +489,11 @@ def _literal_choices(hint: Any) -> tuple[Any, ...] | None:
 
 
 def flag_of(field: str) -> str:
-    """The command-line flag of an :class:`Args` field: ``n_links`` -> ``--n-links``."""
-    return "--" + field.replace("_", "-")
+    """The command-line flag of an :class:`Args` field: ``n_links`` -> ``--n-links``.
+
+    A field of :data:`FLAG_ALIASES` has the first of its flags (``out_dir`` -> ``--out``).
+    """
+    return FLAG_ALIASES.get(field, (field_flag(field),))[0]
 
 
 def split_progress(argv: Sequence[str] | None = None) -> tuple[list[str], bool]:
@@ -625,26 +508,61 @@ def split_progress(argv: Sequence[str] | None = None) -> tuple[list[str], bool]:
     return rest, len(rest) == len(tokens)
 
 
-def parse_args(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> Args:
-    """Parse ``argv`` (default ``sys.argv[1:]``) into :class:`Args` with ``tyro``.
+def add_args_flags(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup, exclude: Sequence[str] = ()
+) -> None:
+    """Add the flags of the :class:`Args` fields but ``exclude`` to ``parser`` (or a group)."""
+    add_field_flags(
+        parser, Args, aliases=FLAG_ALIASES, metavars={"out_dir": "DIR"}, exclude=exclude
+    )
 
-    ``--help`` lists every field with its docstring and default. A bad value exits with
-    status 2 and a message on stderr naming its flag: tyro's own message where it cannot parse
-    the text (``--n-links two``), else ``prog: error: argument --flag: ...`` where
-    :meth:`Args.validate` rejects the parsed value (validation runs here, after tyro, so that
-    the message can name the flag).
+
+def build_parser(prog: str = "nlink-train ppo") -> argparse.ArgumentParser:
+    """The command line of ``nlink-train ppo``: a flag per :class:`Args` field, ``--no-progress``.
+
+    ``--help`` lists every flag with its field's docstring and its default.
     """
-    token = _DEFER_VALIDATION.set(True)
+    parser = FlagParser(prog=prog, description=DESCRIPTION)
+    add_args_flags(parser)
+    parser.add_argument(
+        NO_PROGRESS,
+        action="store_true",
+        help="Hide the progress on stderr. (default: shown: a bar on a terminal, else lines)",
+    )
+    return parser
+
+
+def args_from(
+    parser: argparse.ArgumentParser,
+    namespace: argparse.Namespace,
+    exclude: Sequence[str] = (),
+    **fixed: Any,
+) -> Args:
+    """The :class:`Args` of parsed flags (``fixed`` sets the ``exclude`` fields), validated.
+
+    A value :meth:`Args.validate` refuses exits with status 2 and one line on stderr,
+    ``prog: error: argument --flag: ...``, naming the flag of the field at fault.
+    """
+    values = {**field_values(namespace, Args, exclude), **fixed}
     try:
-        args = tyro.cli(Args, args=argv, prog=prog, description=DESCRIPTION)
-    finally:
-        _DEFER_VALIDATION.reset(token)
-    try:
-        args.validate()
+        return Args(**values)
     except ArgsError as exc:
-        print(f"{prog}: error: argument {flag_of(exc.field)}: {exc}", file=sys.stderr)
-        raise SystemExit(2) from exc
-    return args
+        flag = flag_names(parser, exc.field) or flag_of(exc.field)
+        parser.error(f"argument {flag}: {exc}")
+
+
+def parse_args(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> Args:
+    """Parse ``argv`` (default ``sys.argv[1:]``) into :class:`Args` (:func:`build_parser`).
+
+    ``--no-progress`` is accepted and left out (:func:`split_progress` tells whether it was
+    given). A bad flag or value exits with status 2 and one line on stderr naming its flag:
+    ``prog: error: argument --n-links: expected an integer, got 'two'``, or, where
+    :meth:`Args.validate` refuses the parsed value, ``prog: error: argument --num-envs:
+    num_envs must be an integer in [1, 65536], got 0``.
+    """
+    parser = build_parser(prog)
+    namespace = parser.parse_args(None if argv is None else list(argv))
+    return args_from(parser, namespace)
 
 
 def read_run_args(run_dir: str | Path) -> Args:

@@ -325,7 +325,7 @@ def prepare_run_dir(args: Args) -> Path:
             raise
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise RunDirError(
-            f"--out-dir {args.out_dir!r}: cannot write the run directory {str(run_dir)!r} "
+            f"--out {args.out_dir!r}: cannot write the run directory {str(run_dir)!r} "
             f"({reason})"
         ) from exc
     return run_dir
@@ -423,7 +423,7 @@ def train(
         _write_config(run_dir, args, {"status": "training"})
     except OSError as exc:
         raise RunDirError(
-            f"--out-dir {args.out_dir!r}: cannot write {str(run_dir / CONFIG_FILE)!r} "
+            f"--out {args.out_dir!r}: cannot write {str(run_dir / CONFIG_FILE)!r} "
             f"({exc.strerror or exc})"
         ) from exc
     model = None
@@ -544,7 +544,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> in
 
     Returns:
         The exit status: 0; 2 if the run directory refuses the run (it holds a model, or
-        ``--out-dir`` cannot be written: checked before anything is built);
+        ``--out`` cannot be written: checked before anything is built);
         :data:`EXIT_TRAINING_FAILED` (1) if training raised (one line on stderr, the run
         marked ``"failed"`` with the traceback in ``config.json``); :data:`EXIT_INTERRUPTED`
         (130) on Ctrl-C. Bad arguments exit with status 2 (:func:`train.config.parse_args`).

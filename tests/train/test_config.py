@@ -1,4 +1,4 @@
-"""``train.config``: the Args dataclass, its validation and derived fields, the tyro CLI."""
+"""``train.config``: the Args dataclass, its validation and derived fields, its command line."""
 
 from __future__ import annotations
 
@@ -41,8 +41,8 @@ def field_docstrings() -> dict[str, str]:
 
 
 def _squash(text: str) -> str:
-    """Text without whitespace and tyro's box drawing, so wrapped help compares to one line."""
-    return re.sub(r"[\s\u2500-\u257f]", "", text)
+    """Text without whitespace, so wrapped help compares to one line."""
+    return re.sub(r"\s", "", text)
 
 
 # --- the command line --------------------------------------------------------------------------
@@ -52,7 +52,7 @@ def test_every_field_has_a_docstring() -> None:
     docs = field_docstrings()
     assert sorted(docs) == sorted(f.name for f in dataclasses.fields(Args))
     assert all(docs.values())
-    # One line each: tyro keeps a docstring's line breaks in --help.
+    # One line each: argparse rewraps the help, so a line break would not show.
     assert not [name for name, doc in docs.items() if "\n" in doc]
 
 
@@ -68,6 +68,36 @@ def test_help_lists_every_flag_with_its_docstring_and_exits_zero(
         assert "--" + name.replace("_", "-") in out, name
         assert _squash(doc) in squashed, name
     assert "nlink-train ppo" in out
+    # Every flag shows its default, --no-progress included.
+    assert out.count("(default:") == len(dataclasses.fields(Args)) + 1
+    assert "--no-progress" in out and "--out DIR, --out-dir DIR" in out
+    assert "(default:128128)" in squashed and "(default:none)" in squashed
+
+
+def test_out_and_episodes_are_the_other_commands_spellings_with_the_old_ones_kept() -> None:
+    for out, episodes in (("--out", "--episodes"), ("--out-dir", "--eval-episodes")):
+        args = parse_args([out, "elsewhere", episodes, "7"])
+        assert (args.out_dir, args.eval_episodes) == ("elsewhere", 7)
+    assert config.flag_of("out_dir") == "--out" and config.flag_of("n_links") == "--n-links"
+    # --no-progress is the command's, not a setting of the run.
+    assert parse_args(["--no-progress"]) == Args()
+
+
+def test_abbreviations_and_unknown_flags_exit_2_in_one_line(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    for argv in (["--n", "3"], ["--bogus"], ["--n-links"]):
+        with pytest.raises(SystemExit) as exc:
+            parse_args(argv, prog="nlink-train ppo")
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert err.startswith("nlink-train ppo: error: ") and err.count("\n") == 1, err
+        assert argv[0] in err
+
+
+def test_negative_numbers_are_values() -> None:
+    assert parse_args(["--log-std-init", "-1e-3"]).log_std_init == -1e-3
+    assert parse_args(["--log-std-init", "-2"]).log_std_init == -2.0
 
 
 def test_defaults_of_the_parser_are_the_dataclass_defaults() -> None:
@@ -118,7 +148,7 @@ def test_the_readme_and_docs_commands_parse() -> None:
     assert (readme.n_links, readme.action_mode, readme.total_timesteps) == (5, "cyclic", 10**6)
     joints = parse_args(
         "--n-links 5 --max-step-deg 10 --action-mode joints --curriculum distance "
-        "--total-timesteps 2000000 --out-dir runs/n5_joints --vec-backend dummy".split()
+        "--total-timesteps 2000000 --out runs/n5_joints --vec-backend dummy".split()
     )
     assert joints.curriculum == "distance" and joints.vec_backend == "dummy"
     assert parse_args(["--n-links=4"]).n_links == 4

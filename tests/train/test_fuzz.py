@@ -89,8 +89,8 @@ def test_args_either_build_or_name_a_given_field(kwargs: dict[str, Any]) -> None
     assert Args.from_json(json.loads(json.dumps(args.to_json()))) == args
 
 
-# The text of a value on the command line: numbers at and past the bounds, spellings tyro and
-# int()/float() treat specially, and a little noise (no leading "-" but a number's).
+# The text of a value on the command line: numbers at and past the bounds, spellings argparse
+# and int()/float() treat specially, and a little noise (no leading "-" but a number's).
 value_text = st.one_of(
     st.sampled_from(
         ["nan", "inf", "-inf", "1e999", "-1", "-0.0", "0", "1", "2", "1e3", "0x10", "1_0", " 5 "]
@@ -116,7 +116,7 @@ def argv_segments(draw: st.DrawFn) -> list[str]:
 
 
 def _squash(text: str) -> str:
-    return re.sub(r"[\s\u2500-\u257f]", "", text)
+    return re.sub(r"\s", "", text)
 
 
 @settings(max_examples=60, suppress_health_check=[HealthCheck.too_slow])

@@ -206,8 +206,8 @@ def test_out_dir_that_is_a_file_exits_2_naming_it(
     a_file = tmp_path / "a_file"
     a_file.write_text("")
     for out in (a_file, a_file / "below"):
-        err = _refused([*tiny_argv, "--out-dir", str(out)], capsys)
-        assert "--out-dir" in err and str(out) in err
+        err = _refused([*tiny_argv, "--out", str(out)], capsys)
+        assert "--out " in err and str(out) in err
     # The run directory itself in the way as a file.
     (tmp_path / "runs").mkdir()
     (tmp_path / "runs" / "NLinkChain-v0__ppo__0").write_text("")
