@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 OUT ?= results/paper
 PIP_INSTALL := $(BIN)/python -m pip install --quiet --disable-pip-version-check -c requirements/constraints.txt
 
-.PHONY: install paper test lint format clean
+.PHONY: install paper test test-fast lint format clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,12 @@ paper: install
 
 test: install
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+# The developer's loop (under a minute): every test but the expensive kinds (markers in
+# pyproject.toml); tests/house/test_fast_coverage.py checks that it still imports every module.
+FAST := not (subprocess or training or ray or pool or slow)
+test-fast: install
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -m "$(FAST)"
 
 lint: install
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

@@ -114,6 +114,7 @@ def test_observation_holds_no_goal() -> None:
         assert env.observation_space["observation"].shape == (10 + (4 if mode == "cyclic" else 0),)
 
 
+@pytest.mark.training
 def test_sac_her_smoke() -> None:
     sb3 = pytest.importorskip("stable_baselines3")
     import torch

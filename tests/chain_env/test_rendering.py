@@ -134,6 +134,7 @@ def test_human_mode_headless() -> None:
     assert env._window is None
 
 
+@pytest.mark.subprocess
 def test_no_plotting_library_is_imported_by_the_package() -> None:
     code = (
         "import sys, gymnasium as gym, chain_env, chain_env.rendering; "

@@ -76,6 +76,7 @@ def test_cleanrl_style_loop_over_a_suite_id() -> None:
     assert len(returns) >= 4 and np.isfinite(returns).all()
 
 
+@pytest.mark.pool
 def test_native_and_async_vector_envs_of_a_suite_id() -> None:
     native = gym.make_vec("NLinkChain-n10-joints-v0", num_envs=2)
     assert native.max_episode_steps == 500 and native.max_cycles == 500
@@ -98,6 +99,8 @@ def test_sb3_given_only_the_id_trains_and_logs_episodes() -> None:
     assert len(model.ep_info_buffer) >= 2  # episodes ended and their returns were logged
 
 
+@pytest.mark.pool
+@pytest.mark.subprocess
 def test_subproc_vec_env_with_the_module_prefixed_id() -> None:
     vec_env = pytest.importorskip("stable_baselines3.common.vec_env")
     from stable_baselines3.common.env_util import make_vec_env

@@ -314,6 +314,7 @@ def test_fast_observation_matches_build_observation() -> None:
 @pytest.mark.parametrize(
     ("mode", "schedule"), [("cyclic", "ccd"), ("cyclic", "iccd"), ("joints", "ccd")]
 )
+@pytest.mark.slow
 def test_end_point_tracks_forward_kinematics_over_1e5_steps(mode: str, schedule: str) -> None:
     """No drift: the end point stays within 1e-12 of forward kinematics of q; q is exact.
 

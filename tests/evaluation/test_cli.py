@@ -121,6 +121,7 @@ def _run_module(module: str, *argv: str) -> subprocess.CompletedProcess[str]:
     )  # fmt: skip
 
 
+@pytest.mark.subprocess
 def test_module_entry_point_and_help():
     for argv, words in (
         ([], ["paper", "policies"]),

@@ -6,6 +6,8 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
+import pytest
+
 from baselines.evaluation import precompile
 
 
@@ -13,6 +15,7 @@ def leftovers() -> set[Path]:
     return set(Path(tempfile.gettempdir()).glob("nlink-precompile-*"))
 
 
+@pytest.mark.slow
 def test_it_runs_the_quick_grid_and_leaves_no_directory(capsys, monkeypatch):
     calls = []
     real = precompile.run_paper

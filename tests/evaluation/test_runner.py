@@ -100,6 +100,7 @@ def test_run_paper_refuses_bad_workers(tmp_path):
             run_paper(tmp_path, workers=workers, progress=False)  # type: ignore[arg-type]
 
 
+@pytest.mark.pool
 def test_workers_pool_gives_the_same_rows_as_one_process(tmp_path):
     grid = replace(
         QUICK_GRID, n_values=(10,), steps=(10.0,), comparators=("two_joint",), shape_n=10

@@ -229,6 +229,7 @@ def test_json_round_trip(tmp_path: Path) -> None:
         read_run_args(tmp_path / "missing")
 
 
+@pytest.mark.subprocess
 def test_module_entry_point_runs() -> None:
     done = subprocess.run(
         [sys.executable, "-m", "train.ppo", "--help"], capture_output=True, text=True, check=False
@@ -245,6 +246,7 @@ def test_module_entry_point_runs() -> None:
     assert "n_links" in bad.stderr
 
 
+@pytest.mark.subprocess
 def test_the_cli_works_without_the_sources() -> None:
     """Where inspect cannot read the source (a zip import), flags parse; help only loses text."""
     script = textwrap.dedent(

@@ -125,6 +125,7 @@ def test_seed_and_set_options_apply_at_the_next_reset_only() -> None:
     assert ours._seeds == [None] * 3
 
 
+@pytest.mark.training
 def test_vec_monitor_and_ppo_log_success_rate() -> None:
     torch.set_num_threads(1)
     records: list[dict[str, Any]] = []

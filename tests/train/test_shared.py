@@ -338,6 +338,7 @@ def test_joints_policy_acts_at_any_n_with_the_same_weights() -> None:
             torch.testing.assert_close(value, policy.state_dict()[name], rtol=0, atol=0)
 
 
+@pytest.mark.training
 def test_joints_policy_trains_in_ppo_with_one_log_std() -> None:
     """Pins that SB3's PPO trains ``SharedJointsPolicy`` in joints mode: the shared log std
     stays one number and moves (the optimizer holds it)."""
@@ -407,6 +408,7 @@ def test_args_eval_n_links_round_trip_and_eval_sizes() -> None:
 # --- end to end --------------------------------------------------------------------------------
 
 
+@pytest.mark.training
 def test_shared_run_exports_and_evaluates_zero_shot(tmp_path: Path) -> None:
     """Pins a ``--features shared`` run: it exports the trained actor (the trained weights) into
     ``learned/`` with its provenance, ``evaluate_run`` writes PPO, CCD and iCCD at n = 4, 3, 6

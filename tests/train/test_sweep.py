@@ -126,6 +126,7 @@ def test_local_sweep_writes_a_run_per_trial_runs_csv_and_the_leaderboard(
 
 
 @needs_ray
+@pytest.mark.ray
 def test_ray_backend_gives_the_local_backends_rows(local_sweep: Path, tmp_path: Path) -> None:
     out = tmp_path / "ray"
     assert cli.main(_argv(out, "--backend", "ray", "--workers", "2")) == 0
@@ -183,6 +184,7 @@ def test_a_worker_without_the_sweep_directory_sends_the_run_back(
         sweep._unpack({"../x": b"", "config.json": b"{}"}, tmp_path / "bad", trial.args)
 
 
+@pytest.mark.training
 def test_resume_keeps_finished_runs_and_redoes_an_interrupted_one(
     local_sweep: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -330,6 +332,7 @@ def test_ray_backend_without_ray_exits_2_with_the_install_command(
 
 
 @needs_ray
+@pytest.mark.ray
 def test_an_unreachable_ray_address_exits_2_naming_it(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -404,6 +407,7 @@ def test_ppo_progress_mode(monkeypatch: pytest.MonkeyPatch) -> None:
     assert parse_args(["--progress-bar"]).progress_bar is True
 
 
+@pytest.mark.training
 def test_ppo_bar_and_hook(tmp_path: Path, tiny_args: Callable[..., Args]) -> None:
     terminal = _Terminal()
     seen: list[int] = []
