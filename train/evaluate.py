@@ -8,7 +8,8 @@ lockstep and CCD and iCCD in cyclic mode one episode at a time, all on the episo
 * ``episodes.csv``: one row per policy and episode
 (:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`);
 * ``eval.csv``: one summary row per chain length and policy (:data:`EVAL_COLUMNS`: the
-  run's ``n_links``, then each of ``eval_n_links`` for a size-generalising policy);
+  run's ``n_links``, then each of ``eval_n_links`` for a size-generalising policy; its typed
+  table is :data:`train.eval_table.EVAL_TABLE`);
 * ``eval.md``: the summary as a Markdown table.
 
 **Warning:** the model is unpickled on load: evaluate only runs you trust.
@@ -20,18 +21,19 @@ import csv
 from collections.abc import Sequence
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
+from typing import IO, Any
 
 from baselines.evaluation.episodes import (
     EPISODE_COLUMNS,
-    SUMMARY_COLUMNS,
     run_episodes,
     run_episodes_lockstep,
     summarize_by_policy,
 )
+from baselines.evaluation.table import write_atomic
 from baselines.policies import CCDPolicy, ICCDPolicy
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 from train.config import Args, StartName, read_run_args
+from train.eval_table import EVAL_COLUMNS, EVAL_CSV, EVAL_TABLE, eval_row
 from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy, load_policy
 
 __all__ = [
@@ -43,11 +45,8 @@ __all__ = [
     "evaluate_run",
 ]
 
-EVAL_CSV = "eval.csv"
 EVAL_MD = "eval.md"
 EPISODES_CSV = "episodes.csv"
-EVAL_COLUMNS: tuple[str, ...] = ("n_links", *SUMMARY_COLUMNS)
-"""The columns of ``eval.csv``: the chain length evaluated, then the policy's summary."""
 
 
 def evaluate_policies(
@@ -158,14 +157,13 @@ def _write_tables(
     seed: int,
     start: str,
 ) -> None:
-    with (directory / EPISODES_CSV).open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(EPISODE_COLUMNS), extrasaction="ignore")
+    def episodes(handle: IO[str]) -> None:
+        writer = csv.DictWriter(handle, fieldnames=list(EPISODE_COLUMNS), extrasaction="ignore")
         writer.writeheader()
         writer.writerows(rows)
-    with (directory / EVAL_CSV).open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(EVAL_COLUMNS))
-        writer.writeheader()
-        writer.writerows(table)
+
+    write_atomic(directory / EPISODES_CSV, episodes)
+    EVAL_TABLE.write(directory / EVAL_CSV, [eval_row(row["n_links"], row) for row in table])
     (directory / EVAL_MD).write_text(_markdown(table, args, seed, start))
 
 

@@ -17,6 +17,7 @@ import pytest
 
 from train import cli, ppo, sweep
 from train.config import Args, parse_args, split_progress
+from train.sweep import backends, progress, runs
 
 pytestmark = pytest.mark.skipif(
     find_spec("rliable") is None,
@@ -39,10 +40,10 @@ TRAINER = [
 ]  # fmt: skip
 GRID = {
     "--n-links": ["3"],
-    "--seeds": ["0", "1"],
+    "--seed": ["0", "1"],
     "--action-mode": ["joints"],
     "--total-timesteps": ["2048"],
-    "--eval-episodes": ["3"],
+    "--episodes": ["3"],
 }
 
 
@@ -161,27 +162,27 @@ def test_a_worker_without_the_sweep_directory_sends_the_run_back(
             shutil.copytree(done, Path(args.out_dir) / done.name)
         report(args.total_timesteps)
 
-    monkeypatch.setattr(sweep, "_execute_trial", fake_trial)
+    monkeypatch.setattr(backends, "execute_trial", fake_trial)
     queue = _Queue()
     # The token does not match: the worker sees another file system, trains in a temporary
     # directory and returns the run's files.
-    files = sweep._ray_trial(1, trial.args.to_json(), queue, str(tmp_path), "not-this-one")
+    files = backends.ray_trial(1, trial.args.to_json(), queue, str(tmp_path), "not-this-one")
     assert files is not None and {"model.zip", "config.json", "eval.csv"} <= set(files)
     assert queue.items == [(1, 0), (1, 2048)]
     assert places[0] != trial.args.out_dir  # a temporary directory of the worker
-    sweep._unpack(files, tmp_path / trial.run, trial.args)
+    backends.unpack(files, tmp_path / trial.run, trial.args)
     (row,) = sweep.run_rows(tmp_path, trial)
     expected = _rows(local_sweep)[1]
-    assert {k: sweep._csv_value(v) for k, v in row.items()} == expected
+    assert runs.RUNS_TABLE.to_csv(row) == expected
     config = json.loads((tmp_path / trial.run / "config.json").read_text())
     assert config["args"]["out_dir"] == trial.args.out_dir
     assert config["run_dir"] == str(tmp_path / trial.run)
     # A worker that sees the sweep directory trains in place and sends nothing.
-    (tmp_path / sweep._TOKEN_FILE).write_text("this-one")
-    assert sweep._ray_trial(1, trial.args.to_json(), queue, str(tmp_path), "this-one") is None
+    (tmp_path / backends.TOKEN_FILE).write_text("this-one")
+    assert backends.ray_trial(1, trial.args.to_json(), queue, str(tmp_path), "this-one") is None
     assert places[1] == trial.args.out_dir
     with pytest.raises(ValueError, match="outside its run directory"):
-        sweep._unpack({"../x": b"", "config.json": b"{}"}, tmp_path / "bad", trial.args)
+        backends.unpack({"../x": b"", "config.json": b"{}"}, tmp_path / "bad", trial.args)
 
 
 @pytest.mark.training
@@ -243,7 +244,7 @@ def test_failed_trials_are_reported_and_exit_1(
             progress.update(trial.index, 0)
             sink(trial, None, "RuntimeError: boom")
 
-    monkeypatch.setattr(sweep, "_run_local", failing_backend)
+    monkeypatch.setattr(backends, "run_local", failing_backend)
     assert cli.main(_argv(out, progress=True)) == 1
     captured = capsys.readouterr()
     assert "[1/2 done, 0 running, 0 left, 1 failed] n=3 joints 10deg seed=1: FAILED" in captured.err
@@ -268,26 +269,27 @@ def test_a_busy_directory_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[
 @pytest.mark.parametrize(
     ("extra", "grid", "needle"),
     [
-        ([], {"seeds": ["0", "0"]}, "argument --seeds: seeds lists 0 twice"),
+        ([], {"seed": ["0", "0"]}, "argument --seed/--seeds: seeds lists 0 twice"),
         (
             [],
-            {"seeds": ["0", "-1"]},
-            "argument --seeds: seeds must be non-negative integers, got -1",
+            {"seed": ["0", "-1"]},
+            "argument --seed/--seeds: seeds must be non-negative integers, got -1",
         ),
-        ([], {"seeds": ["4294967296"]}, "argument --seeds: seed must be an integer in"),
+        ([], {"seed": ["4294967296"]}, "argument --seed/--seeds: seed must be an integer in"),
         ([], {"n_links": ["3", "0"]}, "argument --n-links: n_links must be integers >= 1, got 0"),
         ([], {"n_links": ["5000"]}, "argument --n-links: n_links must be an integer in [1, 1000]"),
         ([], {"action_mode": ["joints", "spiral"]}, "got 'spiral'"),
         ([], {"max_step_deg": ["0"]}, "argument --max-step-deg"),
         ([], {"total_timesteps": ["0"]}, "argument --total-timesteps: total_timesteps must be"),
-        ([], {"eval_episodes": ["0"]}, "argument --eval-episodes: eval_episodes must be"),
+        ([], {"episodes": ["0"]}, "argument --episodes/--eval-episodes: eval_episodes must be"),
         (["--workers", "0"], {}, "argument --workers: workers must be an integer >= 1, got 0"),
         (["--backend", "spark"], {}, "'spark'"),
         (["--ray-address", "127.0.0.1:1"], {}, "--ray-address: needs --backend ray"),
         (["--num-envs", "0"], {}, "--num-envs"),
-        (["--seed", "3"], {}, "argument --seed: the sweep sets each run's seed: use --seeds"),
-        (["--out-dir", "x"], {}, "use --out DIR"),
+        (["--n-links", "x"], {}, "argument --n-links: expected an integer, got 'x'"),
+        (["--overwrite"], {}, "argument --overwrite: a sweep keeps its finished runs"),
         (["--progress-bar"], {}, "--no-progress"),
+        (["--bogus"], {}, "unrecognized arguments: --bogus"),
     ],
 )
 def test_bad_settings_exit_2_naming_the_value_before_any_trial(
@@ -301,13 +303,37 @@ def test_bad_settings_exit_2_naming_the_value_before_any_trial(
     with pytest.raises(SystemExit) as exc:
         cli.main(_argv(out, *extra, **grid))
     assert exc.value.code == 2
-    assert needle in sweep_text(capsys.readouterr().err)
+    err = capsys.readouterr().err
+    assert needle in err
+    assert err.startswith("nlink-train sweep: error: ") and err.count("\n") == 1, err
     assert not out.exists()
 
 
-def sweep_text(text: str) -> str:
-    """tyro's boxed messages without their frames and line breaks."""
-    return " ".join(part.strip(" │╭╮╰╯─") for part in text.splitlines())
+def test_old_spellings_are_aliases_and_help_lists_every_flag_with_its_default(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    parser = sweep.build_parser()
+    old = parser.parse_args(
+        "--n-links 3 --seeds 0 1 --action-mode joints --total-timesteps 64 "
+        f"--eval-episodes 2 --out-dir {tmp_path} --num-envs 2".split()
+    )
+    new = parser.parse_args(
+        "--n-links 3 --seed 0 1 --action-mode joints --total-timesteps 64 "
+        f"--episodes 2 --out {tmp_path} --num-envs 2".split()
+    )
+    assert old == new and new.seeds == [0, 1] and new.eval_episodes == 2 and new.num_envs == 2
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["sweep", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for flag in ("--seed S [S ...], --seeds S [S ...]", "--episodes E, --eval-episodes E"):
+        assert flag in out
+    for flag in ("--workers", "--no-progress", "--out DIR, --out-dir DIR", "--num-envs"):
+        assert flag in out
+    assert "--overwrite" not in out and "--progress-bar" not in out
+    # Every flag's help states its default (or that it is required).
+    helps = [a.help for a in parser._actions if a.option_strings and a.dest != "help"]
+    assert all("(default:" in h or "(required)" in h for h in helps), helps
 
 
 def test_python_api_validates_too(tmp_path: Path) -> None:
@@ -363,15 +389,14 @@ def test_sweep_progress_draws_bars_on_a_terminal(
     terminal = _Terminal()
     monkeypatch.setattr(sys, "stderr", terminal)
     trials = _config().trials(tmp_path)
-    progress = sweep._Progress(True, trials, kept=0, backend="local", workers=2)
-    progress.update(1, 0)
-    progress.update(1, 1024)
-    assert set(progress.running) == {1} and progress.running[1].n == 1024
-    row = {"success_rate": 0.5, "cycles_median": 12.0, "train_wall_s": 1.0, "eval_wall_s": 0.1}
-    progress.finished(1, row, None)
-    progress.update(0, 0)
-    progress.finished(0, None, "RuntimeError: boom")
-    progress.close()
+    shown = progress.SweepProgress(True, trials, kept=0, backend="local", workers=2)
+    shown.update(1, 0)
+    shown.update(1, 1024)
+    assert set(shown.running) == {1} and shown.running[1].bar.n == 1024
+    shown.finished(1, None, None)
+    shown.update(0, 0)
+    shown.finished(0, None, "RuntimeError: boom")
+    shown.close()
     text = terminal.getvalue()
     assert "nlink-train sweep" in text and "trial" in text
     assert "n=3 joints 10deg seed=1" in text and "/2048" in text

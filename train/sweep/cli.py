@@ -1,0 +1,240 @@
+"""``nlink-train sweep``'s command line: the grid's flags, the trainer's flags, and ``main``.
+
+The sweep's own flags (``--n-links``, ``--seed``, ``--action-mode``, ``--max-step-deg``,
+``--total-timesteps``, ``--episodes``, ``--backend``, ``--workers``, ``--ray-address``,
+``--out``, ``--no-progress``) and every flag of ``nlink-train ppo`` but those the sweep sets
+itself (:data:`train.sweep.settings.SWEEP_FIELDS`), built from the same
+:class:`train.config.Args` fields (:func:`train.config.add_args_flags`): one parser, one
+``--help`` that lists them all with their defaults, and one-line errors that name the flag
+(exit status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import warnings
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from train.config import ArgsError, add_args_flags, args_from
+from train.dataclass_flags import FlagParser, flag_names
+from train.sweep.driver import SweepResult, run_sweep
+from train.sweep.settings import (
+    BACKENDS,
+    PROG,
+    RUNS_DIR,
+    SCALE_INSTALL,
+    SWEEP_FIELDS,
+    BackendUnavailableError,
+    RayConnectError,
+    SweepBusyError,
+    SweepConfig,
+    SweepError,
+    SweepInterruptedError,
+)
+
+__all__ = ["build_parser", "main"]
+
+_DESCRIPTION = (
+    "Train and evaluate one nlink-train ppo run per trial of the grid n-links x "
+    "max-step-deg x action-mode x seed, on a process pool or a Ray cluster. Writes "
+    "DIR/runs/n<N>__<mode>__<step>deg/NLinkChain-v0__ppo__<seed>/ (one standard run "
+    "directory per trial), DIR/runs.csv (one row per run and length evaluated: settings "
+    "and evaluation), DIR/leaderboard.csv and .md (IQM and 95 % stratified-bootstrap CIs over "
+    "the seeds, rliable) and DIR/performance_profile.png. Rerunning the same command "
+    "resumes: finished runs are kept, unfinished ones run again."
+)
+_EPILOG = (
+    "Exit status: 0; 1 if a trial failed (the others are kept); 2 on bad input, a missing "
+    "package, an unreachable Ray cluster or a busy DIR (before any trial); 130 on Ctrl-C "
+    "(rerun to resume)."
+)
+
+# The parser's dest of each field a SweepConfig, run_sweep or trial error names.
+_DESTS = {
+    "seed": "seeds",
+    "action_mode": "action_modes",
+    "max_step_deg": "max_step_degs",
+    "out_dir": "out",
+}
+
+_SWEPT_FLAGS = {
+    "overwrite": "a sweep keeps its finished runs: remove a run directory to train it again",
+    "progress_bar": "the sweep shows its own progress: use --no-progress to hide it",
+}
+"""Trainer flags the sweep refuses, and why."""
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
+    """The parser of ``nlink-train sweep``: the grid's flags, then the trainer's."""
+    parser = FlagParser(prog=prog, description=_DESCRIPTION, epilog=_EPILOG)
+    grid = parser.add_argument_group("the grid and the sweep")
+    add = grid.add_argument
+    add("--n-links", dest="n_links", type=_int, nargs="+", required=True, metavar="N",
+        help="Chain lengths, each 1 to 1000. (required)")  # fmt: skip
+    add("--seed", "--seeds", dest="seeds", type=_int, nargs="+", required=True, metavar="S",
+        help="Seeds of the runs, each 0 to 2**32 - 1, no repeats. (required)")  # fmt: skip
+    add("--action-mode", dest="action_modes", nargs="+", required=True, metavar="M",
+        help="Action modes: joints and / or cyclic. (required)")  # fmt: skip
+    add("--max-step-deg", dest="max_step_degs", type=_float, nargs="+", default=[10.0],
+        metavar="DEG", help="Largest joint moves per step [deg]. (default: 10)")  # fmt: skip
+    add("--total-timesteps", type=_int, required=True, metavar="T",
+        help="Training timesteps of every run. (required)")  # fmt: skip
+    add("--episodes", "--eval-episodes", dest="eval_episodes", type=_int, default=100,
+        metavar="E", help="Evaluation episodes of every run, >= 1. (default: 100)")  # fmt: skip
+    add("--backend", default="local", metavar="{local,ray}",
+        help=f"local: a process pool; ray: Ray tasks ({SCALE_INSTALL}). "
+        "(default: local)")  # fmt: skip
+    add("--workers", type=_int, default=None, metavar="K",
+        help="Trials at once; more than the cores only slows each trial. (default: the "
+        "available cores, at most the trials to run; with Ray the cluster's CPUs)")  # fmt: skip
+    add("--ray-address", default=None, metavar="ADDR",
+        help="A running Ray cluster (HEAD:6379, ray://HEAD:10001, or auto); needs --backend "
+        "ray. (default: a local Ray instance started for the sweep)")  # fmt: skip
+    add("--out", "--out-dir", dest="out", type=Path, required=True, metavar="DIR",
+        help="The sweep directory. (required)")  # fmt: skip
+    add("--no-progress", action="store_true",
+        help="Hide the progress. (default: shown: bars of the trials and their steps when "
+        "stderr is a terminal, else a line per finished trial)")  # fmt: skip
+    trainer = parser.add_argument_group(
+        "the trainer of every trial (nlink-train ppo's flags; see its --help)"
+    )
+    add_args_flags(trainer, exclude=SWEEP_FIELDS)
+    return parser
+
+
+def _refuse_swept(parser: argparse.ArgumentParser, argv: Sequence[str]) -> None:
+    for token in argv:
+        if not token.startswith("--"):
+            continue
+        name = token[2:].split("=", 1)[0].replace("-", "_")
+        for field_name in (name, name[3:] if name.startswith("no_") else None):
+            if field_name in _SWEPT_FLAGS:
+                parser.error(f"argument {token.split('=', 1)[0]}: {_SWEPT_FLAGS[field_name]}")
+
+
+def _flag_for(parser: argparse.ArgumentParser, field_name: str | None) -> str:
+    if field_name is None:
+        return ""
+    return flag_names(parser, _DESTS.get(field_name, field_name)) or ""
+
+
+@contextlib.contextmanager
+def _warnings_as_lines(prog: str) -> Iterator[None]:
+    """Show each distinct warning once, as one ``prog: warning: ...`` line on stderr."""
+    seen: set[str] = set()
+
+    def show(message: Any, category: Any, filename: Any, lineno: Any, *rest: Any) -> None:
+        text = str(message)
+        if text not in seen:
+            seen.add(text)
+            print(f"{prog}: warning: {text}", file=sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = show
+        yield
+
+
+def main(argv: Sequence[str] | None = None, prog: str = PROG) -> int:
+    """Command-line entry of ``nlink-train sweep``.
+
+    Returns:
+        The exit status: 0; 1 if a trial failed (the finished runs are kept and in the
+        leaderboard); 2 on bad input, a missing package (Ray, rliable), an unreachable Ray
+        cluster, a busy or unwritable ``--out``, or a finished run trained under other
+        settings (all before any trial); 130 on Ctrl-C.
+    """
+    parser = build_parser(prog)
+    tokens = list(sys.argv[1:] if argv is None else argv)
+    _refuse_swept(parser, tokens)
+    options = parser.parse_args(tokens)
+    if options.backend not in BACKENDS:
+        parser.error(f"argument --backend: must be one of {BACKENDS}, got {options.backend!r}")
+    if options.ray_address is not None and options.backend != "ray":
+        parser.error(f"argument --ray-address: needs --backend ray (got {options.backend!r})")
+    try:
+        with _warnings_as_lines(prog):
+            base = args_from(parser, options, exclude=SWEEP_FIELDS)  # exits 2 naming a flag
+            config = SweepConfig(
+                n_links=tuple(options.n_links),
+                seeds=tuple(options.seeds),
+                action_modes=tuple(options.action_modes),
+                total_timesteps=options.total_timesteps,
+                eval_episodes=options.eval_episodes,
+                max_step_degs=tuple(options.max_step_degs),
+                base=base,
+            )
+            result = run_sweep(
+                config,
+                options.out,
+                backend=options.backend,
+                workers=options.workers,
+                ray_address=options.ray_address,
+                progress=not options.no_progress,
+            )
+    except (SweepError, ArgsError) as exc:
+        flag = _flag_for(parser, exc.field)
+        parser.error(f"argument {flag}: {exc}" if flag else str(exc))
+    except (BackendUnavailableError, RayConnectError, SweepBusyError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except SweepInterruptedError as exc:
+        print(
+            f"{prog}: interrupted: {exc.finished} of {exc.total} runs finished (kept); run the "
+            "same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted before any trial ran", file=sys.stderr)
+        return 130
+    return _report(result, prog)
+
+
+def _report(result: SweepResult, prog: str) -> int:
+    """Print what the sweep did; its exit status (1 if a trial failed)."""
+    print(
+        f"{len(result.rows)} of {len(result.rows) + len(result.failed)} runs finished "
+        f"({result.kept} kept, {result.computed} run, {result.discarded} unfinished discarded) "
+        f"on {result.backend} in {result.wall_s:.1f} s\nruns:        {result.runs_csv}"
+    )
+    if result.leaderboard is not None:
+        print(
+            f"leaderboard: {result.leaderboard.md_path}\n"
+            f"             {result.leaderboard.csv_path}\n"
+            f"figure:      {result.leaderboard.figure}\n"
+        )
+        print(result.leaderboard.md_path.read_text(encoding="utf-8"), end="")
+    if result.outside:
+        print(
+            f"note: {result.outside} run director{'ies' if result.outside != 1 else 'y'} under "
+            f"{result.out / RUNS_DIR} are not of this grid (left as they are, not in runs.csv)"
+        )
+    if result.failed:
+        for label, error in result.failed:
+            print(f"{prog}: error: trial {label} failed: {error}", file=sys.stderr)
+        print(
+            f"{prog}: {len(result.failed)} trial(s) failed; their config.json holds the "
+            "traceback; run the same command again to retry them",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
