@@ -39,6 +39,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 __all__ = [
+    "JIT",
     "SQ_HIGH",
     "SQ_LOW",
     "TRIG_LIMIT",
@@ -95,17 +96,19 @@ SQ_LOW = 1e-280
 SQ_HIGH = 1e280
 
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+"""The options of every kernel of ``chain_env``: machine code cached on disk, no GIL, and
+numpy's error model (a division by zero gives inf or nan, with no check in the loops)."""
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def clip(value: float, low: float, high: float) -> float:  # pragma: no cover - compiled
     # Selects, not branches, so that the loops that use it vectorise; NaN cannot reach here.
     value = low if value < low else value
     return high if value > high else value
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def sincos(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
     """``(sin x, cos x)`` for ``|x| <= TRIG_LIMIT``, branch-free so that loops vectorise.
 
@@ -135,7 +138,7 @@ def sincos(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
     return s, c
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def sincos_checked(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
     """:func:`sincos` with the C library's functions beyond ``TRIG_LIMIT`` (scalar use)."""
     if abs(x) > TRIG_LIMIT:
@@ -143,7 +146,7 @@ def sincos_checked(x: float) -> tuple[float, float]:  # pragma: no cover - compi
     return sincos(x)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def tanh(x: float) -> float:  # pragma: no cover - compiled
     """``tanh x``, branch-free (Cephes' form; ``exp`` by reduction and a Taylor polynomial)."""
     z = abs(x)
@@ -204,7 +207,7 @@ def _from_bits(typingctx: Any, bits: Any) -> Any:  # pragma: no cover - compiled
 # divisions) a call, which stops the callers' loops from vectorising. The inlined divisions
 # take the caller's error model: callers compile with error_model="numpy" (no ZeroDivisionError
 # check, which would branch; log1p(-1) divides by zero on purpose).
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def log1p(x: float) -> float:  # pragma: no cover - compiled
     """``log(1 + x)``, branch-free: fdlibm's algorithm (musl's ``log1p``), selects for its tests.
 
@@ -242,7 +245,7 @@ def log1p(x: float) -> float:  # pragma: no cover - compiled
     return math.nan if x < -1.0 else y
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def norm(a: float, b: float) -> float:  # pragma: no cover - compiled
     """``hypot(a, b)`` (scalar use)."""
     s = a * a + b * b

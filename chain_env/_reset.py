@@ -2,11 +2,11 @@
 
 :mod:`chain_env._step` steps the chains; this module starts their episodes, for the vector
 env's resets (automatic or not) and the single env's: :func:`reset_rows` starts chains from
-the ``q`` and targets in the state, :func:`draw_rows` draws those first. It also holds the
-observation stages a start ends with, which the step ends with too (:func:`_finish`,
-:func:`_pivot_rows`, :func:`_store_observation`; :mod:`chain_env._step` imports them), and
-the autoreset helpers of :func:`chain_env._step.step_batch`. The state's layout is
-:mod:`chain_env._state`'s.
+the ``q`` and targets in the state, :func:`draw_rows` draws those first, and
+:func:`_restart_flagged` restarts the chains that ended for :func:`chain_env._step.step_batch`'s
+``NEXT_STEP`` autoreset. A start ends with the observation stages that a step ends with
+(:mod:`chain_env._observe`). The state's layout is :mod:`chain_env._state`'s, the
+observation's :mod:`chain_env.observation`'s.
 
 * Draws: each chain draws from its own ``np.random.Generator``, through the C ``next_double``
   of its bit generator (:func:`chain_env._libm.next_double`; the addresses are the ``rngs``
@@ -25,11 +25,11 @@ the autoreset helpers of :func:`chain_env._step.step_batch`. The state's layout 
 * ``NEXT_STEP``: a chain that ended is flagged; the next step draws and prepares it
   (:func:`_restart_flagged`) before moving the others, and its own stages observe it,
   unmoved. ``SAME_STEP``: the chains that ended have their final observation and info copied
-  out (:func:`_final_outputs`), then start, in the same call.
+  out (:func:`chain_env._outputs.final_outputs`), then start (:func:`_draw`, :func:`_start`),
+  in the same call.
 
-Loops over a range of chains that does not start at a constant 0 index with unsigned integers:
-numba wraps negative signed indices around (a select per access), which turns a loop's
-contiguous loads and stores into gathers and scatters (4x slower over 1024 chains).
+Loops over a range of chains that does not start at a constant 0 index with unsigned integers,
+as :mod:`chain_env._observe`'s (its docstring says why).
 """
 
 from __future__ import annotations
@@ -39,16 +39,8 @@ import math
 import numpy as np
 from numba import njit
 
-from chain_env._libm import (
-    SQ_HIGH,
-    SQ_LOW,
-    TRIG_LIMIT,
-    clip,
-    next_double,
-    norm,
-    sincos,
-    tanh,
-)
+from chain_env._libm import JIT, TRIG_LIMIT, next_double, sincos
+from chain_env._observe import finish, pivot_rows, store_observation
 from chain_env._state import (
     CYCLES,
     LOW,
@@ -56,8 +48,6 @@ from chain_env._state import (
     PARAM_COUNT,
     PARAM_CYCLIC,
     PARAM_ICCD,
-    PARAM_INV_FINE,
-    PARAM_INV_TOTAL,
     PARAM_R2_LOW,
     PARAM_R2_SPAN,
     PARAM_RANDOM_START,
@@ -69,127 +59,24 @@ from chain_env._state import (
     RNG_NEXT_DOUBLE,
     RNG_STATE,
     SCRATCH_NEW,
-    SCRATCH_TASK,
     SKIP,
     SKIPPED,
     TARGET,
     UPDATES,
 )
+from chain_env.observation import COS_BLOCK, SIN_BLOCK, TASK_BLOCK, TASK_ROWS
 
 __all__ = ["draw_rows", "reset_rows"]
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 # A start's last stages run over the span of its chains when they fill at least 1 / DENSE of
 # it: one vectorised pass costs about as much per chain as a quarter of a chain-by-chain pass.
 DENSE = 4
 
 
-# --- observation: the last stages of a step and of a start ------------------------------
-
-
-@njit(**_JIT)
-def _finish(
-    state: np.ndarray, params: np.ndarray, scratch: np.ndarray, n: int, r0: int, r1: int
-) -> None:  # pragma: no cover - compiled
-    """Error and the 8 task rows of the observation of chains ``r0 .. r1-1``, into the scratch.
-
-    Vectorised: the results go to contiguous float64 rows of the scratch (a separate array,
-    so that LLVM needs few run-time alias checks); :func:`_store_observation` copies them into
-    the (row-major) observation.
-    """
-    inv = params[PARAM_INV_TOTAL]
-    inv_fine = params[PARAM_INV_FINE]
-    X = 7 * n
-    T = SCRATCH_TASK
-    odd = 0
-    for r in range(np.uint64(r0), np.uint64(r1)):  # unsigned: module docstring
-        x = state[X, r]
-        y = state[X + 1, r]
-        tx = state[X + 2, r]
-        ty = state[X + 3, r]
-        dx = tx - x
-        dy = ty - y
-        scratch[T, r] = clip(x * inv, -1.0, 1.0)
-        scratch[T + 1, r] = clip(y * inv, -1.0, 1.0)
-        scratch[T + 2, r] = clip(tx * inv, -1.0, 1.0)
-        scratch[T + 3, r] = clip(ty * inv, -1.0, 1.0)
-        scratch[T + 4, r] = clip(dx * inv, -2.0, 2.0)
-        scratch[T + 5, r] = clip(dy * inv, -2.0, 2.0)
-        scratch[T + 6, r] = tanh(dx * inv_fine)
-        scratch[T + 7, r] = tanh(dy * inv_fine)
-        s = dx * dx + dy * dy
-        odd += not (SQ_LOW < s < SQ_HIGH)
-        state[X + 4, r] = math.sqrt(s)
-    if odd:
-        for r in range(np.uint64(r0), np.uint64(r1)):
-            dx = state[X + 2, r] - state[X, r]
-            dy = state[X + 3, r] - state[X + 1, r]
-            state[X + 4, r] = norm(dx, dy)
-
-
-@njit(**_JIT)
-def _pivot_rows(
-    state: np.ndarray,
-    counters: np.ndarray,
-    scratch: np.ndarray,
-    n: int,
-    r0: int,
-    r1: int,
-) -> None:  # pragma: no cover - compiled
-    """The last two cyclic rows (direction from ``p_n - p_j`` to ``t - p_j``) into the scratch."""
-    X = 7 * n
-    T = SCRATCH_TASK
-    for r in range(np.uint64(r0), np.uint64(r1)):  # unsigned: module docstring
-        j = counters[NEXT, r]
-        px = state[5 * n + 2 * j, r]
-        py = state[5 * n + 2 * j + 1, r]
-        ux = state[X, r] - px
-        uy = state[X + 1, r] - py
-        wx = state[X + 2, r] - px
-        wy = state[X + 3, r] - py
-        cross = ux * wy - uy * wx
-        dot = ux * wx + uy * wy
-        size = norm(cross, dot)
-        if size > 0.0:
-            scratch[T + 8, r] = dot / size
-            scratch[T + 9, r] = cross / size
-        else:
-            scratch[T + 8, r] = 1.0
-            scratch[T + 9, r] = cross
-
-
-@njit(**_JIT)
-def _store_observation(
-    state: np.ndarray,
-    counters: np.ndarray,
-    scratch: np.ndarray,
-    obs: np.ndarray,
-    n: int,
-    r0: int,
-    r1: int,
-    angles: bool,
-) -> None:  # pragma: no cover - compiled
-    """Copy the task rows (and, if ``angles``, every ``cos``/``sin q_i``) into ``obs``."""
-    T = SCRATCH_TASK
-    rows = 10 if obs.shape[1] > 2 * n + 8 else 8
-    for r in range(np.uint64(r0), np.uint64(r1)):  # unsigned: module docstring
-        if counters[SKIP, r] == SKIPPED:  # its reset is left to the caller: keep its last row
-            continue
-        if angles:
-            for i in range(n):
-                obs[r, i] = state[n + i, r]
-                obs[r, n + i] = state[2 * n + i, r]
-        for k in range(8):
-            obs[r, 2 * n + k] = scratch[T + k, r]
-        if rows == 10:
-            obs[r, 3 * n + 8] = scratch[T + 8, r]
-            obs[r, 3 * n + 9] = scratch[T + 9, r]
-
-
 # --- episode starts ---------------------------------------------------------------------------
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _runs(rows: np.ndarray, count: int) -> tuple[np.ndarray, int]:  # pragma: no cover - compiled
     """The runs of consecutive columns in ``rows[:count]`` (increasing): starts and lengths.
 
@@ -211,7 +98,7 @@ def _runs(rows: np.ndarray, count: int) -> tuple[np.ndarray, int]:  # pragma: no
     return runs, number
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _fill(
     array: np.ndarray, row: int, value: float, runs: np.ndarray, number: int
 ) -> None:  # pragma: no cover - compiled
@@ -226,7 +113,7 @@ def _fill(
                 array[row, r] = value
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _draw(
     state: np.ndarray, params: np.ndarray, rngs: np.ndarray, rows: np.ndarray, count: int
 ) -> None:  # pragma: no cover - compiled
@@ -268,7 +155,7 @@ def _draw(
             state[i, r] = low + span * u
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _restart_counters(
     counters: np.ndarray, params: np.ndarray, rows: np.ndarray, count: int
 ) -> None:  # pragma: no cover - compiled
@@ -283,11 +170,11 @@ def _restart_counters(
     _fill(counters, LOW, n, runs, number)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _end_points_of(
     state: np.ndarray, params: np.ndarray, rows: np.ndarray, count: int
 ) -> None:  # pragma: no cover - compiled
-    """The end points of chains ``rows[:count]``, as :func:`chain_env._step._end_points` sums.
+    """The end points of chains ``rows[:count]``, as :func:`chain_env._moves._end_points` sums.
 
     Joints mode: its start needs no more, since its stages recompute everything from ``q``;
     it leaves the cyclic rows (directions and joint positions) alone, as a joints step does.
@@ -322,7 +209,7 @@ def _end_points_of(
             state[Y, r] = state[Y, r] + length * s
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _prepare(
     state: np.ndarray,
     counters: np.ndarray,
@@ -335,11 +222,11 @@ def _prepare(
 ) -> None:  # pragma: no cover - compiled
     """Start the episodes of chains ``rows[:count]`` from their ``q``, short of the task rows.
 
-    The cached rows up to the end point (:func:`chain_env._step._rebuild`'s products and
+    The cached rows up to the end point (:func:`chain_env._moves._rebuild`'s products and
     sums, stage by stage; in joints mode only the ``cos``/``sin`` rows and the end point,
     :func:`_end_points_of`), the joints' observation entries, the counters and the schedule
-    (joint ``n - 1``, pass 1). The error and the task rows are :func:`_finish`'s and
-    :func:`_store_observation`'s. Uses the scratch rows of the cyclic move's new angles.
+    (joint ``n - 1``, pass 1). The error and the task rows are the observation stages'
+    (:mod:`chain_env._observe`). Uses the scratch rows of the cyclic move's new angles.
     ``straight``: every ``q`` is ``+0.0`` (:func:`_prepare_straight`, the same values).
     """
     n = params.shape[0] - PARAM_COUNT
@@ -375,8 +262,8 @@ def _prepare(
             c = scratch[COS, k] if moved else 1.0
             state[n + i, r] = c
             state[2 * n + i, r] = s
-            obs[r, i] = c
-            obs[r, n + i] = s
+            obs[r, COS_BLOCK * n + i] = c
+            obs[r, SIN_BLOCK * n + i] = s
     if params[PARAM_CYCLIC] == 0.0:
         _end_points_of(state, params, rows, count)
         _restart_counters(counters, params, rows, count)
@@ -402,7 +289,7 @@ def _prepare(
     _one_hot_start(params, obs, rows, count)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _one_hot_start(
     params: np.ndarray, obs: np.ndarray, rows: np.ndarray, count: int
 ) -> None:  # pragma: no cover - compiled
@@ -410,7 +297,7 @@ def _one_hot_start(
     if params[PARAM_CYCLIC] == 0.0:
         return
     n = params.shape[0] - PARAM_COUNT
-    hot = 2 * n + 8
+    hot = TASK_BLOCK * n + TASK_ROWS
     for k in range(count):
         r = rows[k]
         for i in range(n - 1):
@@ -418,7 +305,7 @@ def _one_hot_start(
         obs[r, hot + n - 1] = 1.0
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _prepare_straight(
     state: np.ndarray,
     counters: np.ndarray,
@@ -458,14 +345,14 @@ def _prepare_straight(
     for k in range(count):  # the observation is row-major: chain by chain
         r = rows[k]
         for i in range(n):
-            obs[r, i] = 1.0
+            obs[r, COS_BLOCK * n + i] = 1.0
         for i in range(n):
-            obs[r, n + i] = 0.0
+            obs[r, SIN_BLOCK * n + i] = 0.0
     _restart_counters(counters, params, rows, count)
     _one_hot_start(params, obs, rows, count)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _start(
     state: np.ndarray,
     counters: np.ndarray,
@@ -495,23 +382,23 @@ def _start(
         low = r if k == 0 or r < low else low
         high = r + 1 if r >= high else high
     if span and DENSE * count >= high - low:
-        _finish(state, params, scratch, n, low, high)
+        finish(state, params, scratch, n, low, high)
         if cyclic:
-            _pivot_rows(state, counters, scratch, n, low, high)
-        _store_observation(state, counters, scratch, obs, n, low, high, False)
+            pivot_rows(state, counters, scratch, n, low, high)
+        store_observation(state, counters, scratch, obs, n, low, high, False)
         return
     for k in range(count):
         r = rows[k]
-        _finish(state, params, scratch, n, r, r + 1)
+        finish(state, params, scratch, n, r, r + 1)
         if cyclic:
-            _pivot_rows(state, counters, scratch, n, r, r + 1)
-        _store_observation(state, counters, scratch, obs, n, r, r + 1, False)
+            pivot_rows(state, counters, scratch, n, r, r + 1)
+        store_observation(state, counters, scratch, obs, n, r, r + 1, False)
 
 
-# --- autoreset helpers of chain_env._step.step_batch ----------------------------------------
+# --- the NEXT_STEP autoreset of chain_env._step.step_batch ----------------------------------
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _restart_flagged(
     state: np.ndarray,
     counters: np.ndarray,
@@ -544,57 +431,10 @@ def _restart_flagged(
         _restart_counters(counters, params, restart, count)
 
 
-@njit(**_JIT)
-def _final_outputs(
-    obs: np.ndarray,
-    flags: np.ndarray,
-    values: np.ndarray,
-    out_counts: np.ndarray,
-    ended_rows: np.ndarray,
-    ended: int,
-    final_obs: np.ndarray,
-    final_values: np.ndarray,
-    final_counts: np.ndarray,
-    final_flags: np.ndarray,
-) -> None:  # pragma: no cover - compiled
-    """``SAME_STEP``: the last observation and info of the chains ``ended_rows[:ended]``.
-
-    Before they start again: their observation rows into ``final_obs[:ended]``, in that order,
-    and :func:`chain_env._step.step_batch`'s info outputs into the final ones in
-    ``SyncVectorEnv``'s layout, zeros where a sub-env did not end: cleared (LLVM makes memsets
-    of these loops), then the entries of the chains that ended (scattered stores: a few per
-    step, unless a batch that started together ends together).
-    """
-    m = flags.shape[1]
-    size = obs.shape[1]
-    for k in range(ended):
-        r = ended_rows[k]
-        for j in range(size):
-            final_obs[k, j] = obs[r, j]
-    for j in range(final_values.shape[0]):
-        final_values[j] = 0.0
-    for i in range(final_counts.shape[0]):
-        for j in range(m):
-            final_counts[i, j] = 0
-    for i in range(final_flags.shape[0]):
-        for j in range(m):
-            final_flags[i, j] = False
-    for k in range(ended):
-        r = ended_rows[k]
-        final_values[r] = values[m + r]
-        final_values[m + 2 * r] = values[2 * m + 2 * r]
-        final_values[m + 2 * r + 1] = values[2 * m + 2 * r + 1]
-        for i in range(final_counts.shape[0]):
-            final_counts[i, r] = out_counts[i, r]
-        final_flags[0, r] = flags[2, r]
-        for i in range(1, final_flags.shape[0]):
-            final_flags[i, r] = True
-
-
 # --- entry points -----------------------------------------------------------------------------
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def reset_rows(
     state: np.ndarray,
     counters: np.ndarray,
@@ -612,7 +452,7 @@ def reset_rows(
     _start(state, counters, params, scratch, obs, rows, rows.shape[0], False, False)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def draw_rows(
     state: np.ndarray,
     counters: np.ndarray,

@@ -1,9 +1,10 @@
 """The layout of the compiled step's state: which row of which array holds what.
 
-One set of kernels (:mod:`chain_env._step`, the episode starts :mod:`chain_env._reset`'s)
-advances ``m`` chains at once: the single env runs them with ``m = 1``, the vector env with
-``m = num_envs``. Their state is a structure of arrays, one column per chain, so that the
-kernels' stages are loops over the chains that LLVM vectorises. The arrays:
+One set of kernels (:mod:`chain_env._step` and the stages it calls, the episode starts
+:mod:`chain_env._reset`'s among them) advances ``m`` chains at once: the single env runs them
+with ``m = 1``, the vector env with ``m = num_envs``. Their state is a structure of arrays, one
+column per chain, so that the kernels' stages are loops over the chains that LLVM vectorises.
+The arrays:
 
 ``state`` (float64, ``(float_rows(n), m)`` = ``(7n + 5, m)``; the vector env pads the columns,
 :func:`columns`)

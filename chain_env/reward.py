@@ -27,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from chain_env._libm import log1p
+from chain_env._libm import JIT, log1p
 
 __all__ = [
     "REWARD_TYPES",
@@ -44,8 +44,6 @@ SUCCESS_BONUS = 1.0
 
 LOG, DENSE, SPARSE = range(3)  # codes of REWARD_TYPES in the compiled functions
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
-
 
 def reward_code(reward_type: object) -> int:
     """The compiled functions' integer code of ``reward_type``.
@@ -58,7 +56,7 @@ def reward_code(reward_type: object) -> int:
     return REWARD_TYPES.index(reward_type)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def log_scale(total_length: float, error_limit: float) -> float:  # pragma: no cover - compiled
     """The ``"log"`` reward's normaliser ``log(1 + 2 L / eps)``."""
     return log1p(2.0 * total_length / error_limit)
@@ -67,7 +65,7 @@ def log_scale(total_length: float, error_limit: float) -> float:  # pragma: no c
 # Inlined into its callers (numba IR), as log1p is: LLVM would not inline a function this size,
 # and a call stops the callers' loops from vectorising. The callers compile with
 # error_model="numpy" (the inlined divisions take the caller's error model).
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def step_reward(
     error: float, error_limit: float, total_length: float, scale: float, code: int
 ) -> float:  # pragma: no cover - compiled
@@ -90,7 +88,7 @@ def step_reward(
     return reached if error < error_limit else failed
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _rewards_into(
     errors: np.ndarray, out: np.ndarray, error_limit: float, total_length: float, code: int
 ) -> None:  # pragma: no cover - compiled

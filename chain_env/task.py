@@ -21,6 +21,7 @@ from chain_env.constants import (
     MAX_WAYPOINTS,
 )
 from chain_env.kinematics import FloatArray, reach_limits, validate_point, validate_positive
+from chain_env.observation import ObservationLayout
 from chain_env.reward import REWARD_TYPES, SUCCESS_BONUS, compute_reward  # re-exported
 
 PAPER_POINTS: tuple[int, ...] = (1, 2, 3)
@@ -177,18 +178,13 @@ def is_success(error: npt.ArrayLike, error_limit: float) -> npt.NDArray[np.bool_
 
 
 def observation_size(n_links: int, cyclic: bool) -> int:
-    """Length of the observation vector (see :func:`build_observation`)."""
-    return 2 * n_links + 8 + (n_links + 2 if cyclic else 0)
+    """Length of the observation vector (:class:`~chain_env.observation.ObservationLayout`)."""
+    return ObservationLayout(n_links, cyclic).size
 
 
 def observation_bounds(n_links: int, cyclic: bool) -> tuple[npt.NDArray[np.float32], ...]:
     """``(low, high)`` float32 bounds matching :func:`build_observation`."""
-    high = np.ones(observation_size(n_links, cyclic), dtype=np.float32)
-    high[2 * n_links + 4 : 2 * n_links + 6] = 2.0
-    low = -high
-    if cyclic:
-        low[2 * n_links + 8 : 3 * n_links + 8] = 0.0
-    return low, high
+    return ObservationLayout(n_links, cyclic).bounds()
 
 
 def build_observation(
@@ -202,7 +198,8 @@ def build_observation(
 ) -> npt.NDArray[np.float32]:
     """The observation vector, float32, batched over leading axes.
 
-    Layout (``n`` joints; rows ``2n + 8`` on only in cyclic mode):
+    Layout (``n`` joints; rows ``2n + 8`` on only in cyclic mode;
+    :class:`~chain_env.observation.ObservationLayout` names them):
 
     ==============  ==========================================================  =====  ====
     index           meaning                                                     min    max
@@ -258,7 +255,9 @@ def build_observation(
         parts.append(np.stack((np.where(norm > 0.0, dot / safe, 1.0), cross / safe), axis=-1))
     obs = np.concatenate(parts, axis=-1)
     # Rounding can push |p_n| / L a hair past 1; keep the observation inside its Box.
-    n = q.shape[-1]
-    np.clip(obs[..., 2 * n + 4 : 2 * n + 6], -2.0, 2.0, out=obs[..., 2 * n + 4 : 2 * n + 6])
-    np.clip(obs[..., 2 * n : 2 * n + 4], -1.0, 1.0, out=obs[..., 2 * n : 2 * n + 4])
+    layout = ObservationLayout(q.shape[-1], next_joint is not None)
+    offset_rows = obs[..., layout.offset]
+    np.clip(offset_rows, -2.0, 2.0, out=offset_rows)
+    points = obs[..., layout.end.start : layout.target.stop]
+    np.clip(points, -1.0, 1.0, out=points)
     return obs.astype(np.float32)

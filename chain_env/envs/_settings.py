@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from chain_env import task
 from chain_env.config import ChainConfig
 from chain_env.kinematics import FloatArray
+from chain_env.observation import ObservationLayout
 
 __all__ = ["ChainSettings"]
 
@@ -30,12 +30,13 @@ class ChainSettings:
         self._cyclic = config.cyclic
         self._fixed_target = config.fixed_target
         self._random_start = config.random_start
+        self._layout = ObservationLayout(config.n_links, config.cyclic)
 
     def _single_spaces(self) -> tuple[spaces.Box, spaces.Box]:
         """``(action_space, observation_space)`` of one env of this config."""
         n = self._n
         action = spaces.Box(-1.0, 1.0, (1,) if self._cyclic else (n,), dtype=np.float32)
-        low, high = task.observation_bounds(n, self._cyclic)
+        low, high = self._layout.bounds()
         return action, spaces.Box(low, high, dtype=np.float32)
 
     @property

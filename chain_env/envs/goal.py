@@ -53,6 +53,7 @@ from chain_env import task
 from chain_env.config import ChainConfig
 from chain_env.constants import GOAL_EPISODE_STEPS
 from chain_env.envs.nlink_chain import NLinkChainEnv
+from chain_env.observation import ObservationLayout
 
 __all__ = ["NLinkChainGoalEnv", "goal_observation_indices"]
 
@@ -62,13 +63,13 @@ GoalObs = dict[str, npt.NDArray[np.float32]]
 def goal_observation_indices(n_links: int, cyclic: bool) -> npt.NDArray[np.int64]:
     """Rows of the single env's observation that form the goal env's ``observation``.
 
-    ``[0, 2n + 2)`` (``cos q``, ``sin q``, ``p_n / L``) and, in cyclic mode, the one-hot rows
-    ``[2n + 8, 3n + 8)``.
+    ``cos q``, ``sin q``, ``p_n / L`` and, in cyclic mode, the one-hot of the next joint (the
+    :class:`~chain_env.observation.ObservationLayout` rows ``cos``, ``sin``, ``end`` and
+    ``next_joint``, in that order).
     """
-    rows = np.arange(2 * n_links + 2)
-    if cyclic:
-        rows = np.concatenate((rows, np.arange(2 * n_links + 8, 3 * n_links + 8)))
-    return rows
+    layout = ObservationLayout(n_links, cyclic)
+    parts = (layout.cos, layout.sin, layout.end, layout.next_joint)
+    return np.concatenate([np.arange(part.start, part.stop) for part in parts])
 
 
 class NLinkChainGoalEnv(NLinkChainEnv):
@@ -99,10 +100,8 @@ class NLinkChainGoalEnv(NLinkChainEnv):
         **settings: Any,
     ) -> None:
         super().__init__(config, render_mode=render_mode, **settings)
-        n = self.n_links
-        cyclic = self.action_mode == "cyclic"
-        self._rows = goal_observation_indices(n, cyclic)
-        low, high = task.observation_bounds(n, cyclic)
+        self._rows = goal_observation_indices(self.n_links, self._layout.cyclic)
+        low, high = self._layout.bounds()
         goal = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_space = spaces.Dict(
             {
@@ -212,9 +211,8 @@ class NLinkChainGoalEnv(NLinkChainEnv):
         return self.total_length * np.hypot(d[..., 0], d[..., 1])
 
     def _split(self, flat: npt.NDArray[np.float32]) -> GoalObs:
-        n = self.n_links
         return {
             "observation": flat[self._rows],
-            "achieved_goal": flat[2 * n : 2 * n + 2].copy(),
-            "desired_goal": flat[2 * n + 2 : 2 * n + 4].copy(),
+            "achieved_goal": flat[self._layout.end].copy(),
+            "desired_goal": flat[self._layout.target].copy(),
         }

@@ -65,7 +65,8 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
     A bounded ``Box`` of float32, lengths normalised by the total length ``L = sum(l_i)`` so that
     one policy input scale fits every chain. ``j`` is the joint the next step moves and ``p_j``
     its position; the last two rows are ``(1, 0)`` where ``p_n = p_j`` or ``t = p_j``. The layout
-    is :func:`chain_env.task.build_observation`'s: ``2n + 8`` entries, ``3n + 10`` in cyclic mode.
+    is :func:`chain_env.task.build_observation`'s: ``2n + 8`` entries, ``3n + 10`` in cyclic mode,
+    named by :class:`chain_env.observation.ObservationLayout`.
     Unit ``L``: a length divided by ``L``; unit ``1``: dimensionless.
 
     | Index        | Observation                                   | Min | Max | Unit | Modes  |
@@ -213,7 +214,7 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
 
         self._params = _state.new_params(config)
         self._state, self._counters, self._scratch = _state.new_state(n, 1)
-        self._obs = np.zeros((1, task.observation_size(n, self._cyclic)), dtype=np.float32)
+        self._obs = np.zeros((1, self._layout.size), dtype=np.float32)
         self._obs_row = self._obs[0]  # the kernels update it; step() returns a copy
         self._column0 = np.zeros(1, dtype=np.int64)  # reset_rows() of column 0: this env
         self._ready = False  # no step before the first reset

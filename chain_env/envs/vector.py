@@ -22,7 +22,7 @@ Resets and the generators
     Sub-env ``k`` has its own ``np.random.Generator`` (``get_attr("np_random")``), seeded
     ``seed + k``. A reset draws the target, then ``q``, as the single env does; the compiled
     step draws them from that generator itself, through its bit generator's C
-    ``next_double`` (the function ``Generator.uniform`` calls; see :mod:`chain_env._step`),
+    ``next_double`` (the function ``Generator.uniform`` calls; see :mod:`chain_env._reset`),
     so the values are NumPy's bit for bit and the generator is left where NumPy's own draws
     leave it. This env holds the generators, which keeps their addresses valid; a copy
     (pickle, ``deepcopy``) takes its own. The compiled draws do not take a bit generator's
@@ -36,7 +36,7 @@ Cost per sub-env step
     vectorises. ``"joints"`` mode moves every joint: ``n`` vectorised ``sincos`` and the link
     directions as complex products, O(n). ``"cyclic"`` mode moves joint ``j`` only: one
     ``sincos`` and a rotation of the end point about ``p_j``, with the joint positions rebuilt
-    once per pass, amortised O(1) (see :mod:`chain_env._step`); the reward's ``log1p`` is
+    once per pass, amortised O(1) (see :mod:`chain_env._moves`); the reward's ``log1p`` is
     branch-free too (:mod:`chain_env._libm`). An automatic reset costs about one sub-env step
     in ``NEXT_STEP`` mode (its draws, and the rebuild of the chain in cyclic mode) and two to
     four in ``SAME_STEP`` mode (the final observation and info too, and ``final_obs`` needs
@@ -78,33 +78,29 @@ the step that terminates it.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
 import numpy as np
 import numpy.typing as npt
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from chain_env import _state, _step, task
+from chain_env import _state, _step
 from chain_env.config import ChainConfig
 from chain_env.constants import MAX_CYCLE_CAP, MAX_NUM_ENVS
 from chain_env.envs._access import PER_ENV_ATTRIBUTES, SubEnvAccess
 from chain_env.envs._settings import ChainSettings
+from chain_env.envs._vector_resets import SubEnvResets, TargetSampler
 from chain_env.kinematics import (
     FloatArray,
     forward_kinematics,
     reach_limits,
-    validate_angles,
     validate_count,
 )
 
 __all__ = ["PER_ENV_ATTRIBUTES", "NLinkChainVectorEnv", "TargetSampler"]
-
-TargetSampler = Callable[[np.random.Generator, FloatArray, FloatArray], "npt.ArrayLike | None"]
-"""``sampler(rng, end_point, link_lengths) -> target or None`` (see ``set_target_sampler``)."""
 
 _OPTION_KEYS = frozenset({"target", "q", "reset_mask"})
 _INFO_KEYS = ("error", "is_success", "cycles", "joint_updates", "end_point", "next_joint")
@@ -118,7 +114,7 @@ _F32 = np.dtype(np.float32)
 _F64 = np.dtype(np.float64)
 
 
-class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
+class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, SubEnvResets, VectorEnv):
     """``num_envs`` independent ``NLinkChain-v0`` chains stepped in one batched computation.
 
     See the module docstring for the equivalence with the single env, the autoreset modes, the
@@ -438,131 +434,6 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, VectorEnv):
     def _require_reset(self) -> None:
         if not self._has_reset:
             raise gymnasium.error.ResetNeeded("NLinkChainVectorEnv: call reset() before step()")
-
-    def _parse_seeds(self, seed: Any) -> list[int | None]:
-        def check(value: Any) -> int | None:
-            if value is None:
-                return None
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-                raise ValueError(f"a seed must be None or an integer >= 0, got {value!r}")
-            return int(value)
-
-        if seed is None:
-            return [None] * self.num_envs
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            check(seed)
-            return [int(seed) + k for k in range(self.num_envs)]
-        if isinstance(seed, (str, bytes)) or not isinstance(seed, Sequence):
-            raise ValueError(f"seed must be None, an int or a sequence of them, got {seed!r}")
-        if len(seed) != self.num_envs:
-            raise ValueError(
-                f"seed must have one entry per sub-env ({self.num_envs}), got {len(seed)}"
-            )
-        return [check(s) for s in seed]
-
-    def _parse_mask(self, mask: Any) -> npt.NDArray[np.bool_]:
-        if mask is None:
-            return np.ones(self.num_envs, dtype=np.bool_)
-        arr = np.asarray(mask)
-        if arr.dtype != np.bool_ or arr.shape != (self.num_envs,):
-            raise ValueError(
-                f"reset_mask must be a bool array of shape ({self.num_envs},), got dtype "
-                f"{arr.dtype} and shape {arr.shape}"
-            )
-        if not arr.any():
-            raise ValueError("reset_mask must select at least one sub-env, got all False")
-        return arr.copy()
-
-    def _parse_row_option(
-        self, value: Any, rows: npt.NDArray[np.int64], width: int, name: str
-    ) -> FloatArray | None:
-        """A ``target``/``q`` option as one validated row per reset sub-env (or ``None``)."""
-        if value is None:
-            return None
-        try:
-            arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ValueError(f"reset option {name!r} must be numbers, got {value!r}") from exc
-        if arr.shape == (width,):
-            arr = np.broadcast_to(arr, (self.num_envs, width))
-        elif arr.shape != (self.num_envs, width):
-            raise ValueError(
-                f"reset option {name!r} must have shape ({width},) or ({self.num_envs}, {width}),"
-                f" got shape {arr.shape}"
-            )
-        out = np.empty((rows.size, width), dtype=np.float64)
-        for i, k in enumerate(rows):
-            if name == "target":
-                out[i] = task.check_reachable(arr[k], self._lengths, name=f"target of sub-env {k}")
-            else:
-                out[i] = validate_angles(arr[k], self._n, name=f"q of sub-env {k}")
-        return out
-
-    def _set_rng(self, k: int, rng: np.random.Generator) -> None:
-        """Give sub-env ``k`` the generator ``rng``; holding it keeps its addresses valid."""
-        self._rngs[k] = rng
-        self._rng_addresses[:, k] = _state.generator_addresses(rng)
-
-    def _reset_rows(
-        self,
-        rows: npt.NDArray[np.int64],
-        seeds: list[int | None] | None,
-        targets: FloatArray | None,
-        angles: FloatArray | None,
-    ) -> None:
-        """Reset sub-envs ``rows`` like ``NLinkChainEnv.reset`` (same RNG draws, same order).
-
-        The rows that draw everything from a known generator are drawn and started by the
-        compiled :func:`chain_env._step.draw_rows`; given targets or angles, a target sampler or
-        an unknown generator take the Python path (``task``'s samplers), row by row.
-        """
-        for k in rows.tolist():
-            seed = None if seeds is None else seeds[k]
-            if seed is not None or self._rngs[k] is None:
-                self._set_rng(k, seeding.np_random(seed)[0])
-        if targets is None and angles is None and self._sampler is None:
-            known = self._rng_addresses[_state.RNG_NEXT_DOUBLE, rows] != 0
-            _step.draw_rows(
-                self._state,
-                self._counters,
-                self._params,
-                self._scratch,
-                self._obs,
-                self._rng_addresses,
-                np.ascontiguousarray(rows[known], dtype=np.int64),
-            )
-            rows = rows[~known]
-            if rows.size == 0:
-                return
-        for i, k in enumerate(rows.tolist()):
-            rng = self._rngs[k]
-            if targets is not None:
-                target = targets[i]
-            elif self._fixed_target is None:
-                target = task.sample_targets(rng, self._lengths)
-            else:
-                target = self._fixed_target
-            if angles is not None:
-                q = angles[i]
-            elif self._random_start:
-                q = task.sample_angles(rng, self._n)
-            else:
-                q = np.zeros(self._n)
-            if self._sampler is not None and targets is None:
-                end = forward_kinematics(q, self._lengths)[-1]
-                drawn = self._sampler(rng, end, self._lengths.copy())
-                if drawn is not None:
-                    target = task.check_reachable(drawn, self._lengths, name="sampled target")
-            self._target[:, k] = target
-            self._q[:, k] = q
-        _step.reset_rows(
-            self._state,
-            self._counters,
-            self._params,
-            self._scratch,
-            self._obs,
-            np.ascontiguousarray(rows, dtype=np.int64),
-        )
 
     def _validate_actions(self, actions: Any) -> npt.NDArray[np.floating]:
         """The actions as a C-contiguous float32 or float64 array (the kernel checks NaN/inf)."""

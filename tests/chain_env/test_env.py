@@ -23,6 +23,7 @@ from chain_env import kinematics, schedules, task
 from chain_env.config import ChainConfig
 from chain_env.envs import nlink_chain
 from chain_env.envs.nlink_chain import NLinkChainEnv
+from chain_env.observation import ObservationLayout
 
 
 def make(**kwargs: Any) -> NLinkChainEnv:
@@ -114,12 +115,18 @@ def test_observation_table_matches_code(n: int, cyclic: bool) -> None:
     rows = _table("Observation Space")
     assert [r[5] for r in rows].count("both") == 6
     low, high = task.observation_bounds(n, cyclic)
+    layout = ObservationLayout(n, cyclic)
+    names = ("cos", "sin", "end", "target", "offset", "fine", "next_joint", "ccd_angle")
+    assert len(rows) == len(names)
     covered: list[int] = []
-    for index, _meaning, lo, hi, _unit, modes in rows:
+    for name, (index, _meaning, lo, hi, _unit, modes) in zip(names, rows, strict=True):
         assert modes in {"both", "cyclic"}
         if modes == "cyclic" and not cyclic:
+            part = getattr(layout, name)
+            assert part.start == part.stop == layout.size, name  # empty, at the end
             continue
         span = _index_range(index, n)
+        assert getattr(layout, name) == slice(span.start, span.stop), (name, index)
         covered.extend(span)
         np.testing.assert_array_equal(low[span.start : span.stop], float(lo), err_msg=index)
         np.testing.assert_array_equal(high[span.start : span.stop], float(hi), err_msg=index)
