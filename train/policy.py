@@ -4,7 +4,9 @@
   observation plus per-joint chain geometry), inside the policy so ``model.zip`` alone acts on
   raw env observations;
 * :class:`PPOPolicy`: a trained model with its frozen observation statistics, with SB3's
-  ``predict`` signature on one observation or a batch;
+  ``predict`` signature on one observation or a batch (the harness's one loader of a PPO run,
+  :mod:`baselines.evaluation.ppo_run`, defines it and :func:`load_vecnormalize`; both are
+  importable from here);
 * :func:`load_policy`: a :class:`PPOPolicy` from the paths the caller gives (the model, and
   the ``VecNormalize`` statistics only when passed: :func:`load_vecnormalize`).
 
@@ -16,21 +18,27 @@ to the classes the statistics hold.
 
 from __future__ import annotations
 
-import pickle
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import gymnasium
 import numpy as np
-import numpy.typing as npt
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from baselines.evaluation.policy_eval import check_model_spaces
+from baselines.evaluation.ppo_run import (
+    MODEL_FILE,
+    VECNORM_FILE,
+    PPOPolicy,
+    check_model_spaces,
+    load_model,
+    load_vecnormalize,
+)
 from chain_env import task
-from train.config import CONFIG_FILE, Args, read_run_args
+from chain_env.observation import ObservationLayout
+from train.config import CONFIG_FILE, read_run_args
 
-__all__ = [
+__all__ = [  # PPOPolicy, load_vecnormalize and the file names: from baselines.evaluation.ppo_run
     "ENV_SETTINGS",
     "MODEL_FILE",
     "VECNORM_FILE",
@@ -40,10 +48,6 @@ __all__ = [
     "load_vecnormalize",
 ]
 
-MODEL_FILE = "model.zip"
-"""The SB3 model in a run directory."""
-VECNORM_FILE = "vecnormalize.pkl"
-"""The ``VecNormalize`` statistics in a run directory (``--normalize`` runs only)."""
 ENV_SETTINGS: tuple[str, ...] = (
     "n_links",
     "max_step_deg",
@@ -100,18 +104,18 @@ class KinematicFeatures(BaseFeaturesExtractor):
         """Features of a batch of raw observations, shape ``(batch, obs_dim + 6 n)``."""
         import torch
 
-        n = self.n_links
+        rows = ObservationLayout(self.n_links, cyclic=False)  # the rows both modes share
         obs = observations
-        theta = torch.cumsum(torch.atan2(obs[:, n : 2 * n], obs[:, :n]), dim=1)
+        theta = torch.cumsum(torch.atan2(obs[:, rows.sin], obs[:, rows.cos]), dim=1)
         links = self.scaled_lengths[:, None] * torch.stack(
             (torch.cos(theta), torch.sin(theta)), dim=-1
         )
         tips = torch.cumsum(links, dim=1)  # p_1 .. p_n over L
         joints = tips - links  # p_0 .. p_{n-1} over L
         u = tips[:, -1:, :] - joints
-        w = obs[:, None, 2 * n + 2 : 2 * n + 4] - joints
-        coarse = obs[:, None, 2 * n + 4 : 2 * n + 6]
-        fine = obs[:, None, 2 * n + 6 : 2 * n + 8]
+        w = obs[:, None, rows.target] - joints
+        coarse = obs[:, None, rows.offset]
+        fine = obs[:, None, rows.fine]
 
         def cross(a: Any, b: Any) -> Any:
             return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
@@ -126,147 +130,6 @@ class KinematicFeatures(BaseFeaturesExtractor):
         return torch.cat(
             (obs, u.flatten(1), ccd_cos, ccd_sin, cross(u, coarse), cross(u, fine)), dim=1
         )
-
-
-class PPOPolicy:
-    """A trained PPO model with its observation statistics, acting on raw env observations.
-
-    ``predict`` follows SB3's signature (``(actions, state)``), so the evaluation treats it like
-    any other policy. Observations are normalised with the statistics frozen at the end of
-    training, exactly as ``VecNormalize`` did during training. ``args`` and ``env_kwargs`` say
-    which env it was trained in, when :func:`load_policy` found the run's ``config.json``:
-    ``gymnasium.make("NLinkChain-v0", **policy.env_kwargs)`` is an env it acts in.
-    """
-
-    def __init__(
-        self,
-        model: Any,
-        vecnormalize: Any | None = None,
-        *,
-        args: Args | None = None,
-        env_kwargs: Mapping[str, Any] | None = None,
-    ) -> None:
-        self.model = model
-        self.vecnormalize = vecnormalize
-        #: The run's :class:`~train.config.Args` (its ``config.json``), or ``None``.
-        self.args = args
-        #: The env settings the model acts in (:data:`ENV_SETTINGS`): the run's, else those
-        #: given to :func:`load_policy` (possibly none).
-        self.env_kwargs: dict[str, Any] = dict(env_kwargs or {})
-        if vecnormalize is not None:
-            vecnormalize.training = False
-            vecnormalize.norm_reward = False
-
-    @property
-    def observation_space(self) -> gymnasium.spaces.Space:
-        """The observation space the model was trained on."""
-        return self.model.observation_space
-
-    @property
-    def action_space(self) -> gymnasium.spaces.Space:
-        """The action space the model was trained on."""
-        return self.model.action_space
-
-    def normalize(self, observation: npt.ArrayLike) -> npt.NDArray[np.float32]:
-        """Observations as the network saw them in training."""
-        obs = np.asarray(observation, dtype=np.float32)
-        if self.vecnormalize is None or not self.vecnormalize.norm_obs:
-            return obs
-        return self.vecnormalize.normalize_obs(obs)
-
-    def predict(
-        self,
-        observation: npt.ArrayLike,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[npt.NDArray[np.float32], Any]:
-        """Actions for one raw observation or a batch; deterministic by default.
-
-        The same computation as SB3's ``model.predict`` (the policy's ``_predict``, then a clip
-        to the action bounds) without its per-call conversions, which dominate the cost of an
-        evaluation that calls it once per cycle. ``state`` and ``episode_start`` are accepted
-        for SB3's signature and ignored (the policy has no memory).
-        """
-        import torch
-
-        raw = np.asarray(observation, dtype=np.float32)
-        shape = self.observation_space.shape
-        single = raw.shape == shape
-        if not single and raw.shape[1:] != shape:
-            raise ValueError(
-                f"observation must have shape {shape} or (batch, *{shape}), got {raw.shape}"
-            )
-        obs = self.normalize(raw)
-        with torch.no_grad():
-            batch = torch.as_tensor(obs.reshape(-1, *shape))
-            actions = self.model.policy._predict(batch, deterministic=deterministic).numpy()
-        space = self.action_space
-        actions = np.clip(actions.reshape(-1, *space.shape), space.low, space.high)
-        return (actions[0] if single else actions), None
-
-
-# What a VecNormalize pickle holds (SB3 2.x, gymnasium 1.x, numpy 1.x and 2.x): the only
-# globals the statistics' unpickler resolves.
-_STATISTICS_GLOBALS = frozenset(
-    {
-        ("stable_baselines3.common.vec_env.vec_normalize", "VecNormalize"),
-        ("stable_baselines3.common.running_mean_std", "RunningMeanStd"),
-        ("gymnasium.spaces.box", "Box"),
-        ("numpy", "dtype"),
-        ("numpy", "ndarray"),
-        ("numpy.core.multiarray", "_reconstruct"),
-        ("numpy.core.multiarray", "scalar"),
-        ("numpy._core.multiarray", "_reconstruct"),
-        ("numpy._core.multiarray", "scalar"),
-        ("numpy.random._pickle", "__bit_generator_ctor"),
-        ("numpy.random._pickle", "__generator_ctor"),
-        ("numpy.random._pickle", "__randomstate_ctor"),
-        ("numpy.random._pcg64", "PCG64"),
-        ("numpy.random._mt19937", "MT19937"),
-        ("numpy.random.bit_generator", "SeedSequence"),
-        ("numpy.random.bit_generator", "__pyx_unpickle_SeedSequence"),
-    }
-)
-
-
-class _StatisticsUnpickler(pickle.Unpickler):
-    """Unpickle ``VecNormalize`` statistics, resolving only :data:`_STATISTICS_GLOBALS`."""
-
-    def find_class(self, module: str, name: str) -> Any:
-        if (module, name) not in _STATISTICS_GLOBALS:
-            raise pickle.UnpicklingError(
-                f"{module}.{name} is not part of VecNormalize statistics; refused"
-            )
-        return super().find_class(module, name)
-
-
-def load_vecnormalize(path: str | Path) -> Any:
-    """The ``VecNormalize`` statistics in ``path`` (a ``vecnormalize.pkl``), frozen for acting.
-
-    The file is unpickled with an unpickler that resolves only the classes such statistics hold
-    (SB3's ``VecNormalize`` and ``RunningMeanStd``, gymnasium's ``Box``, numpy arrays, dtypes
-    and random generators); any other global in the file is refused before it is imported.
-
-    Raises:
-        ValueError: If ``path`` is not a file, or does not hold ``VecNormalize`` statistics
-            (an unreadable pickle or one that names other classes).
-    """
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    stats = Path(path)
-    if not stats.is_file():
-        raise ValueError(f"vecnormalize {str(path)!r} is not a file")
-    try:
-        with stats.open("rb") as fh:
-            loaded = _StatisticsUnpickler(fh).load()
-    except Exception as exc:  # a malformed pickle raises almost anything
-        raise ValueError(
-            f"vecnormalize {str(path)!r} does not hold VecNormalize statistics: {exc}"
-        ) from exc
-    if not isinstance(loaded, VecNormalize):
-        raise ValueError(f"vecnormalize {str(path)!r} does not hold VecNormalize statistics")
-    return loaded
 
 
 def load_policy(
@@ -314,8 +177,6 @@ def load_policy(
             the model's observation or action shape does not fit the settings. All but the
             last are raised before anything is unpickled.
     """
-    from stable_baselines3 import PPO
-
     p = Path(path)
     model_path = p / MODEL_FILE if p.is_dir() else p
     if not model_path.is_file():
@@ -349,13 +210,7 @@ def load_policy(
             "if you trust the file"
         )
     statistics = None if vecnormalize is None else load_vecnormalize(vecnormalize)
-    # custom_objects replaces the pickled schedules: acting needs neither, and it keeps the
-    # unpickling to the policy class SB3 itself stores.
-    model = PPO.load(
-        model_path,
-        device="cpu",
-        custom_objects={"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": 0.2},
-    )
+    model = load_model(model_path)
     if "n_links" in env_kwargs and "action_mode" in env_kwargs:
         check_model_spaces(model, model_path, env_kwargs["n_links"], env_kwargs["action_mode"])
     return PPOPolicy(model, statistics, args=args, env_kwargs=env_kwargs)

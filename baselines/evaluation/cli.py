@@ -67,6 +67,23 @@ from chain_env.constants import MAX_CYCLES_PER_LINK
 __all__ = ["build_parser", "main"]
 
 
+class _DefaultsFormatter(argparse.HelpFormatter):
+    """Help that shows every flag's default: ``(default: ...)`` where the text does not say it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (
+            "default" in text
+            or action.required
+            or action.default is argparse.SUPPRESS
+            or not action.option_strings
+        ):
+            return text
+        if action.nargs == 0:  # a switch
+            return f"{text} (default: {'on' if action.default else 'off'})"
+        return f"{text} (default: {action.default})"
+
+
 def _int_at_least(minimum: int) -> Callable[[str], int]:
     """An argparse ``type`` accepting integers >= ``minimum``."""
 
@@ -99,6 +116,7 @@ def _positive_float(text: str) -> float:
 def _add_paper_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "paper",
+        formatter_class=_DefaultsFormatter,
         help="run the paper's grid and write results.csv, report.md and figures",
         description=(
             "Run the grid of Trebuna and Bobovsky (2011): n = 10..100 by 10, max step 1/10/100 "
@@ -112,6 +130,8 @@ def _add_paper_parser(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--out",
+        "--out-dir",
+        dest="out",
         type=Path,
         default=DEFAULT_PAPER_OUT,
         metavar="DIR",
@@ -316,6 +336,7 @@ _POLICY_FLAGS = {
 def _add_policies_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "policies",
+        formatter_class=_DefaultsFormatter,
         help="run the baseline policies (and a PPO model, the learned policy) on seeded episodes",
         description=(
             "Run CCDPolicy, ICCDPolicy (and the comparator policies that fit the action mode) "
@@ -415,6 +436,8 @@ def _add_policies_parser(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--out",
+        "--out-dir",
+        dest="out",
         type=Path,
         default=DEFAULT_POLICIES_OUT,
         metavar="DIR",
@@ -457,6 +480,9 @@ def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace)
                 learned=args.learned,
                 learned_dir=args.learned_dir,
             )
+    except OutputBusyError as exc:
+        print(f"nlink-eval policies: error: {exc}", file=sys.stderr)
+        return 2
     except SettingsError as exc:
         parser.error(exc.describe(_POLICY_FLAGS))
     except ValueError as exc:
@@ -471,6 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``nlink-eval`` parser: one subparser per command (``paper``, ``policies``)."""
     parser = argparse.ArgumentParser(
         prog="nlink-eval",
+        formatter_class=_DefaultsFormatter,
         description="Evaluate CCD / iCCD and their comparators: the paper's grid, or policies.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

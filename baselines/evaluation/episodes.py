@@ -23,17 +23,22 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import gymnasium
 import numpy as np
 
 import chain_env  # noqa: F401  (registers NLinkChain-v0)
+from baselines.evaluation.table import Table
 from chain_env.kinematics import validate_count
 
 __all__ = [
+    "EPISODES",
     "EPISODE_COLUMNS",
     "SUMMARY_COLUMNS",
+    "EpisodeRow",
     "Observer",
     "Predictor",
     "median",
@@ -42,29 +47,49 @@ __all__ = [
     "run_episodes_lockstep",
     "summarize",
     "summarize_by_policy",
+    "write_episodes",
 ]
 
 ENV_ID = "NLinkChain-v0"
 
-EPISODE_COLUMNS: tuple[str, ...] = (
-    "policy",
-    "episode",
-    "seed",
-    "success",
-    "cycles",
-    "joint_updates",
-    "final_error",
-    "episode_return",
-    "time_s",
-    "target_x",
-    "target_y",
-    "n_links",
-    "max_step_deg",
-    "action_mode",
-    "schedule",
-    "max_cycles",
-)
+
+@dataclass(frozen=True)
+class EpisodeRow:
+    """One episode, as ``policies.csv`` (and the trainer's ``eval.csv``) holds it.
+
+    The runners return rows as dicts of these keys (:data:`EPISODE_COLUMNS`);
+    ``EpisodeRow(**row)`` is one for :data:`EPISODES`, the file's table.
+    """
+
+    policy: str
+    episode: int
+    seed: int
+    success: bool
+    cycles: int
+    joint_updates: int
+    final_error: float
+    episode_return: float
+    time_s: float
+    target_x: float
+    target_y: float
+    n_links: int
+    max_step_deg: float
+    action_mode: str
+    schedule: str
+    max_cycles: int
+
+
+EPISODES: Table[EpisodeRow] = Table(EpisodeRow, kind="episodes file", key=lambda row: row.episode)
+"""The table of a file of episode rows (:class:`baselines.evaluation.table.Table`)."""
+
+EPISODE_COLUMNS: tuple[str, ...] = EPISODES.columns
 """The keys of an episode row, in the order of the CSV files that hold them."""
+
+
+def write_episodes(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Write episode rows (dicts of :data:`EPISODE_COLUMNS`) to ``path`` whole, atomically."""
+    EPISODES.write(path, [EpisodeRow(**{k: row[k] for k in EPISODE_COLUMNS}) for row in rows])
+
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
     "policy",

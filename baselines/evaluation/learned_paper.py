@@ -404,26 +404,14 @@ def prepare_learned(
         ValueError: If ``path`` is a directory, or (with ``resume``) an existing file is not
             one that ``nlink-eval`` wrote.
     """
-    target = Path(path)
-    if target.is_dir():
-        raise ValueError(f"{target} is a directory, not a learned-policy file")
-    kept: dict[LearnedKey, LearnedRow] = {}
-    notes: list[str] = []
-    if resume and target.exists() and target.stat().st_size > 0:
-        rows, dropped = scan_learned(target)
-        notes += [str(line) for line in dropped]
-        ours = set(suite.keys())
-        for number, row in rows:
-            why = stale_reason(row, grid, suite) if row.key in ours else None
-            if why is not None:
-                notes.append(f"line {number}: run under other settings ({why})")
-            elif row.key in kept:
-                notes.append(f"line {number}: a second row of {row.key}")
-            else:
-                kept[row.key] = row
-    notes.sort(key=lambda note: int(note.split(":", 1)[0].removeprefix("line ")))
-    write_learned(target, kept.values())
-    return kept, notes
+    ours = set(suite.keys())
+
+    def stale(row: LearnedRow) -> str | None:
+        return stale_reason(row, grid, suite) if row.key in ours else None
+
+    resumed = LEARNED.resume(path, resume, stale=stale)
+    resumed.sort_notes()
+    return resumed.rows, resumed.notes  # type: ignore[return-value]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -23,25 +23,31 @@ without importing :mod:`train` (``baselines`` does not depend on it).
 
 from __future__ import annotations
 
-import csv
-import json
 import math
-import sys
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from baselines.evaluation.episodes import (
-    EPISODE_COLUMNS,
+    Observer,
     run_episodes,
     run_episodes_lockstep,
     summarize_by_policy,
+    write_episodes,
 )
+from baselines.evaluation.lock import output_lock, prepare_output_dir
+from baselines.evaluation.ppo_run import (
+    RUN_CONFIG_FILE,
+    RUN_SETTINGS,
+    PPORun,
+    check_model_spaces,
+    load_model,
+    read_ppo_run,
+)
+from baselines.evaluation.progress import Progress
 from baselines.learned import UnsupportedSettingsError
-from chain_env import task
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 
 if TYPE_CHECKING:
@@ -70,18 +76,6 @@ LEARNED_NAME = "Learned"
 ANIMATION_DIR = "animations"
 """Subdirectory of the output that ``animate`` writes its GIFs into."""
 
-# The files of an ``nlink-train ppo`` run directory (train.config.CONFIG_FILE,
-# train.policy.MODEL_FILE and VECNORM_FILE), named here so that baselines never imports train.
-RUN_CONFIG_FILE = "config.json"
-"""The run's record of its arguments, beside its ``model.zip``."""
-_MODEL_FILE = "model.zip"
-_VECNORM_FILE = "vecnormalize.pkl"
-
-RUN_SETTINGS: tuple[str, ...] = ("n_links", "max_step_deg", "action_mode", "schedule")
-"""The env settings a PPO run fixes (``config.json``'s ``args``), in the order they are named."""
-
-_ACTION_MODES = ("joints", "cyclic")
-_SCHEDULES = ("ccd", "iccd")
 # How run_policies' messages name a setting (its parameter); the CLI passes its flags.
 _PARAMETER_NAMES = {"schedule": "ppo_schedule"}
 
@@ -149,51 +143,6 @@ def _policies_markdown(rows: Sequence[Mapping[str, Any]], settings: Mapping[str,
     return "\n".join(lines) + "\n"
 
 
-def _check_sb3_zip(path: Path) -> None:
-    """Refuse a file that is not an SB3 model zip before any episode runs.
-
-    An SB3 zip holds ``data`` (the model's settings, a JSON object) and ``policy.pth`` (the
-    network's weights); without them ``PPO.load`` fails with an ``AssertionError``.
-
-    Raises:
-        ValueError: Naming the path and what is missing.
-    """
-    import zipfile
-
-    what = f"PPO model {str(path)!r} is not a stable-baselines3 model zip"
-    try:
-        with zipfile.ZipFile(path) as archive:
-            names = set(archive.namelist())
-            missing = [name for name in ("data", "policy.pth") if name not in names]
-            if missing:
-                raise ValueError(f"{what}: it has no {' and no '.join(missing)}")
-            try:
-                data = json.loads(archive.read("data").decode("utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError):
-                data = None
-            if not isinstance(data, dict):
-                raise ValueError(f"{what}: its 'data' is not a JSON object")
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError) as exc:
-        raise ValueError(f"{what}: {exc}") from None
-
-
-@dataclass(frozen=True)
-class PPORun:
-    """A PPO model to evaluate, and the settings its run's ``config.json`` records.
-
-    Attributes:
-        model: The ``model.zip``.
-        config: The ``config.json`` beside it, or ``None`` if there is none.
-        settings: The run's :data:`RUN_SETTINGS` (empty without a ``config.json``).
-        features: The run's policy input (``"kinematic"`` or ``"raw"``), or ``None``.
-    """
-
-    model: Path
-    config: Path | None = None
-    settings: Mapping[str, Any] = field(default_factory=dict)
-    features: str | None = None
-
-
 class SettingsError(ValueError):
     """Settings that conflict with the PPO run, are missing, or do not apply.
 
@@ -254,95 +203,6 @@ def _show(value: Any) -> str:
     return repr(value)
 
 
-def _run_config_error(config: Path, message: str) -> ValueError:
-    return ValueError(f"{str(config)!r} is not the config.json of a trained run: {message}")
-
-
-def _read_run_settings(config: Path) -> tuple[dict[str, Any], str | None]:
-    """The :data:`RUN_SETTINGS` and ``features`` of a run's ``config.json``, checked."""
-    try:
-        saved = json.loads(config.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise _run_config_error(config, f"it cannot be read as JSON ({exc})") from None
-    if not isinstance(saved, dict) or not isinstance(saved.get("args"), dict):
-        raise _run_config_error(config, "it holds no 'args' object")
-    status = saved.get("status", "trained")
-    if status != "trained":
-        raise _run_config_error(config, f"its status is {status!r}, not 'trained'")
-    args = saved["args"]
-    if args.get("normalize") is True:
-        raise _run_config_error(
-            config,
-            "the run normalised its observations (normalize true), and the model acts wrongly "
-            "without its VecNormalize statistics; evaluate it with "
-            "train.evaluate.evaluate_run(run_dir), which restores them",
-        )
-    if args.get("features") == "shared" and args.get("action_mode") == "cyclic":
-        raise _run_config_error(
-            config,
-            "its model acts with a gain on CCD's step, not with the env's action (features "
-            "'shared', cyclic mode); evaluate its exported policy with --learned-dir "
-            f"{str(config.parent / 'learned')!r}",
-        )
-    n_links = args.get("n_links")
-    if isinstance(n_links, bool) or not isinstance(n_links, int) or n_links < 1:
-        raise _run_config_error(config, f"args.n_links must be an integer >= 1, got {n_links!r}")
-    step = args.get("max_step_deg")
-    if (
-        isinstance(step, bool)
-        or not isinstance(step, (int, float))
-        or not math.isfinite(step)
-        or step <= 0
-    ):
-        raise _run_config_error(config, f"args.max_step_deg must be a number > 0, got {step!r}")
-    for name, choices in (("action_mode", _ACTION_MODES), ("schedule", _SCHEDULES)):
-        if args.get(name) not in choices:
-            raise _run_config_error(
-                config, f"args.{name} must be one of {choices}, got {args.get(name)!r}"
-            )
-    features = args.get("features")
-    settings = {
-        "n_links": n_links,
-        "max_step_deg": float(step),
-        "action_mode": args["action_mode"],
-        "schedule": args["schedule"],
-    }
-    return settings, features if isinstance(features, str) else None
-
-
-def read_ppo_run(path: str | Path) -> PPORun:
-    """The PPO model at ``path`` (a run directory or a ``model.zip``) and its run's settings.
-
-    The settings are those of the ``config.json`` beside the model, when there is one. Nothing
-    is unpickled.
-
-    Raises:
-        ValueError: If there is no model file; if a ``vecnormalize.pkl`` lies beside it (the
-            zip alone would see unnormalised observations); if the file is not an SB3 model
-            zip; or if the ``config.json`` beside it is not that of a trained run (unreadable,
-            without valid settings, a status other than ``"trained"``, or ``normalize``).
-    """
-    given = Path(path)
-    model = given / _MODEL_FILE if given.is_dir() else given
-    if not model.is_file():
-        if given.is_dir():
-            raise ValueError(f"PPO run directory {str(given)!r} holds no {_MODEL_FILE}")
-        raise ValueError(f"PPO model {str(given)!r} is not a file")
-    if (model.parent / _VECNORM_FILE).is_file():
-        # The zip alone would see unnormalised observations and be evaluated wrongly.
-        raise ValueError(
-            f"PPO model {str(model)!r} was trained with VecNormalize (vecnormalize.pkl beside "
-            "it); evaluate it with train.evaluate.evaluate_run(run_dir), which restores the "
-            "statistics"
-        )
-    _check_sb3_zip(model)
-    config = model.parent / RUN_CONFIG_FILE
-    if not config.is_file():
-        return PPORun(model)
-    settings, features = _read_run_settings(config)
-    return PPORun(model, config, settings, features)
-
-
 def resolve_settings(
     given: Mapping[str, Any],
     run: PPORun | None,
@@ -392,26 +252,6 @@ def resolve_settings(
     if missing and check_missing:
         raise SettingsError("missing", missing, None if run is None else run.model)
     return values
-
-
-def check_model_spaces(model: Any, path: str | Path, n_links: int, action_mode: str) -> None:
-    """Refuse a model that cannot act in the env of ``n_links`` and ``action_mode``.
-
-    Raises:
-        ValueError: If the model's observation or action shape is not that env's, naming both.
-    """
-    cyclic = action_mode == "cyclic"
-    expected = ((task.observation_size(n_links, cyclic),), (1,) if cyclic else (n_links,))
-    found = (
-        getattr(model.observation_space, "shape", None),
-        getattr(model.action_space, "shape", None),
-    )
-    if found != expected:
-        raise ValueError(
-            f"PPO model {str(path)!r} acts on observations of shape {found[0]} with actions of "
-            f"shape {found[1]}, but n_links {n_links} in action mode {action_mode!r} gives "
-            f"{expected[0]} and {expected[1]}: give the settings it was trained with"
-        )
 
 
 def load_learned_for(
@@ -547,9 +387,9 @@ def run_policies(
     out_dir = Path(out)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out {str(out_dir)!r} exists and is not a directory")
-    if action_mode is not None and action_mode not in _ACTION_MODES:
+    if action_mode is not None and action_mode not in ("joints", "cyclic"):
         raise ValueError(f"action_mode must be 'joints' or 'cyclic', got {action_mode!r}")
-    if ppo_schedule is not None and ppo_schedule not in _SCHEDULES:
+    if ppo_schedule is not None and ppo_schedule not in ("ccd", "iccd"):
         raise ValueError(f"ppo_schedule must be 'ccd' or 'iccd', got {ppo_schedule!r}")
     given = {
         "n_links": n_links,
@@ -568,12 +408,7 @@ def run_policies(
     model = None
     if run is not None:
         warnings.warn(PPO_WARNING, stacklevel=2)
-        from stable_baselines3 import PPO
-
-        try:
-            model = PPO.load(str(run.model), device="cpu")
-        except Exception as exc:  # SB3 asserts on a zip it cannot use
-            raise ValueError(f"PPO model {str(run.model)!r} could not be loaded: {exc!r}") from None
+        model = load_model(run.model)
         settings = resolve_settings(given, run)
         check_model_spaces(model, run.model, settings["n_links"], settings["action_mode"])
     if learned and learned_policy is None:
@@ -589,8 +424,6 @@ def run_policies(
 
         gif_files = [f"{ANIMATION_DIR}/{gif_name(name)}" for name in [*names, SIDE_BY_SIDE]]
     # The output is checked (created and written to) before the episodes, not after them.
-    from baselines.evaluation.runner import prepare_output_dir
-
     prepare_output_dir(
         out_dir,
         files=("policies.csv", "policies.md", *gif_files),
@@ -613,118 +446,75 @@ def run_policies(
     if model is not None:
         kwargs = dict(base_kwargs, schedule=settings["schedule"]) if cyclic else base_kwargs
         blocks.append(("PPO", model, kwargs, True))
-    shown = _Progress(progress, len(blocks), episodes)
-    try:
-        for name, policy, kwargs, lockstep in blocks:
-            start = time.perf_counter()
-            runner = run_episodes_lockstep if lockstep else run_episodes
-            block = runner(
-                policy, kwargs, episodes, seed, max_cycles, name=name, observer=shown.observer
-            )
-            shown.block_done(name, block, time.perf_counter() - start)
-            rows += block
-            runs.append((name, policy, kwargs))
-    finally:
-        shown.close()
-    out_dir.mkdir(parents=True, exist_ok=True)
-    csv_path = out_dir / "policies.csv"
-    with csv_path.open("w", newline="", encoding="utf-8") as handle:
-        writer = csv.DictWriter(handle, fieldnames=EPISODE_COLUMNS)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: row[k] for k in EPISODE_COLUMNS})
-    report_settings = {
-        "n_links": n_links,
-        "max step": f"{max_step_deg:g}°",
-        "action mode": action_mode,
-        "episodes": episodes,
-        "seeds": f"{seed}..{seed + episodes - 1}",
-        "cap": rows[0]["max_cycles"] if rows else max_cycles,
-    }
-    if learned_policy is not None:
-        report_settings[LEARNED_NAME] = _learned_note(learned_policy, learned_dir)
-    if run is not None:
-        report_settings["PPO"] = _ppo_note(run, settings)
-    md_path = out_dir / "policies.md"
-    md_path.write_text(_policies_markdown(rows, report_settings), encoding="utf-8")
-    gifs: dict[str, Path] = {}
-    if animate:
-        from baselines.evaluation.animate import animate_policies
-
-        # The first episode of each policy: the same reset seed, hence the same target.
-        first = {row["policy"]: int(row["cycles"]) for row in rows if row["episode"] == 0}
-        gifs = animate_policies(
-            runs,
-            seed,
-            max_cycles,
-            out_dir / ANIMATION_DIR,
-            lengths=[first[name] for name, _, _ in runs],
+    # One writer per directory: a second run on the same out would overwrite this one's files.
+    with output_lock(out_dir):
+        shown = Progress(
+            "nlink-eval policies",
+            len(blocks) * episodes,
+            unit="episode",
+            enabled=progress,
+            tenths=False,
+            bar_events=False,
         )
+        try:
+            for name, policy, kwargs, lockstep in blocks:
+                start = time.perf_counter()
+                runner = run_episodes_lockstep if lockstep else run_episodes
+                block = runner(
+                    policy, kwargs, episodes, seed, max_cycles, name=name, observer=_counter(shown)
+                )
+                reached = sum(1 for row in block if row["success"])
+                shown.event(
+                    f"[{len(runs) + 1}/{len(blocks)}] {name}: {reached} / {len(block)} episodes "
+                    f"reached in {time.perf_counter() - start:.1f} s"
+                )
+                shown.postfix(f"{name} done", refresh=False)
+                rows += block
+                runs.append((name, policy, kwargs))
+        finally:
+            shown.close()
+        csv_path = out_dir / "policies.csv"
+        write_episodes(csv_path, rows)
+        report_settings = {
+            "n_links": n_links,
+            "max step": f"{max_step_deg:g}°",
+            "action mode": action_mode,
+            "episodes": episodes,
+            "seeds": f"{seed}..{seed + episodes - 1}",
+            "cap": rows[0]["max_cycles"] if rows else max_cycles,
+        }
+        if learned_policy is not None:
+            report_settings[LEARNED_NAME] = _learned_note(learned_policy, learned_dir)
+        if run is not None:
+            report_settings["PPO"] = _ppo_note(run, settings)
+        md_path = out_dir / "policies.md"
+        md_path.write_text(_policies_markdown(rows, report_settings), encoding="utf-8")
+        gifs: dict[str, Path] = {}
+        if animate:
+            from baselines.evaluation.animate import animate_policies
+
+            # The first episode of each policy: the same reset seed, hence the same target.
+            first = {row["policy"]: int(row["cycles"]) for row in rows if row["episode"] == 0}
+            gifs = animate_policies(
+                runs,
+                seed,
+                max_cycles,
+                out_dir / ANIMATION_DIR,
+                lengths=[first[name] for name, _, _ in runs],
+            )
     return PoliciesRun(csv_path, md_path, rows, gifs)
 
 
-class _Progress:
-    """The progress of :func:`run_policies` on stderr: a bar on a terminal, else a line a block.
+def _counter(shown: Progress) -> Observer | None:
+    """The episode runners' observer that counts finished episodes on a bar (else none)."""
+    if shown.bar is None:
+        return None
 
-    The bar counts episodes (through the observer of ``run_episodes`` and
-    ``run_episodes_lockstep``); the lines name each policy as its block of episodes finishes.
-    """
+    def observe(episode: int, step: int, env: Any, info: Any, done: bool) -> None:
+        if done:
+            shown.update()
 
-    def __init__(self, enabled: bool, blocks: int, episodes: int) -> None:
-        self.enabled = enabled
-        self.blocks = blocks
-        self.done = 0
-        self.bar: Any = None
-        if enabled and _stderr_is_terminal():
-            from tqdm import tqdm
-
-            self.bar = tqdm(
-                total=blocks * episodes,
-                desc="nlink-eval policies",
-                unit="episode",
-                mininterval=0.5,
-                file=sys.stderr,
-            )
-
-    @property
-    def observer(self) -> Any:
-        """The episode runners' observer that counts finished episodes; ``None`` without a bar."""
-        if self.bar is None:
-            return None
-        bar = self.bar
-
-        def observe(episode: int, step: int, env: Any, info: Any, done: bool) -> None:
-            if done:
-                bar.update(1)
-
-        return observe
-
-    def block_done(self, name: str, rows: Sequence[Mapping[str, Any]], seconds: float) -> None:
-        """Report one policy's finished block of episodes."""
-        self.done += 1
-        if self.bar is not None:
-            self.bar.set_postfix_str(f"{name} done", refresh=False)
-        elif self.enabled:
-            reached = sum(1 for row in rows if row["success"])
-            print(
-                f"nlink-eval policies: [{self.done}/{self.blocks}] {name}: {reached} / "
-                f"{len(rows)} episodes reached in {seconds:.1f} s",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    def close(self) -> None:
-        """Close the bar, if any."""
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
-
-
-def _stderr_is_terminal() -> bool:
-    try:
-        return sys.stderr.isatty()
-    except (AttributeError, ValueError):  # replaced or closed stderr
-        return False
+    return observe
 
 
 def _ppo_note(run: PPORun, settings: Mapping[str, Any]) -> str:

@@ -41,7 +41,6 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import (
     ThreadPoolExecutor,
 )
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +70,8 @@ from baselines.evaluation.learned_paper import (
     read_learned,
 )
 from baselines.evaluation.lock import LOCK_NAME, OutputBusyError, output_lock, prepare_output_dir
+from baselines.evaluation.paper_outcome import PaperInterrupted, PaperRun, SolveError
+from baselines.evaluation.paper_solves import prepare_results, solve_key, start_results
 from baselines.evaluation.pool import run_pool
 from baselines.evaluation.progress import Progress
 from baselines.evaluation.report import write_report
@@ -108,126 +109,8 @@ DEFAULT_PAPER_OUT = Path("results/paper")
 
 
 # ---------------------------------------------------------------------------------------------
-# One solve (runs in the worker processes)
-# ---------------------------------------------------------------------------------------------
-
-_warm: set[str] = set()
-
-
-def _warm_up(method: str) -> None:
-    # The first call of a method in a process compiles (or loads) its numba code; a throwaway
-    # solve keeps that out of the first timed row even for solvers that time their own setup.
-    if method in _warm:
-        return
-    from baselines.solve import solve
-
-    solve(method, 2, (1.0, 1.0), 10.0)
-    _warm.add(method)
-
-
-def solve_key(key: Key, grid: Grid = PAPER_GRID) -> ResultRow:
-    """Run the solve that ``key = (method, task, index, max_step_deg, n_links)`` names.
-
-    Tasks ``"point"`` and ``"shape"`` call :func:`baselines.solve.solve` on paper point
-    ``index``, ``"path"`` calls :func:`baselines.solve.solve_path` on paper path ``index``; all
-    under ``grid``'s settings (by default the contract's, ``docs/semantics.md``: the error
-    limit :data:`~chain_env.constants.DEFAULT_ERROR_LIMIT`, a cap of
-    :data:`~chain_env.constants.MAX_CYCLES_PER_LINK` ``* n`` per solve or waypoint, waypoints
-    every :data:`~chain_env.constants.DEFAULT_PATH_SPACING` link lengths). Shape rows keep
-    their final ``q``.
-
-    Raises:
-        ValueError: On an unknown task (and whatever the solver raises on bad input).
-    """
-    method, task, index, step, n_links = key
-    # Imported in the worker: the report and the CLI code do not depend on the solvers.
-    from baselines.solve import solve, solve_path
-
-    settings = {"error_limit": grid.error_limit, "max_cycles": grid.cap(n_links)}
-    _warm_up(method)
-    if task == "path":
-        result = solve_path(method, n_links, index, step, spacing=grid.path_spacing, **settings)
-    elif task in ("point", "shape"):
-        result = solve(method, n_links, index, step, **settings)
-    else:
-        raise ValueError(f"task must be 'point', 'path' or 'shape', got {task!r}")
-    return ResultRow.from_result(task, index, step, result, keep_q=task == "shape")
-
-
-# ---------------------------------------------------------------------------------------------
-# results.csv: fresh or resumed
-# ---------------------------------------------------------------------------------------------
-
-
-def _stale(row: ResultRow, grid: Grid) -> str | None:
-    """Why a row of one of ``grid``'s keys was not run under the grid's settings, if it was not."""
-    if row.error_limit != grid.error_limit:
-        return f"error limit {row.error_limit!r}, the grid's is {grid.error_limit!r}"
-    if row.max_cycles != grid.cap(row.n_links):
-        return f"cap {row.max_cycles}, the grid's is {grid.cap(row.n_links)}"
-    return None
-
-
-def _prepare_results(
-    path: Path, resume: bool, grid: Grid | None
-) -> tuple[dict[Key, ResultRow], list[str]]:
-    grid_keys = set(grid.keys()) if grid is not None else set()
-
-    def stale(row: ResultRow) -> str | None:
-        return _stale(row, grid) if grid is not None and row.key in grid_keys else None
-
-    resumed = RESULTS.resume(path, resume, stale=stale)
-    return resumed.rows, resumed.notes  # type: ignore[return-value]
-
-
-def prepare_results(
-    path: str | Path, resume: bool, grid: Grid | None = None
-) -> tuple[dict[Key, ResultRow], int]:
-    """Start ``results.csv``: fresh (replacing any old file) or resumed.
-
-    With ``resume`` the rows of an existing file are kept when they parse and are possible
-    (:func:`baselines.evaluation.results_csv.scan_results`; the first of duplicate keys), and, with
-    a ``grid``, when a row of one of its keys ran under its settings (error limit and cap). Every
-    other line is dropped, so that its solve is run again; the file is rewritten with the kept
-    rows so that new rows append cleanly.
-
-    Returns:
-        The kept rows by key and the number of lines dropped.
-
-    Raises:
-        ValueError: If ``path`` is a directory, or (with ``resume``) an existing file is not
-            one that ``nlink-eval`` wrote.
-    """
-    kept, notes = _prepare_results(Path(path), resume, grid)
-    return kept, len(notes)
-
-
-# ---------------------------------------------------------------------------------------------
 # Running the solves
 # ---------------------------------------------------------------------------------------------
-
-
-class SolveError(RuntimeError):
-    """A solve of the grid raised; the rows finished before it are in ``results.csv``."""
-
-
-class PaperInterrupted(KeyboardInterrupt):
-    """:func:`run_paper` was interrupted (Ctrl-C); the rows written so far are kept.
-
-    Attributes:
-        results: Path of ``results.csv``.
-        written: Rows this run appended that are in the file (counted there).
-        in_file: Rows in the file in all (kept from an earlier run included).
-    """
-
-    def __init__(self, results: Path, written: int, in_file: int) -> None:
-        super().__init__(
-            f"interrupted: {written} solve(s) of this run written to {results} "
-            f"({in_file} rows in all)"
-        )
-        self.results = results
-        self.written = written
-        self.in_file = in_file
 
 
 def _progress(
@@ -260,77 +143,6 @@ def _run_pool(
         args_of=lambda key: (key, grid),
         on_error=_failed,
     )
-
-
-@dataclass(frozen=True)
-class PaperRun:
-    """What :func:`run_paper` produced.
-
-    Attributes:
-        results: Path of ``results.csv``.
-        report: Path of ``report.md``.
-        figures: Figure title -> PNG path.
-        rows: Every row of the grid in ``results.csv`` (kept and new), read back from it.
-        computed: Solves run by this call and found in ``results.csv`` at the end.
-        resumed: Rows taken from an earlier run (``--resume``).
-        dropped: Lines of the earlier file dropped (cut short, unparsable, impossible, run
-            under other settings, or duplicates).
-        wall_s: Wall time of the call [s].
-        dropped_lines: Why each was dropped (``"line 7: ..."``).
-        lost: Solves run by this call that are not (or not as written) in ``results.csv`` at
-            the end: another process changed the file. 0 normally.
-        workers: Processes that solved (after the cap of :func:`available_cores`).
-        distribution: Path of ``distribution.csv``.
-        distribution_rows: Every row of the grid's distribution study in it (kept and new),
-            read back from it, in run order.
-        units_computed: Units of the study (sizes ``n``) run by this call whose rows are all
-            in ``distribution.csv`` as written.
-        units_resumed: Units taken whole from an earlier run (``--resume``).
-        distribution_dropped_lines: Why each line of the earlier ``distribution.csv`` was
-            dropped (``"line 7: ..."``).
-        distribution_lost: Rows of the study written by this call that are not (as written)
-            in ``distribution.csv`` at the end: another process changed it. 0 normally.
-        study_workers: Threads of the study's batches (0 when it had nothing to run).
-        learned: Path of ``learned.csv`` (``None`` without ``learned``).
-        learned_identity: The learned policy's identity (``None`` without ``learned``).
-        learned_rows: Every row of the policy's evaluation in ``learned.csv`` (kept and new),
-            read back from it, in evaluation order.
-        learned_computed: Episodes run by this call whose rows are in ``learned.csv`` as
-            written.
-        learned_resumed: Episodes taken from an earlier run (``--resume``).
-        learned_dropped_lines: Why each line of the earlier ``learned.csv`` was dropped.
-        learned_lost: Rows of the evaluation written by this call that are not (as written)
-            in ``learned.csv`` at the end: another process changed it. 0 normally.
-        learned_not_evaluated: What of the grid the policy does not support, one phrase each
-            (not evaluated).
-    """
-
-    results: Path
-    report: Path
-    figures: Mapping[str, Path]
-    rows: tuple[ResultRow, ...]
-    computed: int
-    resumed: int
-    dropped: int
-    wall_s: float
-    dropped_lines: tuple[str, ...] = ()
-    lost: int = 0
-    workers: int = 1
-    distribution: Path | None = None
-    distribution_rows: tuple[DistributionRow, ...] = ()
-    units_computed: int = 0
-    units_resumed: int = 0
-    distribution_dropped_lines: tuple[str, ...] = ()
-    distribution_lost: int = 0
-    study_workers: int = 0
-    learned: Path | None = None
-    learned_identity: str | None = None
-    learned_rows: tuple[LearnedRow, ...] = ()
-    learned_computed: int = 0
-    learned_resumed: int = 0
-    learned_dropped_lines: tuple[str, ...] = ()
-    learned_lost: int = 0
-    learned_not_evaluated: tuple[str, ...] = ()
 
 
 def _check_workers(workers: object) -> int:
@@ -546,7 +358,7 @@ def _run_locked(
     learned_kept: dict[LearnedKey, LearnedRow] = {}
     learned_notes: list[str] = []
     try:
-        kept, notes = _prepare_results(results, resume, grid)
+        kept, notes = start_results(results, resume, grid)
         study_kept, study_notes = prepare_distribution(distribution, resume, grid)
         if suite is not None:
             learned_kept, learned_notes = prepare_learned(learned_path, resume, grid, suite)

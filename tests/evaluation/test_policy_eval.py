@@ -449,9 +449,9 @@ def test_learned_runs_beside_a_ppo_model_under_its_run_settings(ppo_runs, tmp_pa
 
 
 def test_the_progress_bar_counts_lockstep_episodes(tmp_path, capsys, monkeypatch):
-    from baselines.evaluation import policy_eval
+    from baselines.evaluation import progress
 
-    monkeypatch.setattr(policy_eval, "_stderr_is_terminal", lambda: True)
+    monkeypatch.setattr(progress, "stderr_is_terminal", lambda: True)
     policy = _learned_dir(tmp_path / "learned")
     run_policies(3, 10.0, 4, 0, learned_dir=policy, out=tmp_path / "out", max_cycles=40,
                  progress=True)  # fmt: skip
