@@ -39,6 +39,17 @@ import numpy as np
 import numpy.typing as npt
 
 from chain_env.constants import DEFAULT_ERROR_LIMIT
+from chain_env.observation import (
+    COS_BLOCK,
+    END,
+    FINE,
+    OFFSET,
+    SIN_BLOCK,
+    TARGET,
+    TASK_BLOCK,
+    TASK_ROWS,
+    ObservationLayout,
+)
 
 __all__ = [
     "FEATURES_VERSION",
@@ -53,7 +64,6 @@ __all__ = [
     "build_mlp",
     "cyclic_joint_features",
     "load_learned",
-    "n_links_of_cyclic_observation",
     "save_learned",
 ]
 
@@ -68,21 +78,6 @@ FEATURES_VERSION = 1
 N_CYCLIC_FEATURES = 11
 """Inputs of the shared network (:func:`cyclic_joint_features`, without the CCD action)."""
 _LOG_SCALE = 5.0  # natural logs of lengths over the error limit span about -5..10 here
-
-
-def n_links_of_cyclic_observation(size: int) -> int:
-    """The ``n`` of a cyclic observation of ``size = 3 n + 10`` entries.
-
-    Raises:
-        ValueError: If ``size`` is not ``3 n + 10`` for some ``n >= 1``.
-    """
-    n, rest = divmod(int(size) - 10, 3)
-    if rest or n < 1:
-        raise ValueError(
-            f"a cyclic observation has 3 n + 10 entries (n >= 1), got {size}: "
-            "is this a joints-mode observation?"
-        )
-    return n
 
 
 def cyclic_joint_features(
@@ -108,14 +103,15 @@ def cyclic_joint_features(
     """
     import torch
 
-    n = n_links_of_cyclic_observation(obs.shape[-1])
-    cos_q, sin_q = obs[:, :n], obs[:, n : 2 * n]
-    end = obs[:, 2 * n : 2 * n + 2]
-    target = obs[:, 2 * n + 2 : 2 * n + 4]
-    offset = obs[:, 2 * n + 4 : 2 * n + 6]
-    fine = obs[:, 2 * n + 6 : 2 * n + 8]
-    joint = obs[:, 2 * n + 8 : 3 * n + 8].argmax(dim=1)
-    ccd_cos, ccd_sin = obs[:, 3 * n + 8], obs[:, 3 * n + 9]
+    layout = ObservationLayout.from_size(obs.shape[-1], cyclic=True)
+    n = layout.n_links
+    cos_q, sin_q = obs[:, layout.cos], obs[:, layout.sin]
+    end = obs[:, layout.end]
+    target = obs[:, layout.target]
+    offset = obs[:, layout.offset]
+    fine = obs[:, layout.fine]
+    joint = obs[:, layout.next_joint].argmax(dim=1)
+    ccd_cos, ccd_sin = obs[:, layout.ccd_angle.start], obs[:, layout.ccd_angle.start + 1]
 
     theta = torch.cumsum(torch.atan2(sin_q, cos_q), dim=1)
     links = torch.stack((torch.cos(theta), torch.sin(theta)), dim=-1) / n
@@ -160,15 +156,19 @@ def _forward_rows(
     relu: bool,
     max_step: float,
     error_limit: float,
+    n: int,
 ) -> npt.NDArray[np.float64]:
     """The actor's mean action for each row of ``obs``, in float64 (compiled).
 
     ``params`` holds every layer's weight (row-major ``(out, in)``, as torch stores it) then its
-    bias; ``sizes`` the layer widths from :data:`N_CYCLIC_FEATURES` to the head's 1. The
-    features are :func:`cyclic_joint_features`' (a test ties the two).
+    bias; ``sizes`` the layer widths from :data:`N_CYCLIC_FEATURES` to the head's 1; ``n`` the
+    chain's joints (the rows are :mod:`chain_env.observation`'s). The features are
+    :func:`cyclic_joint_features`' (a test ties the two).
     """
-    batch, size = obs.shape
-    n = (size - 10) // 3
+    batch = obs.shape[0]
+    task = TASK_BLOCK * n
+    hot = task + TASK_ROWS
+    angle = hot + n  # cos, sin of CCD's angle
     width = 0
     for k in range(sizes.shape[0]):
         width = max(width, sizes[k])
@@ -178,10 +178,10 @@ def _forward_rows(
     for r in range(batch):
         row = obs[r]
         joint = 0
-        best = row[2 * n + 8]
+        best = row[hot]
         for i in range(1, n):
-            if row[2 * n + 8 + i] > best:
-                best = row[2 * n + 8 + i]
+            if row[hot + i] > best:
+                best = row[hot + i]
                 joint = i
         # p_j from the observed (cos q_i, sin q_i) as unit complex numbers: their running
         # product is the links' absolute direction, with no transcendental function.
@@ -189,7 +189,7 @@ def _forward_rows(
         px = 0.0
         py = 0.0
         for i in range(joint):
-            c, s = float(row[i]), float(row[n + i])
+            c, s = float(row[COS_BLOCK * n + i]), float(row[SIN_BLOCK * n + i])
             norm = math.sqrt(c * c + s * s)
             if norm > 0.0:
                 c, s = c / norm, s / norm
@@ -200,14 +200,14 @@ def _forward_rows(
             py += zs
         px /= n
         py /= n
-        ux, uy = row[2 * n] - px, row[2 * n + 1] - py
-        wx, wy = row[2 * n + 2] - px, row[2 * n + 3] - py
+        ux, uy = row[task + END] - px, row[task + END + 1] - py
+        wx, wy = row[task + TARGET] - px, row[task + TARGET + 1] - py
         lever = math.sqrt(ux * ux + uy * uy)
         reach = math.sqrt(wx * wx + wy * wy)
-        ox, oy = float(row[2 * n + 4]), float(row[2 * n + 5])
+        ox, oy = float(row[task + OFFSET]), float(row[task + OFFSET + 1])
         error = math.sqrt(ox * ox + oy * oy)
-        fx, fy = float(row[2 * n + 6]), float(row[2 * n + 7])
-        ccd_cos, ccd_sin = float(row[3 * n + 8]), float(row[3 * n + 9])
+        fx, fy = float(row[task + FINE]), float(row[task + FINE + 1])
+        ccd_cos, ccd_sin = float(row[angle]), float(row[angle + 1])
         phi = math.atan2(ccd_sin, ccd_cos)
         ccd = phi / max_step
         tiny = 1e-12
@@ -464,7 +464,7 @@ class LearnedPolicy:
         batch = obs.reshape(1, -1) if single else obs
         if batch.ndim != 2:
             raise ValueError(f"observation must be 1-D or 2-D, got shape {obs.shape}")
-        n = n_links_of_cyclic_observation(batch.shape[1])
+        n = ObservationLayout.from_size(batch.shape[1], cyclic=True).n_links
         self.settings.check(n, self.max_step_deg)
         mean = _forward_rows(
             batch,
@@ -473,6 +473,7 @@ class LearnedPolicy:
             self._relu,
             math.radians(self.max_step_deg),
             self.settings.error_limit,
+            n,
         )
         actions = np.clip(mean, -1.0, 1.0).astype(np.float32)[:, None]
         return (actions[0] if single else actions), None
