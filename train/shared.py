@@ -37,10 +37,10 @@ from baselines.learned import (
     LearnedSettings,
     build_mlp,
     cyclic_joint_features,
-    n_links_of_cyclic_observation,
     save_learned,
 )
 from chain_env.constants import DEFAULT_ERROR_LIMIT
+from chain_env.observation import ObservationLayout
 
 __all__ = [
     "LEARNED_SUBDIR",
@@ -55,7 +55,6 @@ __all__ = [
     "export_run",
     "joints_features",
     "joints_policy_at",
-    "n_links_of_joints_observation",
     "ship_run",
 ]
 
@@ -74,14 +73,15 @@ class CCDGainVecEnv(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, max_step: float) -> None:
         super().__init__(venv)
-        self.n_links = n_links_of_cyclic_observation(int(venv.observation_space.shape[0]))
+        self._layout = ObservationLayout.from_size(venv.observation_space.shape[0], cyclic=True)
+        self.n_links = self._layout.n_links
         self.max_step = float(max_step)
         self._ccd = np.zeros((venv.num_envs, 1), dtype=np.float32)
 
     def _remember(self, obs: np.ndarray) -> None:
-        n = self.n_links
+        cos_sin = self._layout.ccd_angle.start
         # float32 as the policy's torch features compute it, then widened for the product.
-        phi = np.arctan2(obs[:, 3 * n + 9], obs[:, 3 * n + 8]).astype(np.float32)
+        phi = np.arctan2(obs[:, cos_sin + 1], obs[:, cos_sin]).astype(np.float32)
         self._ccd = (phi / np.float32(self.max_step))[:, None]
 
     def reset(self) -> Any:
@@ -111,7 +111,7 @@ class CyclicJointFeatures(BaseFeaturesExtractor):
         max_step: float,
         error_limit: float = DEFAULT_ERROR_LIMIT,
     ) -> None:
-        n_links_of_cyclic_observation(int(observation_space.shape[0]))  # a cyclic observation
+        ObservationLayout.from_size(observation_space.shape[0], cyclic=True)  # or ValueError
         super().__init__(observation_space, features_dim=N_CYCLIC_FEATURES)
         self.max_step = float(max_step)
         self.error_limit = float(error_limit)
@@ -246,18 +246,6 @@ N_JOINT_FEATURES = 14
 """Per-joint inputs of the joints-mode shared policy (:func:`joints_features`)."""
 
 
-def n_links_of_joints_observation(size: int) -> int:
-    """The ``n`` of a joints-mode observation of ``size = 2 n + 8`` entries.
-
-    Raises:
-        ValueError: If ``size`` is not ``2 n + 8`` for some ``n >= 1``.
-    """
-    n, rest = divmod(int(size) - 8, 2)
-    if rest or n < 1:
-        raise ValueError(f"a joints-mode observation has 2 n + 8 entries (n >= 1), got {size}")
-    return n
-
-
 def joints_features(obs: torch.Tensor, error_limit: float = DEFAULT_ERROR_LIMIT) -> torch.Tensor:
     """Per-joint features ``(batch, n, N_JOINT_FEATURES)`` of joints-mode observations of any n.
 
@@ -267,14 +255,15 @@ def joints_features(obs: torch.Tensor, error_limit: float = DEFAULT_ERROR_LIMIT)
     f)`` for the offset ``d`` and fine offset ``f``, its place ``i / (n - 1)``; and, the same
     for every joint, ``d``, ``f`` and ``log(e / eps) / 5``.
     """
-    n = n_links_of_joints_observation(obs.shape[-1])
-    theta = torch.cumsum(torch.atan2(obs[:, n : 2 * n], obs[:, :n]), dim=1)
+    layout = ObservationLayout.from_size(obs.shape[-1], cyclic=False)
+    n = layout.n_links
+    theta = torch.cumsum(torch.atan2(obs[:, layout.sin], obs[:, layout.cos]), dim=1)
     links = torch.stack((torch.cos(theta), torch.sin(theta)), dim=-1) / n
     joints = torch.cumsum(links, dim=1) - links  # p_0 .. p_{n-1} over L
-    end = obs[:, None, 2 * n : 2 * n + 2]
-    target = obs[:, None, 2 * n + 2 : 2 * n + 4]
-    offset = obs[:, 2 * n + 4 : 2 * n + 6]
-    fine = obs[:, 2 * n + 6 : 2 * n + 8]
+    end = obs[:, None, layout.end]
+    target = obs[:, None, layout.target]
+    offset = obs[:, layout.offset]
+    fine = obs[:, layout.fine]
     u = end - joints
     w = target - joints
     cross = u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
@@ -303,7 +292,7 @@ class JointsFeatures(BaseFeaturesExtractor):
     def __init__(
         self, observation_space: gymnasium.spaces.Box, error_limit: float = DEFAULT_ERROR_LIMIT
     ) -> None:
-        n = n_links_of_joints_observation(int(observation_space.shape[0]))
+        n = ObservationLayout.from_size(observation_space.shape[0], cyclic=False).n_links
         super().__init__(observation_space, features_dim=n * N_JOINT_FEATURES)
         self.error_limit = float(error_limit)
 
@@ -382,7 +371,7 @@ class SharedJointsPolicy(ActorCriticPolicy):
         error_limit: float = DEFAULT_ERROR_LIMIT,
         **kwargs: Any,
     ) -> None:
-        n = n_links_of_joints_observation(int(observation_space.shape[0]))
+        n = ObservationLayout.from_size(observation_space.shape[0], cyclic=False).n_links
         if not isinstance(action_space, gymnasium.spaces.Box) or action_space.shape != (n,):
             raise ValueError(
                 f"a joints-mode policy of n = {n} acts with {n} actions, got {action_space}"
@@ -417,9 +406,7 @@ class SharedJointsPolicy(ActorCriticPolicy):
 
 def joints_policy_at(policy: SharedJointsPolicy, n_links: int) -> SharedJointsPolicy:
     """``policy``'s weights in a policy for chains of ``n_links`` (its spaces, same weights)."""
-    from chain_env import task
-
-    low, high = task.observation_bounds(n_links, False)
+    low, high = ObservationLayout(n_links, cyclic=False).bounds()
     obs_space = gymnasium.spaces.Box(low, high, dtype=np.float32)
     act_space = gymnasium.spaces.Box(-1.0, 1.0, (n_links,), dtype=np.float32)
     kwargs = dict(policy._get_constructor_parameters())
