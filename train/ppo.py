@@ -33,16 +33,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import sys
-import tempfile
 import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -53,6 +51,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from baselines.evaluation.lock import prepare_output_dir
+from baselines.evaluation.progress import Mode, Progress
+from baselines.evaluation.progress import progress_mode as shown_as
+from baselines.evaluation.table import write_atomic
 from train.config import CONFIG_FILE, Args, parse_args, split_progress
 from train.curriculum import TargetCurriculum, radius_fraction_at
 from train.evaluate import EPISODES_CSV, EVAL_CSV, EVAL_MD, evaluate_run
@@ -139,7 +141,7 @@ class CurriculumCallback(BaseCallback):
         return True
 
 
-ProgressMode = Literal["bar", "lines"]
+ProgressMode = Mode
 """How training progress shows on stderr: a tqdm bar, or one line per tenth of the timesteps."""
 
 
@@ -156,25 +158,15 @@ def progress_mode(args: Args, progress: bool | None = None) -> ProgressMode | No
     """
     if progress is None:
         progress = args.progress_bar
-    if not progress:
-        return None
-    if args.progress_bar or _stderr_is_terminal():
-        return "bar"
-    return "lines"
-
-
-def _stderr_is_terminal() -> bool:
-    try:
-        return sys.stderr.isatty()
-    except (AttributeError, ValueError):  # replaced or closed stderr
-        return False
+    return shown_as(progress, bar=True if args.progress_bar else None)
 
 
 class ProgressCallback(BaseCallback):
-    """Training progress: a tqdm bar or a line per tenth on stderr, and an optional hook.
+    """Training progress on stderr, a bar or a line per tenth, and an optional hook.
 
-    SB3's own bar needs ``rich``, not a dependency. ``on_progress(timesteps)`` is called at the
-    end of every rollout (the sweep reports each trial's steps through it).
+    The reporter is :class:`baselines.evaluation.progress.Progress` (SB3's own bar needs
+    ``rich``, not a dependency). ``on_progress(timesteps)`` is called at the end of every
+    rollout (the sweep reports each trial's steps through it).
     """
 
     def __init__(
@@ -189,50 +181,27 @@ class ProgressCallback(BaseCallback):
         self.mode = mode
         self.on_progress = on_progress
         self.label = label
-        self._tenths = 0
-        self._start = 0.0
-        self._bar: Any = None
+        self._progress: Progress | None = None
 
     def _on_training_start(self) -> None:
-        self._start = time.perf_counter()
-        if self.mode == "bar":
-            from tqdm.auto import tqdm
-
-            self._bar = tqdm(
-                total=self.total_timesteps,
-                unit="step",
-                desc=self.label,
-                dynamic_ncols=True,
-                file=sys.stderr,
-            )
+        self._progress = Progress(self.label, self.total_timesteps, unit="step", mode=self.mode)
 
     def _on_step(self) -> bool:
-        if self._bar is not None:
-            self._bar.update(min(self.num_timesteps, self.total_timesteps) - self._bar.n)
+        if self._progress is not None and self.mode == "bar":
+            self._progress.advance_to(self.num_timesteps)
         return True
 
     def _on_rollout_end(self) -> None:
         done = self.num_timesteps
         if self.on_progress is not None:
             self.on_progress(done)
-        if self.mode == "lines":
-            tenths = min(10, 10 * done // self.total_timesteps)
-            if tenths > self._tenths:
-                self._tenths = tenths
-                elapsed = time.perf_counter() - self._start
-                rate = done / elapsed if elapsed > 0 else float("nan")
-                print(
-                    f"{self.label}: {done} / {self.total_timesteps} steps "
-                    f"({100 * min(done, self.total_timesteps) // self.total_timesteps} %), "
-                    f"{rate:.0f} steps/s, {elapsed:.1f} s",
-                    file=sys.stderr,
-                    flush=True,
-                )
+        if self._progress is not None and self.mode == "lines":
+            self._progress.advance_to(done)  # a line per tenth, at the end of a rollout
 
     def _on_training_end(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
+        if self._progress is not None:
+            self._progress.close()
+            self._progress = None
 
 
 def _callbacks(
@@ -300,8 +269,9 @@ def _versions() -> dict[str, str]:
 def prepare_run_dir(args: Args) -> Path:
     """Create and check the run directory before anything is built; remove a replaced run.
 
-    It must not hold a model unless ``overwrite``, and must be a writable directory (a file is
-    created and removed in it). Then the files of a replaced run are removed.
+    It must not hold a model unless ``overwrite``, and must be a writable directory
+    (:func:`baselines.evaluation.lock.prepare_output_dir`). Then the files of a replaced run
+    are removed.
 
     Returns:
         The run directory :func:`run_dir_for` names.
@@ -315,9 +285,7 @@ def prepare_run_dir(args: Args) -> Path:
     try:
         if (run_dir / MODEL_FILE).exists() and not args.overwrite:
             raise RunDirError(f"run directory {run_dir} already holds a model; pass --overwrite")
-        run_dir.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=run_dir, prefix=".write-test-"):
-            pass
+        prepare_output_dir(run_dir)
         for stale in (MODEL_FILE, VECNORM_FILE, EVAL_CSV, EVAL_MD, EPISODES_CSV):
             (run_dir / stale).unlink(missing_ok=True)
     except (OSError, ValueError) as exc:
@@ -325,8 +293,7 @@ def prepare_run_dir(args: Args) -> Path:
             raise
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise RunDirError(
-            f"--out {args.out_dir!r}: cannot write the run directory {str(run_dir)!r} "
-            f"({reason})"
+            f"--out {args.out_dir!r}: cannot write the run directory {str(run_dir)!r} ({reason})"
         ) from exc
     return run_dir
 
@@ -342,10 +309,7 @@ def _write_config(run_dir: Path, args: Args, extra: dict[str, Any]) -> None:
         **extra,
     }
     # Written whole, then renamed: an interrupt or a full disk never leaves half a config.
-    path = run_dir / CONFIG_FILE
-    partial = path.with_name(f".{CONFIG_FILE}.partial")
-    partial.write_text(json.dumps(config, indent=2) + "\n")
-    os.replace(partial, path)
+    write_atomic(run_dir / CONFIG_FILE, json.dumps(config, indent=2) + "\n")
 
 
 def _mark_ended(

@@ -249,7 +249,8 @@ def test_unwritable_run_dir_exits_2_naming_it(
     def unwritable(*args: object, **kwargs: object) -> None:
         raise OSError(errno_code, os.strerror(errno_code))
 
-    monkeypatch.setattr(ppo.tempfile, "NamedTemporaryFile", unwritable)
+    # The write check creates a probe file (baselines.evaluation.lock.prepare_output_dir).
+    monkeypatch.setattr(Path, "touch", unwritable)
     err = _refused([*tiny_argv, "--out-dir", str(tmp_path / "out")], capsys)
     assert str(tmp_path / "out") in err and os.strerror(errno_code) in err
 

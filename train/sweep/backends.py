@@ -79,7 +79,7 @@ def pack(run_dir: Path) -> dict[str, bytes]:
     """Every file of a run directory, by its path relative to it (for a driver elsewhere)."""
     files = {}
     for path in sorted(run_dir.rglob("*")):
-        if path.is_file() and not path.name.startswith(".write-test-"):
+        if path.is_file() and not path.name.startswith(".nlink-eval-probe-"):
             files[path.relative_to(run_dir).as_posix()] = path.read_bytes()
     return files
 
