@@ -11,7 +11,6 @@ compiled path and on the Python one it falls back to (a target sampler, an unkno
 from __future__ import annotations
 
 import copy
-import os
 import pickle
 import subprocess
 import sys
@@ -353,30 +352,35 @@ def test_next_step_resets_inside_the_step() -> None:
     assert not (terminated | truncated).any()
 
 
-def test_compiled_step_is_cached_across_processes(tmp_path: Any) -> None:
-    """The generators' addresses are arguments, not constants: the kernels stay cacheable."""
-    script = (
-        "import numpy as np\n"
-        "from chain_env import _step\n"
-        "from chain_env.envs.vector import NLinkChainVectorEnv\n"
-        "env = NLinkChainVectorEnv(3, n_links=3, max_cycles=2, autoreset_mode='SameStep')\n"
-        "env.reset(seed=0)\n"
-        "for _ in range(3):\n"
-        "    env.step(np.zeros((3, 3)))\n"
-        "stats = _step.step_batch.stats\n"
-        "print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))\n"
+# The same steps in this process and in a fresh interpreter.
+_CACHED_STEPS = (
+    "import numpy as np\n"
+    "from chain_env import _step\n"
+    "from chain_env.envs.vector import NLinkChainVectorEnv\n"
+    "env = NLinkChainVectorEnv(3, n_links=3, max_cycles=2, autoreset_mode='SameStep')\n"
+    "env.reset(seed=0)\n"
+    "for _ in range(3):\n"
+    "    env.step(np.zeros((3, 3)))\n"
+    "stats = _step.step_batch.stats\n"
+    "print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))\n"
+)
+
+
+@pytest.mark.subprocess
+def test_compiled_step_is_cached_across_processes() -> None:
+    """The generators' addresses are arguments, not constants: the kernels stay cacheable.
+
+    This process compiles the step (or loads it) and so leaves it in numba's cache; a fresh
+    interpreter then loads it from there and compiles nothing (a constant address would make
+    its cached code unusable in another process). One fresh interpreter, on the project's own
+    cache: a fresh cache directory would cost a cold compile of the step in the child.
+    """
+    exec(compile(_CACHED_STEPS, "<cached steps>", "exec"), {})  # prints this process's stats
+    child = subprocess.run(
+        [sys.executable, "-c", _CACHED_STEPS], capture_output=True, text=True, check=True
     )
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
-    runs = [
-        subprocess.run(
-            [sys.executable, "-c", script], capture_output=True, text=True, env=env, check=True
-        )
-        for _ in range(2)
-    ]
-    first = [int(v) for v in runs[0].stdout.split()]
-    second = [int(v) for v in runs[1].stdout.split()]
-    assert first == [0, 1]  # compiled and saved
-    assert second == [1, 0], runs[1].stderr  # loaded: no address was compiled in
+    hits, misses = (int(v) for v in child.stdout.split())
+    assert (hits, misses) == (1, 0), child.stderr  # loaded: no address was compiled in
 
 
 def test_kernel_lists_rows_it_cannot_draw() -> None:

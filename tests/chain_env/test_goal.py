@@ -182,10 +182,11 @@ def test_registered_id_make_render_and_pickle() -> None:
             )
 
 
+@pytest.mark.training
 @pytest.mark.parametrize("algo", ["SAC", "TD3"])
 def test_her_learns_on_the_default_kwargs(algo: str) -> None:
-    # As given: the id, no kwargs. Episodes end after 50 steps, so HerReplayBuffer can sample
-    # once learning starts at 100 steps; a few hundred steps of gradient updates run.
+    # As given: the id, no kwargs. Episodes end after 50 steps (the goal env's default cap), so
+    # HerReplayBuffer can sample once two have ended: 150 steps, gradient updates after 100.
     sb3 = pytest.importorskip("stable_baselines3")
     import torch
 
@@ -200,11 +201,23 @@ def test_her_learns_on_the_default_kwargs(algo: str) -> None:
         seed=0,
         device="cpu",
     )
-    model.learn(total_timesteps=300)
-    assert model.num_timesteps == 300
-    # Every finished episode is 50 steps long (the goal env's default cap).
-    lengths = model.replay_buffer.ep_length[: model.replay_buffer.pos].ravel()
-    assert (lengths == 50).sum() >= 200
+    untrained = [p.detach().clone() for p in model.actor.parameters()]
+    model.learn(total_timesteps=150)
+    # The updates ran on HER's batches: the actor moved.
+    trained = list(model.actor.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(untrained, trained, strict=True))
+    buffer = model.replay_buffer
+    assert (buffer.ep_length[: buffer.pos].ravel() == 50).all()  # three whole episodes
+    # HER relabels goals with achieved ones and asks the env for their rewards: a batch holds
+    # goals reached (reward 0), which the env's own targets almost never are for a fresh policy,
+    # and each reward is the env's compute_reward of its goals.
+    batch = buffer.sample(256)
+    rewards = batch.rewards.numpy().ravel()
+    assert set(np.unique(rewards)) <= {-1.0, 0.0} and (rewards == 0.0).any()
+    env = gym.make("NLinkChainGoal-v0").unwrapped
+    achieved = batch.next_observations["achieved_goal"].numpy()
+    desired = batch.observations["desired_goal"].numpy()
+    np.testing.assert_array_equal(rewards, env.compute_reward(achieved, desired, None))
 
 
 def test_goal_env_api_batched() -> None:

@@ -89,14 +89,24 @@ def test_native_and_async_vector_envs_of_a_suite_id() -> None:
         envs.close()
 
 
+@pytest.mark.training
 def test_sb3_given_only_the_id_trains_and_logs_episodes() -> None:
+    # Given the id alone, SB3 wraps the env in its Monitor and trains: the Monitor logged the
+    # episodes the horizon ended (500 steps each, their returns), and the update moved the policy.
     sb3 = pytest.importorskip("stable_baselines3")
     import torch
 
     torch.set_num_threads(1)
-    model = sb3.PPO("MlpPolicy", "NLinkChain-n10-joints-v0", n_steps=256, batch_size=64, seed=0)
+    model = sb3.PPO(
+        "MlpPolicy", "NLinkChain-n10-joints-v0", n_steps=1024, batch_size=256, n_epochs=1, seed=0
+    )
+    untrained = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(total_timesteps=1024)
-    assert len(model.ep_info_buffer) >= 2  # episodes ended and their returns were logged
+    episodes = list(model.ep_info_buffer)
+    assert [e["l"] for e in episodes] == [500, 500]
+    assert all(np.isfinite(e["r"]) and e["r"] != 0.0 for e in episodes)
+    trained = list(model.policy.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(untrained, trained, strict=True))
 
 
 @pytest.mark.pool

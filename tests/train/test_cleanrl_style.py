@@ -3,10 +3,13 @@
 CleanRL's ``ppo_continuous_action.py`` pattern, cut to its bones: ``gym.make_vec(id, 4,
 vectorization_mode="sync")`` with ``RecordEpisodeStatistics``, a Gaussian actor-critic, rollouts,
 GAE and clipped updates. The suite's horizon (in the spec) makes the episodes end, so the loop
-logs episode returns out of the box.
+logs episode returns out of the box; the test checks what the loop produced: the episodes the
+wrapper counted, finite losses at every update, and an actor the updates moved.
 """
 
 from __future__ import annotations
+
+import copy
 
 import gymnasium as gym
 import numpy as np
@@ -32,6 +35,7 @@ class Agent(nn.Module):
         return action, dist.log_prob(action).sum(-1), self.critic(obs).squeeze(-1)
 
 
+@pytest.mark.training
 def test_cleanrl_style_ppo_on_a_suite_id_logs_ended_episodes() -> None:
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -45,10 +49,13 @@ def test_cleanrl_style_ppo_on_a_suite_id_logs_ended_episodes() -> None:
     obs_dim = envs.single_observation_space.shape[0]
     act_dim = envs.single_action_space.shape[0]
     agent = Agent(obs_dim, act_dim)
+    untrained = copy.deepcopy(agent.actor)
     optimizer = torch.optim.Adam(agent.parameters(), lr=3e-4)
     obs_np, _ = envs.reset(seed=0)
     obs = torch.as_tensor(obs_np)
     returns_logged: list[float] = []
+    lengths_logged: list[int] = []
+    losses: list[float] = []
     for _ in range(iterations):
         buf_obs, buf_act, buf_logp, buf_val, buf_rew, buf_done = [], [], [], [], [], []
         for _ in range(num_steps):
@@ -64,6 +71,7 @@ def test_cleanrl_style_ppo_on_a_suite_id_logs_ended_episodes() -> None:
             obs = torch.as_tensor(obs_np)
             if "episode" in infos:
                 returns_logged += infos["episode"]["r"][infos["_episode"]].tolist()
+                lengths_logged += infos["episode"]["l"][infos["_episode"]].tolist()
         with torch.no_grad():
             next_value = agent.act(obs)[2]
         advantages = torch.zeros(num_steps, num_envs)
@@ -87,7 +95,14 @@ def test_cleanrl_style_ppo_on_a_suite_id_logs_ended_episodes() -> None:
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
+            losses.append(loss.item())
     envs.close()
-    # 640 steps per sub-env and a 500-step horizon: every sub-env ended at least one episode.
-    assert len(returns_logged) >= num_envs
-    assert np.isfinite(returns_logged).all()
+    # 640 steps per sub-env and a 500-step horizon: each sub-env ended exactly one episode, of
+    # 500 steps, and RecordEpisodeStatistics logged it with its (nonzero) return.
+    assert lengths_logged == [500] * num_envs
+    assert np.isfinite(returns_logged).all() and np.all(np.asarray(returns_logged) != 0.0)
+    # Every update computed a finite loss, and the updates moved the actor: on the observations
+    # of the last rollout its mean actions differ from the untrained actor's.
+    assert len(losses) == 2 * iterations and np.isfinite(losses).all()
+    with torch.no_grad():
+        assert not torch.allclose(agent.actor(b_obs), untrained(b_obs))
