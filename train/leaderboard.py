@@ -36,9 +36,11 @@ import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
+
+from baselines.evaluation.table import write_atomic
 
 __all__ = [
     "BOOTSTRAP_REPS",
@@ -462,7 +464,8 @@ def write_leaderboard(
 ) -> Leaderboard:
     """Write ``leaderboard.csv``, ``leaderboard.md`` and ``performance_profile.png``.
 
-    Each file is written whole under a temporary name, then renamed.
+    Each file is written whole under a temporary name, then renamed (the text files through
+    :func:`baselines.evaluation.table.write_atomic`).
 
     Raises:
         ImportError: If rliable is not installed (:func:`require_rliable`).
@@ -472,17 +475,16 @@ def write_leaderboard(
     directory = Path(out_dir)
     rows = leaderboard_rows(runs, reps=reps, seed=seed)
     csv_path = directory / LEADERBOARD_CSV
-    partial = directory / f".{LEADERBOARD_CSV}.partial"
-    with partial.open("w", newline="", encoding="utf-8") as handle:
+
+    def table(handle: IO[str]) -> None:
         writer = csv.writer(handle)
         writer.writerow(LEADERBOARD_COLUMNS)
         for row in rows:
             writer.writerow([_csv_value(row[c]) for c in LEADERBOARD_COLUMNS])
-    partial.replace(csv_path)
+
+    write_atomic(csv_path, table)
     md_path = directory / LEADERBOARD_MD
-    partial = directory / f".{LEADERBOARD_MD}.partial"
-    partial.write_text(leaderboard_markdown(rows, reps=reps, seed=seed), encoding="utf-8")
-    partial.replace(md_path)
+    write_atomic(md_path, leaderboard_markdown(rows, reps=reps, seed=seed))
     figure = directory / PROFILE_PNG
     partial = directory / f".partial-{PROFILE_PNG}"
     write_profile(runs, partial, reps=reps, seed=seed)
