@@ -1,4 +1,9 @@
-"""Fixtures shared by the tests of the evaluation: real solves of a tiny grid, a quick run."""
+"""Fixtures shared by the tests of the evaluation: the rows of a tiny grid, a quick run.
+
+The tiny grid's rows are read from ``data/tiny_results.csv``, written once from real solves
+(:func:`solve_tiny`); ``test_checked_in_tables.py`` (marked slow) solves them again and compares,
+so the report tests, which only format rows, run on the table without a solve.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +12,11 @@ from pathlib import Path
 import pytest
 
 from baselines.evaluation.grid import Grid
-from baselines.evaluation.results_csv import ResultRow
+from baselines.evaluation.results_csv import ResultRow, read_results
+
+DATA = Path(__file__).resolve().parent / "data"
+TINY_RESULTS = DATA / "tiny_results.csv"
+"""Every solve of :data:`TINY` (:func:`solve_tiny`), as ``results.csv`` holds them."""
 
 TINY = Grid(
     n_values=(10, 20),
@@ -25,12 +34,19 @@ def tiny_grid() -> Grid:
     return TINY
 
 
-@pytest.fixture(scope="session")
-def tiny_rows() -> list[ResultRow]:
-    """Every solve of :data:`TINY`, run for real."""
+def solve_tiny() -> list[ResultRow]:
+    """Every solve of :data:`TINY`, run for real (what :data:`TINY_RESULTS` holds)."""
     from baselines.evaluation.runner import solve_key
 
     return [solve_key(key) for key in TINY.keys()]
+
+
+@pytest.fixture(scope="session")
+def tiny_rows() -> list[ResultRow]:
+    """Every solve of :data:`TINY`, read from :data:`TINY_RESULTS`."""
+    rows, dropped = read_results(TINY_RESULTS)
+    assert dropped == 0 and [row.key for row in rows] == list(TINY.keys())
+    return rows
 
 
 @pytest.fixture(scope="session")
