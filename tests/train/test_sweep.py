@@ -171,9 +171,11 @@ def test_a_worker_without_the_sweep_directory_sends_the_run_back(
     assert queue.items == [(1, 0), (1, 2048)]
     assert places[0] != trial.args.out_dir  # a temporary directory of the worker
     backends.unpack(files, tmp_path / trial.run, trial.args)
-    (row,) = sweep.run_rows(tmp_path, trial)
+    (row,) = runs.trial_rows(tmp_path, trial)
     expected = _rows(local_sweep)[1]
     assert runs.RUNS_TABLE.to_csv(row) == expected
+    as_mappings = sweep.run_rows(tmp_path, trial)  # the public form: mappings (nan != nan)
+    assert [runs.RUNS_TABLE.to_csv(sweep.RunRow(**r)) for r in as_mappings] == [expected]
     config = json.loads((tmp_path / trial.run / "config.json").read_text())
     assert config["args"]["out_dir"] == trial.args.out_dir
     assert config["run_dir"] == str(tmp_path / trial.run)

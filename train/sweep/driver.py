@@ -33,7 +33,7 @@ from train.sweep.runs import (
     RunRow,
     count_outside,
     finished,
-    run_rows,
+    trial_rows,
 )
 from train.sweep.settings import (
     BACKENDS,
@@ -210,7 +210,7 @@ def _sort_out(trials: Sequence[Trial], out: Path) -> tuple[dict[int, list[RunRow
                 "out",
             )
         if complete:
-            done[trial.index] = run_rows(out, trial)
+            done[trial.index] = trial_rows(out, trial)
         elif run_dir.exists():
             stale.append(trial)
     return done, stale
@@ -258,7 +258,7 @@ def _run_locked(
                     try:
                         if files is not None:
                             backends.unpack(files, out / trial.run, trial.args)
-                        rows = run_rows(out, trial)
+                        rows = trial_rows(out, trial)
                     except (OSError, ValueError, KeyError) as exc:
                         error = f"{type(exc).__name__}: {exc}"
                 if rows is None:

@@ -3,7 +3,7 @@
 A run directory is finished when its ``config.json`` says ``"trained"``, its model is there
 and its ``eval.csv`` (:data:`train.eval_table.EVAL_TABLE`) holds PPO, CCD and iCCD at every
 chain length it evaluates, over the sweep's episodes, with ``eval.md`` (written last). A
-finished run gives one :class:`RunRow` per chain length (:func:`run_rows`); :data:`RUNS_TABLE`
+finished run gives one :class:`RunRow` per chain length (:func:`trial_rows`); :data:`RUNS_TABLE`
 is ``runs.csv``'s typed table (:class:`baselines.evaluation.table.Table`: ``repr`` floats,
 appended row by row, rewritten atomically).
 """
@@ -34,6 +34,7 @@ __all__ = [
     "finished",
     "read_runs_csv",
     "run_rows",
+    "trial_rows",
 ]
 
 RUNS_CSV = "runs.csv"
@@ -176,7 +177,16 @@ def _eval_wall(run_dir: Path, args: Args) -> dict[int, float]:
     return wall
 
 
-def run_rows(sweep_dir: str | Path, trial: Trial) -> list[RunRow]:
+def run_rows(sweep_dir: str | Path, trial: Trial) -> list[dict[str, Any]]:
+    """The ``runs.csv`` rows of a finished trial as mappings (:func:`trial_rows`).
+
+    Raises:
+        ValueError: If the run directory does not hold a finished run's files.
+    """
+    return [dataclasses.asdict(row) for row in trial_rows(sweep_dir, trial)]
+
+
+def trial_rows(sweep_dir: str | Path, trial: Trial) -> list[RunRow]:
     """The ``runs.csv`` rows of a finished trial, one per chain length it was evaluated at.
 
     Raises:
