@@ -6,23 +6,25 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-import pytest
-
 from baselines.evaluation import precompile
+from baselines.evaluation.grid import Grid
+
+ONE_SOLVE = Grid(n_values=(4,), steps=(10.0,), indices=(1,), comparators=(), shape_n=4,
+                 shape_steps=())  # fmt: skip
 
 
 def leftovers() -> set[Path]:
     return set(Path(tempfile.gettempdir()).glob("nlink-precompile-*"))
 
 
-@pytest.mark.slow
 def test_it_runs_the_quick_grid_and_leaves_no_directory(capsys, monkeypatch):
     calls = []
     real = precompile.run_paper
 
     def recording(out, **kwargs):
         calls.append(kwargs)
-        run = real(out, **kwargs)
+        # It asks for the quick grid (checked below); a one-solve grid stands in for it here.
+        run = real(out, **kwargs, grid=ONE_SOLVE)
         assert (Path(out) / "results.csv").is_file()  # a real run, into the temporary directory
         return run
 

@@ -9,7 +9,7 @@ dependency; it only moves the failure to run time). The layers, bottom to top:
 from __future__ import annotations
 
 import ast
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import pytest
@@ -37,8 +37,10 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
-def _imported(name: str, path: Path) -> Iterator[str]:
-    """The project modules ``name`` imports, anywhere in its file."""
+def _imported(name: str, path: Path, known: Mapping[str, Path] | None = None) -> Iterator[str]:
+    """The project modules ``name`` imports, anywhere in its file (of ``known``: by default the
+    packages' :data:`MODULES`)."""
+    known = MODULES if known is None else known
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
@@ -51,11 +53,11 @@ def _imported(name: str, path: Path) -> Iterator[str]:
                 module = node.module or ""
             # ``from pkg import sub`` imports the submodule; ``from pkg import name`` the package.
             subs = [f"{module}.{alias.name}" for alias in node.names]
-            candidates = [sub for sub in subs if sub in MODULES] or [module]
+            candidates = [sub for sub in subs if sub in known] or [module]
         else:
             continue
         for candidate in candidates:
-            while candidate and candidate not in MODULES:
+            while candidate and candidate not in known:
                 candidate = candidate.rpartition(".")[0]
             if candidate and candidate != name:
                 yield candidate
