@@ -4,11 +4,20 @@ One output directory goes through four interrupted runs of ``nlink-eval paper --
 subprocesses (each in its own session, so that Ctrl-C can reach its whole process group as a
 terminal's would): SIGKILL with 1 worker, Ctrl-C with 1 and with 2 workers, SIGKILL of the
 runner alone with 2 workers (its workers must leave by themselves). Each run is signalled as
-soon as it has appended a row (a run has work left: the file is cut back to 30 rows and half
-a line, and the distribution study's file to its header, before each; a run that still ends
-before its signal lands is run again); while the first one runs, a second writer is refused. A last
-``--resume`` completes the grid, and ``results.csv`` then holds every solve exactly once, with
-the values of a clean run in every column but ``time_s``.
+soon as it has appended a row; before each run but the first, the file is cut back to 30 rows
+and half a line, and the distribution study's file to its header, so that a signalled run has at
+least 120 solves and the study left (it cannot end before its signal lands). While the first run
+runs, a second writer is refused. A last ``--resume`` completes the grid, and ``results.csv``
+then holds every solve exactly once, with the values of a clean run in every column but
+``time_s``.
+
+Why this test failed in full runs (three of five): a Ctrl-C that lands while the runner's main
+thread is inside ``concurrent.futures.wait`` (which takes the lock of every pending future, one
+by one) can leave a future's lock held; the pool's manager thread then blocks forever on that
+lock in ``executor.shutdown(cancel_futures=True)``, and the runner never exits. The test signals
+right after a row is written, which is when the runner goes back into ``wait`` over its 120
+pending futures, so a loaded machine hit it often. That is the runner's to fix (a Ctrl-C
+must not raise inside ``wait``); this test fails on it, naming the hang, rather than rerunning.
 """
 
 from __future__ import annotations
@@ -31,9 +40,13 @@ from baselines.evaluation.runner import RESULTS_NAME
 
 REPO = Path(__file__).resolve().parents[2]
 WAIT_S = 120  # generous bounds on a loaded machine; nothing asserts on time
-ATTEMPTS = 3  # runs of one kind of signal: a run may end before its signal lands
 
-pytestmark = pytest.mark.skipif(not hasattr(os, "killpg"), reason="POSIX process groups")
+pytestmark = [
+    pytest.mark.skipif(not hasattr(os, "killpg"), reason="POSIX process groups"),
+    pytest.mark.subprocess,
+    pytest.mark.pool,
+    pytest.mark.slow,
+]
 
 
 def _lines(path: Path) -> int:
@@ -43,9 +56,10 @@ def _lines(path: Path) -> int:
         return 0
 
 
-# A terminal's shell starts a job with Ctrl-C at its default; a process started with SIGINT
-# ignored (as the test runner's state may leave it) would inherit that and could not be
-# interrupted at all, so the child restores Python's handler before the CLI runs.
+# A terminal's shell starts a job with Ctrl-C at its default. pytest itself may run with SIGINT
+# ignored (a non-interactive shell starts background jobs so: `make test &`, some CI runners),
+# and an ignored signal stays ignored across exec, so a plain child could not be interrupted at
+# all; the child restores Python's handler before the CLI runs, as a terminal's job has it.
 _CHILD = (
     "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
     "from baselines.evaluation.cli import main; sys.exit(main(sys.argv[1:]))"
@@ -117,34 +131,35 @@ def test_killed_and_interrupted_runs_resume_to_every_solve_once(quick_run, tmp_p
         (signal.SIGINT, 2, True),
         (signal.SIGKILL, 2, False),
     ):
-        for _ in range(ATTEMPTS):
-            if not first:
-                _leave_work(results)
-            before = len({row.key for _, row in scan_results(results)[0]}) if not first else 0
-            process = _start(out, workers, resume=not first)
+        if not first:
+            _leave_work(results)
+        before = len({row.key for _, row in scan_results(results)[0]}) if not first else 0
+        process = _start(out, workers, resume=not first)
+        try:
+            _wait_for_a_new_row(process, results, _lines(results))
+            if first:  # a second writer on the same directory is refused, naming it
+                assert main(["paper", "--quick", "--resume", "--out", str(out)]) == 2
+                assert str(out) in capsys.readouterr().err
+                first = False
+            if whole_group:
+                os.killpg(process.pid, sig)  # Ctrl-C reaches the workers too
+            else:
+                process.send_signal(sig)
             try:
-                _wait_for_a_new_row(process, results, _lines(results))
-                if first:  # a second writer on the same directory is refused, naming it
-                    assert main(["paper", "--quick", "--resume", "--out", str(out)]) == 2
-                    assert str(out) in capsys.readouterr().err
-                    first = False
-                if whole_group:
-                    os.killpg(process.pid, sig)  # Ctrl-C reaches the workers too
-                else:
-                    process.send_signal(sig)
                 _, err = process.communicate(timeout=WAIT_S)
-                _wait_for_the_group_to_end(process.pid)
-            finally:
-                if process.poll() is None or sig == signal.SIGKILL:
-                    try:
-                        os.killpg(process.pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
-                    process.wait()
-            if process.returncode != 0:
-                break
-            # The run ended before the signal landed (the test process was descheduled
-            # between the row and the signal): cut the file back and signal a new run.
+            except subprocess.TimeoutExpired:
+                pytest.fail(
+                    f"{sig.name} with {workers} worker(s): the run did not end within {WAIT_S} s "
+                    "of the signal (a runner stuck in its pool's shutdown; see the docstring)"
+                )
+            _wait_for_the_group_to_end(process.pid)
+        finally:
+            if process.poll() is None or sig == signal.SIGKILL:
+                try:
+                    os.killpg(process.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                process.wait()
         if sig == signal.SIGKILL:
             assert process.returncode == -signal.SIGKILL
             continue
