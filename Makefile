@@ -25,8 +25,10 @@ install: $(VENV)/.installed
 paper: install
 	OPENBLAS_NUM_THREADS=1 $(BIN)/nlink-eval paper --out $(OUT)
 
+# Two pytest-xdist workers (this machine's 2 cores); a shared fixture's tests stay in one worker
+# (tests/conftest.py). Plain `pytest` still runs the suite in one process.
 test: install
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 # The developer's loop (under a minute): every test but the expensive kinds (markers in
 # pyproject.toml); tests/house/test_fast_coverage.py checks that it still imports every module.

@@ -7,11 +7,16 @@ The markers (registered in ``pyproject.toml``; ``make test-fast`` deselects them
 marked where it is written (``pytestmark`` or a decorator), or here through the expensive
 fixture it uses (:data:`FIXTURE_MARKS`), so that a new test of a fixture is marked without a
 line of its own.
+
+``make test`` runs the suite in two pytest-xdist workers; in a worker, numba's cache files are
+written and read under a file lock (:func:`lock_numba_cache`).
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from typing import Any
 
 # Before anything imports matplotlib: render_mode="human" must not need a display in CI.
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -39,9 +44,54 @@ FIXTURE_MARKS: dict[str, tuple[str, ...]] = {
 """Fixture name -> the markers of every test that uses it (directly or through a fixture)."""
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark each test with the markers of the expensive fixtures it uses."""
+def lock_numba_cache() -> None:
+    """Read and write each numba cache index (and its data files) under a file lock.
+
+    numba saves a new signature of a function by reading the function's index, choosing the
+    first free data-file number, writing the index, then the data; two processes that save two
+    signatures of one function at the same moment can both choose the same number, and the
+    index then names the other signature's machine code. The xdist workers share the
+    project's cache (the one ``make install`` fills) and, on a fresh clone, compile the same
+    kernels at about the same time; the lock (``filelock``, a dependency of the package) makes
+    each save and load of one function's cache whole.
+    """
+    from filelock import FileLock
+    from numba.core import caching
+
+    files = caching.IndexDataCacheFile
+    if getattr(files, "_locked_by_tests", False):
+        return
+
+    def locked(method: Callable[..., Any]) -> Callable[..., Any]:
+        def run(self: Any, *args: Any) -> Any:
+            with FileLock(self._index_path + ".lock"):
+                return method(self, *args)
+
+        return run
+
+    files.save = locked(files.save)
+    files.load = locked(files.load)
+    files._locked_by_tests = True
+
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    lock_numba_cache()
+
+
+SHARED_FIXTURES = ("quick_run", "learned_run", "local_sweep", "ppo_runs")
+"""The expensive fixtures of session or module scope: their tests run in one xdist worker
+(``--dist loadgroup``), so that each is built once, not once per worker."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark each test with the markers of the expensive fixtures it uses, and group the tests
+    of each shared fixture for xdist."""
+    xdist = config.pluginmanager.hasplugin("xdist")
     for item in items:
-        for name in getattr(item, "fixturenames", ()):
+        names = getattr(item, "fixturenames", ())
+        for name in names:
             for marker in FIXTURE_MARKS.get(name, ()):
                 item.add_marker(marker)
+        shared = [name for name in SHARED_FIXTURES if name in names]
+        if xdist and shared:
+            item.add_marker(pytest.mark.xdist_group(shared[0]))
