@@ -49,7 +49,7 @@ from baselines.evaluation.csv_fields import (
     Choice,
 )
 from baselines.evaluation.grid import Grid
-from baselines.evaluation.table import Table
+from baselines.evaluation.table import Resumed, Table
 from chain_env.kinematics import forward_kinematics
 from chain_env.task import paper_point, sample_targets
 
@@ -345,21 +345,10 @@ def prepare_distribution(
         ValueError: If ``path`` is a directory, or (with ``resume``) an existing file is not
             one that ``nlink-eval`` wrote.
     """
-    target = Path(path)
-    if target.is_dir():
-        raise ValueError(f"{target} is a directory, not a distribution file")
-    kept: dict[DistKey, DistributionRow] = {}
-    lines: dict[DistKey, int] = {}
-    notes: list[str] = []
-    if resume and target.exists() and target.stat().st_size > 0:
-        rows, dropped = scan_distribution(target)
-        notes += [str(line) for line in dropped]
-        for number, row in rows:
-            if row.key in kept:
-                notes.append(f"line {number}: a second row of {row.key}")
-                continue
-            kept[row.key] = row
-            lines[row.key] = number
+
+    def drop_partial_units(resumed: Resumed[DistributionRow]) -> None:
+        # A unit is kept whole or run again whole: its rows come from one batch per method.
+        kept = resumed.rows
         for n in units(grid):
             keys = expected_keys(grid, n)
             reasons = {
@@ -373,16 +362,16 @@ def prepare_distribution(
                 if key not in kept:
                     continue
                 why = reasons.get(key)
-                text = (
+                resumed.drop(
+                    key,
                     f"run under other settings ({why})"
                     if why is not None
-                    else f"its unit (n = {n}) is run again: a row of it is missing or stale"
+                    else f"its unit (n = {n}) is run again: a row of it is missing or stale",
                 )
-                notes.append(f"line {lines[key]}: {text}")
-                del kept[key]
-    notes.sort(key=lambda note: int(note.split(":", 1)[0].removeprefix("line ")))
-    write_distribution(target, kept.values())
-    return kept, notes
+
+    resumed = DISTRIBUTION.resume(path, resume, refine=drop_partial_units)
+    resumed.sort_notes()
+    return resumed.rows, resumed.notes  # type: ignore[return-value]
 
 
 # ---------------------------------------------------------------------------------------------
