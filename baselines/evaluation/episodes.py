@@ -8,7 +8,9 @@ The one home of the policy evaluation shared by ``nlink-eval policies``
   env's exact state;
 * :func:`run_episodes_lockstep` runs the same episodes side by side with one batched
   ``predict`` per step, for network policies whose per-call cost dominates;
-* both return one row per episode with the columns :data:`EPISODE_COLUMNS`;
+* both return one row per episode with the columns :data:`EPISODE_COLUMNS`, and both run on the
+  one episode loop (:func:`baselines.evaluation.episode_loop.run_groups`), one group per
+  episode or one group of every episode;
 * :func:`summarize` turns the rows of one policy into one row of :data:`SUMMARY_COLUMNS`
   (:func:`summarize_by_policy` for several): success count and rate, the median and 90th
   percentile of the cycles over the successful episodes, joint updates and final error as
@@ -21,7 +23,6 @@ env settings and seed see the same targets.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,13 @@ import gymnasium
 import numpy as np
 
 import chain_env  # noqa: F401  (registers NLinkChain-v0)
+from baselines.evaluation.episode_loop import (
+    EnvListStepper,
+    EnvStepper,
+    Group,
+    StepHook,
+    run_groups,
+)
 from baselines.evaluation.table import Table
 from chain_env.kinematics import validate_count
 
@@ -159,10 +167,10 @@ def _episode_row(
     info: Mapping[str, Any],
     episode_return: float,
     time_s: float,
-    target: Any,
     base: Any,
 ) -> dict[str, Any]:
-    """The row of one finished episode (:data:`EPISODE_COLUMNS`); ``base`` is the bare env."""
+    """The row of one finished episode (:data:`EPISODE_COLUMNS`); ``base`` is its bare env."""
+    target = base.target
     return {
         "policy": name,
         "episode": episode,
@@ -181,6 +189,15 @@ def _episode_row(
         "schedule": str(base.schedule),
         "max_cycles": int(base.max_cycles),
     }
+
+
+def _watch(observer: Observer, envs: Sequence[Any], first: int) -> StepHook:
+    """The loop's observer of a group whose episode ``k`` is ``first + k``, in ``envs[k]``."""
+
+    def observe(k: int, step: int, info: Mapping[str, Any], done: bool) -> None:
+        observer(first + k, step, envs[k], info, done)
+
+    return observe
 
 
 def run_episodes(
@@ -217,7 +234,8 @@ def run_episodes(
             ``render_mode="rgb_array"`` in ``env_kwargs``). It must not step the env.
 
     Returns:
-        One row per episode (:data:`EPISODE_COLUMNS`).
+        One row per episode (:data:`EPISODE_COLUMNS`); ``time_s`` is the wall time of the
+        episode's steps (predict, env step and observer).
 
     Raises:
         ValueError: On ``episodes < 1``, a bad ``seed``, ``max_cycles`` in ``env_kwargs`` or a
@@ -230,36 +248,17 @@ def run_episodes(
         agent = _make_agent(policy, env)
         label = name or type(agent).__name__
         base = env.unwrapped
-        cap = base.max_cycles
         rows: list[dict[str, Any]] = []
         for episode in range(episodes):
-            obs, info = env.reset(seed=seed + episode)
-            target = base.target
-            state = None
-            episode_start = np.ones((1,), dtype=bool)
-            # A start already within the error limit is reached in 0 cycles, as in solve().
-            terminated = bool(info["is_success"])
-            truncated = False
-            total = 0.0
-            steps = 0
-            start = time.perf_counter()
-            if observer is not None:
-                observer(episode, 0, env, info, terminated or steps >= cap)
-            # The env truncates itself at its cap; the step count is a guard for one that does not.
-            while not (terminated or truncated) and steps < cap:
-                action, state = agent.predict(
-                    obs, state=state, episode_start=episode_start, deterministic=True
-                )
-                episode_start = np.zeros((1,), dtype=bool)
-                obs, reward, terminated, truncated, info = env.step(action)
-                total += float(reward)
-                steps += 1
-                if observer is not None:
-                    observer(episode, steps, env, info, terminated or truncated or steps >= cap)
-            elapsed = time.perf_counter() - start
-            rows.append(
-                _episode_row(label, episode, seed + episode, info, total, elapsed, target, base)
-            )
+
+            def on_end(
+                k: int, info: Mapping[str, Any], total: float, elapsed: float, e: int = episode
+            ) -> None:
+                rows.append(_episode_row(label, e, seed + e, info, total, elapsed, base))
+
+            watch = None if observer is None else _watch(observer, [env], episode)
+            stepper = EnvStepper(env, agent, seed + episode)
+            run_groups([Group(stepper, on_end, watch, f"of {label}")], base.max_cycles)
         return rows
     finally:
         env.close()
@@ -316,51 +315,15 @@ def run_episodes_lockstep(
     envs = [gymnasium.make(ENV_ID, **kwargs) for _ in range(episodes)]
     try:
         bases = [env.unwrapped for env in envs]
-        first = [env.reset(seed=seed + e) for e, env in enumerate(envs)]
-        targets = [b.target for b in bases]
-        infos: list[Mapping[str, Any]] = [info for _, info in first]
-        returns = [0.0] * episodes
-        elapsed = [0.0] * episodes
-        # A start already within the error limit is reached in 0 cycles, as in solve().
-        active = [e for e in range(episodes) if not infos[e]["is_success"]]
-        if observer is not None:
-            running = set(active)
-            for e in range(episodes):
-                observer(e, 0, envs[e], infos[e], e not in running)
-        # The batch holds the unfinished episodes only, in episode order: it is compacted on
-        # the steps where some finish, not indexed on every step.
-        obs = np.stack([first[e][0] for e in active]) if active else np.empty((0, 0))
-        steppers = [bases[e].step for e in active]
-        share = 0.0  # wall time per episode so far, the same for every unfinished episode
-        steps = 0
-        while active:
-            tic = time.perf_counter()
-            actions, _ = policy.predict(obs, deterministic=True)
-            steps += 1
-            ended: list[int] = []
-            for k, step in enumerate(steppers):
-                e = active[k]
-                o, reward, terminated, truncated, info = step(actions[k])
-                obs[k] = o
-                returns[e] += reward
-                if terminated or truncated:
-                    infos[e] = info
-                    ended.append(k)
-                if observer is not None:
-                    observer(e, steps, envs[e], info, terminated or truncated)
-            share += (time.perf_counter() - tic) / len(active)
-            if ended:
-                for k in ended:
-                    elapsed[active[k]] = share
-                gone = set(ended)
-                keep = [k for k in range(len(active)) if k not in gone]
-                active = [active[k] for k in keep]
-                steppers = [steppers[k] for k in keep]
-                obs = obs[keep]
-        return [
-            _episode_row(name, e, seed + e, infos[e], returns[e], elapsed[e], targets[e], bases[e])
-            for e in range(episodes)
-        ]
+        rows: dict[int, dict[str, Any]] = {}
+
+        def on_end(e: int, info: Mapping[str, Any], total: float, elapsed: float) -> None:
+            rows[e] = _episode_row(name, e, seed + e, info, total, elapsed, bases[e])
+
+        watch = None if observer is None else _watch(observer, envs, 0)
+        stepper = EnvListStepper(envs, policy, seed)
+        run_groups([Group(stepper, on_end, watch, f"of {name}")], bases[0].max_cycles)
+        return [rows[e] for e in range(episodes)]
     finally:
         for env in envs:
             env.close()

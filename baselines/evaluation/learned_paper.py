@@ -32,7 +32,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +46,7 @@ from baselines.evaluation.csv_fields import (
     Bounds,
     Choice,
 )
+from baselines.evaluation.episode_loop import EndHook, Group, VectorStepper, run_groups
 from baselines.evaluation.grid import Grid
 from baselines.evaluation.table import Table
 
@@ -419,22 +419,10 @@ def prepare_learned(
 # ---------------------------------------------------------------------------------------------
 
 
-@dataclass
-class _Group:
-    """The episodes of one max step at one size: one vector env, one policy."""
-
-    step: float
-    points: tuple[int, ...]
-    policy: Any
-    env: Any
-    obs: np.ndarray
-    done: np.ndarray
-    elapsed: np.ndarray
-
-
-def _make_group(
+def _vector_env(
     suite: LearnedSuite, grid: Grid, n: int, step: float, points: Sequence[int]
-) -> tuple[_Group, dict[str, Any]]:
+) -> VectorStepper:
+    """The episodes of one max step at one size: one vector env, one policy."""
     import gymnasium
 
     import chain_env  # noqa: F401  (registers NLinkChain-v0)
@@ -453,17 +441,9 @@ def _make_group(
         autoreset_mode="Disabled",
     )
     targets = np.stack([paper_point(p, np.ones(n)) for p in points])
-    obs, info = env.reset(seed=0, options={"target": targets})
-    group = _Group(
-        step=float(step),
-        points=tuple(int(p) for p in points),
-        policy=suite.policies[float(step)],
-        env=env,
-        obs=obs,
-        done=np.zeros(len(points), dtype=bool),
-        elapsed=np.zeros(len(points)),
+    return VectorStepper(
+        env, suite.policies[float(step)], {"seed": 0, "options": {"target": targets}}
     )
-    return group, info
 
 
 _warm = False
@@ -475,13 +455,12 @@ def _warm_up(suite: LearnedSuite, grid: Grid) -> None:
     global _warm
     if _warm:
         return
-    step = suite.steps[0]
-    group, _ = _make_group(suite, grid, suite.n_values[0], step, suite.indices[:1])
+    stepper = _vector_env(suite, grid, suite.n_values[0], suite.steps[0], suite.indices[:1])
     try:
-        predicted, _ = group.policy.predict(group.obs, deterministic=True)
-        group.env.step(predicted)
+        stepper.start()
+        stepper.advance(np.arange(stepper.size))
     finally:
-        group.env.close()
+        stepper.close()
     _warm = True
 
 
@@ -494,10 +473,12 @@ def evaluate_unit(
 ) -> None:
     """Run the episodes ``todo`` (step -> points) of size ``n_links`` in lockstep.
 
-    Every step's episodes run in one vector env, all steps in one loop; each loop turn makes
-    one batched ``predict`` and one env step per step with episodes left, over those episodes
-    (the others get action 0 and are ignored). ``sink`` receives each episode's row as it ends
-    (reached, or the cap); a start already within the error limit ends at once, with 0 cycles.
+    Every step's episodes run in one vector env, all steps in one loop
+    (:func:`baselines.evaluation.episode_loop.run_groups`, a group per step); each loop turn
+    makes one batched ``predict`` and one env step per step with episodes left, over those
+    episodes (the others get action 0 and are ignored). ``sink`` receives each episode's row
+    as it ends (reached, or the cap); a start already within the error limit ends at once, with
+    0 cycles.
 
     Args:
         suite: The loaded policy (:func:`load_suite`).
@@ -517,57 +498,40 @@ def evaluate_unit(
     schedule = str(suite.settings.schedule)
     cap = grid.cap(n)
 
-    def emit(group: _Group, k: int, info: Mapping[str, Any]) -> None:
-        group.done[k] = True
-        sink(
-            LearnedRow(
-                method=LEARNED_METHOD,
-                policy=suite.identity,
-                n_links=n,
-                max_step_deg=group.step,
-                point=group.points[k],
-                reached=bool(info["is_success"][k]),
-                cycles=int(info["cycles"][k]),
-                final_error=float(info["error"][k]),
-                time_s=float(group.elapsed[k]),
-                joint_updates=int(info["joint_updates"][k]),
-                schedule=schedule,
-                error_limit=grid.error_limit,
-                max_cycles=cap,
-                provenance=provenance,
+    def emitter(step: float, points: tuple[int, ...]) -> EndHook:
+        def emit(k: int, info: Mapping[str, Any], _return: float, time_s: float) -> None:
+            sink(
+                LearnedRow(
+                    method=LEARNED_METHOD,
+                    policy=suite.identity,
+                    n_links=n,
+                    max_step_deg=step,
+                    point=points[k],
+                    reached=bool(info["is_success"]),
+                    cycles=int(info["cycles"]),
+                    final_error=float(info["error"]),
+                    time_s=time_s,
+                    joint_updates=int(info["joint_updates"]),
+                    schedule=schedule,
+                    error_limit=grid.error_limit,
+                    max_cycles=cap,
+                    provenance=provenance,
+                )
             )
-        )
+
+        return emit
 
     _warm_up(suite, grid)
-    groups: list[_Group] = []
+    steppers: list[VectorStepper] = []
+    groups: list[Group] = []
     try:
         for step, points in todo.items():
             if not points:
                 continue
-            group, info = _make_group(suite, grid, n, float(step), points)
-            groups.append(group)
-            for k in np.flatnonzero(info["is_success"]):
-                emit(group, int(k), info)  # a start on the target: 0 cycles, reached
-        steps = 0
-        while any(not g.done.all() for g in groups) and steps < cap:
-            steps += 1
-            for group in groups:
-                live = np.flatnonzero(~group.done)
-                if live.size == 0:
-                    continue
-                tic = time.perf_counter()
-                predicted, _ = group.policy.predict(group.obs[live], deterministic=True)
-                actions = np.zeros((group.done.size, 1), dtype=np.float32)
-                actions[live] = predicted
-                group.obs, _, terminated, truncated, info = group.env.step(actions)
-                group.elapsed[live] += (time.perf_counter() - tic) / live.size
-                for k in live[(terminated | truncated)[live]]:
-                    emit(group, int(k), info)
-        for group in groups:  # a guard: the env truncates itself at the cap
-            if not group.done.all():
-                raise RuntimeError(
-                    f"episodes at n = {n}, {group.step:g}° did not end within the cap {cap}"
-                )
+            steppers.append(_vector_env(suite, grid, n, float(step), points))
+            emit = emitter(float(step), tuple(int(p) for p in points))
+            groups.append(Group(steppers[-1], emit, label=f"at n = {n}, {float(step):g}°"))
+        run_groups(groups, cap)
     finally:
-        for group in groups:
-            group.env.close()
+        for stepper in steppers:
+            stepper.close()
