@@ -237,3 +237,70 @@ def test_a_start_on_the_target_takes_zero_cycles_as_in_solve() -> None:
 
     lockstep = run_episodes_lockstep(Zero(), kwargs, episodes=2, seed=0, max_cycles=None)
     assert [(r["success"], r["cycles"]) for r in lockstep] == [(True, 0), (True, 0)]
+
+
+# --- the one episode loop ----------------------------------------------------------------------
+
+
+class _Countdown:
+    """A fake group: episode ``k`` ends after ``lengths[k]`` steps (0: at its reset)."""
+
+    def __init__(self, lengths: list[int], log: list[str], name: str) -> None:
+        self.lengths, self.log, self.name = lengths, log, name
+        self.size = len(lengths)
+        self.steps = np.zeros(self.size, dtype=int)
+        self.batches: list[list[int]] = []
+
+    def start(self) -> list[dict[str, Any]]:
+        self.log.append(f"{self.name} reset")
+        return [{"is_success": n == 0, "cycles": 0} for n in self.lengths]
+
+    def advance(self, live: Any) -> tuple[list[float], Any, list[dict[str, Any]]]:
+        self.batches.append([int(k) for k in live])
+        self.steps[live] += 1
+        ended = self.steps[live] >= np.asarray(self.lengths)[live]
+        infos = [
+            {"is_success": bool(e), "cycles": int(self.steps[k])}
+            for k, e in zip(live, ended, strict=True)
+        ]
+        return [1.0] * len(live), ended, infos
+
+    def retire(self, keep: Any) -> None:
+        self.log.append(f"{self.name} keeps {len(keep)}")
+
+
+def test_the_episode_loop_steps_groups_in_turn_and_ends_each_episode_once() -> None:
+    from baselines.evaluation.episode_loop import Group, run_groups
+
+    log: list[str] = []
+    ends: list[tuple[str, int, int, float]] = []
+
+    def on_end(name: str) -> Any:
+        def end(k: int, info: Any, total: float, time_s: float) -> None:
+            assert time_s >= 0.0
+            ends.append((name, k, int(info["cycles"]), total))
+
+        return end
+
+    a, b = _Countdown([2, 0, 1], log, "a"), _Countdown([1, 3], log, "b")
+    run_groups([Group(a, on_end("a")), Group(b, on_end("b"))], cap=5)
+    # Resets in order (a start on the target ends there), then turn by turn, group by group.
+    assert ends == [
+        ("a", 1, 0, 0.0),
+        ("a", 2, 1, 1.0),
+        ("b", 0, 1, 1.0),
+        ("a", 0, 2, 2.0),
+        ("b", 1, 3, 3.0),
+    ]
+    assert a.batches == [[0, 2], [0]] and b.batches == [[0, 1], [1], [1]]
+    assert log == [
+        "a reset",
+        "a keeps 2",
+        "b reset",
+        "a keeps 1",
+        "b keeps 1",
+        "a keeps 0",
+        "b keeps 0",
+    ]
+    with pytest.raises(RuntimeError, match="episodes of x did not end within the cap 2"):
+        run_groups([Group(_Countdown([3], [], "x"), on_end("x"), label="of x")], cap=2)
