@@ -3,7 +3,7 @@
 Everything here runs the solvers and policies of :mod:`baselines` and writes what they did:
 the paper grid and its runner (``results.csv``), the distribution study (``distribution.csv``),
 the learned policy's rows (``learned.csv``), the report (``report.md`` and the figures), the
-episode loops and policy evaluation of ``nlink-eval policies``, and the plumbing they share.
-The solvers know nothing of this package (``chain_env`` <- ``baselines`` <-
+one episode loop and the policy evaluation of ``nlink-eval policies``, and the plumbing they
+share. The solvers know nothing of this package (``chain_env`` <- ``baselines`` <-
 ``baselines.evaluation`` <- ``train``).
 """

@@ -13,10 +13,11 @@ the grid, or whose files are missing or malformed, is refused before any work
 point and every supported step) run side by side in one ``NLinkChain-v0`` vector env per step
 (:class:`chain_env.envs.vector.NLinkChainVectorEnv`, autoreset off; sub-env ``k`` is, bit for
 bit, a single env given the same actions), with one batched ``predict`` per step and env step
-over the unfinished episodes. An episode that fails runs to the cap (``10^6`` cycles at
-``n = 100``), so the others of its ``n`` share those steps instead of waiting for it. A row's
-``time_s`` is its share of the lockstep wall time (predict and env step), as in
-:func:`baselines.evaluation.episodes.run_episodes_lockstep`.
+over the unfinished episodes (the one episode loop,
+:func:`baselines.evaluation.episode_loop.run_groups`, a group per step). An episode that fails
+runs to the cap (``10^6`` cycles at ``n = 100``), so the others of its ``n`` share those steps
+instead of waiting for it. A row's ``time_s`` is its share of the lockstep wall time (predict
+and env step), as in :func:`baselines.evaluation.episodes.run_episodes_lockstep`.
 
 **learned.csv.** One :class:`LearnedRow` per ``(policy, n, step, point)``, appended and flushed
 as each episode ends, so an interrupted run loses only the episodes in progress. The policy's
