@@ -34,7 +34,7 @@ test: install
 # pyproject.toml); tests/house/test_fast_coverage.py checks that it still imports every module.
 FAST := not (subprocess or training or ray or pool or slow)
 test-fast: install
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -m "$(FAST)"
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "$(FAST)"
 
 lint: install
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

@@ -164,6 +164,7 @@ def test_a_second_writer_exits_2_naming_the_directory(tmp_path, capsys, small_qu
     assert not (out / RESULTS_NAME).exists()
 
 
+@pytest.mark.slow
 def test_absurd_workers_are_capped_with_a_warning_not_a_traceback(tmp_path, capsys, small_quick):
     out = tmp_path / "many"
     argv = ["paper", "--quick", "--no-progress", "--workers", "99999999999999999999"]
@@ -174,6 +175,7 @@ def test_absurd_workers_are_capped_with_a_warning_not_a_traceback(tmp_path, caps
     assert f"{len(SMALL.keys())} solves run" in captured.out
 
 
+@pytest.mark.slow
 def test_rows_lost_to_another_writer_exit_1_and_are_not_reported(tmp_path, capsys, small_quick,
                                                                   monkeypatch):  # fmt: skip
     from baselines.evaluation import runner

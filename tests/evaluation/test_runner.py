@@ -169,6 +169,7 @@ def test_resume_recomputes_impossible_rows_and_keeps_every_good_row(quick_run, t
     assert all(row.violations() == [] for row in run.rows)
 
 
+@pytest.mark.slow
 def test_a_second_writer_is_refused_while_the_lock_is_held(tmp_path):
     out = tmp_path / "locked"
     out.mkdir()
@@ -181,6 +182,7 @@ def test_a_second_writer_is_refused_while_the_lock_is_held(tmp_path):
         pass
 
 
+@pytest.mark.slow
 def test_rows_lost_to_another_writer_are_not_counted_as_written(tmp_path, monkeypatch):
     # Another process replaces results.csv during the run: this run's rows go to the old file.
     from baselines.evaluation import runner
@@ -199,6 +201,7 @@ def test_rows_lost_to_another_writer_are_not_counted_as_written(tmp_path, monkey
     assert _rows(out / RESULTS_NAME) == []
 
 
+@pytest.mark.slow
 def test_workers_are_capped_at_the_available_cores(tmp_path, monkeypatch):
 
     from baselines import cores
