@@ -28,6 +28,8 @@ needs_ray = pytest.mark.skipif(
     reason='ray is not installed: pip install -e ".[scale]" (make install installs it)',
 )
 
+BUDGET = 512  # steps of each trial: four rollouts (what the tests check needs no more)
+
 # The trainer of every trial: one 2 x 64-step rollout at a time, a 16 x 16 network, short
 # evaluation episodes.
 TRAINER = [
@@ -42,7 +44,7 @@ GRID = {
     "--n-links": ["3"],
     "--seed": ["0", "1"],
     "--action-mode": ["joints"],
-    "--total-timesteps": ["2048"],
+    "--total-timesteps": [str(BUDGET)],
     "--episodes": ["3"],
 }
 
@@ -64,7 +66,7 @@ def _config() -> sweep.SweepConfig:
         n_links=(3,),
         seeds=(0, 1),
         action_modes=("joints",),
-        total_timesteps=2048,
+        total_timesteps=BUDGET,
         eval_episodes=3,
         base=parse_args(TRAINER),
     )
@@ -107,7 +109,7 @@ def test_local_sweep_writes_a_run_per_trial_runs_csv_and_the_leaderboard(
             table = {r["policy"]: r for r in csv.DictReader(handle)}
         assert row["success_rate"] == table["PPO"]["success_rate"]
         assert row["ccd_cycles_median"] == table["CCD"]["cycles_median"]
-        assert int(row["timesteps"]) >= 2048 and row["eval_max_cycles"] == "100"
+        assert int(row["timesteps"]) >= BUDGET and row["eval_max_cycles"] == "100"
         assert json.loads(row["overrides"])["net_arch"] == [16, 16]
     # The leaderboard is that of runs.csv.
     from train.leaderboard import leaderboard_rows
@@ -168,7 +170,7 @@ def test_a_worker_without_the_sweep_directory_sends_the_run_back(
     # directory and returns the run's files.
     files = backends.ray_trial(1, trial.args.to_json(), queue, str(tmp_path), "not-this-one")
     assert files is not None and {"model.zip", "config.json", "eval.csv"} <= set(files)
-    assert queue.items == [(1, 0), (1, 2048)]
+    assert queue.items == [(1, 0), (1, BUDGET)]
     assert places[0] != trial.args.out_dir  # a temporary directory of the worker
     backends.unpack(files, tmp_path / trial.run, trial.args)
     (row,) = runs.trial_rows(tmp_path, trial)
@@ -393,15 +395,15 @@ def test_sweep_progress_draws_bars_on_a_terminal(
     trials = _config().trials(tmp_path)
     shown = progress.SweepProgress(True, trials, kept=0, backend="local", workers=2)
     shown.update(1, 0)
-    shown.update(1, 1024)
-    assert set(shown.running) == {1} and shown.running[1].bar.n == 1024
+    shown.update(1, BUDGET // 2)
+    assert set(shown.running) == {1} and shown.running[1].bar.n == BUDGET // 2
     shown.finished(1, None, None)
     shown.update(0, 0)
     shown.finished(0, None, "RuntimeError: boom")
     shown.close()
     text = terminal.getvalue()
     assert "nlink-train sweep" in text and "trial" in text
-    assert "n=3 joints 10deg seed=1" in text and "/2048" in text
+    assert "n=3 joints 10deg seed=1" in text and f"/{BUDGET}" in text
     assert "seed=0 FAILED: RuntimeError: boom" in text
 
 
