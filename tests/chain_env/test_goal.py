@@ -134,8 +134,9 @@ def test_sac_her_smoke() -> None:
         seed=0,
         device="cpu",
     )
-    model.learn(total_timesteps=2500)
-    assert model.num_timesteps == 2500
+    # 24 episodes of 25 steps, 10 gradient steps after 500: what is checked needs no more.
+    model.learn(total_timesteps=600)
+    assert model.num_timesteps == 600
     buffer = model.replay_buffer
     sample = buffer.sample(256)
     # Relabelled transitions carry the reward compute_reward gives their (new) goals.
