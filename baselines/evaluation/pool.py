@@ -95,6 +95,54 @@ def _single(item: Any) -> tuple[Any, ...]:
     return (item,)
 
 
+# How often the wait loop looks for a deferred Ctrl-C [s].
+_SIGINT_CHECK_S = 0.1
+
+
+class _Interrupted:
+    """A Ctrl-C that arrived while the pool waited, delivered at a safe point."""
+
+    def __init__(self, handler: Callable[..., Any] | None) -> None:
+        self.handler = handler
+        self.arrived = threading.Event()
+
+    def note(self, signum: int, frame: Any) -> None:
+        self.arrived.set()
+
+    def deliver(self) -> None:
+        """Run the caller's own SIGINT handler now (Python's raises ``KeyboardInterrupt``)."""
+        if self.handler is not None and self.arrived.is_set():
+            self.arrived.clear()
+            self.handler(signal.SIGINT, None)
+
+
+@contextlib.contextmanager
+def _deferred_sigint() -> Iterator[_Interrupted]:
+    """Hold a Ctrl-C back while the pool waits, so that it lands between waits, not in one.
+
+    :func:`concurrent.futures.wait` takes the lock of every pending future one by one before it
+    waits; a ``KeyboardInterrupt`` raised while it takes them leaves those it took held for
+    good, and the executor's shutdown then blocks for ever on a future's lock (a runner
+    signalled just after a row, when it goes back into ``wait`` over many futures, hung so).
+    The handler here only notes the signal; :meth:`_Interrupted.deliver` runs the caller's
+    handler after ``wait`` has returned. Off the main thread, or where Ctrl-C is ignored or not
+    a Python handler, nothing is changed.
+    """
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.getsignal(signal.SIGINT)
+    if not callable(previous):
+        yield _Interrupted(None)
+        return
+    interrupted = _Interrupted(previous)
+    signal.signal(signal.SIGINT, interrupted.note)
+    try:
+        yield interrupted
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        interrupted.deliver()
+
+
 def run_pool(
     fn: Callable[..., Any],
     items: Iterable[_Item],
@@ -149,20 +197,24 @@ def run_pool(
         with sigint_ignored():  # the workers are spawned by the first submits
             for number, item in enumerate(items):
                 pending[executor.submit(fn, *args_of(item))] = (number, item)
-        while pending:
-            timeout = poll_interval if poll is not None else None
-            done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
-            if poll is not None:
-                poll()
-            for future in sorted(done, key=lambda f: pending[f][0]):
-                _, item = pending.pop(future)
-                exc = future.exception()
-                if exc is None:
-                    on_result(item, future.result())
-                elif on_error is None:
-                    raise exc
-                else:
-                    on_error(item, exc)
+        with _deferred_sigint() as interrupted:
+            while pending:
+                timeout = poll_interval if poll is not None else None
+                if interrupted.handler is not None:
+                    timeout = _SIGINT_CHECK_S if timeout is None else min(timeout, _SIGINT_CHECK_S)
+                done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+                interrupted.deliver()
+                if poll is not None:
+                    poll()
+                for future in sorted(done, key=lambda f: pending[f][0]):
+                    _, item = pending.pop(future)
+                    exc = future.exception()
+                    if exc is None:
+                        on_result(item, future.result())
+                    elif on_error is None:
+                        raise exc
+                    else:
+                        on_error(item, exc)
     except BaseException:
         # Interrupted or failed: stop the running tasks now rather than wait for them.
         for future in pending:
