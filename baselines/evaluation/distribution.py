@@ -33,7 +33,7 @@ kept, and a unit any of whose rows is missing or stale is run again whole.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -262,30 +262,13 @@ DISTRIBUTION_COLUMNS: tuple[str, ...] = DISTRIBUTION.columns
 """The columns: the fields of :class:`DistributionRow`, in order."""
 
 
-def scan_distribution(
-    path: str | Path,
-) -> tuple[list[tuple[int, DistributionRow]], list[Any]]:
-    """Read ``distribution.csv`` line by line, as :func:`.results_csv.scan_results`.
-
-    Returns:
-        ``(line number, row)`` of the rows kept and the
-        :class:`~baselines.evaluation.results_csv.DroppedLine` of each line dropped.
-
-    Raises:
-        ValueError: If the header is not :data:`DISTRIBUTION_COLUMNS`.
-    """
-    return DISTRIBUTION.scan(path)
-
-
-def read_distribution(path: str | Path) -> tuple[list[DistributionRow], int]:
-    """The complete, possible rows of ``distribution.csv`` and the number of lines dropped."""
-    kept, dropped = scan_distribution(path)
-    return [row for _, row in kept], len(dropped)
-
-
-def write_distribution(path: str | Path, rows: Iterable[DistributionRow] = ()) -> None:
-    """Write ``distribution.csv`` whole (header and ``rows``), atomically."""
-    DISTRIBUTION.write(path, rows)
+# The file's reading and writing are its table's (:class:`~baselines.evaluation.table.Table`).
+scan_distribution = DISTRIBUTION.scan
+"""Read ``distribution.csv`` line by line: ``(line number, row)`` kept, the lines dropped."""
+read_distribution = DISTRIBUTION.read
+"""The complete, possible rows of ``distribution.csv`` and the number of lines dropped."""
+write_distribution = DISTRIBUTION.write
+"""Write ``distribution.csv`` whole (header and rows), atomically."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -33,7 +33,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -179,28 +179,13 @@ LEARNED_COLUMNS: tuple[str, ...] = LEARNED.columns
 """The columns: the fields of :class:`LearnedRow`, in order."""
 
 
-def scan_learned(path: str | Path) -> tuple[list[tuple[int, LearnedRow]], list[Any]]:
-    """Read ``learned.csv`` line by line, as :func:`baselines.evaluation.results_csv.scan_results`.
-
-    Returns:
-        ``(line number, row)`` of the rows kept and the
-        :class:`~baselines.evaluation.results_csv.DroppedLine` of each line dropped.
-
-    Raises:
-        ValueError: If the header is not :data:`LEARNED_COLUMNS`.
-    """
-    return LEARNED.scan(path)
-
-
-def read_learned(path: str | Path) -> tuple[list[LearnedRow], int]:
-    """The complete, possible rows of ``learned.csv`` and the number of lines dropped."""
-    kept, dropped = scan_learned(path)
-    return [row for _, row in kept], len(dropped)
-
-
-def write_learned(path: str | Path, rows: Iterable[LearnedRow] = ()) -> None:
-    """Write ``learned.csv`` whole (header and ``rows``), atomically."""
-    LEARNED.write(path, rows)
+# The file's reading and writing are its table's (:class:`~baselines.evaluation.table.Table`).
+scan_learned = LEARNED.scan
+"""Read ``learned.csv`` line by line: ``(line number, row)`` kept, the lines dropped."""
+read_learned = LEARNED.read
+"""The complete, possible rows of ``learned.csv`` and the number of lines dropped."""
+write_learned = LEARNED.write
+"""Write ``learned.csv`` whole (header and rows), atomically."""
 
 
 # ---------------------------------------------------------------------------------------------
