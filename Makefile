@@ -12,8 +12,9 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 
 # torch goes in first, on its own, so that the CPU build pinned in the constraints is the one taken.
-# Then the kernels of `nlink-eval paper` are compiled into numba's cache (baselines/evaluation/precompile.py),
-# so that the first `make paper` does not spend its first 17 s compiling.
+# Then the kernels of `nlink-eval paper` and of the envs are compiled into numba's cache
+# (baselines/evaluation/precompile.py), so that neither the first `make paper` nor the first
+# env step of a test or a user spends its first seconds compiling.
 $(VENV)/.installed: $(BIN)/python pyproject.toml requirements/constraints.txt
 	$(PIP_INSTALL) "torch==2.13.0"
 	$(PIP_INSTALL) -e ".[train,test,bench,scale,stats]"

@@ -1,14 +1,20 @@
-"""Compile the kernels of ``nlink-eval paper`` into numba's on-disk cache, once.
+"""Compile the project's kernels into numba's on-disk cache, once, at installation.
 
 numba compiles a kernel on its first call in a process and, with ``cache=True``, stores the
 machine code beside the source (``__pycache__``), so later processes load it. On a fresh
-installation nothing is stored yet, and the first ``nlink-eval paper`` would spend about 17 s
-of a 2-core machine compiling. ``make install`` runs this module instead, so that compiling is
-part of the installation, as building a C extension would be.
+installation nothing is stored yet: the first ``nlink-eval paper`` would spend about 17 s of a
+2-core machine compiling, and the first step of the environment about as long. ``make
+install`` runs this module instead, so that compiling is part of the installation, as building
+a C extension would be. Two parts, each calling every kernel of its path in the types a user's
+call has:
 
-It runs the quick grid (``--quick``: n = 10, 20) with 2 targets per cell of the distribution
-study into a temporary directory, which calls every kernel the full run calls, in the same
-types; nothing else is kept. The cache stays valid until a source file changes.
+* the kernels of ``nlink-eval paper``: the quick grid (``--quick``: n = 10, 20) with 2 targets
+  per cell of the distribution study, into a temporary directory (nothing is kept);
+* the environment's: ``NLinkChain-v0`` in joints mode and in cyclic mode (both schedules),
+  its native vector env in both autoreset modes, the goal env, each reset and stepped, and the
+  CCD policy and the shipped learned policy acting on them.
+
+The cache stays valid until a source file changes.
 
     python -m baselines.evaluation.precompile
 """
@@ -18,17 +24,67 @@ from __future__ import annotations
 import tempfile
 import time
 
-from baselines.evaluation.runner import run_paper
+import gymnasium as gym
+import numpy as np
 
-__all__ = ["main"]
+import chain_env  # noqa: F401  (registers the ids)
+from baselines.evaluation.runner import run_paper
+from baselines.learned import load_learned
+from baselines.policies import CCDPolicy, ICCDPolicy
+from chain_env.envs.vector import NLinkChainVectorEnv
+
+__all__ = ["main", "warm_envs", "warm_paper"]
+
+# Long enough for every stage of a step to run, short enough that the warm-up costs nothing.
+_STEPS = 3
+
+
+def warm_paper() -> None:
+    """Run the quick grid with 2 targets per cell in a temporary directory."""
+    with tempfile.TemporaryDirectory(prefix="nlink-precompile-") as out:
+        run_paper(out, quick=True, targets=2, progress=False)
+
+
+def _step_env(env: gym.Env, policy: object | None = None) -> None:
+    obs, _ = env.reset(seed=0)
+    for _ in range(_STEPS):
+        action = env.action_space.sample() if policy is None else policy.predict(obs)[0]
+        obs, *_ = env.step(action)
+    env.close()
+
+
+def warm_envs() -> None:
+    """Reset and step every env kind, the vector env in both autoreset modes, and the policies."""
+    for mode, schedule in (("joints", "ccd"), ("cyclic", "ccd"), ("cyclic", "iccd")):
+        kwargs = {"n_links": 5, "action_mode": mode, "schedule": schedule}
+        _step_env(gym.make("NLinkChain-v0", **kwargs))
+        if mode == "cyclic":
+            env = gym.make("NLinkChain-v0", **kwargs)
+            _step_env(env, (CCDPolicy if schedule == "ccd" else ICCDPolicy)(env))
+        for autoreset in (gym.vector.AutoresetMode.NEXT_STEP, gym.vector.AutoresetMode.SAME_STEP):
+            vector = NLinkChainVectorEnv(2, autoreset_mode=autoreset, max_cycles=2, **kwargs)
+            vector.reset(seed=0)
+            for _ in range(_STEPS):
+                vector.step(vector.action_space.sample())
+            vector.close()
+    _step_env(gym.make("NLinkChainGoal-v0", n_links=5))
+    learned = load_learned(10.0)
+    env = gym.make("NLinkChain-v0", n_links=5, action_mode="cyclic")
+    _step_env(env, learned)
+    learned.predict(np.zeros((2, *env.observation_space.shape), dtype=np.float32))
 
 
 def main() -> None:
-    """Run the quick grid in a temporary directory and say how long it took."""
+    """Warm both parts and say how long it took."""
     start = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix="nlink-precompile-") as out:
-        run_paper(out, quick=True, targets=2, progress=False)
-    print(f"kernels of nlink-eval paper compiled or loaded in {time.perf_counter() - start:.1f} s")
+    warm_paper()
+    paper = time.perf_counter() - start
+    warm_envs()
+    total = time.perf_counter() - start
+    print(
+        f"kernels compiled or loaded in {total:.1f} s "
+        f"(nlink-eval paper {paper:.1f} s, the environments {total - paper:.1f} s)"
+    )
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """baselines.evaluation.precompile: the install step that fills numba's cache runs the quick grid
-and keeps nothing."""
+and every env kind, and keeps nothing."""
 
 from __future__ import annotations
 
@@ -33,4 +33,6 @@ def test_it_runs_the_quick_grid_and_leaves_no_directory(capsys, monkeypatch):
     precompile.main()
     assert calls == [{"quick": True, "targets": 2, "progress": False}]
     assert leftovers() == before
-    assert capsys.readouterr().out.startswith("kernels of nlink-eval paper compiled or loaded in ")
+    out = capsys.readouterr().out
+    assert out.startswith("kernels compiled or loaded in "), out
+    assert "nlink-eval paper" in out and "the environments" in out
