@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import io
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -417,12 +418,16 @@ def _score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
 
 def write_profile(
     runs: Sequence[Mapping[str, Any]],
-    path: str | Path,
+    path: str | Path | IO[bytes],
     *,
     reps: int = BOOTSTRAP_REPS,
     seed: int = BOOTSTRAP_SEED,
-) -> Path:
-    """Draw rliable's performance profile of the runs' success rates into ``path`` (PNG)."""
+) -> str | Path | IO[bytes]:
+    """Draw rliable's performance profile of the runs' success rates into ``path`` (PNG).
+
+    Returns:
+        ``path`` (a path as a :class:`~pathlib.Path`; a binary handle as given).
+    """
     from matplotlib.figure import Figure
     from rliable import library, plot_utils
 
@@ -450,8 +455,8 @@ def write_profile(
     ax.set_title(
         "Performance profile of the sweep's runs (95 % bootstrap bands)", fontsize="medium"
     )
-    out = Path(path)
-    figure.savefig(out, dpi=120)
+    out = path if hasattr(path, "write") else Path(path)
+    figure.savefig(out, dpi=120, format="png")
     return out
 
 
@@ -464,8 +469,8 @@ def write_leaderboard(
 ) -> Leaderboard:
     """Write ``leaderboard.csv``, ``leaderboard.md`` and ``performance_profile.png``.
 
-    Each file is written whole under a temporary name, then renamed (the text files through
-    :func:`baselines.evaluation.table.write_atomic`).
+    Each file is written whole under a temporary name, then renamed
+    (:func:`baselines.evaluation.table.write_atomic`).
 
     Raises:
         ImportError: If rliable is not installed (:func:`require_rliable`).
@@ -486,7 +491,7 @@ def write_leaderboard(
     md_path = directory / LEADERBOARD_MD
     write_atomic(md_path, leaderboard_markdown(rows, reps=reps, seed=seed))
     figure = directory / PROFILE_PNG
-    partial = directory / f".partial-{PROFILE_PNG}"
-    write_profile(runs, partial, reps=reps, seed=seed)
-    partial.replace(figure)
+    png = io.BytesIO()
+    write_profile(runs, png, reps=reps, seed=seed)
+    write_atomic(figure, png.getvalue())
     return Leaderboard(rows, csv_path, md_path, figure)

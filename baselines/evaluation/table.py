@@ -67,22 +67,26 @@ Rule = tuple[str, Callable[[Any], bool]]
 """``(description, holds(row))``: a rule between a row's fields."""
 
 
-def write_atomic(path: str | Path, content: str | Callable[[IO[str]], None]) -> None:
-    """Replace ``path`` whole with ``content`` (text, or a function writing to a text handle).
+def write_atomic(path: str | Path, content: str | bytes | Callable[[IO[str]], None]) -> None:
+    """Replace ``path`` whole with ``content``: text, bytes, or a function writing to a handle.
 
-    It is written to a temporary file in the same directory, named after this process (so that
-    two processes never share one), that then replaces ``path`` (:func:`os.replace`): the old
-    file survives a crash here, and a reader never sees half a file. The temporary file is
-    removed if the write fails. Text is UTF-8, newlines untranslated (``newline=""``).
+    A function is given a text handle. The content is written to a temporary file in the same
+    directory, named after this process (so that two processes never share one), that then
+    replaces ``path`` (:func:`os.replace`): the old file survives a crash here, and a reader
+    never sees half a file. The temporary file is removed if the write fails. Text is UTF-8,
+    newlines untranslated (``newline=""``).
     """
     target = Path(path)
     tmp = target.with_name(f"{target.name}.{os.getpid()}.tmp")
     try:
-        with tmp.open("w", newline="", encoding="utf-8") as handle:
-            if isinstance(content, str):
-                handle.write(content)
-            else:
-                content(handle)
+        if isinstance(content, bytes):
+            tmp.write_bytes(content)
+        else:
+            with tmp.open("w", newline="", encoding="utf-8") as handle:
+                if isinstance(content, str):
+                    handle.write(content)
+                else:
+                    content(handle)
         os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(OSError):
