@@ -283,7 +283,9 @@ def _check_starts(q0: object, rows: int, n: int) -> FloatArray:
     if starts.shape == (n,):
         if not np.isfinite(starts).all():
             raise ValueError(f"q0 must be finite, got {starts.tolist()}")
-        return np.ascontiguousarray(np.broadcast_to(starts, (rows, n)))
+        # A copy: a broadcast of one row to one row would be a read-only view, and numba would
+        # compile a second signature of the kernel for it.
+        return np.array(np.broadcast_to(starts, (rows, n)))
     if starts.shape != (rows, n):
         raise ValueError(
             f"q0 must have shape ({n},) (one start) or ({rows}, {n}) (one per target), got "

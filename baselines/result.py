@@ -88,8 +88,16 @@ def shape_metrics_batch(
     total = np.empty(rows)
     largest = np.empty(rows)
     crossings = np.empty(rows, dtype=np.int64)
-    _shape_rows(angles, lengths, total, largest, crossings)
+    # Read-only views whatever the caller's arrays (the solvers' are read-only): numba compiles
+    # one signature per writability, and the cache then holds the one every call uses.
+    _shape_rows(_read_only(angles), _read_only(lengths), total, largest, crossings)
     return total, largest, crossings
+
+
+def _read_only(array: FloatArray) -> FloatArray:
+    view = array.view()
+    view.flags.writeable = False
+    return view
 
 
 @numba.njit(cache=True, nogil=True)

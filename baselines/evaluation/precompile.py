@@ -65,7 +65,9 @@ def warm_envs() -> None:
             vector = NLinkChainVectorEnv(2, autoreset_mode=autoreset, max_cycles=2, **kwargs)
             vector.reset(seed=0)
             for _ in range(_STEPS):
+                # float32 actions as a learner gives them, float64 as a baseline policy does.
                 vector.step(vector.action_space.sample())
+                vector.step(vector.action_space.sample().astype(np.float64))
             vector.close()
     _step_env(gym.make("NLinkChainGoal-v0", n_links=5))
     learned = load_learned(10.0)
