@@ -17,17 +17,16 @@ lockstep and CCD and iCCD in cyclic mode one episode at a time, all on the episo
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Sequence
 from pathlib import Path
 from types import SimpleNamespace
-from typing import IO, Any
+from typing import Any
 
 from baselines.evaluation.episodes import (
-    EPISODE_COLUMNS,
     run_episodes,
     run_episodes_lockstep,
     summarize_by_policy,
+    write_episodes,
 )
 from baselines.evaluation.table import write_atomic
 from baselines.policies import CCDPolicy, ICCDPolicy
@@ -157,14 +156,9 @@ def _write_tables(
     seed: int,
     start: str,
 ) -> None:
-    def episodes(handle: IO[str]) -> None:
-        writer = csv.DictWriter(handle, fieldnames=list(EPISODE_COLUMNS), extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-
-    write_atomic(directory / EPISODES_CSV, episodes)
+    write_episodes(directory / EPISODES_CSV, rows)
     EVAL_TABLE.write(directory / EVAL_CSV, [eval_row(row["n_links"], row) for row in table])
-    (directory / EVAL_MD).write_text(_markdown(table, args, seed, start))
+    write_atomic(directory / EVAL_MD, _markdown(table, args, seed, start))
 
 
 def _markdown(table: Sequence[dict[str, Any]], args: Args, seed: int, start: str) -> str:
