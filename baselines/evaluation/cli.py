@@ -72,12 +72,9 @@ class _DefaultsFormatter(argparse.HelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
-        if (
-            "default" in text
-            or action.required
-            or action.default is argparse.SUPPRESS
-            or not action.option_strings
-        ):
+        if action.required:
+            return f"{text} (required)"
+        if "default" in text or action.default is argparse.SUPPRESS or not action.option_strings:
             return text
         if action.nargs == 0:  # a switch
             return f"{text} (default: {'on' if action.default else 'off'})"
@@ -193,7 +190,11 @@ def _add_paper_parser(subparsers: Any) -> None:
         metavar="DIR",
         help="evaluate the exported policy in DIR instead of the shipped one (implies --learned)",
     )
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="hide the progress (a bar on a terminal, else a line per tenth of the work)",
+    )
     parser.set_defaults(handler=functools.partial(_paper_command, parser))
 
 
@@ -367,8 +368,16 @@ def _add_policies_parser(subparsers: Any) -> None:
         metavar="S",
         help=f"largest joint move per step [deg] ({required})",
     )
-    parser.add_argument("--episodes", type=_positive_int, required=True, metavar="E")
-    parser.add_argument("--seed", type=_nonnegative_int, required=True, metavar="K")
+    parser.add_argument(
+        "--episodes", type=_positive_int, required=True, metavar="E", help="episodes per policy"
+    )
+    parser.add_argument(
+        "--seed",
+        type=_nonnegative_int,
+        required=True,
+        metavar="K",
+        help="episode e is reset(seed=K + e), the same episodes for every policy",
+    )
     parser.add_argument(
         "--action-mode",
         choices=("joints", "cyclic"),
@@ -447,8 +456,8 @@ def _add_policies_parser(subparsers: Any) -> None:
         "--no-progress",
         action="store_true",
         help=(
-            "hide the progress (by default a bar over the episodes when stderr is a terminal, "
-            "else a line per policy as its episodes finish)"
+            "hide the progress (a bar over the episodes when stderr is a terminal, else a line "
+            "per policy as its episodes finish)"
         ),
     )
     parser.set_defaults(handler=functools.partial(_policies_command, parser))
