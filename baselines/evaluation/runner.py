@@ -113,12 +113,6 @@ DEFAULT_PAPER_OUT = Path("results/paper")
 # ---------------------------------------------------------------------------------------------
 
 
-def _progress(
-    total: int, initial: int, enabled: bool, desc: str = "nlink-eval paper", unit: str = "solve"
-) -> Progress:
-    return Progress(desc, total, unit=unit, initial=initial, enabled=enabled)
-
-
 def _run_serial(keys: Sequence[Key], sink: Callable[[ResultRow], None], grid: Grid) -> None:
     for key in keys:
         try:
@@ -249,7 +243,9 @@ def _run_study(
     ``ours``.
     """
     total = len(units(grid))
-    bar = _progress(total, total - len(todo), progress, "nlink-eval distribution", "n")
+    bar = Progress(
+        "nlink-eval distribution", total, unit="n", initial=total - len(todo), enabled=progress
+    )
     try:
         with DISTRIBUTION.appender(path) as appender:
             for n in todo:
@@ -290,7 +286,9 @@ def _run_learned(
     Each row is appended, and flushed, as its episode ends, and recorded in ``ours``.
     """
     total = len(suite.n_values)
-    bar = _progress(total, total - len(todo), progress, "nlink-eval learned", "n")
+    bar = Progress(
+        "nlink-eval learned", total, unit="n", initial=total - len(todo), enabled=progress
+    )
     try:
         with LEARNED.appender(path) as appender:
 
@@ -365,7 +363,13 @@ def _run_locked(
         keys = grid.keys()
         todo = [key for key in keys if key not in kept]
         used = max(1, min(workers, len(todo)))
-        bar = _progress(len(keys), len(keys) - len(todo), progress)
+        bar = Progress(
+            "nlink-eval paper",
+            len(keys),
+            unit="solve",
+            initial=len(keys) - len(todo),
+            enabled=progress,
+        )
 
         try:
             with RESULTS.appender(results) as appender:
