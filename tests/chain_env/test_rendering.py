@@ -6,6 +6,7 @@ import pickle
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -144,3 +145,59 @@ def test_no_plotting_library_is_imported_by_the_package() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+_REFERENCE = Path(__file__).parent / "data" / "render_reference.npz"
+
+
+def _reference_cases() -> list[tuple[int, dict[str, np.ndarray]]]:
+    with np.load(_REFERENCE) as data:
+        return [
+            (i, {key: data[f"{key}_{i}"] for key in _REFERENCE_KEYS})
+            for i in range(int(data["count"]))
+        ]
+
+
+_REFERENCE_KEYS = ("positions", "target", "error_limit", "reach", "frame")
+
+
+@pytest.mark.parametrize(
+    ("index", "case"), [pytest.param(i, case, id=f"frame_{i}") for i, case in _reference_cases()]
+)
+def test_frames_equal_the_reference_bit_for_bit(index: int, case: dict[str, np.ndarray]) -> None:
+    # render_reference.npz holds 39 frames of the raster as it was before it was sped up (issue
+    # 18, item 17; rendering.py at 98b4ed7): n from 1 to 1000, 16 to 1000 px, own lengths, an
+    # inner radius, reached and far targets, rings that leave the frame, repeated points, and
+    # three frames of registered envs (the last three), drawn twice so that the cache is used.
+    reach = case["reach"]
+    frame = case["frame"]
+    for _ in range(2):
+        got = rendering.render_frame(
+            case["positions"],
+            case["target"],
+            float(case["error_limit"]),
+            reach=None if reach.size == 0 else (float(reach[0]), float(reach[1])),
+            size=frame.shape[0],
+        )
+        assert got.flags.writeable
+        np.testing.assert_array_equal(got, frame)
+        got[...] = 0  # a caller that scribbles on its frame leaves the next one intact
+
+
+@pytest.mark.parametrize(
+    ("env_id", "seed", "steps", "index"),
+    [
+        ("NLinkChain-n10-joints-v0", 3, 5, 36),
+        ("NLinkChain-n100-cyclic-v0", 4, 7, 37),
+        ("NLinkChainGoal-n20-joints-v0", 5, 2, 38),
+    ],
+)
+def test_env_frames_equal_the_reference(env_id: str, seed: int, steps: int, index: int) -> None:
+    env = gym.make(env_id, render_mode="rgb_array")
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    for _ in range(steps):
+        env.step(env.action_space.sample())
+    with np.load(_REFERENCE) as data:
+        np.testing.assert_array_equal(env.render(), data[f"frame_{index}"])
+    env.close()
