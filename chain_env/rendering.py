@@ -6,7 +6,9 @@ the reachable annulus (light grey), the axes through the base, the links (colour
 purple at the base to green at the tip, so that the order stays readable when 100 links are
 2 pixels long each), the joints (as dots, once a link is long enough on screen for a dot to be
 seen), the base, the target (a red ring of radius ``max(error_limit, 6 px)``, green once
-reached) and the end point (an orange dot).
+reached) and the end point (an orange dot). What depends on the frame's geometry alone (the
+annulus, the axes, the outlines: a per-pixel pass) is drawn once per geometry and kept, so a
+frame of an episode costs a copy and the strokes of the chain and the target.
 
 :class:`HumanWindow` shows frames in a matplotlib window. matplotlib is imported on the first
 frame, never at module import, and with a non-interactive backend (a headless machine) the
@@ -15,6 +17,7 @@ frames are drawn but no window is opened and nothing warns.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -60,28 +63,37 @@ def world_to_pixel(
     return np.stack(((extent - p[..., 1]) * scale, (p[..., 0] + extent) * scale), axis=-1)
 
 
+@functools.lru_cache(maxsize=64)
 def _disk_offsets(radius: float) -> npt.NDArray[np.int64]:
+    """The (row, column) offsets of a disk of ``radius`` px (read-only; few radii recur)."""
     r = max(0, math.ceil(radius))
     dr, dc = np.mgrid[-r : r + 1, -r : r + 1]
     keep = dr * dr + dc * dc <= radius * radius + 0.25
-    return np.stack((dr[keep], dc[keep]), axis=-1)
+    offsets = np.stack((dr[keep], dc[keep]), axis=-1)
+    offsets.flags.writeable = False
+    return offsets
 
 
 def _stamp(img: UInt8Image, centers: npt.NDArray[np.float64], radius: float, color: Any) -> None:
-    """Paint a disk of ``radius`` px at every (row, column) centre; ``color`` (3,) or (k, 3)."""
+    """Paint a disk of ``radius`` px at every (row, column) centre; ``color`` (3,) or (k, 3).
+
+    ``img`` is C-contiguous (both callers make it so): it is written through a flat view.
+    """
     if centers.size == 0:
         return
     offsets = _disk_offsets(radius)
     base = np.rint(centers).astype(np.int64)
-    cells = (base[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+    rows = (base[:, 0, None] + offsets[None, :, 0]).ravel()
+    cols = (base[:, 1, None] + offsets[None, :, 1]).ravel()
+    h, w = img.shape[:2]
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    # One flat index per cell, written in the same order as (row, column) pairs: where disks
+    # overlap, the last one still wins.
+    cells = (rows * w + cols)[inside]
     colors = np.asarray(color, dtype=np.uint8)
     if colors.ndim == 2:
-        colors = np.repeat(colors, offsets.shape[0], axis=0)
-    h, w = img.shape[:2]
-    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
-    if colors.ndim == 2:
-        colors = colors[inside]
-    img[cells[inside, 0], cells[inside, 1]] = colors
+        colors = np.repeat(colors, offsets.shape[0], axis=0)[inside]
+    img.reshape(-1, 3)[cells] = colors
 
 
 def _segment_samples(
@@ -103,6 +115,37 @@ def _link_colors(n: int) -> npt.NDArray[np.uint8]:
     lo = np.minimum(np.floor(s).astype(np.int64), len(_LINK_STOPS) - 2)
     frac = (s - lo)[:, None]
     return np.rint(_LINK_STOPS[lo] * (1.0 - frac) + _LINK_STOPS[lo + 1] * frac).astype(np.uint8)
+
+
+def _background(size: int, extent: float, r_min: float, r_max: float) -> UInt8Image:
+    """The frame without the chain and the target, drawn pixel by pixel (read-only).
+
+    It depends on the frame's geometry alone, which stays the same from frame to frame of an
+    episode (a target inside the reach leaves ``extent`` at ``MARGIN * r_max``), so
+    :func:`render_frame` keeps the last few (:data:`_cached_background`): per pixel it is most
+    of a frame's cost.
+    """
+    scale = (size - 1) / (2.0 * extent)
+    # hypot of a column term and a row term, broadcast: the same floats as over a full mgrid.
+    index = np.arange(size)
+    radius = np.hypot(index[None, :] / scale - extent, extent - index[:, None] / scale)
+    inside = (radius <= r_max) & (radius >= r_min)
+    palette = np.array((_BACKGROUND, _WORKSPACE), dtype=np.uint8)
+    img = np.take(palette, inside.view(np.uint8), axis=0)
+    centre = world_to_pixel(np.zeros(2), extent, size)
+    img[round(float(centre[0])), :] = _AXES
+    img[:, round(float(centre[1]))] = _AXES
+    for r in (r_min, r_max):
+        if r > 0:
+            angles = np.linspace(0.0, 2.0 * np.pi, max(64, int(4 * np.pi * r * scale)))
+            ring = np.stack((r * np.cos(angles), r * np.sin(angles)), axis=-1)
+            _stamp(img, world_to_pixel(ring, extent, size), 0.0, _OUTLINE)
+    img.flags.writeable = False
+    return img
+
+
+_CACHED_SIZE = 1024  # [px] larger frames are rare; 8 cached 1024 px backgrounds take 24 MiB
+_cached_background = functools.lru_cache(maxsize=8)(_background)
 
 
 def render_frame(
@@ -144,21 +187,8 @@ def render_frame(
     r_min, r_max = (0.0, float(links.sum())) if reach is None else map(float, reach)
     extent = MARGIN * max(r_max, float(np.hypot(*t)), float(np.abs(p).max()), 1e-9)
     scale = (size - 1) / (2.0 * extent)  # [px per world unit]
-
-    img = np.empty((size, size, 3), dtype=np.uint8)
-    img[...] = _BACKGROUND
-    rows, cols = np.mgrid[0:size, 0:size]
-    radius = np.hypot(cols / scale - extent, extent - rows / scale)
-    img[(radius <= r_max) & (radius >= r_min)] = _WORKSPACE
-    centre = world_to_pixel(np.zeros(2), extent, size)
-    img[round(float(centre[0])), :] = _AXES
-    img[:, round(float(centre[1]))] = _AXES
-    for r in (r_min, r_max):
-        if r > 0:
-            angles = np.linspace(0.0, 2.0 * np.pi, max(64, int(4 * np.pi * r * scale)))
-            ring = np.stack((r * np.cos(angles), r * np.sin(angles)), axis=-1)
-            _stamp(img, world_to_pixel(ring, extent, size), 0.0, _OUTLINE)
-
+    draw = _cached_background if size <= _CACHED_SIZE else _background
+    img = draw(int(size), extent, r_min, r_max).copy()
     pix = world_to_pixel(p, extent, size)
     n = p.shape[0] - 1
     link_px = float(links.mean()) * scale

@@ -184,6 +184,21 @@ def test_frames_equal_the_reference_bit_for_bit(index: int, case: dict[str, np.n
         got[...] = 0  # a caller that scribbles on its frame leaves the next one intact
 
 
+def test_uncached_frames_equal_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Frames over _CACHED_SIZE px draw their background afresh: the same pixels.
+    monkeypatch.setattr(rendering, "_CACHED_SIZE", 0)
+    for _, case in _reference_cases()[::5]:
+        reach = case["reach"]
+        got = rendering.render_frame(
+            case["positions"],
+            case["target"],
+            float(case["error_limit"]),
+            reach=None if reach.size == 0 else (float(reach[0]), float(reach[1])),
+            size=case["frame"].shape[0],
+        )
+        np.testing.assert_array_equal(got, case["frame"])
+
+
 @pytest.mark.parametrize(
     ("env_id", "seed", "steps", "index"),
     [
