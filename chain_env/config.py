@@ -141,13 +141,17 @@ class ChainConfig:
         n_links=5)`` and ``gymnasium.make(id, config=ChainConfig(n_links=5))`` are the same.
 
         Raises:
-            ValueError: On an unknown setting name, a ``config`` that is not a
-                :class:`ChainConfig`, or any invalid value.
+            UnknownSettingError: On an unknown setting name (a ``TypeError``, as Python's own
+                for an unexpected keyword argument, and a ``ValueError``).
+            ValueError: On a ``config`` that is not a :class:`ChainConfig`, or any invalid
+                value.
         """
         unknown = sorted(set(settings) - set(settings_names()))
         if unknown:
-            raise ValueError(
-                f"unknown setting(s) {unknown}; the settings are {list(settings_names())}"
+            more = f" (and {', '.join(map(repr, unknown[1:]))})" if unknown[1:] else ""
+            raise UnknownSettingError(
+                f"{cls.__name__}.__init__() got an unexpected keyword argument {unknown[0]!r}"
+                f"{more}; the settings are {list(settings_names())}"
             )
         if config is None:
             return cls(**settings)
@@ -227,6 +231,17 @@ class ChainConfig:
 def settings_names() -> tuple[str, ...]:
     """The names of :class:`ChainConfig`'s fields, in order."""
     return tuple(f.name for f in dataclasses.fields(ChainConfig))
+
+
+class UnknownSettingError(TypeError, ValueError):
+    """A setting name that :class:`ChainConfig` does not have, worded as Python words it.
+
+    A ``TypeError`` because that is what an unexpected keyword argument is, and what clients
+    that probe a constructor catch (TorchRL's ``GymEnv`` passes ``frameskip=`` and drops it on
+    a TypeError saying "unexpected keyword argument 'frameskip'"); a ``ValueError`` as well, so
+    that the refusals of bad settings that catch ``ValueError`` (the command lines' exit 2)
+    still catch it.
+    """
 
 
 def _caller_level() -> int:

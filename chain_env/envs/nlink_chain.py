@@ -194,7 +194,10 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
                 replacing those of ``config``.
 
         Raises:
-            ValueError: On an unknown setting or an invalid value (named in the message).
+            TypeError: On an unknown setting, in Python's words ("__init__() got an unexpected
+                keyword argument 'frameskip'"; also a ValueError,
+                :class:`~chain_env.config.UnknownSettingError`).
+            ValueError: On an invalid value (named in the message).
         """
         config = ChainConfig.from_settings(config, **self._default_settings(config, settings))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

@@ -112,10 +112,12 @@ def test_every_env_and_solve_reject_the_same_settings(settings: dict[str, Any], 
 
 
 def test_unknown_setting_is_named() -> None:
-    with pytest.raises(ValueError, match="'n_link'"):
+    # A TypeError in Python's words (issue 18, item 14), still a ValueError for the refusals.
+    with pytest.raises(TypeError, match="unexpected keyword argument 'n_link'") as info:
         gym.make("NLinkChain-v0", n_link=3)
-    with pytest.raises(ValueError, match="'n_link'"):
-        ChainConfig.from_settings(None, n_link=3)
+    assert isinstance(info.value, ValueError)
+    with pytest.raises(TypeError, match=r"argument 'a' \(and 'n_link'\); the settings are"):
+        ChainConfig.from_settings(None, n_link=3, a=1)
     with pytest.raises(ValueError, match="config must be a ChainConfig"):
         NLinkChainEnv(5)  # type: ignore[arg-type]
 

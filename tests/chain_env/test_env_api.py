@@ -217,3 +217,62 @@ def test_rgb_array_frame(env_id: str) -> None:
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert frame.min() < frame.max()
     env.close()
+
+
+def _torchrl_make(env_id: str, frame_skip: int = 4, **kwargs: Any) -> tuple[Any, int]:
+    """TorchRL's ``GymEnv._build_env`` rule (torchrl/envs/libs/gym.py), without torchrl.
+
+    It passes ``frameskip=`` and drops it only on a TypeError whose message holds
+    ``"unexpected keyword argument 'frameskip'"`` (``ACCEPTED_TYPE_ERRORS``); any other error
+    goes up. Returns ``(env, the frame skip its wrapper applies)``.
+    """
+    kwargs["frameskip"] = frame_skip
+    try:
+        return gym.make(env_id, disable_env_checker=True, **kwargs), 1
+    except TypeError as err:
+        if "unexpected keyword argument 'frameskip'" not in str(err):
+            raise
+        skip = kwargs.pop("frameskip")
+        return gym.make(env_id, disable_env_checker=True, **kwargs), skip
+
+
+@pytest.mark.parametrize(
+    "env_id",
+    ["NLinkChain-v0", "NLinkChainGoal-v0", *chain_env.SUITE_IDS[:2], chain_env.GOAL_SUITE_IDS[0]],
+)
+def test_torchrl_frameskip_rule_builds_every_env(env_id: str) -> None:
+    env, skip = _torchrl_make(env_id, render_mode="rgb_array")
+    assert skip == 4  # the wrapper repeats actions, the env never saw frameskip
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    env.close()
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: gym.make("NLinkChain-v0", frameskip=4),
+        lambda: gym.make("NLinkChain-n10-joints-v0", frameskip=4),
+        lambda: gym.make("NLinkChainGoal-n10-joints-v0", frameskip=4),
+        lambda: gym.make_vec(
+            "NLinkChain-n10-joints-v0", 2, vectorization_mode="vector_entry_point", frameskip=4
+        ),
+        lambda: chain_env.NLinkChainEnv(frameskip=4),
+        lambda: chain_env.NLinkChainGoalEnv(frameskip=4),
+        lambda: chain_env.NLinkChainVectorEnv(2, frameskip=4),
+    ],
+    ids=["make", "make-suite", "make-goal-suite", "make_vec", "env", "goal-env", "vector-env"],
+)
+def test_unknown_keyword_is_a_type_error_in_pythons_words(build: Any) -> None:
+    with pytest.raises(
+        TypeError, match=r"__init__\(\) got an unexpected keyword argument 'frameskip'"
+    ):
+        build()
+
+
+def test_bad_values_stay_value_errors() -> None:
+    with pytest.raises(ValueError, match="n_links") as info:
+        gym.make("NLinkChain-v0", n_links=0)
+    assert not isinstance(info.value, TypeError)
+    with pytest.raises(ValueError, match="action_mode"):
+        chain_env.NLinkChainVectorEnv(2, action_mode="both")
