@@ -14,9 +14,19 @@ Only ``time_s`` differs (one wall time for the whole batch).
   of :func:`baselines.solve.solve` in this thread.
 
 Input is validated as :func:`~baselines.solve.solve` validates it (the chain's settings through
-:class:`~chain_env.config.ChainConfig`); a malformed target row, start or ``workers`` raises
-``ValueError`` naming it. Targets outside the reachable annulus are solved anyway, reported as
-not reached (unless the end point gets within the limit), with one warning for the batch.
+:class:`~chain_env.config.ChainConfig`, the arrays through
+:func:`~chain_env.config.real_array`, the env's rule: real numbers only); a malformed target
+row, start or ``workers`` raises ``ValueError`` naming it (the first bad rows, never the whole
+input). Targets outside the reachable annulus are solved anyway, reported as not reached
+(unless the end point gets within the limit), with one warning for the batch. A batch whose
+arrays would exceed :data:`~chain_env.constants.MAX_ARRAY_BYTES` (16 GiB, estimated from ``N``
+and ``n`` before anything is allocated) is refused with a ``ValueError`` naming the sizes.
+
+Threads: :func:`solve_batch` may be called from several Python threads at once. Under numba's
+``workqueue`` threading layer (its fallback where neither TBB nor OpenMP is present, see
+``numba.threading_layer()``), which aborts the process on concurrent parallel calls, the
+compiled calls take turns on a module lock; under TBB and OpenMP they run side by side. The
+results are the same either way.
 
 >>> import numpy as np
 >>> from baselines.solve import solve
@@ -27,8 +37,10 @@ not reached (unless the end point gets within the limit), with one warning for t
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import threading
 import time
 import types
 import warnings
@@ -43,8 +55,16 @@ import numpy.typing as npt
 from baselines.cores import check_workers
 from baselines.kernels import end_error, solve_cyclic_rows
 from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
-from baselines.solve import _chain_of, _check_method, _solve_sequence
-from chain_env.constants import DEFAULT_ERROR_LIMIT
+from baselines.solve import (
+    _chain_of,
+    _check_method,
+    _finite_rows,
+    _real_rows,
+    _rows_text,
+    _solve_sequence,
+)
+from chain_env.config import short_repr
+from chain_env.constants import DEFAULT_ERROR_LIMIT, MAX_ARRAY_BYTES
 from chain_env.kinematics import FloatArray
 from chain_env.task import REACH_RTOL, reach_limits
 
@@ -58,8 +78,8 @@ BoolArray = npt.NDArray[np.bool_]
 
 # Marks a row whose solve did not report an ``extra`` key that other rows report.
 _MISSING = object()
-# How many bad or unreachable row indices a message lists.
-_SHOWN_ROWS = 5
+# About what a looped method's SolveResult of one row holds besides its q (measured).
+_RESULT_BYTES = 768
 
 
 def _readonly(array: npt.ArrayLike, dtype: npt.DTypeLike) -> np.ndarray:
@@ -243,30 +263,14 @@ class BatchResult:
 # ---------------------------------------------------------------------------------------------
 
 
-def _rows_text(rows: np.ndarray) -> str:
-    shown = ", ".join(str(int(k)) for k in rows[:_SHOWN_ROWS])
-    more = f", ... ({rows.size} rows)" if rows.size > _SHOWN_ROWS else ""
-    return f"{shown}{more}"
-
-
 def _check_targets(targets: object) -> FloatArray:
-    if isinstance(targets, (str, bool)) or targets is None:
-        raise ValueError(f"targets must be an (N, 2) array of points, got {targets!r}")
-    try:
-        points = np.array(targets, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ValueError(f"targets must be an (N, 2) array of points, got {targets!r}") from exc
+    points = _real_rows(targets, "targets", "an (N, 2) array of points")
     if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 1:
         raise ValueError(
             f"targets must have shape (N, 2) with N >= 1, got shape {points.shape}"
             + (" (one target: use solve, or targets[None])" if points.shape == (2,) else "")
         )
-    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
-    if bad.size:
-        raise ValueError(
-            f"targets must be finite: row(s) {_rows_text(bad)} are not "
-            f"(row {int(bad[0])} is {points[bad[0]].tolist()})"
-        )
+    _finite_rows(points, "targets")
     return np.ascontiguousarray(points)
 
 
@@ -274,15 +278,10 @@ def _check_starts(q0: object, rows: int, n: int) -> FloatArray:
     """Start angles of every row, shape ``(rows, n)`` (C-contiguous, a fresh array)."""
     if q0 is None:
         return np.zeros((rows, n))
-    if isinstance(q0, (str, bool)):
-        raise ValueError(f"q0 must be ({n},) or ({rows}, {n}) angles, got {q0!r}")
-    try:
-        starts = np.array(q0, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ValueError(f"q0 must be ({n},) or ({rows}, {n}) angles, got {q0!r}") from exc
+    starts = _real_rows(q0, "q0", f"({n},) or ({rows}, {n}) angles")
     if starts.shape == (n,):
         if not np.isfinite(starts).all():
-            raise ValueError(f"q0 must be finite, got {starts.tolist()}")
+            raise ValueError(f"q0 must be finite, got {short_repr(starts.tolist())}")
         # A copy: a broadcast of one row to one row would be a read-only view, and numba would
         # compile a second signature of the kernel for it.
         return np.array(np.broadcast_to(starts, (rows, n)))
@@ -291,10 +290,28 @@ def _check_starts(q0: object, rows: int, n: int) -> FloatArray:
             f"q0 must have shape ({n},) (one start) or ({rows}, {n}) (one per target), got "
             f"shape {starts.shape}"
         )
-    bad = np.flatnonzero(~np.isfinite(starts).all(axis=1))
-    if bad.size:
-        raise ValueError(f"q0 must be finite: row(s) {_rows_text(bad)} are not")
+    _finite_rows(starts, "q0", show=False)
     return np.ascontiguousarray(starts)
+
+
+def _check_memory(rows: int, n: int, compiled: bool) -> None:
+    """Refuse a batch whose arrays would exceed :data:`~chain_env.constants.MAX_ARRAY_BYTES`.
+
+    The estimate, from the sizes before anything is allocated, is the peak of the arrays a
+    batch holds at once, measured (``tracemalloc``): five ``(N, n)`` float64 arrays (the starts,
+    the final joints' cos and sin, ``q`` and the result's read-only copy) and about 16 float64
+    per row (the targets and their copies, the counters, the errors); the looped methods hold a
+    :class:`~baselines.result.SolveResult` per row too (about 700 bytes).
+    """
+    per_row = 8 * (5 * n + 16) + (0 if compiled else _RESULT_BYTES)
+    needed = rows * per_row
+    if needed > MAX_ARRAY_BYTES:
+        raise ValueError(
+            f"a batch of N={rows} targets with n_links={n} would take about {needed:,} bytes "
+            f"({per_row:,} a row), over the bound of {MAX_ARRAY_BYTES:,} "
+            f"(chain_env.constants.MAX_ARRAY_BYTES): split the targets into batches of at most "
+            f"{max(1, MAX_ARRAY_BYTES // per_row):,}"
+        )
 
 
 def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
@@ -362,20 +379,35 @@ def _end_errors(
 
 
 _compiled = False
+# numba's workqueue threading layer (its fallback where neither TBB nor OpenMP is present) is
+# not threadsafe: two threads in its parallel region at once abort the process ("Concurrent
+# access has been detected"). Under it the compiled calls take turns on this lock; TBB and
+# OpenMP run them side by side.
+_WORKQUEUE_LOCK = threading.Lock()
+_take_turns = True  # until the first call has started the threading layer and it is known
 
 
 def _ensure_compiled() -> None:
-    # Compile (or load from numba's cache) outside the timed region, once per process.
-    global _compiled
+    # Compile (or load from numba's cache) outside the timed region, once per process; the
+    # first parallel call starts numba's threading layer, so it takes the lock too.
+    global _compiled, _take_turns
     if not _compiled:
-        one = np.zeros(1, dtype=np.int64)
-        point = np.full((1, 2), 0.5)
-        _cyclic_batch(
-            np.ones(1), np.zeros((1, 1)), point, 1.0, 0.0, True, 1e-4, 1, False,
-            np.ones((1, 1)), np.zeros((1, 1)), one, one.copy(), one.copy(), 1,
-        )  # fmt: skip
-        _end_errors(np.zeros((1, 1)), np.ones(1), point, np.zeros(1), 1)
-        _compiled = True
+        with _WORKQUEUE_LOCK:
+            if not _compiled:
+                one = np.zeros(1, dtype=np.int64)
+                point = np.full((1, 2), 0.5)
+                _cyclic_batch(
+                    np.ones(1), np.zeros((1, 1)), point, 1.0, 0.0, True, 1e-4, 1, False,
+                    np.ones((1, 1)), np.zeros((1, 1)), one, one.copy(), one.copy(), 1,
+                )  # fmt: skip
+                _end_errors(np.zeros((1, 1)), np.ones(1), point, np.zeros(1), 1)
+                _take_turns = numba.threading_layer() == "workqueue"
+                _compiled = True
+
+
+def _parallel_region() -> contextlib.AbstractContextManager[Any]:
+    """The guard of the compiled parallel calls: the lock under workqueue, else none."""
+    return _WORKQUEUE_LOCK if _take_turns else contextlib.nullcontext()
 
 
 def _solve_cyclic(
@@ -402,19 +434,21 @@ def _solve_cyclic(
     _ensure_compiled()
     # More threads than rows would only wait for each other.
     threads = max(1, min(workers, rows, numba.config.NUMBA_NUM_THREADS))
+    # numba's thread count is this thread's own setting (set_num_threads is thread-local).
     previous = numba.get_num_threads()
     numba.set_num_threads(threads)
     try:
-        clock = time.perf_counter()
-        _cyclic_batch(
-            lengths_arg, starts, points, *constants, method == "iccd", zc, zs, cycles,
-            position_updates, moves, threads,
-        )  # fmt: skip
-        elapsed = time.perf_counter() - clock
-        # As solve: numpy's atan2 (the C library's differs in the last bit), then the compiled
-        # wrap and forward-kinematics error.
-        q = np.arctan2(zs, zc)
-        _end_errors(q, lengths_arg, points, final_error, threads)
+        with _parallel_region():
+            clock = time.perf_counter()
+            _cyclic_batch(
+                lengths_arg, starts, points, *constants, method == "iccd", zc, zs, cycles,
+                position_updates, moves, threads,
+            )  # fmt: skip
+            elapsed = time.perf_counter() - clock
+            # As solve: numpy's atan2 (the C library's differs in the last bit), then the
+            # compiled wrap and forward-kinematics error.
+            q = np.arctan2(zs, zc)
+            _end_errors(q, lengths_arg, points, final_error, threads)
     finally:
         numba.set_num_threads(previous)
     return BatchResult(
@@ -518,11 +552,16 @@ def solve_batch(
         workers: Threads of the compiled call; ``None`` for every available core. More than the
             cores warns and is capped.
 
+    Safe to call from several threads at once under every numba threading layer (under
+    ``workqueue`` the compiled calls take turns; module docstring).
+
     Returns:
         A :class:`BatchResult` of ``N`` rows.
 
     Raises:
-        ValueError: On an unknown method or a malformed argument (named in the message).
+        ValueError: On an unknown method, a malformed argument (named in the message; a
+            kind other than real numbers as in the env's actions) or a batch over
+            :data:`~chain_env.constants.MAX_ARRAY_BYTES` (naming ``N``, ``n`` and the bytes).
     """
     if n_links is None or max_step_deg is None:
         raise ValueError("n_links and max_step_deg are required")
@@ -531,6 +570,7 @@ def solve_batch(
     chain = _chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, None)
     lengths = chain.lengths
     points = _check_targets(targets)
+    _check_memory(points.shape[0], lengths.shape[0], name in COMPILED_METHODS)
     starts = _check_starts(q0, points.shape[0], lengths.shape[0])
     threads = check_workers(workers)
     _warn_unreachable(points, lengths)

@@ -44,7 +44,7 @@ import numpy.typing as npt
 from baselines.kernels import end_error, run_cyclic, solve_cyclic
 from baselines.result import SolveResult
 from chain_env import task
-from chain_env.config import ChainConfig
+from chain_env.config import ChainConfig, real_array, short_repr
 from chain_env.constants import DEFAULT_PATH_SPACING
 from chain_env.kinematics import FloatArray, end_point, validate_angles, validate_point
 
@@ -186,7 +186,38 @@ def _check_target(target: object, lengths: FloatArray) -> FloatArray:
         raise ValueError(
             f"target must be a paper point 1, 2 or 3 or an (x, y) pair, got {target!r}"
         )
-    return validate_point(target, "target")
+    return validate_point(real_array(target, "target", "an (x, y) pair of real numbers"), "target")
+
+
+def _check_start(q0: object, n: int) -> FloatArray:
+    """``q0`` of one solve as a fresh float64 array of shape ``(n,)`` (real numbers only)."""
+    return validate_angles(real_array(q0, "q0", f"{n} real numbers"), n, "q0")
+
+
+def _rows_text(rows: np.ndarray) -> str:
+    """Row indices for a message: the first :data:`_SHOWN_ROWS`, then how many in all."""
+    shown = ", ".join(str(int(k)) for k in rows[:_SHOWN_ROWS])
+    more = f", ... ({rows.size} rows)" if rows.size > _SHOWN_ROWS else ""
+    return f"{shown}{more}"
+
+
+def _real_rows(value: object, name: str, what: str) -> FloatArray:
+    """``value`` (a path, a batch's rows) as a fresh float64 array, if it is real numbers.
+
+    Raises ``ValueError`` on a bool, a string, ``None`` or a kind other than real numbers
+    (:func:`chain_env.config.real_array`: a list's first bad row named, never the whole list).
+    """
+    if isinstance(value, (bool, str)) or value is None:
+        raise ValueError(f"{name} must be {what}, got {short_repr(value)}")
+    return np.array(real_array(value, name, what), dtype=np.float64)
+
+
+def _finite_rows(rows: FloatArray, name: str, show: bool = True) -> None:
+    """Raise ``ValueError`` naming the rows of the 2-D ``rows`` that hold a NaN or inf."""
+    bad = np.flatnonzero(~np.isfinite(rows).all(axis=1))
+    if bad.size:
+        first = f" (row {int(bad[0])} is {short_repr(rows[bad[0]].tolist())})" if show else ""
+        raise ValueError(f"{name} must be finite: row(s) {_rows_text(bad)} are not{first}")
 
 
 def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
@@ -221,7 +252,7 @@ def _prepare(
     name = _check_method(method)
     chain = _chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, config)
     n = chain.lengths.shape[0]
-    start = np.zeros(n) if q0 is None else validate_angles(q0, n, "q0")
+    start = np.zeros(n) if q0 is None else _check_start(q0, n)
     return name, chain.lengths, start, chain.max_step, chain.error_limit, chain.cap
 
 
@@ -244,6 +275,8 @@ _CHAINS: dict[tuple[Any, ...], _Chain] = {}
 _CHAIN_CACHE_SIZE = 512
 _SCALARS = frozenset({type(None), int, float})
 _REACH_MARGIN = 1e-12
+# How many bad or unreachable row indices a message lists.
+_SHOWN_ROWS = 5
 
 
 def _new_chain(chain: ChainConfig) -> _Chain:
@@ -477,12 +510,13 @@ def solve(
         A :class:`~baselines.result.SolveResult` with ``waypoints = 1``.
 
     Raises:
-        ValueError: On an unknown method or a malformed argument (named in the message).
+        ValueError: On an unknown method or a malformed argument (named in the message); the
+            arrays are real numbers, as the env's actions (:func:`chain_env.config.real_array`).
     """
     name = _check_method(method)
     chain = _chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, config)
     n = chain.lengths.shape[0]
-    start = chain.straight if q0 is None else validate_angles(q0, n, "q0")
+    start = chain.straight if q0 is None else _check_start(q0, n)
     if target is None:
         raise ValueError("target is required: a paper point 1, 2 or 3 or an (x, y) pair")
     x, y = _target_of(target, chain)
@@ -549,16 +583,12 @@ def solve_path(
     else:
         if isinstance(path, (bool, str)):
             raise ValueError(f"path must be 1, 2, 3 or an (m, 2) array of waypoints, got {path!r}")
-        try:
-            waypoints = np.array(path, dtype=np.float64)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ValueError(f"path must be an (m, 2) array of waypoints, got {path!r}") from exc
+        waypoints = _real_rows(path, "path", "an (m, 2) array of waypoints")
         if waypoints.ndim != 2 or waypoints.shape[1] != 2 or waypoints.shape[0] < 1:
             raise ValueError(
                 f"path must be an (m, 2) array of waypoints with m >= 1, got shape "
                 f"{waypoints.shape}"
             )
-        if not np.isfinite(waypoints).all():
-            raise ValueError(f"path waypoints must be finite, got {waypoints.tolist()}")
+        _finite_rows(waypoints, "path waypoints")
         _warn_unreachable(waypoints, lengths)
     return _solve_sequence(name, lengths, start, waypoints, step, limit, cap)

@@ -62,7 +62,7 @@ import numpy.typing as npt
 from chain_env.config import ChainConfig
 from chain_env.kinematics import reach_limits
 from chain_env.reward import log_scale
-from chain_env.task import FINE_SCALE
+from chain_env.task import FINE_SCALE, observation_size
 
 __all__ = [
     "COUNTER_ROWS",
@@ -86,6 +86,7 @@ __all__ = [
     "new_params",
     "new_state",
     "scratch_rows",
+    "vector_bytes",
 ]
 
 # Rows of ``counters``.
@@ -144,6 +145,24 @@ def columns(m: int) -> int:
     """
     padded = -(-m // 8) * 8
     return padded if (padded // 8) % 2 else padded + 8
+
+
+# What a vector env holds per sub-env besides its arrays (its generator, the per-env info and
+# counters; measured with tracemalloc).
+_SUB_ENV_BYTES = 2560
+
+
+def vector_bytes(n: int, m: int, cyclic: bool) -> int:
+    """About how many bytes a vector env of ``m`` chains of ``n`` links holds at its peak.
+
+    Per sub-env: the float64 ``state`` and ``scratch`` columns, about six float32 observation
+    rows (the observations, the final ones, the observation space's bounds, a step's returned
+    copy), four float32 action rows (the action space's bounds, a step's actions) and
+    :data:`_SUB_ENV_BYTES`; within 20 % of ``tracemalloc``'s peak from 1 to 2,000 links.
+    Computed from the sizes alone, before anything is allocated.
+    """
+    rows = float_rows(n) + scratch_rows(n)
+    return m * (8 * rows + 4 * (6 * observation_size(n, cyclic) + 4 * n) + _SUB_ENV_BYTES)
 
 
 def new_params(config: ChainConfig) -> npt.NDArray[np.float64]:

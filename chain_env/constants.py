@@ -15,6 +15,7 @@ __all__ = [
     "DEFAULT_PATH_SPACING",
     "GOAL_EPISODE_STEPS",
     "LINK_LENGTH_RANGE",
+    "MAX_ARRAY_BYTES",
     "MAX_CYCLES_PER_LINK",
     "MAX_CYCLE_CAP",
     "MAX_LINKS",
@@ -62,6 +63,16 @@ MAX_WAYPOINTS = 1_000_000
 
 MAX_NUM_ENVS = 2**24
 """Most sub-envs of one vector env."""
+
+MAX_ARRAY_BYTES = 8 * 2**30
+"""Most memory (8 GiB) that one ``solve_batch`` call or one vector env may ask for.
+
+Estimated from the sizes before anything is allocated (``N`` and ``n_links`` of a batch,
+``num_envs`` and ``n_links`` of a vector env); above it the call is refused with a
+``ValueError`` naming the sizes and the estimate, instead of a ``MemoryError`` (or the
+swapping) midway. A fixed bound, the same on every machine: split a larger batch, or use
+fewer sub-envs.
+"""
 
 GOAL_EPISODE_STEPS = 50
 """Default episode of the goal env for HER (Gymnasium-Robotics' reach tasks use 50 steps)."""

@@ -18,6 +18,7 @@ import numpy.typing as npt
 from gymnasium.utils import seeding
 
 from chain_env import _state, _step, task
+from chain_env.config import real_array
 from chain_env.kinematics import FloatArray, forward_kinematics, validate_angles
 
 __all__ = ["SubEnvResets", "TargetSampler"]
@@ -85,10 +86,7 @@ class SubEnvResets:
         """A ``target``/``q`` option as one validated row per reset sub-env (or ``None``)."""
         if value is None:
             return None
-        try:
-            arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ValueError(f"reset option {name!r} must be numbers, got {value!r}") from exc
+        arr = np.asarray(real_array(value, f"reset option {name!r}", "numbers"), dtype=np.float64)
         if arr.shape == (width,):
             arr = np.broadcast_to(arr, (self.num_envs, width))
         elif arr.shape != (self.num_envs, width):

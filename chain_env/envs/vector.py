@@ -88,8 +88,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from chain_env import _state, _step
-from chain_env.config import ChainConfig
-from chain_env.constants import MAX_CYCLE_CAP, MAX_NUM_ENVS
+from chain_env.config import ChainConfig, real_array
+from chain_env.constants import MAX_ARRAY_BYTES, MAX_CYCLE_CAP, MAX_NUM_ENVS
 from chain_env.envs._access import PER_ENV_ATTRIBUTES, SubEnvAccess
 from chain_env.envs._settings import ChainSettings
 from chain_env.envs._vector_resets import SubEnvResets, TargetSampler
@@ -165,6 +165,13 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, SubEnvResets, VectorEnv):
     ) -> None:
         self.num_envs = validate_count("num_envs", num_envs, maximum=MAX_NUM_ENVS)
         config = ChainConfig.from_settings(config, **settings)
+        needed = _state.vector_bytes(config.n_links, self.num_envs, config.cyclic)
+        if needed > MAX_ARRAY_BYTES:
+            raise ValueError(
+                f"num_envs={self.num_envs} sub-envs of n_links={config.n_links} would take about "
+                f"{needed:,} bytes, over the bound of {MAX_ARRAY_BYTES:,} "
+                "(chain_env.constants.MAX_ARRAY_BYTES): use fewer sub-envs or links"
+            )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(
                 f"render_mode of the vector env must be None or 'rgb_array', got {render_mode!r}"
@@ -438,17 +445,7 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, SubEnvResets, VectorEnv):
     def _validate_actions(self, actions: Any) -> npt.NDArray[np.floating]:
         """The actions as a C-contiguous float32 or float64 array (the kernel checks NaN/inf)."""
         shape = self.action_space.shape
-        if type(actions) is np.ndarray:
-            arr = actions
-        else:
-            try:
-                arr = np.asarray(actions)
-            except (TypeError, ValueError, OverflowError) as exc:
-                raise ValueError(
-                    f"actions must be an array of shape {shape}, got {actions!r}"
-                ) from exc
-        if arr.dtype.kind not in "iuf":
-            raise ValueError(f"actions must be real numbers, got dtype {arr.dtype}")
+        arr = real_array(actions, "actions", f"an array of shape {shape} of real numbers")
         if arr.shape != shape:
             raise ValueError(f"actions must have shape {shape}, got shape {arr.shape}")
         if arr.dtype != _F32 and arr.dtype != _F64:  # integers, float16, byte-swapped
