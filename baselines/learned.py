@@ -30,7 +30,6 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +37,14 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from chain_env.constants import DEFAULT_ERROR_LIMIT
+from baselines.learned_settings import (
+    FEATURES_VERSION,
+    LearnedSettings,
+    UnsupportedSettingsError,
+    read_settings,
+)
+from chain_env.constants import DEFAULT_ERROR_LIMIT, MAX_STEP_DEG_LIMIT, MIN_STEP_DEG
+from chain_env.kinematics import validate_positive
 from chain_env.observation import (
     COS_BLOCK,
     END,
@@ -63,6 +69,7 @@ __all__ = [
     "UnsupportedSettingsError",
     "build_mlp",
     "cyclic_joint_features",
+    "expected_shapes",
     "load_learned",
     "save_learned",
 ]
@@ -73,8 +80,6 @@ WEIGHTS_FILE = "cyclic_shared.pt"
 """The actor's ``state_dict`` (tensors only; read with ``torch.load(weights_only=True)``)."""
 SETTINGS_FILE = "cyclic_shared.json"
 """The policy's settings (:class:`LearnedSettings`) and how it was made."""
-FEATURES_VERSION = 1
-"""Version of :func:`cyclic_joint_features`; a settings file of another version is refused."""
 N_CYCLIC_FEATURES = 11
 """Inputs of the shared network (:func:`cyclic_joint_features`, without the CCD action)."""
 _LOG_SCALE = 5.0  # natural logs of lengths over the error limit span about -5..10 here
@@ -312,102 +317,6 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-class UnsupportedSettingsError(ValueError):
-    """The learned policy was not made for these settings (names them and what it supports)."""
-
-
-@dataclass(frozen=True)
-class LearnedSettings:
-    """What the shipped policy is and where it acts (the JSON beside its weights)."""
-
-    action_mode: str = "cyclic"
-    """The env's action mode (``"cyclic"``)."""
-    schedule: str = "ccd"
-    """The cyclic schedule it was trained with and acts in."""
-    max_step_deg: tuple[float, ...] = (10.0,)
-    """The max steps [deg] it supports: those it was trained or validated at."""
-    min_links: int = 1
-    """The shortest chain it supports."""
-    max_links: int = 1000
-    """The longest chain it supports."""
-    error_limit: float = DEFAULT_ERROR_LIMIT
-    """The error limit its features are scaled by (the benchmark's)."""
-    net_arch: tuple[int, ...] = (64, 64)
-    """Hidden layer sizes of the shared network."""
-    activation: str = "tanh"
-    """Its activation (``"tanh"`` or ``"relu"``)."""
-    features_version: int = FEATURES_VERSION
-    """:data:`FEATURES_VERSION` of the features it was trained on."""
-    provenance: Mapping[str, Any] = field(default_factory=dict)
-    """How it was made (training settings, seed, steps, evaluation); informative only."""
-
-    @classmethod
-    def from_json(cls, data: Mapping[str, Any], source: str = "settings") -> LearnedSettings:
-        """Settings from a parsed JSON object; unknown or ill-typed entries are refused.
-
-        Raises:
-            ValueError: Naming the entry (and ``source``) that is unknown, missing a value of
-                the right type, or of another features version.
-        """
-        if not isinstance(data, Mapping):
-            raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"{source}: unknown entries {unknown}")
-        kwargs = dict(data)
-        try:
-            if "max_step_deg" in kwargs:
-                kwargs["max_step_deg"] = tuple(float(v) for v in kwargs["max_step_deg"])
-            if "net_arch" in kwargs:
-                kwargs["net_arch"] = tuple(int(v) for v in kwargs["net_arch"])
-            for name in ("min_links", "max_links", "features_version"):
-                if name in kwargs and (
-                    isinstance(kwargs[name], bool) or not isinstance(kwargs[name], int)
-                ):
-                    raise TypeError(f"{name} must be an integer, got {kwargs[name]!r}")
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{source}: {exc}") from None
-        settings = cls(**kwargs)
-        if settings.features_version != FEATURES_VERSION:
-            raise ValueError(
-                f"{source}: features_version {settings.features_version} is not this "
-                f"package's {FEATURES_VERSION}"
-            )
-        if settings.action_mode != "cyclic":
-            raise ValueError(f"{source}: action_mode {settings.action_mode!r} is not 'cyclic'")
-        return settings
-
-    def to_json(self) -> dict[str, Any]:
-        """The JSON object of :meth:`from_json`."""
-        data = asdict(self)
-        data["max_step_deg"] = list(self.max_step_deg)
-        data["net_arch"] = list(self.net_arch)
-        data["provenance"] = dict(self.provenance)
-        return data
-
-    def check(self, n_links: int, max_step_deg: float, action_mode: str = "cyclic") -> None:
-        """Refuse settings the policy was not made for.
-
-        Raises:
-            UnsupportedSettingsError: Naming the setting and what the policy supports.
-        """
-        if action_mode != self.action_mode:
-            raise UnsupportedSettingsError(
-                f"the learned policy acts in {self.action_mode!r} mode, not {action_mode!r}"
-            )
-        if isinstance(n_links, bool) or not self.min_links <= int(n_links) <= self.max_links:
-            raise UnsupportedSettingsError(
-                f"the learned policy supports n_links {self.min_links}..{self.max_links}, "
-                f"got {n_links!r}"
-            )
-        if not any(math.isclose(float(max_step_deg), v) for v in self.max_step_deg):
-            shown = ", ".join(f"{v:g}" for v in self.max_step_deg)
-            raise UnsupportedSettingsError(
-                f"the learned policy supports max_step_deg {shown}, got {max_step_deg!r}"
-            )
-
-
 class LearnedPolicy:
     """The shipped policy bound to one max step, with SB3's ``predict`` on any ``n``.
 
@@ -488,11 +397,89 @@ def _build_actor(settings: LearnedSettings, max_step_deg: float) -> Any:
     )
 
 
+def expected_shapes(net_arch: Sequence[int]) -> dict[str, tuple[int, ...]]:
+    """The ``state_dict`` of a :class:`CyclicActor` of ``net_arch``: each tensor's name and shape.
+
+    ``trunk.{2 k}`` is the ``k``-th hidden ``Linear`` (:func:`build_mlp` puts an activation
+    between them), ``head`` the gain's; weights are ``(out, in)``, as torch stores them.
+    """
+    import itertools
+
+    shapes: dict[str, tuple[int, ...]] = {}
+    sizes = [N_CYCLIC_FEATURES, *(int(width) for width in net_arch)]
+    for k, (fan_in, fan_out) in enumerate(itertools.pairwise(sizes)):
+        shapes[f"trunk.{2 * k}.weight"] = (fan_out, fan_in)
+        shapes[f"trunk.{2 * k}.bias"] = (fan_out,)
+    shapes["head.weight"] = (1, sizes[-1])
+    shapes["head.bias"] = (1,)
+    return shapes
+
+
+def _read_state(weights_path: Path, settings_path: Path, settings: LearnedSettings) -> Any:
+    """The weights file's tensors, checked against ``settings`` before any actor is built.
+
+    The file's size is bounded by what ``net_arch`` needs (float64 and the pickle's frame
+    allowed for), so a small settings file cannot make torch read gigabytes; then the state
+    must be a mapping of exactly the tensors :func:`expected_shapes` names, of floating point,
+    of those shapes, all finite.
+    """
+    import torch
+
+    shapes = expected_shapes(settings.net_arch)
+    where = f"{str(weights_path)!r} does not fit the settings in {str(settings_path)!r}"
+    params = sum(math.prod(shape) for shape in shapes.values())
+    limit = 8 * params + (1 << 20)
+    try:
+        size = weights_path.stat().st_size
+    except OSError as exc:
+        shown = repr(str(weights_path))
+        raise ValueError(f"cannot read the learned policy file {shown}: {exc}") from None
+    if size > limit:
+        raise ValueError(
+            f"{where}: it is {size} bytes, more than the {limit} that net_arch "
+            f"{list(settings.net_arch)} needs"
+        )
+    try:
+        state = torch.load(weights_path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises UnpicklingError, RuntimeError, EOFError, ...
+        raise ValueError(
+            f"{str(weights_path)!r} is not a tensors-only state dict: {str(exc)[:300]}"
+        ) from None
+    if not isinstance(state, Mapping):
+        raise ValueError(
+            f"{str(weights_path)!r} is not a tensors-only state dict: it holds a "
+            f"{type(state).__name__}"
+        )
+    missing = [name for name in shapes if name not in state]
+    unexpected = [str(name)[:40] for name in state if name not in shapes]
+    if missing or unexpected:
+        raise ValueError(
+            f"{where}: net_arch {list(settings.net_arch)} needs other tensors (missing "
+            f"{missing[:4]}, unexpected {unexpected[:4]}, of {len(state)})"
+        )
+    for name, shape in shapes.items():
+        tensor = state[name]
+        if not isinstance(tensor, torch.Tensor) or tensor.layout != torch.strided:
+            raise ValueError(f"{where}: {name} is not a dense tensor ({type(tensor).__name__})")
+        if not tensor.is_floating_point():
+            raise ValueError(f"{where}: {name} is of dtype {tensor.dtype}, not floating point")
+        if tuple(tensor.shape) != shape:
+            raise ValueError(
+                f"{where}: {name} has shape {tuple(tensor.shape)}, net_arch "
+                f"{list(settings.net_arch)} needs {shape}"
+            )
+        if not bool(torch.isfinite(tensor).all()):
+            raise ValueError(f"{str(weights_path)!r}: {name} holds NaN or infinite values")
+    return state
+
+
 def load_learned(max_step_deg: float = 10.0, directory: str | Path | None = None) -> LearnedPolicy:
     """The shipped learned policy (or one saved by :func:`save_learned`) at ``max_step_deg``.
 
-    Reads :data:`SETTINGS_FILE` (JSON) and :data:`WEIGHTS_FILE` with
-    ``torch.load(weights_only=True)``: tensors only, no unpickling of code.
+    Reads :data:`SETTINGS_FILE` (JSON, every field checked:
+    :func:`baselines.learned_settings.read_settings`) and :data:`WEIGHTS_FILE` with
+    ``torch.load(weights_only=True)``: tensors only, no unpickling of code; their names, shapes
+    and values are checked against the settings before the actor is built.
 
     Args:
         max_step_deg: The env's max step [deg]; must be one the policy supports.
@@ -500,32 +487,27 @@ def load_learned(max_step_deg: float = 10.0, directory: str | Path | None = None
 
     Raises:
         UnsupportedSettingsError: If the policy does not support ``max_step_deg``.
-        ValueError: If a file is missing or malformed, or its weights do not fit its settings.
+        ValueError: If ``max_step_deg`` is not a max step, a file is missing or malformed
+            (naming the file, and the field and its value), or the weights do not fit the
+            settings or are not finite.
     """
-    import torch
-
+    validate_positive("max_step_deg", max_step_deg, MIN_STEP_DEG, MAX_STEP_DEG_LIMIT)
     folder = LEARNED_DIR if directory is None else Path(directory)
     settings_path, weights_path = folder / SETTINGS_FILE, folder / WEIGHTS_FILE
     for path in (settings_path, weights_path):
         if not path.is_file():
             raise ValueError(f"no learned policy file {str(path)!r}")
-    try:
-        data = json.loads(settings_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{str(settings_path)!r} is not readable JSON: {exc}") from None
-    settings = LearnedSettings.from_json(data, source=str(settings_path))
+    settings = read_settings(settings_path)
     if not any(math.isclose(float(max_step_deg), v) for v in settings.max_step_deg):
         settings.check(settings.min_links, max_step_deg)
-    try:
-        state = torch.load(weights_path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises UnpicklingError, RuntimeError, EOFError, ...
-        raise ValueError(f"{str(weights_path)!r} is not a tensors-only state dict: {exc}") from None
+    state = _read_state(weights_path, settings_path, settings)
     actor = _build_actor(settings, max_step_deg)
     try:
         actor.load_state_dict(state)
     except (RuntimeError, TypeError, AttributeError) as exc:
         raise ValueError(
-            f"{str(weights_path)!r} does not fit the settings in {str(settings_path)!r}: {exc}"
+            f"{str(weights_path)!r} does not fit the settings in {str(settings_path)!r}: "
+            f"{str(exc)[:300]}"
         ) from None
     return LearnedPolicy(actor, settings, max_step_deg)
 
