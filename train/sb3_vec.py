@@ -39,12 +39,15 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvS
 
 from chain_env.envs.vector import PER_ENV_ATTRIBUTES, NLinkChainVectorEnv
 from chain_env.kinematics import validate_count
+from chain_env.registration import SUITE_IDS
 from train.config import MAX_NUM_ENVS, MAX_SEED
 from train.curriculum import DistanceCurriculum, check_radius_fraction
 
 __all__ = ["SB3VecEnv", "make_sb3_vec_env"]
 
-_ENV_IDS = ("NLinkChain-v0",)
+# The ids whose env the native vector env batches: the configurable one and the suite (the goal
+# ids have dict observations).
+_ENV_IDS = ("NLinkChain-v0", *SUITE_IDS)
 
 
 class SB3VecEnv(VecEnv):
@@ -270,7 +273,10 @@ def make_sb3_vec_env(
     """The native vector env as an SB3 ``VecEnv``, seeded like SB3's ``make_vec_env``.
 
     Args:
-        env_id: ``"NLinkChain-v0"`` (the only id with a native vector env).
+        env_id: ``"NLinkChain-v0"`` or a suite id (``"NLinkChain-n10-joints-v0"``, ...,
+            :data:`chain_env.SUITE_IDS`), whose registered settings and horizon
+            (``gymnasium.spec(env_id)``'s ``kwargs`` and ``max_episode_steps``) the sub-envs
+            take, so that they run the episodes of ``gymnasium.make(env_id)``.
         num_envs: Number of sub-envs, 1 to ``2**16``.
         seed: Sub-env ``k`` gets ``seed + k`` at the first reset; the action space is seeded
             with ``seed``. ``None``: random; else 0 to ``2**32 - 1`` (as ``nlink-train``).
@@ -280,14 +286,16 @@ def make_sb3_vec_env(
         monitor: Wrap in ``VecMonitor`` (episode returns and lengths, ``is_success`` kept in
             the episode info), which SB3 needs to log ``rollout/ep_rew_mean`` and
             ``rollout/success_rate``.
-        **env_kwargs: The single env's keyword arguments.
+        **env_kwargs: The single env's keyword arguments; with a suite id, those it leaves
+            open (``reward_type``, ``start``, ...) or its own values.
 
     Returns:
         ``VecMonitor(SB3VecEnv(...))``, or the bare adapter with ``monitor=False``.
 
     Raises:
-        ValueError: Naming the bad argument: an ``env_id`` other than ``"NLinkChain-v0"``
-            (``"chain_env:"`` prefix allowed), ``num_envs`` not an integer in
+        ValueError: Naming the bad argument: an ``env_id`` other than ``"NLinkChain-v0"`` or
+            a suite id (``"chain_env:"`` prefix allowed), a setting in ``env_kwargs`` that
+            differs from the suite id's (both named), ``num_envs`` not an integer in
             ``[1, MAX_NUM_ENVS]`` (:data:`train.config.MAX_NUM_ENVS`), ``seed`` not ``None`` or
             an integer in ``[0, MAX_SEED]``, ``curriculum`` not ``None`` or a finite number
             > 0, ``monitor`` not a bool, ``autoreset_mode`` among ``env_kwargs``, or a bad
@@ -307,6 +315,10 @@ def make_sb3_vec_env(
         raise ValueError(f"monitor must be a bool, got {monitor!r}")
     if "autoreset_mode" in env_kwargs:
         raise ValueError("autoreset_mode is fixed to SAME_STEP by the SB3 adapter")
+    env_kwargs = {
+        **_registered_settings(env_id.removeprefix("chain_env:"), env_kwargs),
+        **env_kwargs,
+    }
     vec = NLinkChainVectorEnv(int(num_envs), autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
     adapter = SB3VecEnv(vec)
     if curriculum is not None:
@@ -319,3 +331,38 @@ def make_sb3_vec_env(
     if monitor:
         return VecMonitor(adapter, info_keywords=("is_success",))
     return adapter
+
+
+def _registered_settings(env_id: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The settings ``gymnasium.make(env_id)`` builds its env with, horizon included.
+
+    The spec's ``max_episode_steps`` (the suite's ``TimeLimit``) becomes ``max_cycles``, the
+    env's own truncation, where it comes first.
+
+    Raises:
+        ValueError: If ``env_kwargs`` gives one of them another value (both named).
+    """
+    spec = gymnasium.spec(env_id)
+    settings = dict(spec.kwargs)
+    if spec.max_episode_steps is not None:
+        cap = settings.get("max_cycles")
+        settings["max_cycles"] = (
+            spec.max_episode_steps if cap is None else min(cap, spec.max_episode_steps)
+        )
+    for name, registered in settings.items():
+        if name in env_kwargs and not _same_setting(env_kwargs[name], registered):
+            raise ValueError(
+                f"{name}={env_kwargs[name]!r} conflicts with {env_id}, registered with "
+                f"{name}={registered!r}: leave it out, or take NLinkChain-v0 for other settings"
+            )
+    return settings
+
+
+def _same_setting(given: object, registered: object) -> bool:
+    """Whether ``given`` is ``registered`` (a number or a string), whatever its type."""
+    if isinstance(given, (bool, np.bool_)) or not isinstance(given, (str, int, float, np.generic)):
+        return False
+    try:
+        return bool(given == registered)
+    except (TypeError, ValueError):
+        return False

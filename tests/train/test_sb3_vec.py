@@ -6,6 +6,7 @@ import functools
 import warnings
 from typing import Any
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -231,3 +232,53 @@ def test_argument_bounds_and_numpy_integers() -> None:
     env.reset()
     assert make_sb3_vec_env(num_envs=2**16, seed=0, monitor=False, n_links=1).num_envs == 2**16
     assert make_sb3_vec_env("chain_env:NLinkChain-v0", num_envs=1, curriculum=5.0) is not None
+
+
+@pytest.mark.parametrize(
+    "env_id", ["NLinkChain-n10-joints-v0", "chain_env:NLinkChain-n10-cyclic-v0"]
+)
+def test_suite_id_takes_the_registered_settings_and_horizon(env_id: str) -> None:
+    num_envs, seed = 2, 7
+    spec = gymnasium.spec(env_id.removeprefix("chain_env:"))
+    ours = make_sb3_vec_env(env_id, num_envs=num_envs, seed=seed, monitor=False)
+    assert ours.get_attr("n_links")[0] == spec.kwargs["n_links"]
+    assert ours.get_attr("action_mode")[0] == spec.kwargs["action_mode"]
+    assert ours.get_attr("max_cycles")[0] == spec.max_episode_steps
+    singles = [gymnasium.make(spec.id) for _ in range(num_envs)]
+    assert ours.observation_space == singles[0].observation_space
+    assert ours.action_space == singles[0].action_space
+    first = [env.reset(seed=seed + k)[0] for k, env in enumerate(singles)]
+    assert ours.reset().tobytes() == np.stack(first).tobytes()
+    rng = np.random.default_rng(1)
+    ends = 0
+    for t in range(spec.max_episode_steps + 5):
+        actions = rng.uniform(-1, 1, (num_envs, *ours.action_space.shape)).astype(np.float32)
+        obs, rewards, dones, infos = ours.step(actions)
+        for k, env in enumerate(singles):
+            single, reward, terminated, truncated, _ = env.step(actions[k])
+            assert bool(dones[k]) == (terminated or truncated), (t, k)
+            assert rewards[k] == np.float32(reward)
+            if dones[k]:
+                ends += 1
+                assert infos[k]["terminal_observation"].tobytes() == single.tobytes()
+                assert infos[k]["TimeLimit.truncated"] == (truncated and not terminated)
+                single, _ = env.reset()
+            assert obs[k].tobytes() == single.tobytes(), (t, k)
+    assert ends >= num_envs  # every sub-env crossed the horizon
+
+
+def test_suite_id_refuses_a_conflicting_setting_naming_both() -> None:
+    with pytest.raises(ValueError, match=r"n_links=20.*NLinkChain-n10-joints-v0.*n_links=10"):
+        make_sb3_vec_env("NLinkChain-n10-joints-v0", n_links=20)
+    with pytest.raises(ValueError, match=r"max_cycles=50.*max_cycles=500"):
+        make_sb3_vec_env("NLinkChain-n10-joints-v0", max_cycles=50)
+    with pytest.raises(ValueError, match=r"action_mode='cyclic'.*action_mode='joints'"):
+        make_sb3_vec_env("NLinkChain-n100-joints-v0", action_mode="cyclic")
+    # The registered value itself, and settings the id leaves open, are accepted.
+    env = make_sb3_vec_env(
+        "NLinkChain-n20-cyclic-v0", num_envs=1, monitor=False, n_links=20, reward_type="dense"
+    )
+    assert env.get_attr("reward_type") == ["dense"]
+    assert env.get_attr("max_cycles") == [2000]
+    with pytest.raises(ValueError, match="env_id"):
+        make_sb3_vec_env("NLinkChainGoal-n10-joints-v0")  # dict observations: no native vector env
