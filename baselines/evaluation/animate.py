@@ -21,6 +21,7 @@ encodes the GIFs, with one palette for all the frames of one call (:func:`gif_pa
 
 from __future__ import annotations
 
+import io
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -32,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from baselines.evaluation.episodes import run_episodes
+from baselines.evaluation.table import write_atomic
 
 __all__ = [
     "DEFAULT_FRAME_MS",
@@ -243,7 +245,7 @@ def write_gif(
     last_ms: int = LAST_FRAME_MS,
     palette: Any | None = None,
 ) -> Path:
-    """Write ``images`` (RGB, all one shape) as a looping GIF with one palette.
+    """Write ``images`` (RGB, all one shape) as a looping GIF with one palette, atomically.
 
     Args:
         path: The GIF file.
@@ -267,8 +269,10 @@ def write_gif(
     ]
     durations = [frame_ms] * (len(frames) - 1) + [last_ms]
     out = Path(path)
+    encoded = io.BytesIO()
     frames[0].save(
-        out,
+        encoded,
+        format="GIF",
         save_all=True,
         append_images=frames[1:],
         duration=durations,
@@ -276,6 +280,8 @@ def write_gif(
         optimize=False,
         disposal=1,
     )
+    # Encoded whole first, then replaced at once: a full disk leaves no half GIF behind.
+    write_atomic(out, encoded.getvalue())
     return out
 
 

@@ -30,7 +30,9 @@ process, as their times are measured one by one).
 (:func:`baselines.evaluation.policy_eval.run_policies`). ``--ppo`` takes a run directory or its
 ``model.zip``; the run's ``config.json`` sets ``--n-links``, ``--max-step-deg``,
 ``--action-mode`` and ``--schedule`` (a flag that differs exits 2 before any episode).
-``--animate`` writes GIFs of the first episode (:mod:`baselines.evaluation.animate`).
+``--animate`` writes GIFs of the first episode (:mod:`baselines.evaluation.animate`). Its rows
+are appended to ``policies.csv`` as each episode ends: Ctrl-C exits 130 with one line, a full
+disk exits 1 with one line, and either way the file holds the finished episodes' rows whole.
 
 Both commands are also ``python -m baselines.evaluation.cli``, and :func:`main` takes the same
 arguments from Python.
@@ -49,8 +51,10 @@ from pathlib import Path
 from typing import Any
 
 from baselines.evaluation.grid import DEFAULT_TARGETS, QUICK_TARGETS
+from baselines.evaluation.lock import refuse_symlink_loop
 from baselines.evaluation.policy_eval import (
     DEFAULT_POLICIES_OUT,
+    MAX_EPISODES,
     PPO_WARNING,
     SettingsError,
     run_policies,
@@ -81,16 +85,17 @@ class _DefaultsFormatter(argparse.HelpFormatter):
         return f"{text} (default: {action.default})"
 
 
-def _int_at_least(minimum: int) -> Callable[[str], int]:
-    """An argparse ``type`` accepting integers >= ``minimum``."""
+def _int_at_least(minimum: int, maximum: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type`` accepting integers >= ``minimum`` (and <= ``maximum``)."""
+    wanted = f">= {minimum}" if maximum is None else f"in {minimum}..{maximum}"
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             value = minimum - 1
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
+        if value < minimum or (maximum is not None and value > maximum):
+            raise argparse.ArgumentTypeError(f"must be an integer {wanted}, got {text!r}")
         return value
 
     return parse
@@ -369,7 +374,14 @@ def _add_policies_parser(subparsers: Any) -> None:
         help=f"largest joint move per step [deg] ({required})",
     )
     parser.add_argument(
-        "--episodes", type=_positive_int, required=True, metavar="E", help="episodes per policy"
+        "--episodes",
+        type=_int_at_least(1, MAX_EPISODES),
+        required=True,
+        metavar="E",
+        help=(
+            f"episodes per policy, 1..{MAX_EPISODES} (each row is appended to policies.csv as "
+            "its episode ends; Ctrl-C keeps the finished ones)"
+        ),
     )
     parser.add_argument(
         "--seed",
@@ -457,14 +469,19 @@ def _add_policies_parser(subparsers: Any) -> None:
         action="store_true",
         help=(
             "hide the progress (a bar over the episodes when stderr is a terminal, else a line "
-            "per policy as its episodes finish)"
+            "per tenth of the episodes and one per policy as its episodes finish)"
         ),
     )
     parser.set_defaults(handler=functools.partial(_policies_command, parser))
 
 
 def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    prog = "nlink-eval policies"
     if args.ppo is not None:
+        try:
+            refuse_symlink_loop(args.ppo, "--ppo")
+        except ValueError as exc:
+            parser.error(str(exc))
         if not (args.ppo.is_file() or (args.ppo / "model.zip").is_file()):
             parser.error(
                 f"--ppo {str(args.ppo)!r} is neither a model file nor a run directory holding "
@@ -490,13 +507,26 @@ def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace)
                 learned_dir=args.learned_dir,
             )
     except OutputBusyError as exc:
-        print(f"nlink-eval policies: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     except SettingsError as exc:
         parser.error(exc.describe(_POLICY_FLAGS))
     except ValueError as exc:
         parser.error(str(exc))
-    print(f"{len(run.rows)} episodes\nresults: {run.csv_path}\nreport:  {run.md_path}")
+    except PaperInterrupted as exc:  # the rows of the finished episodes are in policies.csv
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted before any episode", file=sys.stderr)
+        return 130
+    except OSError as exc:  # the disk filled up...: policies.csv keeps its whole rows
+        print(
+            f"{prog}: error: {exc}; the finished episodes' rows are kept in "
+            f"{args.out / 'policies.csv'}",
+            file=sys.stderr,
+        )
+        return 1
+    print(f"{run.episodes} episodes\nresults: {run.csv_path}\nreport:  {run.md_path}")
     if run.gifs:
         print(f"GIFs:    {len(run.gifs)} in {run.gifs['side_by_side'].parent}")
     return 0

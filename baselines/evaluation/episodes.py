@@ -8,13 +8,15 @@ The one home of the policy evaluation shared by ``nlink-eval policies``
   env's exact state;
 * :func:`run_episodes_lockstep` runs the same episodes side by side with one batched
   ``predict`` per step, for network policies whose per-call cost dominates;
-* both return one row per episode with the columns :data:`EPISODE_COLUMNS`, and both run on the
-  one episode loop (:func:`baselines.evaluation.episode_loop.run_groups`), one group per
-  episode or one group of every episode;
+* both return one row per episode with the columns :data:`EPISODE_COLUMNS`, or hand each row to
+  a ``sink`` as it is ready (in episode order, none kept), and both run on the one episode loop
+  (:func:`baselines.evaluation.episode_loop.run_groups`), one group per episode or one group of
+  at most :data:`LOCKSTEP_BATCH` episodes at a time;
 * :func:`summarize` turns the rows of one policy into one row of :data:`SUMMARY_COLUMNS`
   (:func:`summarize_by_policy` for several): success count and rate, the median and 90th
   percentile of the cycles over the successful episodes, joint updates and final error as
-  medians over all episodes.
+  medians over all episodes; :class:`Tally` gathers the same from rows one at a time, keeping
+  three numbers an episode (not the rows).
 
 Episode ``e`` of a run with seed ``s`` is ``reset(seed=s + e)``, so two policies given the same
 env settings and seed see the same targets.
@@ -23,6 +25,7 @@ env settings and seed see the same targets.
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,10 +48,15 @@ from chain_env.kinematics import validate_count
 __all__ = [
     "EPISODES",
     "EPISODE_COLUMNS",
+    "LOCKSTEP_BATCH",
     "SUMMARY_COLUMNS",
     "EpisodeRow",
     "Observer",
     "Predictor",
+    "RowSink",
+    "Tally",
+    "check_env_settings",
+    "episode_row",
     "median",
     "percentile",
     "run_episodes",
@@ -59,6 +67,14 @@ __all__ = [
 ]
 
 ENV_ID = "NLinkChain-v0"
+
+LOCKSTEP_BATCH = 256
+"""Most episodes :func:`run_episodes_lockstep` runs side by side: it builds at most this many
+envs and runs the episodes in batches of this many, one after the other (the memory of a run
+is bounded whatever its number of episodes)."""
+
+RowSink = Callable[[dict[str, Any]], None]
+"""Takes each episode row as it is ready (``sink=`` of the runners)."""
 
 
 @dataclass(frozen=True)
@@ -94,9 +110,14 @@ EPISODE_COLUMNS: tuple[str, ...] = EPISODES.columns
 """The keys of an episode row, in the order of the CSV files that hold them."""
 
 
+def episode_row(row: Mapping[str, Any]) -> EpisodeRow:
+    """The :class:`EpisodeRow` of a runner's row (a dict of :data:`EPISODE_COLUMNS`)."""
+    return EpisodeRow(**{k: row[k] for k in EPISODE_COLUMNS})
+
+
 def write_episodes(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
     """Write episode rows (dicts of :data:`EPISODE_COLUMNS`) to ``path`` whole, atomically."""
-    EPISODES.write(path, [EpisodeRow(**{k: row[k] for k in EPISODE_COLUMNS}) for row in rows])
+    EPISODES.write(path, [episode_row(row) for row in rows])
 
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
@@ -146,6 +167,16 @@ def _env_kwargs(env_kwargs: Mapping[str, Any], max_cycles: int | None) -> dict[s
     if max_cycles is not None:
         kwargs["max_cycles"] = max_cycles
     return kwargs
+
+
+def check_env_settings(env_kwargs: Mapping[str, Any], max_cycles: int | None) -> None:
+    """Build (and close) the env of these settings, so that bad ones raise before any episode.
+
+    Raises:
+        ValueError: The env's own refusal, naming the setting, or ``max_cycles`` in
+            ``env_kwargs``.
+    """
+    gymnasium.make(ENV_ID, **_env_kwargs(env_kwargs, max_cycles)).close()
 
 
 def _make_agent(policy: Any, env: Any) -> Any:
@@ -209,6 +240,7 @@ def run_episodes(
     *,
     name: str | None = None,
     observer: Observer | None = None,
+    sink: RowSink | None = None,
 ) -> list[dict[str, Any]]:
     """Run ``policy`` on ``episodes`` seeded episodes of ``NLinkChain-v0``, one at a time.
 
@@ -232,10 +264,12 @@ def run_episodes(
             (``step`` 0) and after each step (``step`` env steps so far), ``done`` on the last
             call of the episode; e.g. to render frames (:mod:`baselines.evaluation.animate`, with
             ``render_mode="rgb_array"`` in ``env_kwargs``). It must not step the env.
+        sink: Called with each row as its episode ends, in episode order; the rows are then
+            not kept (the list returned is empty).
 
     Returns:
         One row per episode (:data:`EPISODE_COLUMNS`); ``time_s`` is the wall time of the
-        episode's steps (predict, env step and observer).
+        episode's steps (predict, env step and observer). Empty with a ``sink``.
 
     Raises:
         ValueError: On ``episodes < 1``, a bad ``seed``, ``max_cycles`` in ``env_kwargs`` or a
@@ -249,12 +283,13 @@ def run_episodes(
         label = name or type(agent).__name__
         base = env.unwrapped
         rows: list[dict[str, Any]] = []
+        emit = rows.append if sink is None else sink
         for episode in range(episodes):
 
             def on_end(
                 k: int, info: Mapping[str, Any], total: float, elapsed: float, e: int = episode
             ) -> None:
-                rows.append(_episode_row(label, e, seed + e, info, total, elapsed, base))
+                emit(_episode_row(label, e, seed + e, info, total, elapsed, base))
 
             watch = None if observer is None else _watch(observer, [env], episode)
             stepper = EnvStepper(env, agent, seed + episode)
@@ -262,6 +297,26 @@ def run_episodes(
         return rows
     finally:
         env.close()
+
+
+class _InOrder:
+    """Hands rows finished in any order to ``emit`` in episode order, from ``first`` on."""
+
+    def __init__(self, emit: RowSink, first: int) -> None:
+        self.emit = emit
+        self.next = first
+        self.waiting: dict[int, dict[str, Any]] = {}
+
+    def add(self, episode: int, row: dict[str, Any]) -> None:
+        self.waiting[episode] = row
+        while self.next in self.waiting:
+            self.emit(self.waiting.pop(self.next))
+            self.next += 1
+
+    def drain(self) -> None:
+        """Hand on the rows still waiting for an earlier episode (an interrupted batch's)."""
+        for episode in sorted(self.waiting):
+            self.emit(self.waiting.pop(episode))
 
 
 def run_episodes_lockstep(
@@ -273,6 +328,7 @@ def run_episodes_lockstep(
     *,
     name: str = "PPO",
     observer: Observer | None = None,
+    sink: RowSink | None = None,
 ) -> list[dict[str, Any]]:
     """:func:`run_episodes` with the episodes run side by side, one batched ``predict`` a step.
 
@@ -284,6 +340,10 @@ def run_episodes_lockstep(
     trajectories can differ from :func:`run_episodes` in the last digits; a row-wise policy
     gives identical rows. ``time_s`` is the episode's share of the lockstep wall time.
 
+    The episodes run in batches of at most :data:`LOCKSTEP_BATCH`, one batch after the other,
+    in at most that many envs (built once, each reset anew for its next episode), so that the
+    memory does not grow with ``episodes``.
+
     Each episode is reset through the env's wrapper stack (its checks included) and then
     stepped as the bare env (``env.unwrapped.step``), which truncates itself at the cap: the
     wrappers of ``NLinkChain-v0`` (order enforcing, the passive checker) only check, so the
@@ -294,17 +354,21 @@ def run_episodes_lockstep(
             returns ``(k, action_size)`` actions.
         env_kwargs: Keyword arguments of ``gymnasium.make("NLinkChain-v0", ...)``, without
             ``max_cycles``.
-        episodes: Number of episodes, >= 1 (run side by side, one env each).
+        episodes: Number of episodes, >= 1.
         seed: Seed of the first episode, >= 0.
         max_cycles: The cap in env steps; ``None`` for the env's default ``10000 n``.
         name: The ``policy`` column.
         observer: Called as in :func:`run_episodes` (``observer(episode, step, env, info,
             done)`` after each reset and step, ``env`` the episode's wrapped env), but the
-            episodes interleave: after the resets of every episode, then step by step over the
-            unfinished ones in episode order. It must not step the env.
+            episodes of a batch interleave: after the resets of every episode of the batch, then
+            step by step over the unfinished ones in episode order. It must not step the env.
+        sink: Called with each row in episode order, as soon as its episode and every earlier
+            one have ended; the rows are then not kept (the list returned is empty). On Ctrl-C
+            (``KeyboardInterrupt``) the rows of the batch's finished episodes still waiting for
+            an earlier one are handed on too, in episode order, before it propagates.
 
     Returns:
-        One row per episode (:data:`EPISODE_COLUMNS`), in episode order.
+        One row per episode (:data:`EPISODE_COLUMNS`), in episode order; empty with a ``sink``.
 
     Raises:
         ValueError: On ``episodes < 1``, a bad ``seed`` or ``max_cycles`` in ``env_kwargs``.
@@ -312,18 +376,33 @@ def run_episodes_lockstep(
     episodes = validate_count("episodes", episodes)
     seed = validate_count("seed", seed, minimum=0)
     kwargs = _env_kwargs(env_kwargs, max_cycles)
-    envs = [gymnasium.make(ENV_ID, **kwargs) for _ in range(episodes)]
+    envs = [gymnasium.make(ENV_ID, **kwargs) for _ in range(min(episodes, LOCKSTEP_BATCH))]
     try:
         bases = [env.unwrapped for env in envs]
-        rows: dict[int, dict[str, Any]] = {}
+        rows: list[dict[str, Any]] = []
+        for first in range(0, episodes, len(envs)):
+            batch = envs[: min(len(envs), episodes - first)]
+            order = _InOrder(rows.append if sink is None else sink, first)
 
-        def on_end(e: int, info: Mapping[str, Any], total: float, elapsed: float) -> None:
-            rows[e] = _episode_row(name, e, seed + e, info, total, elapsed, bases[e])
+            def on_end(
+                k: int,
+                info: Mapping[str, Any],
+                total: float,
+                elapsed: float,
+                first: int = first,
+                order: _InOrder = order,
+            ) -> None:
+                e = first + k
+                order.add(e, _episode_row(name, e, seed + e, info, total, elapsed, bases[k]))
 
-        watch = None if observer is None else _watch(observer, envs, 0)
-        stepper = EnvListStepper(envs, policy, seed)
-        run_groups([Group(stepper, on_end, watch, f"of {name}")], bases[0].max_cycles)
-        return [rows[e] for e in range(episodes)]
+            watch = None if observer is None else _watch(observer, batch, first)
+            stepper = EnvListStepper(batch, policy, seed + first)
+            try:
+                run_groups([Group(stepper, on_end, watch, f"of {name}")], bases[0].max_cycles)
+            except KeyboardInterrupt:
+                order.drain()  # finished episodes are kept, even out of order
+                raise
+        return rows
     finally:
         for env in envs:
             env.close()
@@ -343,6 +422,64 @@ def percentile(values: Sequence[float], q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=np.float64), q))
 
 
+class Tally:
+    """One policy's summary (:data:`SUMMARY_COLUMNS`) gathered from its rows one at a time.
+
+    Only three numbers of an episode are kept (its cycles if it succeeded, its joint updates,
+    its final error), in compact arrays: a run's rows can be streamed to disk and summarised
+    without holding them. :func:`summarize` is a tally of a list of rows.
+    """
+
+    def __init__(self) -> None:
+        self.first: dict[str, Any] | None = None
+        self.episodes = 0
+        self._cycles = array("d")
+        self._updates = array("d")
+        self._errors = array("d")
+
+    def add(self, row: Mapping[str, Any]) -> None:
+        """Count one episode row.
+
+        Raises:
+            ValueError: If it is another policy's than the rows before it.
+        """
+        if self.first is None:
+            self.first = {k: row[k] for k in ("policy", "action_mode", "schedule", "max_cycles")}
+        elif row["policy"] != self.first["policy"]:
+            raise ValueError(
+                f"a tally takes the rows of one policy, got {row['policy']!r} after "
+                f"{self.first['policy']!r}"
+            )
+        self.episodes += 1
+        if row["success"]:
+            self._cycles.append(float(row["cycles"]))
+        self._updates.append(float(row["joint_updates"]))
+        self._errors.append(float(row["final_error"]))
+
+    def summary(self) -> dict[str, Any]:
+        """The summary row (see :func:`summarize`).
+
+        Raises:
+            ValueError: If no row was added.
+        """
+        if self.first is None:
+            raise ValueError("summarize needs at least one episode row")
+        first = self.first
+        return {
+            "policy": first["policy"],
+            "action_mode": first["action_mode"],
+            "schedule": first["schedule"],
+            "episodes": self.episodes,
+            "successes": len(self._cycles),
+            "success_rate": len(self._cycles) / self.episodes,
+            "cycles_median": median(self._cycles),
+            "cycles_p90": percentile(self._cycles, 90),
+            "joint_updates_median": median(self._updates),
+            "final_error_median": median(self._errors),
+            "max_cycles": int(first["max_cycles"]),
+        }
+
+
 def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """One summary row (:data:`SUMMARY_COLUMNS`) from the episode rows of one policy.
 
@@ -358,21 +495,10 @@ def summarize(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     names = {r["policy"] for r in rows}
     if len(names) != 1:
         raise ValueError(f"summarize takes the rows of one policy, got {sorted(names)}")
-    cycles = [float(r["cycles"]) for r in rows if r["success"]]
-    first = rows[0]
-    return {
-        "policy": first["policy"],
-        "action_mode": first["action_mode"],
-        "schedule": first["schedule"],
-        "episodes": len(rows),
-        "successes": len(cycles),
-        "success_rate": len(cycles) / len(rows),
-        "cycles_median": median(cycles),
-        "cycles_p90": percentile(cycles, 90),
-        "joint_updates_median": median([float(r["joint_updates"]) for r in rows]),
-        "final_error_median": median([float(r["final_error"]) for r in rows]),
-        "max_cycles": int(first["max_cycles"]),
-    }
+    tally = Tally()
+    for row in rows:
+        tally.add(row)
+    return tally.summary()
 
 
 def summarize_by_policy(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:

@@ -6,6 +6,8 @@ The one copy of this plumbing for every command that writes a directory of resul
 * :func:`prepare_output_dir(out, files, directories) <prepare_output_dir>` creates ``out`` and
   checks, before any solve or episode, that it and the named outputs in it can be written
   (``ValueError`` naming the path otherwise);
+* :func:`refuse_symlink_loop(path, what) <refuse_symlink_loop>` refuses a path that is a symlink
+  loop (which ``Path.exists`` reports as missing), for the commands' input paths too;
 * :func:`output_lock(out, name=LOCK_NAME, owner="nlink-eval run") <output_lock>` is a context
   manager holding a non-blocking :mod:`filelock` lock on ``out/name`` for the block. A second
   writer is refused at once with :class:`OutputBusyError` (a ``RuntimeError``) whose message
@@ -25,11 +27,18 @@ Example (the sweep's lock)::
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
-__all__ = ["LOCK_NAME", "OutputBusyError", "output_lock", "prepare_output_dir"]
+__all__ = [
+    "LOCK_NAME",
+    "OutputBusyError",
+    "output_lock",
+    "prepare_output_dir",
+    "refuse_symlink_loop",
+]
 
 LOCK_NAME = ".nlink-eval.lock"
 """The lock file of an ``nlink-eval`` output directory (:func:`output_lock`); it stays."""
@@ -59,6 +68,19 @@ def _describe(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
+def refuse_symlink_loop(path: str | Path, what: str) -> None:
+    """Refuse a path that is (or lies under) a symlink loop, which ``exists()`` calls missing.
+
+    Raises:
+        ValueError: ``"<what> '<path>' is a symlink loop"``.
+    """
+    try:
+        os.stat(path)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise ValueError(f"{what} {str(path)!r} is a symlink loop") from None
+
+
 def prepare_output_dir(
     out: str | Path, files: Iterable[str] = (), directories: Iterable[str] = ()
 ) -> Path:
@@ -74,9 +96,10 @@ def prepare_output_dir(
 
     Raises:
         ValueError: Naming the path, if ``out`` (or one of the outputs in it) is not a
-            directory (a file) that this process can write.
+            directory (a file) that this process can write, or ``out`` is a symlink loop.
     """
     out_dir = Path(out)
+    refuse_symlink_loop(out_dir, "output directory")
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"output directory {str(out_dir)!r} exists and is not a directory")
     try:

@@ -24,15 +24,17 @@ class SolveError(RuntimeError):
 class PaperInterrupted(KeyboardInterrupt):
     """:func:`run_paper` was interrupted (Ctrl-C); the rows written so far are kept.
 
+    ``nlink-eval policies`` raises it too (``unit="episode"``, its ``policies.csv``).
+
     Attributes:
         results: Path of ``results.csv``.
         written: Rows this run appended that are in the file (counted there).
         in_file: Rows in the file in all (kept from an earlier run included).
     """
 
-    def __init__(self, results: Path, written: int, in_file: int) -> None:
+    def __init__(self, results: Path, written: int, in_file: int, unit: str = "solve") -> None:
         super().__init__(
-            f"interrupted: {written} solve(s) of this run written to {results} "
+            f"interrupted: {written} {unit}(s) of this run written to {results} "
             f"({in_file} rows in all)"
         )
         self.results = results

@@ -1,8 +1,9 @@
 """``nlink-eval policies``: baseline policies (and network policies) on the same seeded episodes.
 
 The episodes, their rows and the summary are those of :mod:`baselines.evaluation.episodes`; this
-module picks the policies, writes ``policies.csv`` and formats ``policies.md`` (and, with
-``animate``, the GIFs of :mod:`baselines.evaluation.animate`). The baseline policies run one episode
+module checks the inputs and picks the policies; :mod:`baselines.evaluation.policy_output` streams
+the rows to ``policies.csv`` as the episodes end and formats ``policies.md`` (and, with
+``animate``, :mod:`baselines.evaluation.animate` writes the GIFs). The baseline policies run one episode
 at a time (:func:`~baselines.evaluation.episodes.run_episodes`: they read the env's exact state);
 the network policies (a PPO model, the learned policy) run the episodes in lockstep
 (:func:`~baselines.evaluation.episodes.run_episodes_lockstep`: one batched ``predict`` per step).
@@ -24,20 +25,20 @@ without importing :mod:`train` (``baselines`` does not depend on it).
 from __future__ import annotations
 
 import math
-import time
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 from baselines.evaluation.episodes import (
-    Observer,
+    EPISODES,
+    check_env_settings,
     run_episodes,
     run_episodes_lockstep,
-    summarize_by_policy,
-    write_episodes,
 )
-from baselines.evaluation.lock import output_lock, prepare_output_dir
+from baselines.evaluation.lock import output_lock, prepare_output_dir, refuse_symlink_loop
+from baselines.evaluation.paper_outcome import PaperInterrupted
+from baselines.evaluation.policy_output import RowStream, policies_markdown
 from baselines.evaluation.ppo_run import (
     RUN_CONFIG_FILE,
     RUN_SETTINGS,
@@ -46,9 +47,10 @@ from baselines.evaluation.ppo_run import (
     load_model,
     read_ppo_run,
 )
-from baselines.evaluation.progress import Progress
+from baselines.evaluation.table import write_atomic
 from baselines.learned import UnsupportedSettingsError
 from chain_env.constants import DEFAULT_ERROR_LIMIT
+from chain_env.kinematics import validate_count
 
 if TYPE_CHECKING:
     from baselines.learned import LearnedPolicy
@@ -57,6 +59,7 @@ __all__ = [
     "ANIMATION_DIR",
     "DEFAULT_POLICIES_OUT",
     "LEARNED_NAME",
+    "MAX_EPISODES",
     "PPO_WARNING",
     "RUN_CONFIG_FILE",
     "RUN_SETTINGS",
@@ -75,6 +78,10 @@ LEARNED_NAME = "Learned"
 """The ``policy`` column of the learned policy's rows."""
 ANIMATION_DIR = "animations"
 """Subdirectory of the output that ``animate`` writes its GIFs into."""
+MAX_EPISODES = 1_000_000
+"""Most episodes per policy (``episodes``): the rows are streamed to ``policies.csv`` and the
+summary keeps three numbers an episode, so memory is bounded; this bounds the time and the file
+(about 150 bytes a row)."""
 
 # How run_policies' messages name a setting (its parameter); the CLI passes its flags.
 _PARAMETER_NAMES = {"schedule": "ppo_schedule"}
@@ -101,46 +108,6 @@ def _baseline_policies(action_mode: str) -> list[tuple[str, Any, str]]:
         if action_mode in getattr(cls, "modes", ()):
             found.append((name, cls, str(getattr(cls, "schedule", "ccd"))))
     return found
-
-
-def _policies_markdown(rows: Sequence[Mapping[str, Any]], settings: Mapping[str, Any]) -> str:
-    from baselines.evaluation.report import format_count, format_sig, markdown_table
-
-    lines = [
-        "# NLinkChain: policies on seeded episodes",
-        "",
-        ", ".join(f"{k} = {v}" for k, v in settings.items()),
-        "",
-        f"Success = error under {DEFAULT_ERROR_LIMIT:g} within the cap. Cycles are env steps "
-        "(one joint moved in cyclic mode; every joint may move in joints mode); their median "
-        "and 90th percentile are over the successful episodes only. Joint updates and final "
-        "error are medians over all episodes.",
-        "",
-    ]
-    body = [
-        [
-            str(row["policy"]),
-            f"{row['successes']} / {row['episodes']} "
-            f"({100.0 * row['successes'] / row['episodes']:.0f} %)",
-            format_count(row["cycles_median"]),
-            format_sig(row["cycles_p90"]),
-            format_count(row["joint_updates_median"]),
-            f"{row['final_error_median']:.4g}",
-        ]
-        for row in summarize_by_policy(rows)
-    ]
-    lines += markdown_table(
-        [
-            "policy",
-            "success",
-            "median cycles (successes)",
-            "p90 cycles (successes)",
-            "median joint updates",
-            "median final error",
-        ],
-        body,
-    )
-    return "\n".join(lines) + "\n"
 
 
 class SettingsError(ValueError):
@@ -270,12 +237,14 @@ def load_learned_for(
     Raises:
         UnsupportedSettingsError: A ``ValueError`` naming the setting the policy does not
             support, what it supports and the policy's directory (the action mode first, then
-            the max step, then ``n_links``).
-        ValueError: If the policy's files are missing or malformed, naming the file.
+            the max step, then ``n_links``, then an ``error_limit`` that is not the env's).
+        ValueError: If the policy's files are missing or malformed, naming the file, or the
+            directory is a symlink loop.
     """
     from baselines.learned import LEARNED_DIR, load_learned
 
     folder = LEARNED_DIR if directory is None else Path(directory)
+    refuse_symlink_loop(folder, "learned policy directory")
     where = f"learned policy {str(folder)!r}"
     n_links, max_step_deg = settings["n_links"], settings["max_step_deg"]
     action_mode = settings["action_mode"]
@@ -287,9 +256,24 @@ def load_learned_for(
             )
         policy = load_learned(max_step_deg, folder)
         policy.check(n_links, max_step_deg, action_mode)
+        _check_error_limit(policy.settings.error_limit)
     except UnsupportedSettingsError as exc:
         raise UnsupportedSettingsError(f"{exc} ({where})") from None
     return policy
+
+
+def _check_error_limit(limit: object) -> None:
+    """Refuse a policy whose features are scaled by another error limit than the env's.
+
+    The env of ``nlink-eval policies`` ends an episode at :data:`DEFAULT_ERROR_LIMIT`; a policy
+    scaled for another one (a typo, ``-1``, ``0``, NaN) would act on wrongly scaled features.
+    """
+    number = isinstance(limit, (int, float)) and not isinstance(limit, bool)
+    if not number or not math.isclose(float(limit), DEFAULT_ERROR_LIMIT):  # type: ignore[arg-type]
+        raise UnsupportedSettingsError(
+            f"the learned policy is scaled for error_limit {limit!r}, the env's is "
+            f"{DEFAULT_ERROR_LIMIT!r}"
+        )
 
 
 def _learned_note(policy: LearnedPolicy, directory: str | Path | None) -> str:
@@ -303,14 +287,17 @@ def _learned_note(policy: LearnedPolicy, directory: str | Path | None) -> str:
 
 
 class PoliciesRun(NamedTuple):
-    """What :func:`run_policies` returns."""
+    """What :func:`run_policies` returns (the rows are in ``policies.csv``, not kept)."""
 
     csv_path: Path
     """``policies.csv``."""
     md_path: Path
     """``policies.md``."""
-    rows: list[dict[str, Any]]
-    """The episode rows, policy after policy."""
+    episodes: int
+    """The episode rows written to ``policies.csv``, every policy's."""
+    summaries: list[dict[str, Any]]
+    """One summary row per policy, in run order
+    (:data:`~baselines.evaluation.episodes.SUMMARY_COLUMNS`)."""
     gifs: dict[str, Path]
     """The GIFs by policy name and ``"side_by_side"`` (empty without ``animate``)."""
 
@@ -340,19 +327,27 @@ def run_policies(
     settings of every policy. The baselines run one episode at a time, the PPO model and the
     learned policy in lockstep (:func:`~baselines.evaluation.episodes.run_episodes_lockstep`).
 
-    Every check runs before the first episode, in this order: the output path is not a file;
-    the PPO model (:func:`read_ppo_run`); the settings given against its run's ``config.json``
+    Every check runs before the first episode, in this order: the output path is not a file
+    (nor a symlink loop); ``episodes`` (at most :data:`MAX_EPISODES`) and ``seed``; the PPO
+    model (:func:`read_ppo_run`); the settings given against its run's ``config.json``
     (:func:`resolve_settings`); the learned policy against the settings
     (:func:`load_learned_for`), when they are known before the PPO model is loaded; the model
     is loaded; settings still missing (no ``config.json``); the model's observation and action
-    shapes against the settings; the learned policy, if not checked yet; the output directory
-    is created and its files writable.
+    shapes against the settings; the learned policy, if not checked yet; each policy's env
+    settings (the env's own checks, ``max_cycles`` among them); the output directory is created
+    and its files writable.
+
+    Under the output directory's lock, ``policies.csv`` is started (its header), and each row
+    is appended whole as its episode ends, policy after policy in episode order (as a run that
+    kept them would write them); no row is kept in memory. Ctrl-C, or a write that fails (a full
+    disk), leaves the file with the whole rows of the finished episodes. ``policies.md`` and the
+    GIFs are then written atomically (each whole, or the old file left).
 
     Args:
         n_links: Links of the chain; ``None`` takes the PPO run's.
         max_step_deg: Max step [deg]; ``None`` takes the PPO run's.
-        episodes: Episodes per policy.
-        seed: Episode ``e`` resets with ``seed + e``.
+        episodes: Episodes per policy, 1..:data:`MAX_EPISODES`.
+        seed: Episode ``e`` resets with ``seed + e``, >= 0.
         action_mode: ``"cyclic"`` or ``"joints"``; ``None`` takes the PPO run's, or
             ``"cyclic"`` without a PPO model.
         ppo: An ``nlink-train ppo`` run directory or its SB3 PPO ``.zip`` (unpickled: only a
@@ -363,7 +358,7 @@ def run_policies(
         animate: Also write a GIF of each policy's first episode and one of them side by side
             into ``out/animations/`` (:func:`baselines.evaluation.animate.animate_policies`).
         progress: Show progress on stderr: a tqdm bar over the episodes when stderr is a
-            terminal, else one line per policy's block of episodes.
+            terminal, else a line per tenth of the episodes and one per policy's block.
         learned: Also evaluate the shipped learned policy (:mod:`baselines.learned`), named
             :data:`LEARNED_NAME`; it needs cyclic mode and an ``n_links`` and ``max_step_deg``
             it supports.
@@ -371,7 +366,8 @@ def run_policies(
             shipped one (``cyclic_shared.json`` and ``cyclic_shared.pt``); implies ``learned``.
 
     Returns:
-        The paths of ``policies.csv``, ``policies.md`` and the GIFs, and the rows.
+        The paths of ``policies.csv``, ``policies.md`` and the GIFs, the rows written and each
+        policy's summary.
 
     Raises:
         SettingsError: A ``ValueError``: settings that conflict with the PPO run's
@@ -383,10 +379,17 @@ def run_policies(
             a model that cannot act in the env of these settings, learned policy files that
             are missing or malformed, or an output directory that cannot be written (all
             before any episode).
+        OutputBusyError: If another run holds the output directory's lock.
+        PaperInterrupted: A ``KeyboardInterrupt`` on Ctrl-C once ``policies.csv`` is started,
+            counting the rows written (``unit`` episode).
+        OSError: A write that failed (a full disk); ``policies.csv`` holds whole rows.
     """
     out_dir = Path(out)
+    refuse_symlink_loop(out_dir, "out")
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out {str(out_dir)!r} exists and is not a directory")
+    episodes = validate_count("episodes", episodes, maximum=MAX_EPISODES)
+    seed = validate_count("seed", seed, minimum=0)
     if action_mode is not None and action_mode not in ("joints", "cyclic"):
         raise ValueError(f"action_mode must be 'joints' or 'cyclic', got {action_mode!r}")
     if ppo_schedule is not None and ppo_schedule not in ("ccd", "iccd"):
@@ -415,24 +418,8 @@ def run_policies(
         learned_policy = load_learned_for(settings, learned_dir)
     n_links, max_step_deg = settings["n_links"], settings["max_step_deg"]
     action_mode = settings["action_mode"]
-    names = [name for name, _, _ in _baseline_policies(action_mode)]
-    names += [LEARNED_NAME] if learned_policy is not None else []
-    names += ["PPO"] if model is not None else []
-    gif_files: list[str] = []
-    if animate:
-        from baselines.evaluation.animate import SIDE_BY_SIDE, gif_name
-
-        gif_files = [f"{ANIMATION_DIR}/{gif_name(name)}" for name in [*names, SIDE_BY_SIDE]]
-    # The output is checked (created and written to) before the episodes, not after them.
-    prepare_output_dir(
-        out_dir,
-        files=("policies.csv", "policies.md", *gif_files),
-        directories=(ANIMATION_DIR,) if animate else (),
-    )
     base_kwargs = {"n_links": n_links, "max_step_deg": max_step_deg, "action_mode": action_mode}
     cyclic = action_mode == "cyclic"
-    rows: list[dict[str, Any]] = []
-    runs: list[tuple[str, Any, dict[str, Any]]] = []
     # (name, policy, env kwargs, lockstep): the baselines read the env's exact state, one
     # episode at a time; the network policies act on batches of observations.
     blocks: list[tuple[str, Any, dict[str, Any], bool]] = []
@@ -446,75 +433,60 @@ def run_policies(
     if model is not None:
         kwargs = dict(base_kwargs, schedule=settings["schedule"]) if cyclic else base_kwargs
         blocks.append(("PPO", model, kwargs, True))
+    for _, _, kwargs, _ in blocks:  # the env's own checks (max_cycles), before any file
+        check_env_settings(kwargs, max_cycles)
+    gif_files: list[str] = []
+    if animate:
+        from baselines.evaluation.animate import SIDE_BY_SIDE, gif_name
+
+        names = [name for name, _, _, _ in blocks]
+        gif_files = [f"{ANIMATION_DIR}/{gif_name(name)}" for name in [*names, SIDE_BY_SIDE]]
+    # The output is checked (created and written to) before the episodes, not after them.
+    prepare_output_dir(
+        out_dir,
+        files=("policies.csv", "policies.md", *gif_files),
+        directories=(ANIMATION_DIR,) if animate else (),
+    )
+    csv_path, md_path = out_dir / "policies.csv", out_dir / "policies.md"
     # One writer per directory: a second run on the same out would overwrite this one's files.
     with output_lock(out_dir):
-        shown = Progress(
-            "nlink-eval policies",
-            len(blocks) * episodes,
-            unit="episode",
-            enabled=progress,
-            tenths=False,
-            bar_events=False,
-        )
+        EPISODES.write(csv_path)  # the header; each row is appended as its episode ends
+        stream = RowStream(csv_path, len(blocks), episodes, progress)
         try:
-            for name, policy, kwargs, lockstep in blocks:
-                start = time.perf_counter()
-                runner = run_episodes_lockstep if lockstep else run_episodes
-                block = runner(
-                    policy, kwargs, episodes, seed, max_cycles, name=name, observer=_counter(shown)
+            with stream:
+                for name, policy, kwargs, lockstep in blocks:
+                    runner = run_episodes_lockstep if lockstep else run_episodes
+                    stream.run(name, runner, policy, kwargs, episodes, seed, max_cycles)
+            summaries = [tally.summary() for tally in stream.tallies.values()]
+            report_settings = {
+                "n_links": n_links,
+                "max step": f"{max_step_deg:g}°",
+                "action mode": action_mode,
+                "episodes": episodes,
+                "seeds": f"{seed}..{seed + episodes - 1}",
+                "cap": summaries[0]["max_cycles"] if summaries else max_cycles,
+            }
+            if learned_policy is not None:
+                report_settings[LEARNED_NAME] = _learned_note(learned_policy, learned_dir)
+            if run is not None:
+                report_settings["PPO"] = _ppo_note(run, settings)
+            write_atomic(md_path, policies_markdown(summaries, report_settings))
+            gifs: dict[str, Path] = {}
+            if animate:
+                from baselines.evaluation.animate import animate_policies
+
+                # The first episode of each policy: the same reset seed, hence the same target.
+                runs = [(name, policy, kwargs) for name, policy, kwargs, _ in blocks]
+                gifs = animate_policies(
+                    runs,
+                    seed,
+                    max_cycles,
+                    out_dir / ANIMATION_DIR,
+                    lengths=[stream.first_cycles[name] for name, _, _ in runs],
                 )
-                reached = sum(1 for row in block if row["success"])
-                shown.event(
-                    f"[{len(runs) + 1}/{len(blocks)}] {name}: {reached} / {len(block)} episodes "
-                    f"reached in {time.perf_counter() - start:.1f} s"
-                )
-                shown.postfix(f"{name} done", refresh=False)
-                rows += block
-                runs.append((name, policy, kwargs))
-        finally:
-            shown.close()
-        csv_path = out_dir / "policies.csv"
-        write_episodes(csv_path, rows)
-        report_settings = {
-            "n_links": n_links,
-            "max step": f"{max_step_deg:g}°",
-            "action mode": action_mode,
-            "episodes": episodes,
-            "seeds": f"{seed}..{seed + episodes - 1}",
-            "cap": rows[0]["max_cycles"] if rows else max_cycles,
-        }
-        if learned_policy is not None:
-            report_settings[LEARNED_NAME] = _learned_note(learned_policy, learned_dir)
-        if run is not None:
-            report_settings["PPO"] = _ppo_note(run, settings)
-        md_path = out_dir / "policies.md"
-        md_path.write_text(_policies_markdown(rows, report_settings), encoding="utf-8")
-        gifs: dict[str, Path] = {}
-        if animate:
-            from baselines.evaluation.animate import animate_policies
-
-            # The first episode of each policy: the same reset seed, hence the same target.
-            first = {row["policy"]: int(row["cycles"]) for row in rows if row["episode"] == 0}
-            gifs = animate_policies(
-                runs,
-                seed,
-                max_cycles,
-                out_dir / ANIMATION_DIR,
-                lengths=[first[name] for name, _, _ in runs],
-            )
-    return PoliciesRun(csv_path, md_path, rows, gifs)
-
-
-def _counter(shown: Progress) -> Observer | None:
-    """The episode runners' observer that counts finished episodes on a bar (else none)."""
-    if shown.bar is None:
-        return None
-
-    def observe(episode: int, step: int, env: Any, info: Any, done: bool) -> None:
-        if done:
-            shown.update()
-
-    return observe
+        except KeyboardInterrupt:
+            raise PaperInterrupted(csv_path, stream.written, stream.written, "episode") from None
+    return PoliciesRun(csv_path, md_path, stream.written, summaries, gifs)
 
 
 def _ppo_note(run: PPORun, settings: Mapping[str, Any]) -> str:

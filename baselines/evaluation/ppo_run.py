@@ -30,6 +30,7 @@ import gymnasium
 import numpy as np
 import numpy.typing as npt
 
+from baselines.evaluation.lock import refuse_symlink_loop
 from chain_env import task
 
 __all__ = [
@@ -169,26 +170,37 @@ def read_ppo_run(path: str | Path) -> PPORun:
     is unpickled.
 
     Raises:
-        ValueError: If there is no model file; if a ``vecnormalize.pkl`` lies beside it (the
-            zip alone would see unnormalised observations); if the file is not an SB3 model
+        ValueError: If there is no model file or the path is a symlink loop; if a
+            ``vecnormalize.pkl`` lies beside it (the zip alone would see unnormalised
+            observations), a file or not; if the file is not an SB3 model
             zip; or if the ``config.json`` beside it is not that of a trained run (unreadable,
             without valid settings, a status other than ``"trained"``, or ``normalize``).
     """
     given = Path(path)
+    refuse_symlink_loop(given, "PPO model")
     model = given / MODEL_FILE if given.is_dir() else given
+    refuse_symlink_loop(model, "PPO model")
     if not model.is_file():
         if given.is_dir():
             raise ValueError(f"PPO run directory {str(given)!r} holds no {MODEL_FILE}")
         raise ValueError(f"PPO model {str(given)!r} is not a file")
-    if (model.parent / VECNORM_FILE).is_file():
+    statistics = model.parent / VECNORM_FILE
+    refuse_symlink_loop(statistics, "the VecNormalize statistics")
+    if statistics.is_file():
         # The zip alone would see unnormalised observations and be evaluated wrongly.
         raise ValueError(
             f"PPO model {str(model)!r} was trained with VecNormalize (vecnormalize.pkl beside "
             "it); evaluate it with train.evaluate.evaluate_run(run_dir), which restores the "
             "statistics"
         )
+    if statistics.exists():
+        raise ValueError(
+            f"{str(statistics)!r} beside the PPO model is not a file: the run's VecNormalize "
+            "statistics cannot be read, and the model is not evaluated without them"
+        )
     _check_sb3_zip(model)
     config = model.parent / RUN_CONFIG_FILE
+    refuse_symlink_loop(config, "the run's config")
     if not config.is_file():
         return PPORun(model)
     settings, features = _read_run_settings(config)
@@ -290,6 +302,7 @@ def load_vecnormalize(path: str | Path) -> Any:
     from stable_baselines3.common.vec_env import VecNormalize
 
     stats = Path(path)
+    refuse_symlink_loop(stats, "vecnormalize")
     if not stats.is_file():
         raise ValueError(f"vecnormalize {str(path)!r} is not a file")
     try:

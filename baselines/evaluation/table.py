@@ -26,8 +26,9 @@ The file operations, each one function:
 * :meth:`Table.write` replaces the file whole through :func:`write_atomic` (the one atomic
   replace-write: a temporary file in the same directory, :func:`os.replace` over the target,
   removed again if the write fails).
-* :meth:`Table.appender` appends rows, each written whole and flushed (an interrupted run
-  loses at most the row being written).
+* :meth:`Table.appender` appends rows, each written whole in one unbuffered write (an
+  interrupted run loses at most the row being written; a failed write, say on a full disk, is
+  cut back to the last whole row).
 * :meth:`Table.resume` starts a file fresh, or keeps the valid rows of an earlier run that ran
   under the same settings (``stale(row)`` says why a row did not, ``None`` when it did) and the
   first of duplicate keys (``key`` of the table, by default ``row.key``), rewrites it with the
@@ -42,6 +43,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import io
 import os
 import sys
 import typing
@@ -200,17 +202,36 @@ def scan_csv(
 
 
 class TableAppender(Generic[Row]):
-    """Appends rows to a table's file (header already written), each written whole and flushed."""
+    """Appends rows to a table's file (header already written), each written whole.
+
+    A row is formatted first, then handed to the operating system in one unbuffered write (a
+    loop only if the system takes part of it). A write that fails (a full disk: ``ENOSPC``) or
+    is interrupted cuts the file back to its last whole row before the error propagates, so the
+    file never ends in part of a row.
+    """
 
     def __init__(self, table: Table[Row], path: str | Path) -> None:
         self._table = table
-        self._handle = Path(path).open("a", newline="", encoding="utf-8")
-        self._writer = csv.DictWriter(self._handle, fieldnames=table.columns)
+        self._handle = Path(path).open("ab", buffering=0)
+        self._size = os.fstat(self._handle.fileno()).st_size
+        self._line = io.StringIO(newline="")
+        self._writer = csv.DictWriter(self._line, fieldnames=table.columns)
 
     def write(self, row: Row) -> None:
-        """Append ``row`` whole, terminator included, and flush it."""
+        """Append ``row`` whole, terminator included (or nothing of it, then raise)."""
+        self._line.seek(0)
+        self._line.truncate()
         self._writer.writerow(self._table.to_csv(row))
-        self._handle.flush()
+        encoded = self._line.getvalue().encode("utf-8")
+        left = memoryview(encoded)
+        try:
+            while left:
+                left = left[self._handle.write(left) or 0 :]
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._handle.fileno(), self._size)
+            raise
+        self._size += len(encoded)
 
     def close(self) -> None:
         """Close the file."""
@@ -370,7 +391,7 @@ class Table(Generic[Row]):
         write_atomic(path, content)
 
     def appender(self, path: str | Path) -> TableAppender[Row]:
-        """An appender of rows to the file (its header written already), each one flushed."""
+        """An appender of rows to the file (its header written already), each row whole."""
         return TableAppender(self, path)
 
     def resume(

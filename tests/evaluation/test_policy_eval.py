@@ -370,8 +370,9 @@ def test_learned_runs_beside_ccd_and_iccd(tmp_path, capsys):
 def test_learned_dir_implies_learned_and_its_schedule_is_used(tmp_path):
     policy = _learned_dir(tmp_path / "learned", schedule="iccd")
     run = run_policies(3, 10.0, 2, 0, learned_dir=policy, out=tmp_path / "out", max_cycles=50)
-    learned = [r for r in run.rows if r["policy"] == "Learned"]
+    learned = [r for r in _policy_rows(run.csv_path.parent) if r["policy"] == "Learned"]
     assert len(learned) == 2 and {r["schedule"] for r in learned} == {"iccd"}
+    assert run.episodes == 6 and [s["policy"] for s in run.summaries][-1] == "Learned"
 
 
 @pytest.mark.parametrize(
