@@ -12,10 +12,11 @@ import warnings
 from typing import Any
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from baselines import METHODS, solve, solve_path
+from baselines import METHODS, solve, solve_batch, solve_path
 from chain_env.kinematics import end_point
 from tests.chain_env.test_fuzz import HOSTILE
 
@@ -106,3 +107,74 @@ def test_solve_path(method: str, n: int, path: Any, spacing: Any, cap: int) -> N
     is_index = isinstance(path, (int, np.integer)) and not isinstance(path, bool)
     waypoints = paper_path(int(path), np.ones(n), spacing) if is_index else path
     _check_result(result, np.asarray(waypoints, dtype=np.float64), None)
+
+
+# --- Kinds the env's action check refuses are refused here too (issue 18, item 13) -------------
+
+BAD_KINDS = {
+    # kind: (array of the shape, a word of the message)
+    "masked": (lambda s: np.ma.masked_array(np.ones(s), mask=np.eye(*s[-2:], dtype=bool)
+                                          if len(s) == 2 else np.eye(1, s[0], dtype=bool)[0]),
+               "masked"),
+    "complex": (lambda s: np.ones(s) + 1j, "complex128"),
+    "datetime64": (lambda s: np.ones(s, dtype="datetime64[D]"), "datetime64[D]"),
+    "timedelta64": (lambda s: np.ones(s, dtype="timedelta64[s]"), "timedelta64[s]"),
+    "str": (lambda s: np.full(s, "1"), "<U1"),
+    "str_list": (lambda s: np.full(s, "1").tolist(), "'1'"),
+    "bytes": (lambda s: np.full(s, b"1"), "S1"),
+    "object": (lambda s: np.ones(s, dtype=object), "object"),
+    "bool": (lambda s: np.ones(s, dtype=bool), "bool"),
+}  # fmt: skip
+
+N_LINKS = 3
+PLACES = {
+    # where: (the argument's name, its shape, the call with the bad value)
+    "solve-target": ("target", (2,), lambda v: solve("ccd", N_LINKS, v, 10.0)),
+    "solve-q0": ("q0", (N_LINKS,), lambda v: solve("ccd", N_LINKS, 1, 10.0, q0=v)),
+    "solve-link_lengths": (
+        "link_lengths",
+        (N_LINKS,),
+        lambda v: solve("ccd", N_LINKS, 1, 10.0, link_lengths=v),
+    ),
+    "solve_path-path": ("path", (4, 2), lambda v: solve_path("ccd", N_LINKS, v, 10.0)),
+    "solve_batch-targets": ("targets", (4, 2), lambda v: solve_batch("ccd", N_LINKS, v, 10.0)),
+    "solve_batch-q0-rows": (
+        "q0",
+        (4, N_LINKS),
+        lambda v: solve_batch("ccd", N_LINKS, np.ones((4, 2)), 10.0, q0=v),
+    ),
+    "solve_batch-q0-shared": (
+        "q0",
+        (N_LINKS,),
+        lambda v: solve_batch("jt", N_LINKS, np.ones((4, 2)), 10.0, q0=v),
+    ),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_KINDS))
+@pytest.mark.parametrize("place", sorted(PLACES))
+def test_kinds_other_than_real_numbers_are_refused(place: str, kind: str) -> None:
+    name, shape, call = PLACES[place]
+    make, word = BAD_KINDS[kind]
+    with pytest.raises(ValueError) as info, warnings.catch_warnings():
+        warnings.simplefilter("error")  # no ComplexWarning: refused before any cast
+        call(make(shape))
+    message = str(info.value)
+    assert name in message and word in message, message
+    assert len(message) < 1000
+
+
+def test_real_kinds_give_the_float64_results_bit_for_bit() -> None:
+    q0 = np.array([0.25, -0.5, 1.0])
+    target = np.array([1.5, 1.25])
+    expected = solve("iccd", 3, target, 10.0, q0=q0)
+    for q, t in [
+        (np.ma.masked_array(q0), np.ma.masked_array(target, mask=[False, False])),
+        (q0.astype(np.float32).astype(np.float64).tolist(), target.tolist()),
+        (list(q0), tuple(target)),
+    ]:
+        got = solve("iccd", 3, t, 10.0, q0=q)
+        assert got.cycles == expected.cycles and np.array_equal(got.q, expected.q)
+    ints = solve_batch("ccd", 3, np.array([[1, 1], [2, 0]]), 10.0, q0=np.zeros(3, np.int8))
+    floats = solve_batch("ccd", 3, np.array([[1.0, 1.0], [2.0, 0.0]]), 10.0)
+    assert np.array_equal(ints.q, floats.q) and np.array_equal(ints.cycles, floats.cycles)

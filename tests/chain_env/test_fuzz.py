@@ -15,6 +15,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -177,3 +178,42 @@ def test_the_vector_env_agrees_with_the_config(kwargs: dict[str, Any], num_envs:
         envs = gym.make_vec("NLinkChain-v0", num_envs=num_envs, **kwargs)
         obs, _ = envs.reset(seed=0)
         assert np.isfinite(obs).all() and envs.observation_space.contains(obs)
+
+
+# --- The vector env: the kinds the action check refuses, and the memory bound (issue 18) -------
+
+
+def test_vector_actions_and_options_take_real_numbers_only() -> None:
+    from chain_env.envs.vector import NLinkChainVectorEnv
+
+    envs = NLinkChainVectorEnv(2, n_links=2)
+    envs.reset(seed=0)
+    before = envs.q
+    masked = np.ma.masked_array(np.zeros((2, 2)), mask=[[False, True], [False, False]])
+    with pytest.raises(ValueError, match=r"actions must be .* masked array with 1 masked"):
+        envs.step(masked)
+    np.testing.assert_array_equal(envs.q, before)  # nothing moved
+    envs.step(np.ma.masked_array(np.zeros((2, 2))))  # no masked entry: its data
+    for bad, word in [(["1", "0.5"], "'1'"), (np.array([1 + 1j, 0.5]), "complex128")]:
+        with pytest.raises(ValueError, match=r"reset option 'target'") as info:
+            envs.reset(options={"target": bad})
+        assert word in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "lengths", [["1", "1"], np.array([1 + 1j, 1.0]), np.ones(2, dtype="timedelta64[s]")]
+)
+def test_link_lengths_take_real_numbers_only(lengths: Any) -> None:
+    with pytest.raises(ValueError, match="link_lengths must be real numbers"):
+        ChainConfig(n_links=2, link_lengths=lengths)
+
+
+@pytest.mark.parametrize(("num_envs", "n_links"), [(65_536, 2_000), (2**24, 100_000)])
+def test_a_vector_env_over_the_memory_bound_is_refused_from_its_sizes(
+    num_envs: int, n_links: int
+) -> None:
+    from chain_env.constants import MAX_ARRAY_BYTES
+
+    with pytest.raises(ValueError, match=f"num_envs={num_envs} .* n_links={n_links}") as info:
+        gym.make_vec("NLinkChain-v0", num_envs=num_envs, n_links=n_links)
+    assert "bytes" in str(info.value) and f"{MAX_ARRAY_BYTES:,}" in str(info.value)
