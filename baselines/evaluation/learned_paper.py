@@ -22,10 +22,12 @@ and env step), as in :func:`baselines.evaluation.episodes.run_episodes_lockstep`
 **learned.csv.** One :class:`LearnedRow` per ``(policy, n, step, point)``, appended and flushed
 as each episode ends, so an interrupted run loses only the episodes in progress. The policy's
 identity is :func:`policy_identity`, a digest of its two files (so a row of other weights is
-never taken for this policy's); its JSON ``provenance`` is copied into every row.
+never taken for this policy's); its JSON ``provenance`` is copied into every row (at most
+:data:`baselines.learned_settings.MAX_PROVENANCE_BYTES`, as the loader refuses a larger one).
 :func:`prepare_learned` applies ``results.csv``'s resume rules: with ``resume`` every row that
-parses, is possible and ran under the grid's settings is kept, and only the missing episodes run;
-rows of other policies or outside the grid are kept as they are.
+parses, is possible and ran under the grid's settings and with the policy's provenance is kept,
+and only the missing episodes run; rows of other policies or outside the grid are kept as they
+are.
 """
 
 from __future__ import annotations
@@ -361,7 +363,10 @@ def load_suite(grid: Grid, directory: str | Path | None = None) -> LearnedSuite:
 
 
 def stale_reason(row: LearnedRow, grid: Grid, suite: LearnedSuite) -> str | None:
-    """Why a row of one of ``suite``'s episodes did not run under the settings, if it did not."""
+    """Why a row of one of ``suite``'s episodes did not run under the settings, if it did not.
+
+    Its error limit and cap must be the grid's, its schedule and provenance the policy's.
+    """
     expected: dict[str, Any] = {
         "error_limit": grid.error_limit,
         "max_cycles": grid.cap(row.n_links),
@@ -370,6 +375,10 @@ def stale_reason(row: LearnedRow, grid: Grid, suite: LearnedSuite) -> str | None
     for name, value in expected.items():
         if getattr(row, name) != value:
             return f"{name} {getattr(row, name)!r}, the grid's is {value!r}"
+    # The identity is a digest of the policy's files, provenance included, so a row of this
+    # identity whose provenance differs was edited after it was written.
+    if dict(row.provenance) != suite.provenance:
+        return "provenance that is not the policy's"
     return None
 
 

@@ -179,6 +179,27 @@ def test_resume_keeps_finished_rows_and_reruns_missing_and_stale_ones(
             assert row == old  # kept as it was, its time included
 
 
+def test_resume_drops_a_row_whose_provenance_was_edited(learned_run, zero_policy, tmp_path,
+                                                        capsys):  # fmt: skip
+    out = tmp_path / "edited"
+    shutil.copytree(learned_run, out)
+    path = out / LEARNED_NAME
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    edited = _parse(lines[2])
+    lines[2] = _line(edited, provenance='{"note": "edited by hand", "seed": 0}')
+    path.write_text("".join(lines), encoding="utf-8")
+    argv = ["paper", "--quick", "--no-progress", "--resume", "--learned-dir", str(zero_policy)]
+    capsys.readouterr()
+    assert main([*argv, "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "learned: 1 episodes run, 5 resumed (6 rows" in printed
+    assert "line 3: run under other settings (provenance that is not the policy's)" in printed
+    rows = _learned_rows(path)
+    assert len(rows) == 6 and all(row.provenance == PROVENANCE for row in rows)
+    again = next(row for row in rows if row.key == edited.key)
+    assert (again.cycles, again.reached) == (edited.cycles, edited.reached)
+
+
 @pytest.mark.parametrize("case", ["missing", "no_weights", "unsupported", "shipped", "foreign"])
 def test_a_missing_or_unsupported_policy_exits_2_before_any_work(
     case, tmp_path, capsys, monkeypatch, zero_policy
