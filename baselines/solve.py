@@ -191,7 +191,7 @@ def _check_target(target: object, lengths: FloatArray) -> FloatArray:
 
 def _check_start(q0: object, n: int) -> FloatArray:
     """``q0`` of one solve as a fresh float64 array of shape ``(n,)`` (real numbers only)."""
-    return validate_angles(real_array(q0, "q0", f"{n} real numbers"), n, "q0")
+    return validate_angles(real_array(q0, "q0"), n, "q0")
 
 
 def _rows_text(rows: np.ndarray) -> str:

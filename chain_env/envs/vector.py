@@ -445,7 +445,7 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, SubEnvResets, VectorEnv):
     def _validate_actions(self, actions: Any) -> npt.NDArray[np.floating]:
         """The actions as a C-contiguous float32 or float64 array (the kernel checks NaN/inf)."""
         shape = self.action_space.shape
-        arr = real_array(actions, "actions", f"an array of shape {shape} of real numbers")
+        arr = real_array(actions, "actions")
         if arr.shape != shape:
             raise ValueError(f"actions must have shape {shape}, got shape {arr.shape}")
         if arr.dtype != _F32 and arr.dtype != _F64:  # integers, float16, byte-swapped
