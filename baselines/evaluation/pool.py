@@ -19,6 +19,17 @@ that none prints a traceback. A worker whose parent died (``SIGKILL``) exits by 
 a second. ``OPENBLAS_NUM_THREADS`` defaults to 1 in the workers (their BLAS threads would
 oversubscribe the cores the workers already fill).
 
+A worker that dies (killed by a signal: the out-of-memory killer's ``SIGKILL``) fails only the
+task it ran: ``on_error(item, WorkerDiedError(...))`` (raised without ``on_error``). A dead
+worker breaks a :class:`~concurrent.futures.ProcessPoolExecutor` whole (every task not finished
+gets ``BrokenProcessPool``, the other workers are terminated), so the pool is built again and
+the tasks that had not finished, those cut short beside the dead one and those not started, are
+submitted again. Each task notes the pid of its worker in shared memory as it starts, and the
+dead worker is the one whose exit is not the pool's own ``SIGTERM``. A task whose worker died of
+``SIGTERM`` cannot be told from those the pool terminated: it runs again and fails at its second
+death. Workers that die before any task (in ``initializer``) fail every task left after
+:data:`_BLAMELESS_BREAKS` tries.
+
 Options: ``initializer(*initargs)`` runs in each worker after the pool's own set-up (the sweep
 stores its progress queue there; a queue must come from :func:`spawn_context`);
 ``max_tasks_per_child`` (Python >= 3.11; ignored before) gives each task a fresh process;
@@ -42,14 +53,23 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
 from multiprocessing.context import SpawnContext
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
-__all__ = ["run_pool", "sigint_ignored", "spawn_context"]
+__all__ = ["WorkerDiedError", "run_pool", "sigint_ignored", "spawn_context"]
 
 _Item = TypeVar("_Item")
+
+_BLAMELESS_BREAKS = 3
+"""Pool breaks in a row with no task to blame (workers dead before a task) before giving up."""
+
+
+class WorkerDiedError(RuntimeError):
+    """The worker process of a task died (killed by a signal, or exited) while it ran the task."""
 
 
 def spawn_context() -> SpawnContext:
@@ -65,13 +85,29 @@ def _exit_with_parent(parent: int) -> None:  # pragma: no cover - runs in the wo
             os._exit(1)
 
 
+_STARTED: Any = None
+"""In a worker: the pool's shared array of the pid that runs each task (by task number)."""
+
+
 def _init_worker(
-    parent: int, initializer: Callable[..., None] | None, initargs: tuple[Any, ...]
+    parent: int,
+    started: Any,
+    initializer: Callable[..., None] | None,
+    initargs: tuple[Any, ...],
 ) -> None:  # pragma: no cover - runs in the workers
+    global _STARTED
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True).start()
+    _STARTED = started
     if initializer is not None:
         initializer(*initargs)
+
+
+def _tracked(number: int, fn: Callable[..., Any], *args: Any) -> Any:  # pragma: no cover
+    # Noted before the task (one aligned store, no lock or pipe a death could leave dirty): if
+    # this worker dies, the parent knows which task it ran.
+    _STARTED[number] = os.getpid()
+    return fn(*args)
 
 
 @contextlib.contextmanager
@@ -165,8 +201,9 @@ def run_pool(
         workers: Processes, >= 1 (cap it with :func:`baselines.cores.check_workers`).
         on_result: Called in this process with each task's item and return value.
         args_of: The arguments of ``fn`` for an item (by default the item alone).
-        on_error: Called with the item and the exception of a task that raised; ``None``
-            re-raises it (the pool stops at the first failure).
+        on_error: Called with the item and the exception of a task that raised, or a
+            :class:`WorkerDiedError` for a task whose worker died; ``None`` re-raises it (the
+            pool stops at the first failure).
         initializer: Run in each worker with ``initargs`` after its SIGINT and parent-death
             set-up (must be picklable: a module-level function).
         initargs: Its arguments.
@@ -176,8 +213,8 @@ def run_pool(
 
     Raises:
         ValueError: If ``workers < 1``.
-        Exception: The first task's exception without ``on_error``, or whatever the callbacks
-            raise; running tasks are terminated first.
+        Exception: The first task's exception (or :class:`WorkerDiedError`) without
+            ``on_error``, or whatever the callbacks raise; running tasks are terminated first.
     """
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
@@ -185,43 +222,186 @@ def run_pool(
     extra: dict[str, Any] = {}
     if max_tasks_per_child is not None and sys.version_info >= (3, 11):
         extra["max_tasks_per_child"] = max_tasks_per_child
-    executor = ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=spawn_context(),
-        initializer=_init_worker,
-        initargs=(os.getpid(), initializer, tuple(initargs)),
-        **extra,
+    tasks = list(items)
+    pool = _Pool(
+        fn,
+        tasks,
+        workers,
+        on_result,
+        args_of,
+        on_error,
+        (initializer, tuple(initargs)),
+        extra,
+        poll,
+        poll_interval,
+        # One pid per task, written by its worker as it starts (no lock: one writer a slot).
+        spawn_context().Array("q", max(1, len(tasks)), lock=False),
     )
-    pending: dict[Future[Any], tuple[int, _Item]] = {}
+    with _deferred_sigint() as interrupted:
+        pool.run(interrupted)
+
+
+@dataclass(frozen=True)
+class _Unfinished:
+    """A task a broken pool left unfinished: whether it started, and its worker's exit code."""
+
+    number: int
+    started: bool
+    exitcode: int | None
+
+    @property
+    def died(self) -> bool:
+        """Its worker died of something else than the pool's terminate (``SIGTERM``)."""
+        return self.started and self.exitcode is not None and self.exitcode != -signal.SIGTERM
+
+
+def _death(exitcode: int | None) -> str:
+    """Why a worker died, from its exit code: ``killed by signal 9, SIGKILL (...)``."""
+    if exitcode is None:
+        return "its worker process died"
+    if exitcode >= 0:
+        return f"its worker process died (exit status {exitcode})"
     try:
-        with sigint_ignored():  # the workers are spawned by the first submits
-            for number, item in enumerate(items):
-                pending[executor.submit(fn, *args_of(item))] = (number, item)
-        with _deferred_sigint() as interrupted:
-            while pending:
-                timeout = poll_interval if poll is not None else None
+        name = signal.Signals(-exitcode).name
+    except ValueError:
+        name = "an unknown signal"
+    oom = "; the out-of-memory killer sends it" if -exitcode == signal.SIGKILL else ""
+    return f"its worker process died (killed by signal {-exitcode}, {name}{oom})"
+
+
+@dataclass
+class _Pool(Generic[_Item]):
+    """:func:`run_pool`'s state: the tasks, the callbacks, and the rounds of executors."""
+
+    fn: Callable[..., Any]
+    items: Sequence[_Item]
+    workers: int
+    on_result: Callable[[_Item, Any], None]
+    args_of: Callable[[_Item], tuple[Any, ...]]
+    on_error: Callable[[_Item, BaseException], None] | None
+    initializer: tuple[Callable[..., None] | None, tuple[Any, ...]]
+    extra: dict[str, Any]
+    poll: Callable[[], None] | None
+    poll_interval: float
+    started: Any
+
+    def fail(self, number: int, exc: BaseException) -> None:
+        """Hand a task's failure to ``on_error``, or raise it."""
+        if self.on_error is None:
+            raise exc
+        self.on_error(self.items[number], exc)
+
+    def _deliver(self, number: int, future: Future[Any]) -> None:
+        exc = future.exception()
+        if exc is None:
+            self.on_result(self.items[number], future.result())
+        else:
+            self.fail(number, exc)
+
+    def run(self, interrupted: _Interrupted) -> None:
+        """Every task, in as many executors as dead workers make it take."""
+        numbers = list(range(len(self.items)))
+        alone: list[int] = []  # tasks to run one at a time: one of them killed its worker
+        blameless = 0
+        while numbers or alone:
+            batch = [alone.pop(0)] if alone else numbers
+            left = self._round(batch, 1 if len(batch) == 1 else self.workers, interrupted)
+            started = [task for task in left if task.started]
+            blamed = [task for task in left if task.died]
+            if not blamed and len(started) == 1:  # it ran alone: nothing else to blame
+                blamed = started
+            blameless = 0 if started or not left else blameless + 1
+            if blameless >= _BLAMELESS_BREAKS:
+                for number in [task.number for task in left] + alone:
+                    self.fail(
+                        number,
+                        WorkerDiedError(
+                            f"the pool's worker processes died {blameless} times in a row "
+                            "before running a task"
+                        ),
+                    )
+                return
+            for task in blamed:
+                self.fail(task.number, WorkerDiedError(_death(task.exitcode)))
+            if not blamed and started:
+                # Every worker ended as the pool ends them (SIGTERM): which of the tasks killed
+                # its worker shows when each runs alone.
+                alone += [task.number for task in started]
+            again = [t.number for t in left if t not in blamed and t.number not in alone]
+            if batch is numbers:
+                numbers = again
+            else:
+                alone[:0] = again  # an unstarted task run alone: try it again
+
+    def _round(
+        self, numbers: Sequence[int], workers: int, interrupted: _Interrupted
+    ) -> list[_Unfinished]:
+        """Run ``numbers`` in one executor; the tasks it left unfinished when a worker died."""
+        executor = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=spawn_context(),
+            initializer=_init_worker,
+            initargs=(os.getpid(), self.started, *self.initializer),
+            **self.extra,
+        )
+        pending: dict[Future[Any], int] = {}
+        processes: dict[int, Any] = {}
+        unsubmitted: list[int] = []
+        try:
+            with sigint_ignored():  # the workers are spawned by the first submits
+                for position, number in enumerate(numbers):
+                    self.started[number] = 0
+                    try:
+                        future = executor.submit(
+                            _tracked, number, self.fn, *self.args_of(self.items[number])
+                        )
+                    except BrokenProcessPool:  # a worker died already
+                        unsubmitted = list(numbers[position:])
+                        break
+                    pending[future] = number
+            broken = bool(unsubmitted)
+            while pending and not broken:
+                timeout = self.poll_interval if self.poll is not None else None
                 if interrupted.handler is not None:
                     timeout = _SIGINT_CHECK_S if timeout is None else min(timeout, _SIGINT_CHECK_S)
                 done, _ = wait(pending, timeout=timeout, return_when=FIRST_COMPLETED)
+                processes.update(_workers_of(executor))
                 interrupted.deliver()
-                if poll is not None:
-                    poll()
-                for future in sorted(done, key=lambda f: pending[f][0]):
-                    _, item = pending.pop(future)
-                    exc = future.exception()
-                    if exc is None:
-                        on_result(item, future.result())
-                    elif on_error is None:
-                        raise exc
+                if self.poll is not None:
+                    self.poll()
+                for future in sorted(done, key=pending.__getitem__):
+                    if isinstance(future.exception(), BrokenProcessPool):
+                        broken = True
                     else:
-                        on_error(item, exc)
-    except BaseException:
-        # Interrupted or failed: stop the running tasks now rather than wait for them.
-        for future in pending:
-            future.cancel()
-        for process in list((getattr(executor, "_processes", None) or {}).values()):
-            with contextlib.suppress(Exception):
-                process.terminate()
-        raise
-    finally:
-        executor.shutdown(wait=True, cancel_futures=True)
+                        self._deliver(pending.pop(future), future)
+            if not broken:
+                return []
+            processes.update(_workers_of(executor))
+            # The executor marks every task and joins its workers: their exit codes are known.
+            executor.shutdown(wait=True)
+            left = []
+            for future in sorted(pending, key=pending.__getitem__):
+                number = pending.pop(future)
+                if future.done() and not isinstance(future.exception(), BrokenProcessPool):
+                    self._deliver(number, future)
+                    continue
+                pid = self.started[number]
+                process = processes.get(pid) if pid else None
+                exitcode = None if process is None else process.exitcode
+                left.append(_Unfinished(number, bool(pid), exitcode))
+            return left + [_Unfinished(number, False, None) for number in unsubmitted]
+        except BaseException:
+            # Interrupted or failed: stop the running tasks now rather than wait for them.
+            for future in pending:
+                future.cancel()
+            for process in _workers_of(executor).values():
+                with contextlib.suppress(Exception):
+                    process.terminate()
+            raise
+        finally:
+            executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _workers_of(executor: ProcessPoolExecutor) -> dict[int, Any]:
+    """The executor's worker processes by pid (it keeps no public list of them)."""
+    return dict(getattr(executor, "_processes", None) or {})
