@@ -144,7 +144,9 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, SubEnvResets, VectorEnv):
             ``config`` (the single env's keyword arguments, with the same defaults).
 
     Raises:
-        ValueError: On any invalid argument (naming it).
+        ValueError: On any invalid argument (naming it), or sub-envs whose state would exceed
+            :data:`~chain_env.constants.MAX_ARRAY_BYTES` (estimated from ``num_envs`` and
+            ``n_links`` before anything is allocated: :func:`chain_env._state.vector_bytes`).
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 - Gymnasium's convention (copied per instance)
