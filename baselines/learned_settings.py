@@ -25,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from chain_env.config import short_repr
 from chain_env.constants import (
     DEFAULT_ERROR_LIMIT,
     MAX_LINKS,
@@ -66,22 +67,14 @@ MAX_PROVENANCE_DEPTH = 32
 """Deepest nesting of ``provenance`` (the shipped one nests 3 deep), so that writing it as JSON
 (every ``learned.csv`` row, the report) never meets Python's recursion limit."""
 
-_SHOWN = 80  # characters of a refused value shown in a message
-
 
 class UnsupportedSettingsError(ValueError):
     """The learned policy was not made for these settings (names them and what it supports)."""
 
 
-def _short(value: Any) -> str:
-    """``repr(value)`` cut to :data:`_SHOWN` characters (a value from a file may be huge)."""
-    text = repr(value)
-    return text if len(text) <= _SHOWN else text[: _SHOWN - 3] + "..."
-
-
 def _integer(name: str, value: Any, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {_short(value)}")
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {short_repr(value)}")
     return value
 
 
@@ -93,20 +86,23 @@ def _number(name: str, value: Any, low: float, high: float, *, below: bool = Fal
     if not (ok and math.isfinite(number) and inside):
         bracket = ")" if below else "]"
         raise ValueError(
-            f"{name} must be a finite number in [{low:g}, {high:g}{bracket}, got {_short(value)}"
+            f"{name} must be a finite number in [{low:g}, {high:g}{bracket}, "
+            f"got {short_repr(value)}"
         )
     return number
 
 
 def _sequence(name: str, value: Any, low: int, high: int) -> tuple[Any, ...]:
     if not isinstance(value, (list, tuple)) or not low <= len(value) <= high:
-        raise ValueError(f"{name} must be a list of {low} to {high} entries, got {_short(value)}")
+        raise ValueError(
+            f"{name} must be a list of {low} to {high} entries, got {short_repr(value)}"
+        )
     return tuple(value)
 
 
 def _choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
     if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {choices}, got {_short(value)}")
+        raise ValueError(f"{name} must be one of {choices}, got {short_repr(value)}")
     return value
 
 
@@ -122,7 +118,8 @@ def _check_nesting(value: Any) -> None:
         if isinstance(item, Mapping):
             keys = [key for key in item if not isinstance(key, str)]
             if keys:
-                raise ValueError(f"provenance has a key that is not a string: {_short(keys[0])}")
+                shown = short_repr(keys[0])
+                raise ValueError(f"provenance has a key that is not a string: {shown}")
             children: Any = item.values()
         elif isinstance(item, (list, tuple)):
             children = item
@@ -135,7 +132,7 @@ def _check_nesting(value: Any) -> None:
 
 def _provenance(value: Any) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
-        raise ValueError(f"provenance must be a JSON object, got {_short(value)}")
+        raise ValueError(f"provenance must be a JSON object, got {short_repr(value)}")
     _check_nesting(value)
     try:
         text = json.dumps(dict(value), sort_keys=True, allow_nan=False, separators=(",", ":"))
@@ -188,11 +185,11 @@ class LearnedSettings:
         version = self.features_version
         if isinstance(version, bool) or not isinstance(version, int) or version != FEATURES_VERSION:
             raise ValueError(
-                f"features_version {_short(self.features_version)} is not this package's "
+                f"features_version {short_repr(self.features_version)} is not this package's "
                 f"{FEATURES_VERSION}"
             )
         if self.action_mode != "cyclic":
-            raise ValueError(f"action_mode {_short(self.action_mode)} is not 'cyclic'")
+            raise ValueError(f"action_mode {short_repr(self.action_mode)} is not 'cyclic'")
         _choice("schedule", self.schedule, SCHEDULES)
         _choice("activation", self.activation, ACTIVATIONS)
         low = _integer("min_links", self.min_links, 1, MAX_LINKS)
@@ -228,7 +225,7 @@ class LearnedSettings:
             raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
         unknown = sorted(set(data) - set(cls.__dataclass_fields__))
         if unknown:
-            raise ValueError(f"{source}: unknown entries {_short(unknown)}")
+            raise ValueError(f"{source}: unknown entries {short_repr(unknown)}")
         try:
             return cls(**data)
         except ValueError as exc:
@@ -250,17 +247,18 @@ class LearnedSettings:
         """
         if action_mode != self.action_mode:
             raise UnsupportedSettingsError(
-                f"the learned policy acts in {self.action_mode!r} mode, not {_short(action_mode)}"
+                f"the learned policy acts in {self.action_mode!r} mode, "
+                f"not {short_repr(action_mode)}"
             )
         if isinstance(n_links, bool) or not self.min_links <= int(n_links) <= self.max_links:
             raise UnsupportedSettingsError(
                 f"the learned policy supports n_links {self.min_links}..{self.max_links}, "
-                f"got {_short(n_links)}"
+                f"got {short_repr(n_links)}"
             )
         if not any(math.isclose(float(max_step_deg), v) for v in self.max_step_deg):
             shown = ", ".join(f"{v:g}" for v in self.max_step_deg)
             raise UnsupportedSettingsError(
-                f"the learned policy supports max_step_deg {shown}, got {_short(max_step_deg)}"
+                f"the learned policy supports max_step_deg {shown}, got {short_repr(max_step_deg)}"
             )
 
 
@@ -273,7 +271,7 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     data: dict[str, Any] = {}
     for key, value in pairs:
         if key in data:
-            raise ValueError(f"key {_short(key)} appears twice in one object")
+            raise ValueError(f"key {short_repr(key)} appears twice in one object")
         data[key] = value
     return data
 
