@@ -22,7 +22,9 @@ on ``n``. :class:`CyclicActor` is that policy:
 The same module is the actor of the SB3 policy that trains it
 (:class:`train.shared.SharedCyclicPolicy`) and the policy shipped with the package
 (:func:`load_learned`): a ``state_dict`` file loaded with ``torch.load(weights_only=True)`` and
-a JSON of its settings beside it, so loading runs no code from the files.
+a JSON of its settings beside it (:mod:`baselines.learned_settings`), so loading runs no code
+from the files; every setting, and the tensors' names, shapes and values, are checked before
+an actor is built.
 """
 
 from __future__ import annotations
