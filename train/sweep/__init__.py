@@ -37,7 +37,11 @@ The package: :mod:`~train.sweep.settings` (the grid, its trials, the errors),
 A sweep resumes: a run whose directory is finished (``config.json`` status ``"trained"``,
 its model and a complete evaluation, the same settings) is kept and not run again; a run
 directory left unfinished by an interrupted sweep (``"training"``, ``"failed"``,
-``"interrupted"``, or an evaluation cut short) is discarded and the trial runs again.
+``"interrupted"``, or an evaluation cut short) is discarded and the trial runs again. A damaged
+run directory (a ``config.json`` that does not parse or holds what no run writes, a finished
+run's ``eval.csv`` cut) is refused, naming the file, before anything is deleted
+(:func:`train.sweep.runs.run_state`). A trial whose worker process dies (the out-of-memory
+killer) fails alone; the others run on (:func:`baselines.evaluation.pool.run_pool`).
 """
 
 from __future__ import annotations

@@ -19,7 +19,11 @@ import dataclasses
 import json
 import logging
 import os
+import shutil
+import signal
 import socket
+import subprocess
+import sys
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -41,6 +45,7 @@ __all__ = [
     "TOKEN_FILE",
     "Sink",
     "execute_trial",
+    "handshake",
     "import_ray",
     "pack",
     "ray_session",
@@ -63,12 +68,18 @@ Report = Callable[[int], None]
 def execute_trial(args_json: Mapping[str, Any], report: Report | None) -> None:
     """Train and evaluate one run in this process (``report(0)`` first, then its steps).
 
+    Whatever the run directory holds is removed first: the driver discarded every unfinished
+    run before the sweep's first trial, so what lies there is an earlier attempt of this trial
+    in this sweep (its worker terminated when another worker of the pool died; the pool runs it
+    again), perhaps with a model that would make the trainer refuse the directory.
+
     torch and stable-baselines3 are imported here, in the worker, not by the driver.
     """
     from train.evaluate import evaluate_run
-    from train.ppo import train
+    from train.ppo import run_dir_for, train
 
     args = Args.from_json(args_json)
+    shutil.rmtree(run_dir_for(args), ignore_errors=True)
     if report is not None:
         report(0)
     run = train(args, progress=False, on_progress=report)
@@ -234,11 +245,76 @@ def probe(address: str) -> None:
         ) from None
 
 
+_HANDSHAKE_TIMEOUT_S = 20.0
+"""Seconds a Ray cluster has to accept a driver (one that is there answers in a few)."""
+
+# Run by handshake() in a child process: one line on stdout says why the connection failed.
+_HANDSHAKE = """\
+import logging, sys
+try:
+    import ray
+    ray.init(address=sys.argv[1], log_to_driver=False, logging_level=logging.ERROR)
+    ray.shutdown()
+except Exception as exc:
+    print(f"{type(exc).__name__}: {exc}".splitlines()[0] or type(exc).__name__)
+    sys.exit(1)
+"""
+
+
+def handshake(address: str, timeout: float | None = None) -> None:
+    """Connect a driver to the cluster at ``address`` in a child process, killed after a while.
+
+    ``ray.init`` retries for many minutes where something that is not a Ray cluster listens
+    at the address, or where the cluster cannot be reached as Ray reaches it (Ray replaces
+    127.0.0.1 by this machine's address: a port bound to 127.0.0.1 only); a call cannot be cut
+    short, a child process can (``timeout``, default :data:`_HANDSHAKE_TIMEOUT_S` seconds).
+    The child runs in its own session, killed whole, so that nothing it started is left.
+
+    Raises:
+        RayConnectError: Naming the address: nothing answered as a Ray cluster in time, or the
+            connection failed (Ray's reason).
+    """
+    limit = _HANDSHAKE_TIMEOUT_S if timeout is None else timeout
+    child = subprocess.Popen(
+        [sys.executable, "-c", _HANDSHAKE, address],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        errors="replace",
+        start_new_session=True,
+    )
+    try:
+        out, _ = child.communicate(timeout=limit)
+    except subprocess.TimeoutExpired:
+        raise RayConnectError(
+            f"--ray-address {address!r}: no Ray cluster answered there within {limit:g} s "
+            "(something else listens on that port, or the cluster cannot be reached from this "
+            "machine at that address); check the address and port ('ray status' on the head)"
+        ) from None
+    finally:
+        if child.poll() is None:
+            with contextlib.suppress(OSError):
+                if hasattr(os, "killpg"):
+                    os.killpg(child.pid, signal.SIGKILL)
+                else:  # pragma: no cover - Windows
+                    child.kill()
+            child.wait()
+    if child.returncode != 0:
+        lines = out.strip().splitlines()
+        reason = lines[-1] if lines else f"exit status {child.returncode}"
+        raise RayConnectError(
+            f"--ray-address {address!r}: cannot connect to the Ray cluster there ({reason})"
+        )
+
+
 @contextlib.contextmanager
 def ray_session(address: str | None, workers: int | None) -> Iterator[Any]:
     """``ray``, connected: a new local instance (``address`` None), or the cluster's.
 
-    An instance this process already started (``ray.init`` before the sweep) is used as is.
+    An instance this process already started (``ray.init`` before the sweep) is used as is. A
+    cluster's address is tried first, each try bounded: a TCP connection (:func:`probe`), then
+    a driver's connection in a child process (:func:`handshake`).
 
     Raises:
         BackendUnavailableError: Ray is not installed.
@@ -255,6 +331,7 @@ def ray_session(address: str | None, workers: int | None) -> Iterator[Any]:
         ray.init(address="local", num_cpus=workers, include_dashboard=False, **quiet)
     else:
         probe(address)
+        handshake(address)
         try:
             ray.init(address=address, **quiet)
         except (ConnectionError, RuntimeError, ValueError, TimeoutError) as exc:

@@ -49,8 +49,8 @@ _DESCRIPTION = (
 )
 _EPILOG = (
     "Exit status: 0; 1 if a trial failed (the others are kept); 2 on bad input, a missing "
-    "package, an unreachable Ray cluster or a busy DIR (before any trial); 130 on Ctrl-C "
-    "(rerun to resume)."
+    "package, an unreachable Ray cluster, a busy DIR or a damaged run in it (before any "
+    "trial, nothing deleted); 130 on Ctrl-C (rerun to resume)."
 )
 
 # The parser's dest of each field a SweepConfig, run_sweep or trial error names.
@@ -159,8 +159,9 @@ def main(argv: Sequence[str] | None = None, prog: str = PROG) -> int:
     Returns:
         The exit status: 0; 1 if a trial failed (the finished runs are kept and in the
         leaderboard); 2 on bad input, a missing package (Ray, rliable), an unreachable Ray
-        cluster, a busy or unwritable ``--out``, or a finished run trained under other
-        settings (all before any trial); 130 on Ctrl-C.
+        cluster, a busy or unwritable ``--out``, a damaged run directory in it, or a finished
+        run trained under other settings (all before any trial, nothing deleted); 130 on
+        Ctrl-C.
     """
     parser = build_parser(prog)
     tokens = list(sys.argv[1:] if argv is None else argv)
@@ -232,8 +233,8 @@ def _report(result: SweepResult, prog: str) -> int:
         for label, error in result.failed:
             print(f"{prog}: error: trial {label} failed: {error}", file=sys.stderr)
         print(
-            f"{prog}: {len(result.failed)} trial(s) failed; their config.json holds the "
-            "traceback; run the same command again to retry them",
+            f"{prog}: {len(result.failed)} trial(s) failed (the finished runs are kept); run "
+            "the same command again to retry them",
             file=sys.stderr,
         )
         return 1

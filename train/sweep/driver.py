@@ -2,11 +2,13 @@
 
 :func:`run_sweep` checks the grid, the backend, rliable and the sweep directory before any
 trial (:func:`baselines.evaluation.lock.prepare_output_dir`), locks the directory to this sweep
-(:func:`baselines.evaluation.lock.output_lock`), keeps every finished run whose settings match
-(:func:`train.sweep.runs.finished`), discards the unfinished ones, runs the other trials on the
-backend (:mod:`train.sweep.backends`), appends each finished run's rows to ``runs.csv`` as it
-ends, then rewrites ``runs.csv`` in grid order and writes the leaderboard
-(:mod:`train.leaderboard`).
+(:func:`baselines.evaluation.lock.output_lock`), sorts every trial's run directory
+(:func:`train.sweep.runs.run_state`: a damaged one, or a finished run under other settings, is
+refused before anything is deleted), keeps the finished runs, discards the unfinished ones,
+runs the other trials on the backend (:mod:`train.sweep.backends`), appends each finished
+run's rows to ``runs.csv`` as it ends (a trial that died without a word, its ``config.json``
+still ``"training"``, is marked ``"failed"``), then rewrites ``runs.csv`` in grid order and
+writes the leaderboard (:mod:`train.leaderboard`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from typing import Any
 
 from baselines.cores import available_cores
 from baselines.evaluation.lock import output_lock, prepare_output_dir
+from train.config import CONFIG_FILE
 from train.leaderboard import Leaderboard
 from train.sweep import backends
 from train.sweep.progress import SweepProgress
@@ -32,7 +35,8 @@ from train.sweep.runs import (
     RUNS_TABLE,
     RunRow,
     count_outside,
-    finished,
+    mark_failed,
+    run_state,
     trial_rows,
 )
 from train.sweep.settings import (
@@ -195,23 +199,16 @@ def _sort_out(trials: Sequence[Trial], out: Path) -> tuple[dict[int, list[RunRow
     """The rows of the finished trials (by index) and the trials left unfinished in ``out``.
 
     Raises:
-        SweepError: A finished run was trained under other settings.
+        SweepError: A run directory is damaged, or a finished run was trained under other
+            settings (nothing deleted yet).
     """
     done: dict[int, list[RunRow]] = {}
     stale: list[Trial] = []
     for trial in trials:
-        run_dir = out / trial.run
-        complete, differences = finished(run_dir, trial.args)
-        if differences:
-            listed = ", ".join(f"{k} {old!r} (this sweep: {new!r})" for k, old, new in differences)
-            raise SweepError(
-                f"{str(run_dir)!r} holds a finished run trained under other settings: {listed}; "
-                "choose another --out, or remove that run to train it again",
-                "out",
-            )
-        if complete:
+        state = run_state(out / trial.run, trial.args)
+        if state == "finished":
             done[trial.index] = trial_rows(out, trial)
-        elif run_dir.exists():
+        elif state == "unfinished":
             stale.append(trial)
     return done, stale
 
@@ -262,7 +259,10 @@ def _run_locked(
                     except (OSError, ValueError, KeyError) as exc:
                         error = f"{type(exc).__name__}: {exc}"
                 if rows is None:
-                    failed.append((trial.label, error or "unknown error"))
+                    error = error or "unknown error"
+                    if mark_failed(out / trial.run, error):
+                        error += f" (traceback in {out / trial.run / CONFIG_FILE})"
+                    failed.append((trial.label, error))
                 else:
                     done[trial.index] = rows
                     computed += 1

@@ -1,11 +1,18 @@
 """The run directories of a sweep: finished or not, and their rows of ``runs.csv``.
 
-A run directory is finished when its ``config.json`` says ``"trained"``, its model is there
-and its ``eval.csv`` (:data:`train.eval_table.EVAL_TABLE`) holds PPO, CCD and iCCD at every
-chain length it evaluates, over the sweep's episodes, with ``eval.md`` (written last). A
-finished run gives one :class:`RunRow` per chain length (:func:`trial_rows`); :data:`RUNS_TABLE`
-is ``runs.csv``'s typed table (:class:`baselines.evaluation.table.Table`: ``repr`` floats,
-appended row by row, rewritten atomically).
+:func:`run_state` sorts a trial's run directory, and deletes nothing: ``"absent"``;
+``"unfinished"`` only where that is certain (``config.json`` says ``"training"``, ``"failed"``
+or ``"interrupted"``, or ``"trained"`` without ``eval.md``, which the evaluation writes last;
+or no ``config.json`` and no model: a trial cut short before its first write); ``"finished"``
+(``"trained"``, the model, ``eval.md`` and an ``eval.csv`` of PPO, CCD and iCCD at every chain
+length it evaluates over the sweep's episodes). Anything else is a damaged run and refused
+(:class:`~train.sweep.settings.SweepError` naming the file and what is wrong): a
+``config.json`` that does not parse, is not an object, has another status, args that are not
+an object or hold a key :class:`~train.config.Args` does not know, or a finished run's
+``eval.csv`` cut or incomplete; so is a finished run trained under other settings. A
+finished run gives one :class:`RunRow` per chain length (:func:`trial_rows`);
+:data:`RUNS_TABLE` is ``runs.csv``'s typed table (:class:`baselines.evaluation.table.Table`:
+``repr`` floats, appended row by row, rewritten atomically).
 """
 
 from __future__ import annotations
@@ -19,10 +26,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
-from baselines.evaluation.table import Table
+from baselines.evaluation.table import Table, write_atomic
+from chain_env.config import short_repr
 from train.config import CONFIG_FILE, Args
 from train.eval_table import EVAL_CSV, EVAL_TABLE, MEASURED, EvalRow
-from train.sweep.settings import RUNS_DIR, Trial, overrides
+from train.sweep.settings import RUNS_DIR, SweepError, Trial, overrides
 
 __all__ = [
     "RUNS_CSV",
@@ -31,9 +39,10 @@ __all__ = [
     "TIME_COLUMNS",
     "RunRow",
     "count_outside",
-    "finished",
+    "mark_failed",
     "read_runs_csv",
     "run_rows",
+    "run_state",
     "trial_rows",
 ]
 
@@ -99,30 +108,104 @@ _UNCOMPARED = frozenset({"out_dir", "overwrite", "progress_bar"})
 """Fields a kept run may differ in (where it lies, how it showed its progress)."""
 
 
-def read_config(run_dir: Path) -> dict[str, Any] | None:
-    """A run directory's ``config.json``, or ``None`` where it is missing or holds no args."""
-    try:
-        config = json.loads((run_dir / CONFIG_FILE).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
-    return config if isinstance(config, dict) and isinstance(config.get("args"), dict) else None
+_MODEL = "model.zip"
+_EVAL_MD = "eval.md"  # written last by the evaluation (train.evaluate imports torch)
+_UNFINISHED = ("training", "failed", "interrupted")
+"""The statuses ``nlink-train ppo`` leaves in a run it did not finish."""
 
 
-def _read_eval(run_dir: Path, args: Args) -> dict[int, dict[str, EvalRow]] | None:
-    """``eval.csv`` by chain length and policy; ``None`` unless every length has all three."""
-    tables: dict[int, dict[str, EvalRow]] = {}
-    try:
-        rows, dropped = EVAL_TABLE.read(run_dir / EVAL_CSV)
-    except (OSError, ValueError):
-        return None
-    if dropped:
-        return None
-    for row in rows:
-        tables.setdefault(row.n_links, {})[row.policy] = row
-    complete = set(tables) == set(args.eval_sizes) and all(
-        {"PPO", "CCD", "iCCD"} <= set(table) for table in tables.values()
+def _damaged(path: Path, what: str, run_dir: Path | None = None) -> SweepError:
+    """The refusal of a damaged run directory (by default ``path``'s): the file, what is wrong."""
+    run_dir = path.parent if run_dir is None else run_dir
+    return SweepError(
+        f"{str(path)!r} {what}: a damaged run, left as it is; repair it, or remove "
+        f"{str(run_dir)!r} to train that run again",
+        "out",
     )
-    return tables if complete else None
+
+
+def read_config(run_dir: Path) -> dict[str, Any]:
+    """A run directory's ``config.json``: a JSON object with a status ``nlink-train ppo`` writes.
+
+    Raises:
+        SweepError: Naming the file: it cannot be read, does not parse, is not an object, or
+            its ``status`` is not one of ``"trained"``, ``"training"``, ``"failed"``,
+            ``"interrupted"``.
+    """
+    path = run_dir / CONFIG_FILE
+    try:
+        config = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise _damaged(path, f"cannot be read ({exc.strerror or type(exc).__name__})") from None
+    except UnicodeDecodeError:
+        raise _damaged(path, "is not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise _damaged(path, f"does not parse as JSON ({exc})") from None
+    except RecursionError:
+        raise _damaged(path, "is JSON nested too deep to read") from None
+    if not isinstance(config, dict):
+        raise _damaged(path, f"holds {type(config).__name__}, not a run's config object")
+    status = config.get("status")
+    if status != "trained" and status not in _UNFINISHED:
+        known = ", ".join(map(repr, ("trained", *_UNFINISHED)))
+        raise _damaged(path, f"has status {short_repr(status)}, none of {known}")
+    return config
+
+
+def _check_finished_config(path: Path, config: Mapping[str, Any], args: Args) -> None:
+    """Refuse a finished run's ``config.json`` whose args or counts are not a run's."""
+    saved = config.get("args")
+    if not isinstance(saved, dict):
+        raise _damaged(path, f"has args {short_repr(saved)}, not an object of settings")
+    unknown = sorted(set(saved) - set(args.to_json()))
+    if unknown:
+        names = ", ".join(short_repr(name) for name in unknown[:5])
+        raise _damaged(path, f"has args of no setting nlink-train ppo knows ({names})")
+    differences = _differences(saved, args)
+    if differences:
+        listed = ", ".join(f"{k} {old!r} (this sweep: {new!r})" for k, old, new in differences)
+        raise SweepError(
+            f"{str(path.parent)!r} holds a finished run trained under other settings: {listed}; "
+            "choose another --out, or remove that run to train it again",
+            "out",
+        )
+    timesteps = config.get("timesteps", 0)
+    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 0:
+        raise _damaged(path, f"has timesteps {short_repr(timesteps)}, not a count")
+
+
+def _read_eval(run_dir: Path, args: Args) -> dict[int, dict[str, EvalRow]]:
+    """A finished run's ``eval.csv`` by chain length and policy.
+
+    Raises:
+        SweepError: Naming the file: missing, cut, not of this table, or without PPO, CCD and
+            iCCD over the sweep's episodes at every chain length the run evaluates.
+    """
+    path = run_dir / EVAL_CSV
+    try:
+        rows, dropped = EVAL_TABLE.scan(path)
+    except OSError as exc:
+        raise _damaged(path, f"cannot be read ({exc.strerror or type(exc).__name__})") from None
+    except ValueError as exc:
+        raise _damaged(path, f"is not a run's eval.csv ({exc})") from None
+    if dropped:
+        raise _damaged(path, f"has {len(dropped)} line(s) that do not parse ({dropped[0]})")
+    tables: dict[int, dict[str, EvalRow]] = {}
+    for _, row in rows:
+        tables.setdefault(row.n_links, {})[row.policy] = row
+    for n in args.eval_sizes:
+        lacking = [name for name in ("PPO", "CCD", "iCCD") if name not in tables.get(n, {})]
+        if lacking:
+            raise _damaged(path, f"has no row of {', '.join(lacking)} at n_links {n}")
+    for table in tables.values():
+        for row in table.values():
+            if row.episodes != args.eval_episodes:
+                raise _damaged(
+                    path,
+                    f"has {row.episodes} episodes of {row.policy} at n_links {row.n_links}, "
+                    f"where its config.json says {args.eval_episodes}",
+                )
+    return tables
 
 
 def _differences(saved: Mapping[str, Any], args: Args) -> list[tuple[str, Any, Any]]:
@@ -134,27 +217,67 @@ def _differences(saved: Mapping[str, Any], args: Args) -> list[tuple[str, Any, A
     ]
 
 
-def finished(run_dir: Path, args: Args) -> tuple[bool, list[tuple[str, Any, Any]]]:
-    """Whether ``run_dir`` holds a finished run, and how its settings differ from ``args``.
+def run_state(run_dir: Path, args: Args) -> str:
+    """What ``run_dir`` holds for a trial: ``"absent"``, ``"unfinished"`` or ``"finished"``.
 
-    Finished: ``config.json`` says ``"trained"``, the model is there, and ``eval.csv`` holds
-    PPO, CCD and iCCD over ``args.eval_episodes`` episodes, with ``eval.md`` (written last).
+    ``"unfinished"`` (to discard and run again) only where ``nlink-train ppo`` provably did not
+    finish the run: its status says so, ``eval.md`` (the evaluation's last file) is missing, or
+    there is no ``config.json`` (its first file) and no model.
+
+    Raises:
+        SweepError: The directory is damaged (naming the file and what is wrong), or holds a
+            finished run trained under other settings.
     """
+    if not run_dir.exists():
+        if run_dir.is_symlink():
+            raise _damaged(run_dir, "is a symbolic link to nothing", run_dir)
+        return "absent"
+    if not run_dir.is_dir():
+        raise _damaged(run_dir, "is not a directory", run_dir)
+    path = run_dir / CONFIG_FILE
+    if not path.exists() and not path.is_symlink():
+        if (run_dir / _MODEL).exists():
+            raise _damaged(path, f"is missing, yet the directory holds {_MODEL}")
+        return "unfinished"
     config = read_config(run_dir)
-    if config is None or config.get("status") != "trained":
-        return False, []
-    if not (run_dir / "model.zip").is_file() or not (run_dir / "eval.md").is_file():
-        return False, []
-    differences = _differences(config["args"], args)
-    if differences:
-        return True, differences
-    tables = _read_eval(run_dir, args)
-    if tables is None:
-        return False, []
-    complete = all(
-        row.episodes == args.eval_episodes for table in tables.values() for row in table.values()
+    if config["status"] != "trained" or not (run_dir / _EVAL_MD).exists():
+        return "unfinished"
+    _check_finished_config(path, config, args)
+    if not (run_dir / _MODEL).is_file():
+        raise _damaged(run_dir / _MODEL, "is missing, yet config.json says the run is trained")
+    _read_eval(run_dir, args)
+    return "finished"
+
+
+def mark_failed(run_dir: Path, error: str) -> bool:
+    """Mark a trial that died without a word failed: its ``config.json`` still says "training".
+
+    Its worker died (a signal) or the backend lost it; ``error`` says so. A ``config.json`` that
+    says anything else is left as it is.
+
+    Returns:
+        Whether ``config.json`` holds a traceback of the failure (``nlink-train ppo`` wrote it).
+    """
+    path = run_dir / CONFIG_FILE
+    try:
+        config = read_config(run_dir)
+    except SweepError:
+        return False
+    if config["status"] == "training":
+        kind, _, message = error.partition(": ")
+        config["status"] = "failed"
+        config["error"] = {"type": kind, "message": message or error, "traceback": None}
+        try:
+            write_atomic(path, json.dumps(config, indent=2) + "\n")
+        except OSError:
+            pass  # the failure is reported all the same; the next sweep discards the run
+        return False
+    error_record = config.get("error")
+    return (
+        config["status"] == "failed"
+        and isinstance(error_record, dict)
+        and isinstance(error_record.get("traceback"), str)
     )
-    return complete, []
 
 
 def _number(text: Any) -> float:
@@ -190,14 +313,15 @@ def trial_rows(sweep_dir: str | Path, trial: Trial) -> list[RunRow]:
     """The ``runs.csv`` rows of a finished trial, one per chain length it was evaluated at.
 
     Raises:
-        ValueError: If the run directory does not hold a finished run's files.
+        ValueError: If the run directory does not hold a finished run's files (a
+            :class:`~train.sweep.settings.SweepError` where it is damaged).
     """
     run_dir = Path(sweep_dir) / trial.run
     args = trial.args
+    if run_state(run_dir, args) != "finished":
+        raise ValueError(f"{str(run_dir)!r} holds no finished run (config.json and eval.csv)")
     config = read_config(run_dir)
     tables = _read_eval(run_dir, args)
-    if config is None or tables is None:
-        raise ValueError(f"{str(run_dir)!r} holds no finished run (config.json and eval.csv)")
     eval_wall = _eval_wall(run_dir, args)
     rows = []
     for n in args.eval_sizes:
