@@ -3,9 +3,9 @@
 The episodes, their rows and the summary are those of :mod:`baselines.evaluation.episodes`; this
 module checks the inputs and picks the policies; :mod:`baselines.evaluation.policy_output` streams
 the rows to ``policies.csv`` as the episodes end and formats ``policies.md`` (and, with
-``animate``, :mod:`baselines.evaluation.animate` writes the GIFs). The baseline policies run one episode
-at a time (:func:`~baselines.evaluation.episodes.run_episodes`: they read the env's exact state);
-the network policies (a PPO model, the learned policy) run the episodes in lockstep
+``animate``, :mod:`baselines.evaluation.animate` writes the GIFs). The baseline policies run one
+episode at a time (:func:`~baselines.evaluation.episodes.run_episodes`: they read the env's exact
+state); the network policies (a PPO model, the learned policy) run the episodes in lockstep
 (:func:`~baselines.evaluation.episodes.run_episodes_lockstep`: one batched ``predict`` per step).
 
 The learned policy (:mod:`baselines.learned`, ``learned=True``; ``learned_dir`` for another
