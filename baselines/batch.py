@@ -15,7 +15,7 @@ Only ``time_s`` differs (one wall time for the whole batch).
 
 Input is validated as :func:`~baselines.solve.solve` validates it (the chain's settings through
 :class:`~chain_env.config.ChainConfig`, the arrays through
-:func:`~chain_env.config.real_array`, the env's rule: real numbers only); a malformed target
+:func:`~chain_env.arrays.real_array`, the env's rule: real numbers only); a malformed target
 row, start or ``workers`` raises ``ValueError`` naming it (the first bad rows, never the whole
 input). Targets outside the reachable annulus are solved anyway, reported as not reached
 (unless the end point gets within the limit), with one warning for the batch. A batch whose
@@ -63,7 +63,7 @@ from baselines.solve import (
     _rows_text,
     _solve_sequence,
 )
-from chain_env.config import short_repr
+from chain_env.arrays import short_repr
 from chain_env.constants import DEFAULT_ERROR_LIMIT, MAX_ARRAY_BYTES
 from chain_env.kinematics import FloatArray
 from chain_env.task import REACH_RTOL, reach_limits

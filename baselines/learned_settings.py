@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from chain_env.config import short_repr
+from chain_env.arrays import short_repr
 from chain_env.constants import (
     DEFAULT_ERROR_LIMIT,
     MAX_LINKS,

@@ -44,7 +44,8 @@ import numpy.typing as npt
 from baselines.kernels import end_error, run_cyclic, solve_cyclic
 from baselines.result import SolveResult
 from chain_env import task
-from chain_env.config import ChainConfig, real_array, short_repr
+from chain_env.arrays import real_array, short_repr
+from chain_env.config import ChainConfig
 from chain_env.constants import DEFAULT_PATH_SPACING
 from chain_env.kinematics import FloatArray, end_point, validate_angles, validate_point
 
@@ -205,7 +206,7 @@ def _real_rows(value: object, name: str, what: str) -> FloatArray:
     """``value`` (a path, a batch's rows) as a fresh float64 array, if it is real numbers.
 
     Raises ``ValueError`` on a bool, a string, ``None`` or a kind other than real numbers
-    (:func:`chain_env.config.real_array`: a list's first bad row named, never the whole list).
+    (:func:`chain_env.arrays.real_array`: a list's first bad row named, never the whole list).
     """
     if isinstance(value, (bool, str)) or value is None:
         raise ValueError(f"{name} must be {what}, got {short_repr(value)}")
@@ -511,7 +512,7 @@ def solve(
 
     Raises:
         ValueError: On an unknown method or a malformed argument (named in the message); the
-            arrays are real numbers, as the env's actions (:func:`chain_env.config.real_array`).
+            arrays are real numbers, as the env's actions (:func:`chain_env.arrays.real_array`).
     """
     name = _check_method(method)
     chain = _chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, config)

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from chain_env.arrays import real_array, short_repr
 from chain_env.constants import LINK_LENGTH_RANGE, MAX_LINKS
 
 FloatArray = npt.NDArray[np.float64]
@@ -135,14 +136,15 @@ def validate_angles(q: Any, n_links: int, name: str = "q") -> FloatArray:
     Raises:
         ValueError: On a wrong shape, a non-numeric value or a NaN or inf.
     """
-    try:
-        angles = np.array(q, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ValueError(f"{name} must be {n_links} numbers, got {q!r}") from exc
+    angles = np.array(real_array(q, name, f"{n_links} real numbers"), dtype=np.float64)
     if angles.shape != (n_links,):
         raise ValueError(f"{name} must have shape ({n_links},), got shape {angles.shape}")
-    if not np.isfinite(angles).all():
-        raise ValueError(f"{name} must be finite, got {angles.tolist()}")
+    bad = np.flatnonzero(~np.isfinite(angles))
+    if bad.size:
+        raise ValueError(
+            f"{name} must be finite, got {short_repr(angles[bad[0]].item())} at index "
+            f"{int(bad[0])} ({bad.size} non-finite of {n_links})"
+        )
     return angles
 
 
@@ -152,12 +154,7 @@ def validate_point(point: Any, name: str = "target") -> FloatArray:
     Raises:
         ValueError: On a wrong shape, a non-numeric value or a NaN or inf.
     """
-    if isinstance(point, str):
-        raise ValueError(f"{name} must be an (x, y) pair, got {point!r}")
-    try:
-        xy = np.array(point, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ValueError(f"{name} must be an (x, y) pair, got {point!r}") from exc
+    xy = np.array(real_array(point, name, "an (x, y) pair of real numbers"), dtype=np.float64)
     if xy.shape != (2,):
         raise ValueError(f"{name} must be an (x, y) pair of shape (2,), got shape {xy.shape}")
     if not np.isfinite(xy).all():

@@ -15,6 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from baselines.learned_settings import MAX_HIDDEN_LAYERS, MAX_HIDDEN_SIZE
+from chain_env.arrays import short_repr
+
 __all__ = [
     "FLOAT_BOUNDS",
     "INT_BOUNDS",
@@ -38,7 +41,6 @@ __all__ = [
     "check_float",
     "check_int",
     "plain_number",
-    "short_repr",
 ]
 
 MAX_SEED = 2**32 - 1
@@ -63,10 +65,6 @@ MAX_EVAL_SIZES = 16
 """Most extra chain lengths of a zero-shot evaluation (``eval_n_links``)."""
 MAX_EVAL_N_LINKS = 1000
 """Longest chain of a zero-shot evaluation (the shipped policy's own bound)."""
-MAX_HIDDEN_LAYERS = 16
-"""Most hidden layers in ``net_arch``."""
-MAX_HIDDEN_SIZE = 4096
-"""Widest hidden layer (a 4096 x 4096 float32 layer is 64 MiB, four times that with Adam)."""
 MAX_TORCH_THREADS = 1024
 """Most torch threads."""
 MAX_COEFFICIENT = 1000.0
@@ -158,12 +156,3 @@ def plain_number(value: Any) -> Any:
     if isinstance(value, np.floating):
         return float(value)
     return value
-
-
-def short_repr(value: Any, limit: int = 80) -> str:
-    """``repr(value)``, cut to ``limit`` characters (a hostile value can be huge)."""
-    try:
-        text = repr(value)
-    except Exception:  # a value whose repr fails is still reported
-        text = f"<{type(value).__name__} object>"
-    return text if len(text) <= limit else text[: limit - 3] + "..."

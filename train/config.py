@@ -33,6 +33,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from chain_env.arrays import short_repr
 from chain_env.constants import MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
 from chain_env.task import observation_size
 from train.bounds import (
@@ -58,7 +59,6 @@ from train.bounds import (
     check_float,
     check_int,
     plain_number,
-    short_repr,
 )
 from train.dataclass_flags import (
     FlagParser,

@@ -18,7 +18,7 @@ import numpy.typing as npt
 from gymnasium.utils import seeding
 
 from chain_env import _state, _step, task
-from chain_env.config import real_array
+from chain_env.arrays import real_array
 from chain_env.kinematics import FloatArray, forward_kinematics, validate_angles
 
 __all__ = ["SubEnvResets", "TargetSampler"]

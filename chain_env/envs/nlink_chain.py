@@ -12,6 +12,7 @@ import numpy.typing as npt
 from gymnasium.error import ResetNeeded
 
 from chain_env import _state, _step, task
+from chain_env.arrays import real_array, short_repr
 from chain_env.config import ACTION_MODES, ChainConfig
 from chain_env.envs._settings import ChainSettings
 from chain_env.kinematics import FloatArray, forward_kinematics, reach_limits, validate_angles
@@ -455,22 +456,13 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
 
     def _coerce_action(self, action: Any) -> npt.NDArray[np.float64] | npt.NDArray[np.float32]:
         """The slow path of :meth:`step`: any real array or nested list, else ValueError."""
-        if isinstance(action, np.ndarray):
-            array = np.asarray(action)  # a subclass (masked, matrix) as a plain view
-        elif isinstance(action, (list, tuple)):
-            try:
-                array = np.asarray(action)
-            except (TypeError, ValueError, OverflowError) as exc:
-                raise ValueError(
-                    f"action must be an array of real numbers, got {action!r}"
-                ) from exc
-        else:
+        if not isinstance(action, (np.ndarray, list, tuple)):
             raise ValueError(
-                f"action must be an array of shape {self._action_shape}, got {action!r} "
-                f"of type {type(action).__name__}"
+                f"action must be an array of shape {self._action_shape}, got "
+                f"{short_repr(action)} of type {type(action).__name__}"
             )
-        if array.dtype.kind not in "fiu":
-            raise ValueError(f"action must hold real numbers, got dtype {array.dtype} ({action!r})")
+        # The rule of every numeric input: masked entries, complex, strings, ... refused.
+        array = np.asarray(real_array(action, "action"))  # a subclass as a plain view
         if array.dtype == _F32 or array.dtype == _F64:
             return array  # a list that numpy read as float64, or a subclass
         return array.astype(np.float64)  # integers, float16, byte-swapped floats

@@ -88,7 +88,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from chain_env import _state, _step
-from chain_env.config import ChainConfig, real_array
+from chain_env.arrays import real_array
+from chain_env.config import ChainConfig
 from chain_env.constants import MAX_ARRAY_BYTES, MAX_CYCLE_CAP, MAX_NUM_ENVS
 from chain_env.envs._access import PER_ENV_ATTRIBUTES, SubEnvAccess
 from chain_env.envs._settings import ChainSettings

@@ -500,7 +500,7 @@ def _bad_actions(shape: tuple[int, ...]) -> list[tuple[Any, str]]:
         (np.zeros(n, dtype=np.complex128), "dtype complex128"),
         (np.array([None] * n, dtype=object), "dtype object"),
         (np.array(["a"] * n), "dtype <U1"),
-        ([True] * n, "dtype bool"),
+        ([True] * n, r"action\[0\] is True"),
         ([[0.0], [1.0, 2.0]], "real numbers"),
         ([0.0] * (n + 2), r"got shape"),
     ]

@@ -217,3 +217,35 @@ def test_a_vector_env_over_the_memory_bound_is_refused_from_its_sizes(
     with pytest.raises(ValueError, match=f"num_envs={num_envs} .* n_links={n_links}") as info:
         gym.make_vec("NLinkChain-v0", num_envs=num_envs, n_links=n_links)
     assert "bytes" in str(info.value) and f"{MAX_ARRAY_BYTES:,}" in str(info.value)
+
+
+# --- The single env and its reset options: the same rule, short messages (issue 18) ----------
+
+
+def test_env_actions_take_real_numbers_only() -> None:
+    env = gym.make("NLinkChain-v0", n_links=2).unwrapped
+    env.reset(seed=0)
+    before = env.q
+    masked = np.ma.masked_array(np.zeros(2), mask=[False, True])
+    with pytest.raises(ValueError, match=r"action must be .* masked array with 1 masked"):
+        env.step(masked)
+    for bad in (np.array([1 + 1j, 0.5]), np.zeros(2, dtype="datetime64[D]"), ["1", "0"]):
+        with pytest.raises(ValueError, match="action must be real numbers"):
+            env.step(bad)
+    np.testing.assert_array_equal(env.q, before)  # nothing moved
+    env.step(np.ma.masked_array(np.zeros(2)))  # no masked entry: its data
+
+
+def test_a_long_start_with_one_bad_angle_is_named_briefly() -> None:
+    n = 100_000
+    env = gym.make("NLinkChain-v0", n_links=n).unwrapped
+    q = np.zeros(n)
+    q[77_777] = np.nan
+    with pytest.raises(ValueError, match=r"options\['q'\] must be finite, got nan at index 77777"):
+        env.reset(options={"q": q})
+    masked = np.ma.masked_array(np.zeros(3), mask=[True, False, False])
+    with pytest.raises(ValueError, match=r"options\['q'\] must be 3 real numbers, got a masked"):
+        gym.make("NLinkChain-v0", n_links=3).unwrapped.reset(options={"q": masked})
+    with pytest.raises(ValueError) as info:
+        env.reset(options={"q": [0.0] * (n - 1) + ["x"]})
+    assert len(str(info.value)) < 1000
