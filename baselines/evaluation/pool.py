@@ -25,10 +25,11 @@ worker breaks a :class:`~concurrent.futures.ProcessPoolExecutor` whole (every ta
 gets ``BrokenProcessPool``, the other workers are terminated), so the pool is built again and
 the tasks that had not finished, those cut short beside the dead one and those not started, are
 submitted again. Each task notes the pid of its worker in shared memory as it starts, and the
-dead worker is the one whose exit is not the pool's own ``SIGTERM``. A task whose worker died of
-``SIGTERM`` cannot be told from those the pool terminated: it runs again and fails at its second
-death. Workers that die before any task (in ``initializer``) fail every task left after
-:data:`_BLAMELESS_BREAKS` tries.
+dead worker is the one whose exit is not the pool's own ``SIGTERM``. Where none can be told so
+(a worker dead of ``SIGTERM`` itself, or dead between two tasks), the tasks that were running
+run again one at a time, so that one that kills its worker kills it alone. Workers that die
+before any task (in ``initializer``) fail every task left after :data:`_BLAMELESS_BREAKS`
+tries in a row.
 
 Options: ``initializer(*initargs)`` runs in each worker after the pool's own set-up (the sweep
 stores its progress queue there; a queue must come from :func:`spawn_context`);
@@ -305,14 +306,16 @@ class _Pool(Generic[_Item]):
         blameless = 0
         while numbers or alone:
             batch = [alone.pop(0)] if alone else numbers
-            left = self._round(batch, 1 if len(batch) == 1 else self.workers, interrupted)
+            workers = 1 if len(batch) == 1 else self.workers
+            left = self._round(batch, workers, interrupted)
             started = [task for task in left if task.started]
             blamed = [task for task in left if task.died]
-            if not blamed and len(started) == 1:  # it ran alone: nothing else to blame
+            if not blamed and workers == 1:  # one worker: its task is the one to blame
                 blamed = started
             blameless = 0 if started or not left else blameless + 1
             if blameless >= _BLAMELESS_BREAKS:
-                for number in [task.number for task in left] + alone:
+                waiting = [] if batch is numbers else numbers
+                for number in [task.number for task in left] + alone + waiting:
                     self.fail(
                         number,
                         WorkerDiedError(
