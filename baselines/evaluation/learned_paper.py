@@ -51,6 +51,7 @@ from baselines.evaluation.csv_fields import (
 )
 from baselines.evaluation.episode_loop import EndHook, Group, VectorStepper, run_groups
 from baselines.evaluation.grid import Grid
+from baselines.evaluation.lock import refuse_symlink_loop
 from baselines.evaluation.table import Table
 
 __all__ = [
@@ -302,6 +303,7 @@ def load_suite(grid: Grid, directory: str | Path | None = None) -> LearnedSuite:
     from baselines.learned import LEARNED_DIR, UnsupportedSettingsError, load_learned
 
     folder = LEARNED_DIR if directory is None else Path(directory)
+    refuse_symlink_loop(folder, "learned policy directory")
     if not folder.is_dir():
         what = "is not a directory" if folder.exists() else "does not exist"
         raise ValueError(f"learned policy directory {str(folder)!r} {what}")

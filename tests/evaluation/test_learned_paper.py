@@ -271,3 +271,11 @@ def test_an_impossible_row_is_refused_naming_the_rule():
     assert row.violations() == ["a row not reached must have run its cap"]
     with pytest.raises(ValueError, match="must have run its cap"):
         LearnedRow.from_csv(row.to_csv())
+
+
+def test_a_learned_directory_in_a_symlink_loop_is_named_as_one(tmp_path: Path) -> None:
+    loop_a, loop_b = tmp_path / "loop_a", tmp_path / "loop_b"
+    loop_a.symlink_to(loop_b)
+    loop_b.symlink_to(loop_a)
+    with pytest.raises(ValueError, match=r"learned policy directory '.*loop_a' is a symlink loop"):
+        load_suite(QUICK_GRID, loop_a)
