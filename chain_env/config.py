@@ -44,6 +44,7 @@ from chain_env.schedules import validate_schedule
 __all__ = [
     "ACTION_MODES",
     "ChainConfig",
+    "UnknownSettingError",
     "settings_names",
 ]
 
