@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 from baselines.evaluation.table import Table, write_atomic
-from chain_env.config import short_repr
+from chain_env.arrays import short_repr
 from train.config import CONFIG_FILE, Args
 from train.eval_table import EVAL_CSV, EVAL_TABLE, MEASURED, EvalRow
 from train.sweep.settings import RUNS_DIR, SweepError, Trial, overrides
