@@ -181,7 +181,11 @@ DAMAGE: dict[str, tuple[Callable[[Path], None], str, str]] = {
         "config.json",
         "has status 'trainde', none of 'trained', 'training', 'failed', 'interrupted'",
     ),
-    "status missing": (_edit_config(lambda c: c.pop("status") and None), "config.json", "has status None"),
+    "status missing": (
+        _edit_config(lambda c: c.pop("status") and None),
+        "config.json",
+        "has status None",
+    ),
     "unknown args key": (
         _edit_config(lambda c: c["args"].update(gama=0.5)),
         "config.json",
