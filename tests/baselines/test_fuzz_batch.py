@@ -95,6 +95,7 @@ def _million_rows(bad: object, at: int = 999_999) -> list[list[float]]:
     return rows
 
 
+@pytest.mark.slow  # a million rows read by numpy; the 70 000-row case below stays fast
 @pytest.mark.parametrize("bad", [[0.0, None], [0.0, 1.0, 2.0], [0.0, 1j], None])
 def test_a_million_row_list_with_one_bad_row_names_that_row_briefly(bad: object) -> None:
     with pytest.raises(ValueError, match=r"targets\[999999\] is ") as info:

@@ -154,9 +154,11 @@ def test_resume_keeps_finished_rows_and_reruns_missing_and_stale_ones(
     path = out / LEARNED_NAME
     original = {r.key: r for r in _learned_rows(path)}
     lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
-    # Line 2 ran under another cap (stale); the last line was cut short by an interruption.
-    stale, cut = _parse(lines[1]), _parse(lines[-1])
+    # Line 2 ran under another cap (stale), line 3 has a provenance edited by hand (not the
+    # policy's), the last line was cut short by an interruption.
+    stale, edited, cut = _parse(lines[1]), _parse(lines[2]), _parse(lines[-1])
     lines[1] = _line(stale, max_cycles=str(stale.max_cycles + 1))
+    lines[2] = _line(edited, provenance='{"note": "edited by hand", "seed": 0}')
     lines[-1] = lines[-1][: len(lines[-1]) // 2]
     path.write_text("".join(lines), encoding="utf-8")
     argv = ["paper", "--quick", "--no-progress", "--resume", "--learned-dir", str(zero_policy)]
@@ -164,40 +166,21 @@ def test_resume_keeps_finished_rows_and_reruns_missing_and_stale_ones(
     assert main([*argv, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "0 solves run" in printed
-    assert "learned: 2 episodes run, 4 resumed (6 rows" in printed
-    assert "dropped 2 line(s) of the old learned.csv" in printed
-    assert "run under other settings (max_cycles" in printed
+    assert "learned: 3 episodes run, 3 resumed (6 rows" in printed
+    assert "dropped 3 line(s) of the old learned.csv" in printed
+    assert "line 2: run under other settings (max_cycles" in printed
+    assert "line 3: run under other settings (provenance that is not the policy's)" in printed
     rows = _learned_rows(path)
     assert {r.key for r in rows} == set(original) and len(rows) == len(original)
+    assert all(row.provenance == PROVENANCE for row in rows)
     for row in rows:
         old = original[row.key]
-        if row.key in (stale.key, cut.key):  # run again: the same episode
+        if row.key in (stale.key, edited.key, cut.key):  # run again: the same episode
             assert (row.cycles, row.reached, row.final_error) == (
                 old.cycles, old.reached, old.final_error,
             )  # fmt: skip
         else:
             assert row == old  # kept as it was, its time included
-
-
-def test_resume_drops_a_row_whose_provenance_was_edited(learned_run, zero_policy, tmp_path,
-                                                        capsys):  # fmt: skip
-    out = tmp_path / "edited"
-    shutil.copytree(learned_run, out)
-    path = out / LEARNED_NAME
-    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
-    edited = _parse(lines[2])
-    lines[2] = _line(edited, provenance='{"note": "edited by hand", "seed": 0}')
-    path.write_text("".join(lines), encoding="utf-8")
-    argv = ["paper", "--quick", "--no-progress", "--resume", "--learned-dir", str(zero_policy)]
-    capsys.readouterr()
-    assert main([*argv, "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
-    assert "learned: 1 episodes run, 5 resumed (6 rows" in printed
-    assert "line 3: run under other settings (provenance that is not the policy's)" in printed
-    rows = _learned_rows(path)
-    assert len(rows) == 6 and all(row.provenance == PROVENANCE for row in rows)
-    again = next(row for row in rows if row.key == edited.key)
-    assert (again.cycles, again.reached) == (edited.cycles, edited.reached)
 
 
 @pytest.mark.parametrize("case", ["missing", "no_weights", "unsupported", "shipped", "foreign"])

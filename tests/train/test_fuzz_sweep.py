@@ -13,8 +13,6 @@ import json
 import os
 import signal
 import socket
-import subprocess
-import sys
 from collections.abc import Callable
 from importlib.util import find_spec
 from pathlib import Path
@@ -328,44 +326,30 @@ def test_a_failure_names_the_traceback_only_where_config_json_holds_one(
 # Item 4: --ray-address where something that is not Ray listens
 # ---------------------------------------------------------------------------------------------
 
-# The sweep's command line with a short handshake, so that the test waits seconds, not 20.
-_SHORT_HANDSHAKE = (
-    "import sys\n"
-    "from train.sweep import backends\n"
-    "backends._HANDSHAKE_TIMEOUT_S = 3.0\n"
-    "from train.cli import main\n"
-    "sys.exit(main(sys.argv[1:]))\n"
-)
-
 
 @pytest.mark.ray
-@pytest.mark.subprocess
+@pytest.mark.subprocess  # the handshake's child process
 @pytest.mark.skipif(find_spec("ray") is None, reason='ray is not installed: pip install ".[scale]"')
 @pytest.mark.parametrize(
     ("bind", "scheme"), [("127.0.0.1", ""), ("0.0.0.0", ""), ("127.0.0.1", "ray://")]
 )
 def test_a_ray_address_where_no_ray_cluster_answers_exits_2_naming_it(
-    bind: str, scheme: str, tmp_path: Path
+    bind: str, scheme: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch
 ) -> None:
+    monkeypatch.setattr(backends, "_HANDSHAKE_TIMEOUT_S", 3.0)  # seconds of waiting, not 20
     with socket.socket() as listener:  # accepts connections, never speaks
         listener.bind((bind, 0))
         listener.listen()
         address = f"{scheme}127.0.0.1:{listener.getsockname()[1]}"
         out = tmp_path / "out"
-        argv = [*_argv(out), "--backend", "ray", "--ray-address", address]
-        done = subprocess.run(
-            [sys.executable, "-c", _SHORT_HANDSHAKE, *argv],
-            cwd=REPO,
-            capture_output=True,
-            text=True,
-            timeout=240,  # the fail-safe of a hang; nothing asserts on time
-        )
-    assert done.returncode == 2, done.stderr
-    assert "Traceback" not in done.stderr
-    lines = [line for line in done.stderr.splitlines() if "error" in line]
+        code = cli.main([*_argv(out), "--backend", "ray", "--ray-address", address])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if "error" in line]
     assert lines == [
         f"nlink-train sweep: error: --ray-address '{address}': no Ray cluster answered there "
         "within 3 s (something else listens on that port, or the cluster cannot be reached from "
         "this machine at that address); check the address and port ('ray status' on the head)"
-    ], done.stderr
+    ], err
     assert not (out / sweep.RUNS_DIR).exists()
