@@ -31,7 +31,6 @@ pytestmark = pytest.mark.skipif(
     reason='rliable is not installed: pip install -e ".[stats]" (make install installs it)',
 )
 
-REPO = Path(__file__).resolve().parents[2]
 TRAINER = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "64", "--net-arch", "16", "16"]
 BUDGET = 128
 
