@@ -27,7 +27,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -37,8 +36,8 @@ from baselines.evaluation.cli import main
 from baselines.evaluation.grid import QUICK_GRID
 from baselines.evaluation.results_csv import read_results, scan_results
 from baselines.evaluation.runner import RESULTS_NAME
+from tests.evaluation.cli_child import start_cli
 
-REPO = Path(__file__).resolve().parents[2]
 WAIT_S = 120  # generous bounds on a loaded machine; nothing asserts on time
 
 pytestmark = [
@@ -56,27 +55,9 @@ def _lines(path: Path) -> int:
         return 0
 
 
-# A terminal's shell starts a job with Ctrl-C at its default. pytest itself may run with SIGINT
-# ignored (a non-interactive shell starts background jobs so: `make test &`, some CI runners),
-# and an ignored signal stays ignored across exec, so a plain child could not be interrupted at
-# all; the child restores Python's handler before the CLI runs, as a terminal's job has it.
-_CHILD = (
-    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-    "from baselines.evaluation.cli import main; sys.exit(main(sys.argv[1:]))"
-)
-
-
 def _start(out: Path, workers: int, resume: bool) -> subprocess.Popen[str]:
     argv = ["paper", "--quick", "--no-progress", "--workers", str(workers), "--out", str(out)]
-    return subprocess.Popen(
-        [sys.executable, "-c", _CHILD, *argv, *(["--resume"] if resume else [])],
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
-    )
+    return start_cli([*argv, *(["--resume"] if resume else [])])
 
 
 def _wait_for_a_new_row(process: subprocess.Popen[str], results: Path, lines: int) -> None:

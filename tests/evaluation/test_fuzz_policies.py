@@ -18,8 +18,6 @@ import math
 import os
 import re
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -31,8 +29,8 @@ from baselines.evaluation.cli import main
 from baselines.evaluation.episodes import EPISODES, run_episodes, run_episodes_lockstep
 from baselines.evaluation.lock import output_lock
 from baselines.evaluation.policy_eval import run_policies
+from tests.evaluation.cli_child import start_cli
 
-REPO = Path(__file__).resolve().parents[2]
 ARGV = ["policies", "--n-links", "3", "--max-step-deg", "10", "--seed", "0", "--no-progress"]
 
 
@@ -193,27 +191,13 @@ def test_ctrl_c_keeps_every_finished_episode_in_one_line(tmp_path, capsys, monke
     ]
 
 
-_CHILD = (
-    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-    "from baselines.evaluation.cli import main; sys.exit(main(sys.argv[1:]))"
-)
-
-
 @pytest.mark.subprocess
 @pytest.mark.skipif(not hasattr(signal, "SIGINT") or os.name != "posix", reason="POSIX signals")
 def test_a_real_sigint_exits_130_with_the_finished_rows_on_disk(tmp_path):
     out = tmp_path / "sigint"
     csv_path = out / "policies.csv"
     argv = [*ARGV, "--episodes", "1000000", "--out", str(out)]
-    process = subprocess.Popen(
-        [sys.executable, "-c", _CHILD, *argv],
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
-    )
+    process = start_cli(argv)
     try:
         deadline = time.monotonic() + 60
         while not csv_path.exists() or csv_path.read_bytes().count(b"\n") < 3:
