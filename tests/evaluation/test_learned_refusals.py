@@ -1,9 +1,9 @@
 """A malformed learned-policy file is refused by ``nlink-eval`` before any work, in one line.
 
 ``nlink-eval policies --learned-dir`` and ``nlink-eval paper --learned-dir`` (and ``--resume``)
-run in a fresh interpreter whose episode and solve functions exit 3 if called: a spoiled
-settings field or non-finite weights must end the run with exit 2, one error line on stderr
-(after argparse's usage) naming the file and the field, no traceback, and no output directory.
+run with episode and solve functions that fail the test if called: a spoiled settings field or
+non-finite weights must end the run with exit 2, one error line on stderr (after argparse's
+usage) naming the file and the field, no traceback, and no output directory.
 """
 
 from __future__ import annotations
@@ -11,32 +11,18 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from baselines.evaluation import policy_eval, runner
+from baselines.evaluation.cli import main
 from baselines.evaluation.results_csv import write_results
 from baselines.evaluation.runner import RESULTS_NAME
 
 torch = pytest.importorskip("torch")
 
 from baselines.learned import LEARNED_DIR, SETTINGS_FILE, WEIGHTS_FILE  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[2]
-
-# Any episode or solve in the child exits 3: the refusal must come before all of them.
-_CHILD = """
-import sys
-from baselines.evaluation import policy_eval, runner
-def ran(*args, **kwargs):
-    sys.stderr.write("work ran before the learned policy was checked\\n")
-    sys.exit(3)
-policy_eval.run_episodes = policy_eval.run_episodes_lockstep = runner.solve_key = ran
-from baselines.evaluation.cli import main
-sys.exit(main(sys.argv[1:]))
-"""
 
 
 def _spoiled(folder: Path, case: str) -> tuple[Path, str, str]:
@@ -59,36 +45,46 @@ def _spoiled(folder: Path, case: str) -> tuple[Path, str, str]:
     return folder, SETTINGS_FILE, field
 
 
-def _refused(argv: list[str], folder: Path, file: str, word: str) -> None:
-    done = subprocess.run(
-        [sys.executable, "-c", _CHILD, *argv],
-        capture_output=True, text=True, cwd=REPO, timeout=120, check=False,
-    )  # fmt: skip
+def _refused(argv: list[str], folder: Path, file: str, word: str, capsys, monkeypatch) -> None:
+    def ran(*args: object, **kwargs: object) -> None:
+        raise AssertionError("work ran before the learned policy was checked")
+
+    for module, name in [(policy_eval, "run_episodes"), (policy_eval, "run_episodes_lockstep"),
+                         (runner, "solve_key")]:  # fmt: skip
+        monkeypatch.setattr(module, name, ran)
+    capsys.readouterr()
+    try:
+        code = main(argv)
+    except SystemExit as exited:  # argparse's error
+        code = exited.code
+    captured = capsys.readouterr()
     # argparse's usage, then the one line of the refusal.
-    errors = [line for line in done.stderr.splitlines() if ": error: " in line]
-    assert done.returncode == 2, done.stderr
-    assert len(errors) == 1 and "Traceback" not in done.stderr, done.stderr
-    assert done.stderr.strip().splitlines()[-1] == errors[0]
+    errors = [line for line in captured.err.splitlines() if ": error: " in line]
+    assert code == 2, captured.err
+    assert len(errors) == 1 and "Traceback" not in captured.err, captured.err
+    assert captured.err.strip().splitlines()[-1] == errors[0]
     assert str(folder / file) in errors[0] and word in errors[0], errors[0]
-    assert done.stdout == ""
+    assert captured.out == ""
 
 
-@pytest.mark.subprocess
 @pytest.mark.parametrize("case", ["schedule", "nan-weights", "net_arch"])
-def test_policies_refuses_a_spoiled_learned_policy_before_any_episode(tmp_path, case) -> None:
+def test_policies_refuses_a_spoiled_learned_policy_before_any_episode(
+    tmp_path, case, capsys, monkeypatch
+) -> None:
     folder, file, word = _spoiled(tmp_path / "policy", case)
     out = tmp_path / "out"
     argv = ["policies", "--n-links", "4", "--max-step-deg", "10", "--episodes", "2", "--seed",
             "0", "--no-progress", "--learned-dir", str(folder), "--out", str(out)]  # fmt: skip
-    _refused(argv, folder, file, word)
+    _refused(argv, folder, file, word, capsys, monkeypatch)
     assert not out.exists()
 
 
-@pytest.mark.subprocess
 @pytest.mark.parametrize(
     ("case", "resume"), [("provenance", False), ("nan-weights", False), ("schedule", True)]
 )
-def test_paper_refuses_a_spoiled_learned_policy_before_any_solve(tmp_path, case, resume) -> None:
+def test_paper_refuses_a_spoiled_learned_policy_before_any_solve(
+    tmp_path, case, resume, capsys, monkeypatch
+) -> None:
     folder, file, word = _spoiled(tmp_path / "policy", case)
     out = tmp_path / "out"
     argv = ["paper", "--quick", "--no-progress", "--workers", "1", "--learned-dir", str(folder),
@@ -98,7 +94,7 @@ def test_paper_refuses_a_spoiled_learned_policy_before_any_solve(tmp_path, case,
         write_results(out / RESULTS_NAME, [])
         before = (out / RESULTS_NAME).read_bytes()
         argv.append("--resume")
-    _refused(argv, folder, file, word)
+    _refused(argv, folder, file, word, capsys, monkeypatch)
     if resume:
         assert [p.name for p in out.iterdir()] == [RESULTS_NAME]
         assert (out / RESULTS_NAME).read_bytes() == before
