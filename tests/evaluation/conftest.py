@@ -57,3 +57,18 @@ def quick_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("paper") / "quick"
     assert main(["paper", "--quick", "--no-progress", "--out", str(out)]) == 0
     return out
+
+
+@pytest.fixture
+def no_report(monkeypatch):
+    """``run_paper`` writes no report and draws no figure (tested elsewhere): for the tests of
+    rows, resumes and locks, whose runs then take a second instead of several."""
+    from baselines.evaluation import runner
+
+    def write_report(
+        out_dir, rows, grid, run_info=None, distribution=None, drawn=None, learned=None
+    ):
+        return Path(out_dir) / "report.md", {}
+
+    monkeypatch.setattr(runner, "write_report", write_report)
+    monkeypatch.setattr(runner, "paper_figures", lambda out_dir, rows, grid: {})

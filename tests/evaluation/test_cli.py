@@ -61,7 +61,7 @@ def test_quick_run_writes_csv_report_and_figures_that_agree(quick_run):
     assert len(shapes) == 6 and all(r.q is not None and len(r.q) == 20 for r in shapes)
 
 
-def test_resume_flag_on_a_complete_run_solves_nothing(quick_run, tmp_path, capsys):
+def test_resume_flag_on_a_complete_run_solves_nothing(quick_run, tmp_path, capsys, no_report):
     out = tmp_path / "again"
     shutil.copytree(quick_run, out)
     before = (out / RESULTS_NAME).read_bytes()
@@ -165,7 +165,9 @@ def test_a_second_writer_exits_2_naming_the_directory(tmp_path, capsys, small_qu
 
 
 @pytest.mark.slow
-def test_absurd_workers_are_capped_with_a_warning_not_a_traceback(tmp_path, capsys, small_quick):
+def test_absurd_workers_are_capped_with_a_warning_not_a_traceback(
+    tmp_path, capsys, small_quick, no_report
+):
     out = tmp_path / "many"
     argv = ["paper", "--quick", "--no-progress", "--workers", "99999999999999999999"]
     assert main([*argv, "--out", str(out)]) == 0
@@ -176,8 +178,9 @@ def test_absurd_workers_are_capped_with_a_warning_not_a_traceback(tmp_path, caps
 
 
 @pytest.mark.slow
-def test_rows_lost_to_another_writer_exit_1_and_are_not_reported(tmp_path, capsys, small_quick,
-                                                                  monkeypatch):  # fmt: skip
+def test_rows_lost_to_another_writer_exit_1_and_are_not_reported(
+    tmp_path, capsys, small_quick, monkeypatch, no_report
+):
     from baselines.evaluation import runner
 
     real, out = runner.solve_key, tmp_path / "lost"

@@ -227,20 +227,6 @@ def fast_figures(monkeypatch):
     monkeypatch.setattr(module, "_shape_figures", lambda *args: {})
 
 
-@pytest.fixture
-def no_report(monkeypatch):
-    """``run_paper`` writes no report (it is tested elsewhere): the runs take a second."""
-    from baselines.evaluation import runner
-
-    def write_report(
-        out_dir, rows, grid, run_info=None, distribution=None, drawn=None, learned=None
-    ):
-        return Path(out_dir) / "report.md", {}
-
-    monkeypatch.setattr(runner, "write_report", write_report)
-    monkeypatch.setattr(runner, "paper_figures", lambda out_dir, rows, grid: {})
-
-
 def test_resume_keeps_current_units_and_reruns_missing_or_stale_ones(tmp_path, no_report):
     out = tmp_path / "study"
     first = run_paper(out, grid=SMALL, progress=False)

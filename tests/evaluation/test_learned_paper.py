@@ -147,7 +147,7 @@ def _line(row: LearnedRow, **changes: str) -> str:
 
 
 def test_resume_keeps_finished_rows_and_reruns_missing_and_stale_ones(
-    learned_run, zero_policy, tmp_path, capsys
+    learned_run, zero_policy, tmp_path, capsys, no_report
 ):
     out = tmp_path / "resumed"
     shutil.copytree(learned_run, out)

@@ -32,7 +32,7 @@ def _rows(path) -> list[ResultRow]:
     return rows
 
 
-def test_resume_completes_a_truncated_csv_without_duplicates(quick_run, tmp_path):
+def test_resume_completes_a_truncated_csv_without_duplicates(quick_run, tmp_path, no_report):
     out = tmp_path / "resumed"
     shutil.copytree(quick_run, out)
     results = out / RESULTS_NAME
@@ -101,7 +101,7 @@ def test_run_paper_refuses_bad_workers(tmp_path):
 
 
 @pytest.mark.pool
-def test_workers_pool_gives_the_same_rows_as_one_process(tmp_path):
+def test_workers_pool_gives_the_same_rows_as_one_process(tmp_path, no_report):
     grid = replace(
         QUICK_GRID, n_values=(10,), steps=(10.0,), comparators=("two_joint",), shape_n=10
     )
@@ -124,7 +124,7 @@ def _no_time(row: ResultRow) -> ResultRow:
     return replace(row, time_s=0.0)
 
 
-def test_resume_recomputes_impossible_rows_and_keeps_every_good_row(quick_run, tmp_path):
+def test_resume_recomputes_impossible_rows_and_keeps_every_good_row(quick_run, tmp_path, no_report):
     out = tmp_path / "resumed"
     shutil.copytree(quick_run, out)
     results = out / RESULTS_NAME
@@ -170,7 +170,7 @@ def test_resume_recomputes_impossible_rows_and_keeps_every_good_row(quick_run, t
 
 
 @pytest.mark.slow
-def test_a_second_writer_is_refused_while_the_lock_is_held(tmp_path):
+def test_a_second_writer_is_refused_while_the_lock_is_held(tmp_path, no_report):
     out = tmp_path / "locked"
     out.mkdir()
     with output_lock(out), pytest.raises(OutputBusyError, match=re.escape(str(out))):
@@ -183,7 +183,7 @@ def test_a_second_writer_is_refused_while_the_lock_is_held(tmp_path):
 
 
 @pytest.mark.slow
-def test_rows_lost_to_another_writer_are_not_counted_as_written(tmp_path, monkeypatch):
+def test_rows_lost_to_another_writer_are_not_counted_as_written(tmp_path, monkeypatch, no_report):
     # Another process replaces results.csv during the run: this run's rows go to the old file.
     from baselines.evaluation import runner
 
@@ -202,7 +202,7 @@ def test_rows_lost_to_another_writer_are_not_counted_as_written(tmp_path, monkey
 
 
 @pytest.mark.slow
-def test_workers_are_capped_at_the_available_cores(tmp_path, monkeypatch):
+def test_workers_are_capped_at_the_available_cores(tmp_path, monkeypatch, no_report):
 
     from baselines import cores
 
