@@ -111,6 +111,7 @@ def test_a_string_row_in_a_long_list_is_named_briefly() -> None:
     assert len(str(info.value)) < 1000
 
 
+@pytest.mark.slow  # a million-row path
 def test_a_long_path_or_start_list_with_one_bad_row_is_named_briefly() -> None:
     with pytest.raises(ValueError, match=r"path\[999999\] is \[0.0, None\]") as info:
         solve_path("ccd", 3, _million_rows([0.0, None]), 10.0)

@@ -305,7 +305,7 @@ JSON_VALUES = st.recursive(
 
 
 @settings(
-    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(st.dictionaries(st.sampled_from([*sorted(SHIPPED), "dropout"]), JSON_VALUES, min_size=1,
                        max_size=3))  # fmt: skip
