@@ -1,0 +1,191 @@
+"""Seconds to a user's first step and first solve, with an empty numba cache and with a filled one.
+
+Each measurement runs in a fresh Python process whose numba cache is a directory of its own
+(``NUMBA_CACHE_DIR``, which numba's cache locator puts before the in-tree ``__pycache__`` one;
+the project sets no other location: every kernel is ``cache=True``, ``chain_env``'s through
+``chain_env._libm.JIT``). The **cold** figure is that process with the directory empty, as
+after a fresh installation, in a new container or on a user's CI; the **warm** figure is a
+second fresh process on the directory the cold one filled, as every later run. The calls:
+
+* ``import chain_env``: the package, its Gymnasium ids and the modules of its kernels
+  (nothing is compiled at import);
+* ``gym.make reset+step``: ``gym.make("NLinkChain-v0", n_links=10)``, ``reset(seed=0)`` and one
+  ``step`` of a sampled action;
+* ``gym.make_vec reset+step``: the same for ``gym.make_vec("NLinkChain-v0", num_envs=...,
+  n_links=10)`` (the native vector env);
+* ``solve``: ``baselines.solve("ccd", 10, 1, 10.0)`` (its import included);
+* ``solve_batch``: ``baselines.solve_batch("ccd", 10, targets, 10.0)`` on ``--targets`` seeded
+  random reachable targets (its import included).
+
+Every call but the import is timed after ``import chain_env``, so it holds compiling (cold:
+numba's typing, lowering and LLVM for every compiled function the call reaches, then the
+cache write) or loading the machine code from the cache (warm), and the call itself. Each
+measurement is the median of ``--repeat`` pairs of processes. With ``--breakdown``, the cold
+processes also record numba's ``numba:compile`` events and the script lists, per call, every
+function compiled, its signature count and its seconds (its own, without the functions it
+compiled inside; and inclusive).
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_cold_start.py [--breakdown]
+
+After ``make install`` (or ``python -m baselines.evaluation.precompile``), every process meets
+the warm figure on the installation's own cache; ``--installed`` measures that (one process per
+call on the default cache location, nothing compiled or written if the cache is full).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+CASES = ("import", "env", "vector", "solve", "solve_batch")
+LABELS = {
+    "import": "import chain_env",
+    "env": "gym.make reset+step",
+    "vector": "gym.make_vec reset+step",
+    "solve": "solve ccd",
+    "solve_batch": "solve_batch ccd",
+}
+
+
+def _child(case: str, num_envs: int, targets: int, breakdown: bool) -> None:
+    """Run one case in this (fresh) process and print its timings as one JSON line."""
+    recorder = None
+    if breakdown:
+        from numba.core import event
+
+        recorder = event.RecordingListener()
+        event.register("numba:compile", recorder)
+    start = time.perf_counter()
+    import gymnasium as gym
+    import numpy as np
+
+    import chain_env  # noqa: F401
+
+    imported = time.perf_counter()
+    if case == "env":
+        env = gym.make("NLinkChain-v0", n_links=10)
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+    elif case == "vector":
+        envs = gym.make_vec("NLinkChain-v0", num_envs=num_envs, n_links=10)
+        envs.reset(seed=0)
+        envs.step(envs.action_space.sample())
+    elif case == "solve":
+        from baselines import solve
+
+        solve("ccd", 10, 1, 10.0)
+    elif case == "solve_batch":
+        from baselines import solve_batch
+        from chain_env.task import sample_targets
+
+        points = sample_targets(np.random.default_rng(0), np.ones(10), targets)
+        solve_batch("ccd", 10, points, 10.0)
+    done = time.perf_counter()
+    record: dict[str, Any] = {"import": imported - start, "call": done - imported}
+    if recorder is not None:
+        record["compiles"] = _compiles(recorder.buffer)
+    print(json.dumps(record))
+
+
+def _compiles(buffer: list[tuple[float, Any]]) -> list[list[Any]]:
+    """``[name, inclusive s, own s]`` of every compile in ``buffer`` (nested ones subtracted)."""
+    stack: list[list[Any]] = []
+    out: list[list[Any]] = []
+    for stamp, ev in buffer:
+        if ev.is_start:
+            stack.append([ev.data["dispatcher"].py_func.__qualname__, stamp, 0.0, ev.data])
+        else:
+            name, begin, inner, _ = stack.pop()
+            total = stamp - begin
+            if stack:
+                stack[-1][2] += total
+            module = ev.data["dispatcher"].py_func.__module__
+            out.append([f"{module}.{name}", total, total - inner])
+    return out
+
+
+def _run(case: str, cache: str, args: argparse.Namespace, breakdown: bool) -> dict[str, Any]:
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    if cache:
+        env["NUMBA_CACHE_DIR"] = cache
+    command = [sys.executable, __file__, "--child", case]
+    command += ["--num-envs", str(args.num_envs), "--targets", str(args.targets)]
+    if breakdown:
+        command.append("--breakdown")
+    done = subprocess.run(command, env=env, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise SystemExit(f"{case}: the child failed:\n{done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _seconds(record: dict[str, Any], case: str) -> float:
+    return record["import"] if case == "import" else record["call"]
+
+
+def main() -> None:
+    """Measure every case cold and warm and print the table (and the compile breakdown)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--child", choices=CASES, help=argparse.SUPPRESS)
+    parser.add_argument("--num-envs", type=int, default=16)
+    parser.add_argument("--targets", type=int, default=64)
+    parser.add_argument("--repeat", type=int, default=1, help="process pairs per case (median)")
+    parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
+    parser.add_argument("--breakdown", action="store_true", help="list what the cold runs compile")
+    parser.add_argument(
+        "--installed", action="store_true", help="one process per call on the default cache"
+    )
+    args = parser.parse_args()
+    if args.child:
+        _child(args.child, args.num_envs, args.targets, args.breakdown)
+        return
+    if args.installed:
+        print(f"{'call':<26} {'installed s':>11}")
+        for case in args.cases:
+            print(f"{LABELS[case]:<26} {_seconds(_run(case, '', args, False), case):>11.2f}")
+        return
+    rows: dict[str, tuple[float, float]] = {}
+    breakdowns: dict[str, list[list[Any]]] = {}
+    for case in args.cases:
+        cold: list[float] = []
+        warm: list[float] = []
+        for _ in range(args.repeat):
+            cache = tempfile.mkdtemp(prefix="nlink-cold-")
+            try:
+                first = _run(case, cache, args, args.breakdown)
+                cold.append(_seconds(first, case))
+                warm.append(_seconds(_run(case, cache, args, False), case))
+            finally:
+                shutil.rmtree(cache, ignore_errors=True)
+            breakdowns[case] = first.get("compiles", [])
+        rows[case] = (statistics.median(cold), statistics.median(warm))
+        print(f"  {LABELS[case]}: cold {rows[case][0]:.2f} s, warm {rows[case][1]:.2f} s")
+    print(f"\nnum_envs={args.num_envs}, targets={args.targets}, repeat={args.repeat}")
+    print(f"{'call':<26} {'cold s':>8} {'warm s':>8}")
+    for case, (cold_s, warm_s) in rows.items():
+        print(f"{LABELS[case]:<26} {cold_s:>8.2f} {warm_s:>8.2f}")
+    if args.breakdown:
+        for case, compiles in breakdowns.items():
+            if not compiles:
+                continue
+            own = sum(c[2] for c in compiles)
+            print(f"\n{LABELS[case]}: {len(compiles)} compiles, {own:.2f} s")
+            merged: dict[str, list[float]] = {}
+            for name, total, self_s in compiles:
+                entry = merged.setdefault(name, [0, 0.0, 0.0])
+                entry[0] += 1
+                entry[1] += total
+                entry[2] += self_s
+            for name, (count, total, self_s) in sorted(merged.items(), key=lambda i: -i[1][2]):
+                print(f"  {self_s:6.2f} own {total:6.2f} incl  x{int(count)}  {name}")
+
+
+if __name__ == "__main__":
+    main()
