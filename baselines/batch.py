@@ -396,11 +396,13 @@ def _ensure_compiled() -> None:
             if not _compiled:
                 one = np.zeros(1, dtype=np.int64)
                 point = np.full((1, 2), 0.5)
+                lengths = np.ones(1)
+                lengths.flags.writeable = False  # as _solve_cyclic's
                 _cyclic_batch(
-                    np.ones(1), np.zeros((1, 1)), point, 1.0, 0.0, True, 1e-4, 1, False,
+                    lengths, np.zeros((1, 1)), point, 1.0, 0.0, True, 1e-4, 1, False,
                     np.ones((1, 1)), np.zeros((1, 1)), one, one.copy(), one.copy(), 1,
                 )  # fmt: skip
-                _end_errors(np.zeros((1, 1)), np.ones(1), point, np.zeros(1), 1)
+                _end_errors(np.zeros((1, 1)), lengths, point, np.zeros(1), 1)
                 _take_turns = numba.threading_layer() == "workqueue"
                 _compiled = True
 
@@ -428,9 +430,10 @@ def _solve_cyclic(
     position_updates = np.zeros(rows, dtype=np.int64)
     moves = np.zeros(rows, dtype=np.int64)
     final_error = np.empty(rows)
-    # A writable copy: the compiled signature is that of _ensure_compiled (a read-only array
-    # would compile a second one).
+    # A read-only copy: the compiled signature is that of _ensure_compiled and of solve's
+    # kernels (a writable array is another type, which numba would compile besides).
     lengths_arg = np.array(lengths, dtype=np.float64)
+    lengths_arg.flags.writeable = False
     _ensure_compiled()
     # More threads than rows would only wait for each other.
     threads = max(1, min(workers, rows, numba.config.NUMBA_NUM_THREADS))

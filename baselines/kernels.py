@@ -211,7 +211,7 @@ def cyclic_kernel(
     a_s = np.empty(n)
     px = np.zeros(n + 1)
     py = np.zeros(n + 1)
-    _rebuild(lengths, zc, zs, ac, a_s, px, py, 0)
+    _rebuild(lengths, zc, zs, ac, a_s, px, py, np.int64(0))
     ex = px[n]
     ey = py[n]
     record = trace.shape[0] > 0
@@ -309,8 +309,11 @@ def _store_row(
     moves_out: IntArray,
 ) -> None:
     """Write a finished row's joints and counters (cycles, position updates, joint moves)."""
-    zc_out[row, :] = zc
-    zs_out[row, :] = zs
+    # A loop, not a slice assignment: that compiles numba's shape-mismatch message (string
+    # formatting, seconds of a cold start).
+    for j in range(zc.shape[0]):
+        zc_out[row, j] = zc[j]
+        zs_out[row, j] = zs[j]
     cycles_out[row], updates_out[row], moves_out[row] = counts
 
 
@@ -350,7 +353,7 @@ def _take_row(
         for j in range(n):
             zc[j] = math.cos(q0[row, j])
             zs[j] = math.sin(q0[row, j])
-        _rebuild(lengths, zc, zs, ac, a_s, px, py, 0)
+        _rebuild(lengths, zc, zs, ac, a_s, px, py, np.int64(0))
         ex = px[n]
         ey = py[n]
         tx = targets[row, 0]
@@ -358,7 +361,9 @@ def _take_row(
         dx = ex - tx
         dy = ey - ty
         if dx * dx + dy * dy < limit_sq or max_cycles <= 0:
-            _store_row(row, zc, zs, (0, 0, 0), zc_out, zs_out, cycles_out, updates_out, moves_out)
+            none = np.int64(0)
+            counts = (none, none, none)
+            _store_row(row, zc, zs, counts, zc_out, zs_out, cycles_out, updates_out, moves_out)
             row += stride
             continue
         window = n if not iccd else 1
@@ -486,7 +491,9 @@ def solve_cyclic_rows(
     px_a, py_a = np.zeros(n + 1), np.zeros(n + 1)
     zc_b, zs_b, ac_b, as_b = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     px_b, py_b = np.zeros(n + 1), np.zeros(n + 1)
-    empty = (-1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, n, 0, 0, 0)
+    # np.int64, not literal ints: numba compiles a callee again for each literal argument type.
+    zero = np.int64(0)
+    empty = (np.int64(-1), 0.0, 0.0, 0.0, 0.0, zero, zero, zero, n, zero, zero, zero)
     slot_a, row = _take_row(
         empty, first, stride, lengths, q0, targets, settings, zc_a, zs_a, ac_a, as_a, px_a, py_a,
         zc_out, zs_out, cycles_out, updates_out, moves_out,
@@ -554,7 +561,7 @@ def pairwise_sum(values: FloatArray) -> float:
     """
     count = values.shape[0]
     if count <= 128:
-        return _block_sum(values, 0, count)
+        return _block_sum(values, np.int64(0), count)
     starts = np.empty(64, dtype=np.int64)
     counts = np.empty(64, dtype=np.int64)
     phase = np.zeros(64, dtype=np.int64)

@@ -415,10 +415,14 @@ def _ensure_compiled() -> None:
     global _compiled
     if not _compiled:
         one = np.ones(1)
+        # Read-only lengths, as every chain's (_new_chain): a writable array is another type,
+        # which numba would compile (seconds) besides the one the calls use.
+        lengths = one.copy()
+        lengths.flags.writeable = False
         solve_cyclic(
-            one, np.zeros(1), 0.5, 0.5, 1.0, 0.0, True, 1e-4, 1, False, one.copy(), one.copy()
+            lengths, np.zeros(1), 0.5, 0.5, 1.0, 0.0, True, 1e-4, 1, False, one.copy(), one.copy()
         )
-        end_error(np.zeros(1), one, 0.0, 0.0)
+        end_error(np.zeros(1), lengths, 0.0, 0.0)
         _compiled = True
 
 
