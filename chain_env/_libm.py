@@ -98,7 +98,11 @@ SQ_HIGH = 1e280
 
 JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 """The options of every kernel of ``chain_env``: machine code cached on disk, no GIL, and
-numpy's error model (a division by zero gives inf or nan, with no check in the loops)."""
+numpy's error model (a division by zero gives inf or nan, with no check in the loops).
+
+The kernels pass constants to each other as ``np.int64(0)`` or ``np.bool_(False)``, not as
+literals: numba types a literal argument as its own type (``Literal[int](0)``) and compiles
+the callee again for it, which made a cold start compile most stages two to four times."""
 
 
 @njit(**JIT)

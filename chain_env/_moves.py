@@ -305,7 +305,8 @@ def advance(
         _move_joints(state, counters, params, scratch, n, m)
         _angle_cosines(state, n, m)
         _end_points(state, params, n, m)
-    finish(state, params, scratch, n, 0, m)
+    zero = np.int64(0)  # not a literal 0: chain_env._libm.JIT says why
+    finish(state, params, scratch, n, zero, m)
     if cyclic:
-        pivot_rows(state, counters, scratch, n, 0, m)
-    store_observation(state, counters, scratch, obs, n, 0, m, not cyclic)
+        pivot_rows(state, counters, scratch, n, zero, m)
+    store_observation(state, counters, scratch, obs, n, zero, m, not cyclic)

@@ -123,7 +123,7 @@ def flags_and_info(
         flags[1, r] = live and ((not done and cycles >= max_cycles) or cycles >= time_limit)
         pending += skip == SKIPPED
         counters[SKIP, r] = 0 if skip == RESTARTED else skip
-    info_rows(state, counters, params, flags, errors, ends, out_counts, 0, m)
+    info_rows(state, counters, params, flags, errors, ends, out_counts, np.int64(0), m)
     for k in range(3, flags.shape[0]):
         for r in range(m):
             flags[k, r] = True

@@ -163,11 +163,12 @@ def _restart_counters(
     n = params.shape[0] - PARAM_COUNT
     last = n - 1 if params[PARAM_ICCD] != 0.0 else 0
     runs, number = _runs(rows, count)
-    _fill(counters, CYCLES, 0, runs, number)
-    _fill(counters, UPDATES, 0, runs, number)
-    _fill(counters, NEXT, n - 1, runs, number)
-    _fill(counters, PASS_END, last, runs, number)
-    _fill(counters, LOW, n, runs, number)
+    zero = np.int64(0)  # np.int64, not literals: chain_env._libm.JIT says why
+    _fill(counters, np.int64(CYCLES), zero, runs, number)
+    _fill(counters, np.int64(UPDATES), zero, runs, number)
+    _fill(counters, np.int64(NEXT), n - 1, runs, number)
+    _fill(counters, np.int64(PASS_END), np.int64(last), runs, number)
+    _fill(counters, np.int64(LOW), n, runs, number)
 
 
 @njit(**JIT)
@@ -375,7 +376,7 @@ def _start(
     n = params.shape[0] - PARAM_COUNT
     _prepare(state, counters, params, scratch, obs, rows, count, straight)
     cyclic = params[PARAM_CYCLIC] != 0.0
-    low = high = 0
+    low = high = np.int64(0)  # not a literal 0: chain_env._libm.JIT says why
     for k in range(count):
         r = rows[k]
         counters[SKIP, r] = 0
@@ -385,14 +386,14 @@ def _start(
         finish(state, params, scratch, n, low, high)
         if cyclic:
             pivot_rows(state, counters, scratch, n, low, high)
-        store_observation(state, counters, scratch, obs, n, low, high, False)
+        store_observation(state, counters, scratch, obs, n, low, high, np.bool_(False))
         return
     for k in range(count):
         r = rows[k]
         finish(state, params, scratch, n, r, r + 1)
         if cyclic:
             pivot_rows(state, counters, scratch, n, r, r + 1)
-        store_observation(state, counters, scratch, obs, n, r, r + 1, False)
+        store_observation(state, counters, scratch, obs, n, r, r + 1, np.bool_(False))
 
 
 # --- the NEXT_STEP autoreset of chain_env._step.step_batch ----------------------------------
@@ -423,6 +424,7 @@ def _restart_flagged(
             counters[SKIP, r] = RESTARTED
     if count == 0:
         return
+    count = np.int64(count)  # not a literal 0: chain_env._libm.JIT says why
     _draw(state, params, rngs, restart, count)
     if params[PARAM_CYCLIC] != 0.0:  # the cyclic stages update a chain: prepare it
         straight = params[PARAM_RANDOM_START] == 0.0  # then _draw has set q = +0.0
@@ -449,7 +451,8 @@ def reset_rows(
     row; resets the counters and the schedule (joint ``n - 1``, pass 1) and clears the skip
     flag.
     """
-    _start(state, counters, params, scratch, obs, rows, rows.shape[0], False, False)
+    no = np.bool_(False)  # not a literal: chain_env._libm.JIT says why
+    _start(state, counters, params, scratch, obs, rows, rows.shape[0], no, no)
 
 
 @njit(**JIT)
@@ -468,4 +471,5 @@ def draw_rows(
     """
     _draw(state, params, rngs, rows, rows.shape[0])
     straight = params[PARAM_RANDOM_START] == 0.0  # then _draw has set q = +0.0
-    _start(state, counters, params, scratch, obs, rows, rows.shape[0], False, straight)
+    no = np.bool_(False)  # not a literal: chain_env._libm.JIT says why
+    _start(state, counters, params, scratch, obs, rows, rows.shape[0], no, straight)

@@ -177,7 +177,7 @@ def step_batch(
             values,
             out_counts,
             rows_out[0],
-            ended,
+            np.int64(ended),
             final_obs,
             final_values,
             final_counts,
@@ -194,8 +194,9 @@ def step_batch(
                 left += 1
         if count:
             straight = params[PARAM_RANDOM_START] == 0.0  # then _draw sets q = +0.0
+            count = np.int64(count)
             _draw(state, params, rngs, restart, count)
-            _start(state, counters, params, scratch, obs, restart, count, True, straight)
+            _start(state, counters, params, scratch, obs, restart, count, np.bool_(True), straight)
             errors = values[m : 2 * m]
             ends = values[2 * m : 4 * m].reshape(m, 2)
             # The reset's info entries; over the span if dense (the others' are recomputed
@@ -239,7 +240,7 @@ def step_single(
             return -1, math.nan, -1, math.nan
     for i in range(action.shape[0]):
         scratch[SCRATCH_ACTIONS + i, 0] = action[i]
-    advance(state, counters, params, scratch, obs, 1)
+    advance(state, counters, params, scratch, obs, np.int64(1))
     n = params.shape[0] - PARAM_COUNT
     error = state[7 * n + ERROR, 0]
     reward = step_reward(
