@@ -29,7 +29,8 @@ compiled inside; and inclusive).
 
 After ``make install`` (or ``python -m baselines.evaluation.precompile``), every process meets
 the warm figure on the installation's own cache; ``--installed`` measures that (one process per
-call on the default cache location, nothing compiled or written if the cache is full).
+call on the default cache location, or on ``NUMBA_CACHE_DIR`` if set, with the number of
+functions each had to compile: 0 where the cache holds everything the call uses).
 """
 
 from __future__ import annotations
@@ -147,9 +148,11 @@ def main() -> None:
         _child(args.child, args.num_envs, args.targets, args.breakdown)
         return
     if args.installed:
-        print(f"{'call':<26} {'installed s':>11}")
+        print(f"{'call':<26} {'installed s':>11} {'compiles':>8}")
         for case in args.cases:
-            print(f"{LABELS[case]:<26} {_seconds(_run(case, '', args, False), case):>11.2f}")
+            record = _run(case, "", args, case != "import")
+            compiles = len(record.get("compiles", []))
+            print(f"{LABELS[case]:<26} {_seconds(record, case):>11.2f} {compiles:>8}")
         return
     rows: dict[str, tuple[float, float]] = {}
     breakdowns: dict[str, list[list[Any]]] = {}
