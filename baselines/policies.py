@@ -16,8 +16,10 @@ change the trajectory).
   ``w = t - p_j``, clipped to the max step. In cyclic mode the environment moves that joint (its
   schedule must be the policy's); in joints mode the action is zero except at that joint. Driven
   through the environment they give the cycles, reached flag and final ``q`` (modulo 2 pi) of
-  :func:`baselines.solve` on the same episode. ``p_j`` and ``p_n`` come from one compiled pass
-  over ``q`` (no array), with the float64 operations of
+  :func:`baselines.solve` on the same episode, but for the near ties of ``docs/semantics.md``
+  section 8 (``solve`` carries the positions by rotations, the policies compute them from ``q``;
+  at an angle near +-pi the last bits can pick the other turn). ``p_j`` and ``p_n`` come from
+  one compiled pass over ``q`` (no array), with the float64 operations of
   :func:`chain_env.kinematics.forward_kinematics` in its order; the cosines, sines and
   ``atan2`` are the C library's (numpy's ``arctan2`` can differ from it in the last bit). The
   settings (``n``, link lengths, max step, action mode) are fixed when the environment is built

@@ -181,3 +181,16 @@ def test_policies_refuse_vector_envs() -> None:
         for policy_class in (CCDPolicy, ICCDPolicy, JacobianTransposePolicy, DLSPolicy):
             with pytest.raises(ValueError, match="drives one environment"):
                 policy_class(vec)
+
+
+def test_the_env_and_solve_part_after_a_near_tie_both_reaching() -> None:
+    # docs/semantics.md, section 8: solve's kernel carries the positions by rotations, the
+    # policy computes them from q; at a near tie of the angle at +-pi the last bits pick the
+    # turn. Episode 78 of the random targets at n = 100 is such a case (807 against 513).
+    env = gym.make("NLinkChain-v0", n_links=100, max_step_deg=10.0, action_mode="cyclic")
+    env.reset(seed=12345 + 78)
+    target = tuple(env.unwrapped.target)
+    cycles, reached, _ = drive(env, CCDPolicy(env))
+    expected = solve("ccd", 100, target, 10.0)
+    assert reached and expected.reached
+    assert cycles != expected.cycles
