@@ -252,25 +252,8 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
         print(f"{prog}: error: {exc}", file=sys.stderr)
         print("the finished rows are kept; rerun with --resume to continue", file=sys.stderr)
         return 1
-    if run.dropped:
-        print(
-            f"dropped {run.dropped} line(s) of the old results.csv (the grid's solves among "
-            "them were run again):"
-        )
-        for note in run.dropped_lines[:_MAX_NOTES]:
-            print(f"  {note}")
-        if run.dropped > _MAX_NOTES:
-            print(f"  ... and {run.dropped - _MAX_NOTES} more")
-    study_notes = run.distribution_dropped_lines
-    if study_notes:
-        print(
-            f"dropped {len(study_notes)} line(s) of the old distribution.csv (the grid's units "
-            "among them were run again):"
-        )
-        for note in study_notes[:_MAX_NOTES]:
-            print(f"  {note}")
-        if len(study_notes) > _MAX_NOTES:
-            print(f"  ... and {len(study_notes) - _MAX_NOTES} more")
+    _print_dropped("results.csv", "the grid's solves", run.dropped_lines, run.dropped)
+    _print_dropped("distribution.csv", "the grid's units", run.distribution_dropped_lines)
     print(
         f"{run.computed} solves run, {run.resumed} resumed, in {run.wall_s:.1f} s\n"
         f"distribution: {run.units_computed} of {run.units_computed + run.units_resumed} "
@@ -279,21 +262,9 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
         f"figures: {len(run.figures)} PNG files in {run.report.parent / 'figures'}"
     )
     if run.lost:
-        print(
-            f"{prog}: error: {run.lost} of the {run.computed + run.lost} rows this run wrote "
-            f"are not in {run.results}: another process changed it during the run; rerun "
-            "with --resume to recompute them",
-            file=sys.stderr,
-        )
-        return 1
+        return _rows_lost(prog, f"{run.lost} of the {run.computed + run.lost}", run.results)
     if run.distribution_lost:
-        print(
-            f"{prog}: error: {run.distribution_lost} of the rows this run wrote are not in "
-            f"{run.distribution}: another process changed it during the run; rerun with "
-            "--resume to recompute them",
-            file=sys.stderr,
-        )
-        return 1
+        return _rows_lost(prog, f"{run.distribution_lost} of the", run.distribution)
     if run.learned is not None:
         return _paper_learned_lines(prog, run)
     return 0
@@ -301,16 +272,7 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
 
 def _paper_learned_lines(prog: str, run: Any) -> int:
     """Print what ``--learned`` did; 1 if rows it wrote went missing, else 0."""
-    notes = run.learned_dropped_lines
-    if notes:
-        print(
-            f"dropped {len(notes)} line(s) of the old learned.csv (the policy's episodes among "
-            "them were run again):"
-        )
-        for note in notes[:_MAX_NOTES]:
-            print(f"  {note}")
-        if len(notes) > _MAX_NOTES:
-            print(f"  ... and {len(notes) - _MAX_NOTES} more")
+    _print_dropped("learned.csv", "the policy's episodes", run.learned_dropped_lines)
     skipped = "; ".join(run.learned_not_evaluated)
     print(
         f"learned: {run.learned_computed} episodes run, {run.learned_resumed} resumed "
@@ -319,14 +281,30 @@ def _paper_learned_lines(prog: str, run: Any) -> int:
         + f"\nlearned: {run.learned}"
     )
     if run.learned_lost:
-        print(
-            f"{prog}: error: {run.learned_lost} of the rows this run wrote are not in "
-            f"{run.learned}: another process changed it during the run; rerun with --resume "
-            "to recompute them",
-            file=sys.stderr,
-        )
-        return 1
+        return _rows_lost(prog, f"{run.learned_lost} of the", run.learned)
     return 0
+
+
+def _print_dropped(file: str, redone: str, notes: Sequence[str], count: int | None = None) -> None:
+    """Say which lines of the old ``file`` a resume dropped (the first :data:`_MAX_NOTES`)."""
+    count = len(notes) if count is None else count
+    if not count:
+        return
+    print(f"dropped {count} line(s) of the old {file} ({redone} among them were run again):")
+    for note in notes[:_MAX_NOTES]:
+        print(f"  {note}")
+    if count > _MAX_NOTES:
+        print(f"  ... and {count - _MAX_NOTES} more")
+
+
+def _rows_lost(prog: str, share: str, path: Any) -> int:
+    """Report rows this run wrote that ``path`` no longer holds (another writer); return 1."""
+    print(
+        f"{prog}: error: {share} rows this run wrote are not in {path}: another process changed "
+        "it during the run; rerun with --resume to recompute them",
+        file=sys.stderr,
+    )
+    return 1
 
 
 _POLICY_FLAGS = {
