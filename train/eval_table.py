@@ -6,8 +6,9 @@
 (:mod:`train.evaluate`) and ``nlink-train sweep`` reads it back (:mod:`train.sweep.runs`).
 
 Measured floats may be ``nan`` (no successful episode has a median cycle count):
-:data:`MEASURED` is the float codec without the finite rule, written as ``repr`` like every
-float of the project's tables. This module imports neither torch nor stable-baselines3.
+:data:`MEASURED` (:data:`baselines.evaluation.episodes.MEASURED`) is the float codec without the
+finite rule, written as ``repr`` like every float of the project's tables. This module imports
+neither torch nor stable-baselines3.
 """
 
 from __future__ import annotations
@@ -17,16 +18,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Annotated, Any
 
-from baselines.evaluation.csv_fields import NON_NEGATIVE, Codec, codec_for
-from baselines.evaluation.episodes import SUMMARY_COLUMNS
+from baselines.evaluation.csv_fields import NON_NEGATIVE
+from baselines.evaluation.episodes import MEASURED, SUMMARY_COLUMNS
 from baselines.evaluation.table import Table
 
 __all__ = ["EVAL_COLUMNS", "EVAL_CSV", "EVAL_TABLE", "MEASURED", "EvalRow", "eval_row"]
 
 EVAL_CSV = "eval.csv"
-
-MEASURED: Codec = dataclasses.replace(codec_for(float), check=lambda value, column: None)
-"""A float column that may hold ``nan`` (a median over no episode): ``repr`` text."""
 
 Measured = Annotated[float, MEASURED]
 Count = Annotated[int, NON_NEGATIVE]

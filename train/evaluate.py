@@ -2,11 +2,13 @@
 
 :func:`evaluate_run` is the last step of ``nlink-train ppo`` (and re-evaluates a saved run):
 it loads the run's policy (:func:`train.policy.load_policy`), runs it in its training mode in
-lockstep and CCD and iCCD in cyclic mode one episode at a time, all on the episodes of
-``nlink-eval policies`` (:mod:`baselines.evaluation.episodes`), and writes into the run directory
+lockstep, and solves CCD and iCCD as one batch each (:func:`solver_episodes`), all on the
+episodes of ``nlink-eval policies`` (:mod:`baselines.evaluation.episodes`), and writes into the
+run directory
 
 * ``episodes.csv``: one row per policy and episode
-(:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`);
+  (:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`; ``episode_return`` is ``nan`` in the
+  CCD and iCCD rows, see :func:`solver_episodes`);
 * ``eval.csv``: one summary row per chain length and policy (:data:`EVAL_COLUMNS`: the
   run's ``n_links``, then each of ``eval_n_links`` for a size-generalising policy; its typed
   table is :data:`train.eval_table.EVAL_TABLE`);
@@ -17,20 +19,27 @@ lockstep and CCD and iCCD in cyclic mode one episode at a time, all on the episo
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+import gymnasium
+import numpy as np
+
+from baselines.batch import solve_batch
 from baselines.evaluation.episodes import (
-    run_episodes,
+    ENV_ID,
+    episode_record,
     run_episodes_lockstep,
     summarize_by_policy,
     write_episodes,
 )
 from baselines.evaluation.table import write_atomic
-from baselines.policies import CCDPolicy, ICCDPolicy
 from chain_env.constants import DEFAULT_ERROR_LIMIT
+from chain_env.kinematics import validate_count
 from train.config import Args, StartName, read_run_args
 from train.eval_table import EVAL_COLUMNS, EVAL_CSV, EVAL_TABLE, eval_row
 from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy, load_policy
@@ -40,12 +49,113 @@ __all__ = [
     "EVAL_COLUMNS",
     "EVAL_CSV",
     "EVAL_MD",
+    "SOLVERS",
+    "SOLVER_BATCH",
     "evaluate_policies",
     "evaluate_run",
+    "solver_episodes",
 ]
 
 EVAL_MD = "eval.md"
 EPISODES_CSV = "episodes.csv"
+SOLVERS: tuple[tuple[str, str], ...] = (("CCD", "ccd"), ("iCCD", "iccd"))
+"""The baselines of the evaluation: ``(policy column, solve_batch method and env schedule)``."""
+SOLVER_BATCH = 4096
+"""Most episodes one :func:`baselines.solve_batch` call of :func:`solver_episodes` takes, so
+that its memory (a row of ``n`` angles an episode) does not grow with the episodes."""
+
+
+def solver_episodes(
+    name: str,
+    method: str,
+    env_kwargs: Mapping[str, Any],
+    episodes: int,
+    seed: int,
+    max_cycles: int | None,
+) -> list[dict[str, Any]]:
+    """CCD or iCCD on the seeded episodes of ``run_episodes``, solved by ``solve_batch``.
+
+    The episodes, rows and stop rule of
+    :func:`baselines.evaluation.episodes.run_episodes` with ``CCDPolicy`` (``ICCDPolicy``) in
+    cyclic mode, without stepping the env: episode ``e``'s target and start are those of
+    ``reset(seed=seed + e)`` of the env of ``env_kwargs`` (cyclic mode, schedule ``method``),
+    and every episode is solved by one compiled :func:`baselines.solve_batch` call (one thread;
+    at most :data:`SOLVER_BATCH` episodes a call) with the env's error limit, cap and link
+    lengths. The env's own tests pin that its cyclic episodes replay ``solve``
+    (``tests/baselines/test_policies.py``), so the rows agree with the env path's:
+
+    * ``success``, ``cycles``, the target, the settings: identical;
+    * ``joint_updates``: the cycles whose joint moved (``solve``'s ``joint_moves``), the env's
+      count; identical but where the env's float64 trajectory, which differs from ``solve``'s
+      in the last bits (the env sums ``action * max_step`` and tracks its end point by
+      rotations), turns a tiny move into an exact zero or back (long iCCD episodes, a few
+      cycles in thousands);
+    * ``final_error``: ``solve``'s, ``|p_n - t|`` by forward kinematics of the final angles;
+      the env's incremental end point differs from it by ~1e-12;
+    * ``episode_return``: ``nan``. The env's return is the sum of its step rewards, each a
+      function of the error after that cycle; a batched solve keeps no per-cycle error, and
+      no closed form sums the ``"log"`` rewards;
+    * ``time_s``: the episode's share of the wall time of its batch (resets and solve).
+
+    Args:
+        name: The ``policy`` column (``"CCD"``, ``"iCCD"``).
+        method: ``"ccd"`` or ``"iccd"``: the solver and the env's schedule.
+        env_kwargs: Keyword arguments of ``gymnasium.make("NLinkChain-v0", ...)`` (``n_links``,
+            ``max_step_deg``, ``start``, ...), without ``max_cycles``, ``action_mode`` and
+            ``schedule``.
+        episodes: Number of episodes, >= 1.
+        seed: Seed of the first episode, >= 0.
+        max_cycles: The cap in cycles; ``None`` for the env's default ``10000 n``.
+
+    Returns:
+        One row per episode (:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`), in
+        episode order.
+
+    Raises:
+        ValueError: On an unknown ``method``, ``episodes < 1``, a bad ``seed`` or the env's own
+            refusal of a setting.
+    """
+    if method not in dict(SOLVERS).values():
+        raise ValueError(f"method must be one of {[m for _, m in SOLVERS]}, got {method!r}")
+    episodes = validate_count("episodes", episodes)
+    seed = validate_count("seed", seed, minimum=0)
+    kwargs = dict(env_kwargs, action_mode="cyclic", schedule=method)
+    if max_cycles is not None:
+        kwargs["max_cycles"] = max_cycles
+    env = gymnasium.make(ENV_ID, **kwargs)
+    try:
+        base = env.unwrapped
+        rows: list[dict[str, Any]] = []
+        for first in range(0, episodes, SOLVER_BATCH):
+            count = min(SOLVER_BATCH, episodes - first)
+            started = time.perf_counter()
+            targets = np.empty((count, 2))
+            starts = np.empty((count, base.n_links))
+            for k in range(count):
+                env.reset(seed=seed + first + k)
+                targets[k] = base.target
+                starts[k] = base.q
+            result = solve_batch(
+                method, base.n_links, targets, base.config.max_step_deg,
+                error_limit=base.error_limit, max_cycles=base.max_cycles, q0=starts,
+                link_lengths=base.link_lengths, workers=1,
+            )  # fmt: skip
+            share = (time.perf_counter() - started) / count
+            moves = result.extra["joint_moves"]
+            for k in range(count):
+                info = {
+                    "is_success": result.reached[k],
+                    "cycles": result.cycles[k],
+                    "joint_updates": moves[k],
+                    "error": result.final_error[k],
+                }
+                e = first + k
+                rows.append(
+                    episode_record(name, e, seed + e, info, math.nan, share, base, targets[k])
+                )
+        return rows
+    finally:
+        env.close()
 
 
 def evaluate_policies(
@@ -61,9 +171,10 @@ def evaluate_policies(
 
     Episode ``e`` is ``reset(seed=seed + e)`` of ``NLinkChain-v0`` with random targets and the
     given start. PPO acts in its training mode through
-    :func:`baselines.evaluation.episodes.run_episodes_lockstep`; CCD and iCCD run in cyclic mode
-    with their own schedule (``CCDPolicy``, ``ICCDPolicy``) through
-    :func:`baselines.evaluation.episodes.run_episodes`.
+    :func:`baselines.evaluation.episodes.run_episodes_lockstep`; CCD and iCCD are solved on the
+    same episodes' targets and starts by :func:`solver_episodes` (``solve_batch``), whose rows
+    are those of ``CCDPolicy`` and ``ICCDPolicy`` run through the env in cyclic mode but for
+    ``episode_return`` (``nan``), ``time_s`` and the last bits of ``final_error``.
 
     ``n_links`` (default the run's) evaluates a size-generalising policy (``features
     "shared"``) zero-shot at another chain length.
@@ -77,9 +188,8 @@ def evaluate_policies(
         common, action_mode=args.action_mode, schedule=args.schedule, reward_type=args.reward_type
     )
     rows = run_episodes_lockstep(policy, ppo_kwargs, episodes, seed, max_cycles, name="PPO")
-    for name, factory, schedule in (("CCD", CCDPolicy, "ccd"), ("iCCD", ICCDPolicy, "iccd")):
-        kwargs = dict(common, action_mode="cyclic", schedule=schedule)
-        rows += run_episodes(factory, kwargs, episodes, seed, max_cycles, name=name)
+    for name, method in SOLVERS:
+        rows += solver_episodes(name, method, common, episodes, seed, max_cycles)
     return rows
 
 
@@ -182,8 +292,10 @@ def _markdown(table: Sequence[dict[str, Any]], args: Args, seed: int, start: str
         f"{episodes} episodes (reset seeds {seed}..{seed + episodes - 1}, random reachable "
         f"targets, start {start}), success = error < {DEFAULT_ERROR_LIMIT:g} within {caps} "
         f"cycles. PPO trained in '{args.action_mode}' mode for {args.total_timesteps} timesteps "
-        f"(seed {args.seed}, features '{args.features}').{zero_shot} Cycle percentiles are over "
-        "the successful episodes.\n\n"
+        f"(seed {args.seed}, features '{args.features}').{zero_shot} CCD and iCCD are solved "
+        "on the same targets and starts by baselines.solve_batch (their episode_return in "
+        "episodes.csv is nan: a batched solve keeps no per-cycle error to sum the rewards "
+        "of). Cycle percentiles are over the successful episodes.\n\n"
     )
     lines = [
         "| n | policy | mode | success | median cycles | p90 cycles | median joint updates "

@@ -24,17 +24,19 @@ env settings and seed see the same targets.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from array import array
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Annotated, Any, Protocol
 
 import gymnasium
 import numpy as np
 
 import chain_env  # noqa: F401  (registers NLinkChain-v0)
+from baselines.evaluation.csv_fields import Codec, codec_for
 from baselines.evaluation.episode_loop import (
     EnvListStepper,
     EnvStepper,
@@ -49,6 +51,7 @@ __all__ = [
     "EPISODES",
     "EPISODE_COLUMNS",
     "LOCKSTEP_BATCH",
+    "MEASURED",
     "SUMMARY_COLUMNS",
     "EpisodeRow",
     "Observer",
@@ -56,6 +59,7 @@ __all__ = [
     "RowSink",
     "Tally",
     "check_env_settings",
+    "episode_record",
     "episode_row",
     "median",
     "percentile",
@@ -73,6 +77,10 @@ LOCKSTEP_BATCH = 256
 envs and runs the episodes in batches of this many, one after the other (the memory of a run
 is bounded whatever its number of episodes)."""
 
+MEASURED: Codec = dataclasses.replace(codec_for(float), check=lambda value, column: None)
+"""A float column that may hold ``nan`` (a median over no episode, a return not computed):
+``repr`` text."""
+
 RowSink = Callable[[dict[str, Any]], None]
 """Takes each episode row as it is ready (``sink=`` of the runners)."""
 
@@ -82,7 +90,9 @@ class EpisodeRow:
     """One episode, as ``policies.csv`` (and the trainer's ``eval.csv``) holds it.
 
     The runners return rows as dicts of these keys (:data:`EPISODE_COLUMNS`);
-    ``EpisodeRow(**row)`` is one for :data:`EPISODES`, the file's table.
+    ``EpisodeRow(**row)`` is one for :data:`EPISODES`, the file's table. ``episode_return``
+    is ``nan`` where the episode was solved as a batch (``nlink-train``'s CCD and iCCD rows,
+    :mod:`train.evaluate`), which keeps no per-cycle error to sum the rewards of.
     """
 
     policy: str
@@ -92,7 +102,7 @@ class EpisodeRow:
     cycles: int
     joint_updates: int
     final_error: float
-    episode_return: float
+    episode_return: Annotated[float, MEASURED]
     time_s: float
     target_x: float
     target_y: float
@@ -191,7 +201,7 @@ def _make_agent(policy: Any, env: Any) -> Any:
     return policy
 
 
-def _episode_row(
+def episode_record(
     name: str,
     episode: int,
     seed: int,
@@ -199,9 +209,23 @@ def _episode_row(
     episode_return: float,
     time_s: float,
     base: Any,
+    target: Any = None,
 ) -> dict[str, Any]:
-    """The row of one finished episode (:data:`EPISODE_COLUMNS`); ``base`` is its bare env."""
-    target = base.target
+    """The row of one finished episode (:data:`EPISODE_COLUMNS`).
+
+    Args:
+        name: The ``policy`` column.
+        episode: The episode's index.
+        seed: Its reset seed.
+        info: The env's ``info`` at the episode's end (or the same keys from a solve):
+            ``is_success``, ``cycles``, ``joint_updates``, ``error``.
+        episode_return: The sum of its rewards (``nan`` where not computed).
+        time_s: Its wall time.
+        base: The bare env of its settings (``n_links``, ``config``, ``action_mode``,
+            ``schedule``, ``max_cycles``).
+        target: The episode's target; default ``base.target`` (the env holding the episode).
+    """
+    target = base.target if target is None else target
     return {
         "policy": name,
         "episode": episode,
@@ -289,7 +313,7 @@ def run_episodes(
             def on_end(
                 k: int, info: Mapping[str, Any], total: float, elapsed: float, e: int = episode
             ) -> None:
-                emit(_episode_row(label, e, seed + e, info, total, elapsed, base))
+                emit(episode_record(label, e, seed + e, info, total, elapsed, base))
 
             watch = None if observer is None else _watch(observer, [env], episode)
             stepper = EnvStepper(env, agent, seed + episode)
@@ -393,7 +417,7 @@ def run_episodes_lockstep(
                 order: _InOrder = order,
             ) -> None:
                 e = first + k
-                order.add(e, _episode_row(name, e, seed + e, info, total, elapsed, bases[k]))
+                order.add(e, episode_record(name, e, seed + e, info, total, elapsed, bases[k]))
 
             watch = None if observer is None else _watch(observer, batch, first)
             stepper = EnvListStepper(batch, policy, seed + first)

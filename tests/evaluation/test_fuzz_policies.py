@@ -169,7 +169,7 @@ _INTERRUPTED = (
 
 
 def test_ctrl_c_keeps_every_finished_episode_in_one_line(tmp_path, capsys, monkeypatch):
-    real, made = episodes_module._episode_row, []
+    real, made = episodes_module.episode_record, []
 
     def interrupting(*args, **kwargs):
         if len(made) == 7:  # Ctrl-C as the 8th episode (iCCD's second) ends
@@ -177,7 +177,7 @@ def test_ctrl_c_keeps_every_finished_episode_in_one_line(tmp_path, capsys, monke
         made.append(1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(episodes_module, "_episode_row", interrupting)
+    monkeypatch.setattr(episodes_module, "episode_record", interrupting)
     out = tmp_path / "ctrl-c"
     assert main([*ARGV, "--episodes", "6", "--out", str(out)]) == 130
     err = capsys.readouterr().err
