@@ -29,7 +29,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from baselines.batch import solve_batch
+from baselines import solve_batch
 from baselines.evaluation.episodes import (
     ENV_ID,
     episode_record,
@@ -85,11 +85,12 @@ def solver_episodes(
     (``tests/baselines/test_policies.py``), so the rows agree with the env path's:
 
     * ``success``, ``cycles``, the target, the settings: identical;
-    * ``joint_updates``: the cycles whose joint moved (``solve``'s ``joint_moves``), the env's
-      count; identical but where the env's float64 trajectory, which differs from ``solve``'s
-      in the last bits (the env sums ``action * max_step`` and tracks its end point by
-      rotations), turns a tiny move into an exact zero or back (long iCCD episodes, a few
-      cycles in thousands);
+    * ``joint_updates``: the cycles whose joint moved (``solve``'s ``joint_moves``, what the env
+      counts). CCD: identical. iCCD moves joint ``n - 1`` twice in a row once a round of ``n``
+      passes, and that second move is zero but for rounding; the env's float64 trajectory
+      differs from ``solve``'s in the last bits (the env adds ``action * max_step`` and
+      tracks its end point by rotations), so whether such a move is exactly 0 can differ:
+      iCCD's counts differ by at most one a round (``tests/train/test_evaluate.py``);
     * ``final_error``: ``solve``'s, ``|p_n - t|`` by forward kinematics of the final angles;
       the env's incremental end point differs from it by ~1e-12;
     * ``episode_return``: ``nan``. The env's return is the sum of its step rewards, each a
@@ -112,13 +113,15 @@ def solver_episodes(
         episode order.
 
     Raises:
-        ValueError: On an unknown ``method``, ``episodes < 1``, a bad ``seed`` or the env's own
-            refusal of a setting.
+        ValueError: On an unknown ``method``, ``episodes < 1``, a bad ``seed``, ``max_cycles``
+            in ``env_kwargs`` or the env's own refusal of a setting.
     """
     if method not in dict(SOLVERS).values():
         raise ValueError(f"method must be one of {[m for _, m in SOLVERS]}, got {method!r}")
     episodes = validate_count("episodes", episodes)
     seed = validate_count("seed", seed, minimum=0)
+    if "max_cycles" in env_kwargs:
+        raise ValueError("pass the cap as max_cycles, not in env_kwargs")
     kwargs = dict(env_kwargs, action_mode="cyclic", schedule=method)
     if max_cycles is not None:
         kwargs["max_cycles"] = max_cycles

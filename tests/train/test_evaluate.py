@@ -145,3 +145,5 @@ def test_solver_episodes_refuse_bad_values() -> None:
         solver_episodes("CCD", "ccd", kwargs, 1, -1, 10)
     with pytest.raises(ValueError, match="max_cycles"):
         solver_episodes("CCD", "ccd", kwargs, 1, 0, 0)
+    with pytest.raises(ValueError, match="max_cycles"):
+        solver_episodes("CCD", "ccd", dict(kwargs, max_cycles=5), 1, 0, None)
