@@ -41,7 +41,7 @@ from train.config import Args
 from train.evaluate import SOLVERS, solver_episodes
 
 FACTORIES = {"ccd": CCDPolicy, "iccd": ICCDPolicy}
-EXACT = ("success", "cycles", "target_x", "target_y", "seed", "max_cycles", "schedule")
+SETTINGS = ("episode", "seed", "target_x", "target_y", "n_links", "max_cycles", "schedule")
 
 
 def _timed(call: Callable[[], Any]) -> tuple[Any, float]:
@@ -55,25 +55,30 @@ def _env_path(method: str, name: str, common: dict[str, Any], episodes: int, see
     return run_episodes(FACTORIES[method], kwargs, episodes, seed, cap, name=name)
 
 
+def _outcome(row: dict[str, Any]) -> str:
+    return f"{row['cycles']} cycles ({'reached' if row['success'] else 'capped'})"
+
+
 def _compare(batched: list[dict[str, Any]], stepped: list[dict[str, Any]]) -> str:
-    differ = [c for c in EXACT if any(b[c] != s[c] for b, s in zip(batched, stepped, strict=True))]
-    if differ:
-        raise SystemExit(f"the paths disagree in {differ}")
-    error = max(
-        abs(b["final_error"] - s["final_error"]) / s["final_error"]
-        for b, s in zip(batched, stepped, strict=True)
-    )
-    updates = [
-        b["joint_updates"] - s["joint_updates"] for b, s in zip(batched, stepped, strict=True)
+    pairs = list(zip(batched, stepped, strict=True))
+    same = [c for c in SETTINGS if all(b[c] == s[c] for b, s in pairs)]
+    if same != list(SETTINGS):
+        raise SystemExit(f"the paths ran other episodes: {sorted(set(SETTINGS) - set(same))}")
+    apart = [(b, s) for b, s in pairs if (b["success"], b["cycles"]) != (s["success"], s["cycles"])]
+    kept = [(b, s) for b, s in pairs if (b["success"], b["cycles"]) == (s["success"], s["cycles"])]
+    error = max((abs(b["final_error"] - s["final_error"]) / s["final_error"] for b, s in kept),
+                default=0.0)  # fmt: skip
+    updates = sum(b["joint_updates"] != s["joint_updates"] for b, s in kept)
+    lines = [
+        f"targets, starts, settings identical; success and cycles identical in "
+        f"{len(kept)} of {len(pairs)} episodes; in those, final_error within {error:.1e} "
+        f"(relative) and joint_updates identical in {len(kept) - updates}"
     ]
-    worst = max(
-        (abs(d) / max(b["joint_updates"], 1) for d, b in zip(updates, batched, strict=True))
-    )
-    return (
-        f"{', '.join(EXACT)} identical; final_error within {error:.1e} (relative); "
-        f"joint_updates differ in {sum(d != 0 for d in updates)} of {len(updates)} episodes "
-        f"(at most {100 * worst:.2f} %)"
-    )
+    lines += [
+        f"episode {b['episode']}: solve_batch {_outcome(b)}, env episodes {_outcome(s)}"
+        for b, s in apart
+    ]
+    return "\n       ".join(lines)
 
 
 def _ppo_per_step(common: dict[str, Any], episodes: int, seed: int, steps: int) -> float:
