@@ -81,10 +81,16 @@ def solver_episodes(
     ``reset(seed=seed + e)`` of the env of ``env_kwargs`` (cyclic mode, schedule ``method``),
     and every episode is solved by one compiled :func:`baselines.solve_batch` call (one thread;
     at most :data:`SOLVER_BATCH` episodes a call) with the env's error limit, cap and link
-    lengths. The env's own tests pin that its cyclic episodes replay ``solve``
-    (``tests/baselines/test_policies.py``), so the rows agree with the env path's:
+    lengths. The env's cyclic episodes replay ``solve`` but for the last bits of the float64
+    trajectory (``tests/baselines/test_policies.py``), so the rows agree with the env path's:
 
-    * ``success``, ``cycles``, the target, the settings: identical;
+    * the target, the start, the settings: identical;
+    * ``success``, ``cycles``: identical, except where the two trajectories reach a tie of
+      CCD's ``atan2`` at ``+-pi`` (the target straight behind the pivot, a folded chain) and
+      its last bits send the clipped move to ``+max_step`` in one and ``-max_step`` in the
+      other: they then run apart, both valid CCD runs, the row is ``solve``'s (the paper's
+      solver). At n = 100 from the straight chain, 5 of the default 100 CCD episodes
+      (``benchmarks/bench_train_eval.py``), none in the tests' short chains;
     * ``joint_updates``: the cycles whose joint moved (``solve``'s ``joint_moves``, what the env
       counts). CCD: identical. iCCD moves joint ``n - 1`` twice in a row once a round of ``n``
       passes, and that second move is zero but for rounding; the env's float64 trajectory
