@@ -1,4 +1,4 @@
-"""``nlink-train``: the training command line (``nlink-train ppo ...``, ``nlink-train sweep ...``).
+"""``nlink-train``: the training command line (``ppo``, ``sweep``, ``evaluate``).
 
 Each subcommand hands its remaining arguments to the ``main(argv)`` of its module, so
 ``nlink-train ppo --help`` and ``python -m train.ppo --help`` show the same flags (and
@@ -15,6 +15,7 @@ __all__ = ["main"]
 
 SUBCOMMANDS: dict[str, str] = {
     "ppo": "train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD",
+    "evaluate": "evaluate saved runs again against CCD and iCCD (their own settings)",
     "sweep": "a grid of ppo runs (n, mode, seeds) on a process pool or Ray, and its leaderboard",
 }
 
@@ -43,6 +44,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from train import ppo
 
         return ppo.main(argv[1:], prog="nlink-train ppo")
+    if algo == "evaluate":
+        from train import evaluate
+
+        return evaluate.main(argv[1:], prog="nlink-train evaluate")
     if algo == "sweep":
         from train import sweep
 

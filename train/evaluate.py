@@ -14,12 +14,19 @@ run directory
   table is :data:`train.eval_table.EVAL_TABLE`);
 * ``eval.md``: the summary as a Markdown table.
 
+``nlink-train evaluate RUN_DIR [RUN_DIR ...]`` (:func:`main`, also ``python -m
+train.evaluate``) re-evaluates saved runs on their own settings: a run evaluated by an
+nlink-train that ran CCD and iCCD through env episodes gets its baseline rows from
+``solve_batch``, so that a sweep's leaderboard compares it with newer runs.
+
 **Warning:** the model is unpickled on load: evaluate only runs you trust.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -53,6 +60,7 @@ __all__ = [
     "SOLVER_BATCH",
     "evaluate_policies",
     "evaluate_run",
+    "main",
     "solver_episodes",
 ]
 
@@ -319,3 +327,57 @@ def _markdown(table: Sequence[dict[str, Any]], args: Args, seed: int, start: str
             f"| {row['joint_updates_median']:.0f} | {row['final_error_median']:.3g} |"
         )
     return header + "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None, prog: str = "nlink-train evaluate") -> int:
+    """``nlink-train evaluate RUN_DIR [RUN_DIR ...]``: evaluate saved runs again.
+
+    Every directory is checked to hold a run (its ``config.json`` and model) before the first
+    is evaluated; each is then evaluated on its own ``config.json``'s settings
+    (:func:`evaluate_run`) and its ``eval.md`` printed.
+
+    Returns:
+        The exit status: 0; 2 if a directory holds no run (one line naming it, nothing
+        evaluated); 130 on Ctrl-C (the runs evaluated so far keep their new files).
+    """
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description=(
+            "Evaluate saved nlink-train runs again against CCD and iCCD on their own "
+            "evaluation settings (rewrites episodes.csv, eval.csv and eval.md). WARNING: the "
+            "model is unpickled, which runs code: evaluate only runs you trained yourself."
+        ),
+    )
+    parser.add_argument("run_dirs", nargs="+", type=Path, metavar="RUN_DIR")
+    args = parser.parse_args(argv)
+    for directory in args.run_dirs:
+        try:
+            run_args = read_run_args(directory)
+        except ValueError as exc:
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return 2
+        policy_file = (
+            directory / "learned"
+            if run_args.features == "shared" and run_args.action_mode == "cyclic"
+            else directory / MODEL_FILE
+        )
+        if not policy_file.exists():
+            print(
+                f"{prog}: error: {str(policy_file)!r} is missing: not a trained run",
+                file=sys.stderr,
+            )
+            return 2
+    try:
+        for directory in args.run_dirs:
+            started = time.perf_counter()
+            evaluate_run(directory)
+            print(f"{directory}: evaluated in {time.perf_counter() - started:.1f} s")
+            print((directory / EVAL_MD).read_text(), end="")
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(prog="python -m train.evaluate"))

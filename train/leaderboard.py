@@ -222,7 +222,9 @@ def _baseline_rows(
         if len(values) != 1:
             raise ValueError(
                 f"the {policy} results of the runs of n_links={n_links}, max_step_deg={step} "
-                f"differ ({sorted(values)}): their evaluation settings differ"
+                f"differ ({sorted(values)}): their evaluation settings differ, or some were "
+                "evaluated by an nlink-train that ran CCD and iCCD through env episodes "
+                "(`nlink-train evaluate RUN_DIR ...` evaluates them again)"
             )
         success, cycles = next(iter(values))
         row = _empty_row(n_links, step, policy, "cyclic")

@@ -161,8 +161,11 @@ def test_rows_given_as_text_give_the_same_leaderboard() -> None:
 def test_baselines_that_differ_between_runs_are_refused() -> None:
     table = _table()
     table[1]["ccd_success_rate"] = 0.5
-    with pytest.raises(ValueError, match="CCD results of the runs of n_links=3"):
+    with pytest.raises(ValueError, match="CCD results of the runs of n_links=3") as refused:
         leaderboard.leaderboard_rows(table, reps=10)
+    # Runs evaluated before CCD went through solve_batch are one cause: the message says how
+    # to evaluate them again.
+    assert "nlink-train evaluate RUN_DIR" in str(refused.value)
 
 
 @pytest.mark.parametrize(

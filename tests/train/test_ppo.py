@@ -133,6 +133,11 @@ def test_nlink_train_ppo_end_to_end(
     again = evaluate_run(run_dir)
     assert [r["successes"] for r in again] == [int(r["successes"]) for r in table]
     assert (run_dir / "eval.md").read_text() in out
+    # nlink-train evaluate rewrites the same tables (but for the episodes' times).
+    before = (run_dir / "eval.csv").read_bytes()
+    assert cli.main(["evaluate", str(run_dir)]) == 0
+    assert (run_dir / "eval.csv").read_bytes() == before
+    assert "evaluated in" in capsys.readouterr().out
     # A second run in the same directory is refused with status 2 unless --overwrite.
     assert cli.main(argv) == 2
     assert "overwrite" in capsys.readouterr().err
@@ -141,6 +146,17 @@ def test_nlink_train_ppo_end_to_end(
 def test_evaluate_run_needs_a_run_directory(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="not a run directory"):
         evaluate_run(tmp_path)
+
+
+def test_nlink_train_evaluate_refuses_a_directory_without_a_run_before_any(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from train import evaluate
+
+    monkeypatch.setattr(evaluate, "evaluate_run", lambda *a: pytest.fail("evaluated"))
+    assert cli.main(["evaluate", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a run directory" in err and str(tmp_path) in err
 
 
 def test_nlink_eval_policies_runs_a_trained_model(
