@@ -49,6 +49,7 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import configure as configure_logger
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from baselines.evaluation.lock import prepare_output_dir
@@ -419,6 +420,11 @@ def train(
             device="cpu",
             verbose=args.verbose,
         )
+        if not args.tensorboard:
+            # SB3's default logger makes an empty folder in the temp directory (SB3-<date>) on
+            # every learn() without a log directory; this one writes no file (stdout only when
+            # verbose), so it needs no folder of its own: the run's.
+            model.set_logger(configure_logger(str(run_dir), ["stdout"] if args.verbose else []))
         start = time.perf_counter()
         model.learn(
             total_timesteps=args.total_timesteps,

@@ -7,6 +7,7 @@ import dataclasses
 import errno
 import json
 import os
+import tempfile
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -60,6 +61,23 @@ def test_native_and_dummy_backends_train_the_same_model(
         params.append([p.detach().clone() for p in model.policy.parameters()])
     for a, b in zip(*params, strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
+def test_training_leaves_no_folder_in_the_temp_directory(
+    tmp_path: Path,
+    tiny_args: Callable[..., Args],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # SB3's default logger makes tempdir/SB3-<date> on every learn() without a log folder.
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    ppo.train(tiny_args(tmp_path / "quiet"))
+    ppo.train(tiny_args(tmp_path / "verbose", "--verbose", "1"))
+    assert [p.name for p in temp.iterdir() if p.name.startswith("SB3-")] == []
+    assert "total_timesteps" in capsys.readouterr().out  # verbose still logs to stdout
 
 
 def test_curriculum_trains_on_both_backends_and_grows(
