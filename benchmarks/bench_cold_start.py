@@ -56,7 +56,49 @@ LABELS = {
 }
 
 
-def _child(case: str, num_envs: int, targets: int, breakdown: bool) -> None:
+def _steps_per_second(env: Any, seconds: float) -> float:
+    """Steps of ``env`` (auto-resetting) per second, over about ``seconds``."""
+    action = env.action_space.sample()
+    count = 0
+    start = time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        _, _, terminated, truncated, _ = env.step(action)
+        count += 1
+        if type(terminated) is bool and (terminated or truncated):
+            env.reset()
+    return count / elapsed
+
+
+def _takeover(env: Any, imported: float, takeover: bool) -> dict[str, Any]:
+    """The kernels the first step ran and, if interpreted, when the compiled ones took over.
+
+    ``mode``: ``interpreted`` (the cache was cold: a background process compiles) or
+    ``compiled``. If interpreted: the seconds from the end of ``import chain_env`` until the
+    compiled kernels are bound (``takeover``: the background compile) and, with ``takeover``,
+    steps/s interpreted, the first compiled step (the hiccup: loading the machine code from
+    the cache) and steps/s compiled.
+    """
+    from chain_env._switch import SWITCH
+
+    record: dict[str, Any] = {"mode": SWITCH.mode}
+    if SWITCH.mode != "interpreted":
+        return record
+    if takeover:
+        record["interpreted_rate"] = _steps_per_second(env, 2.0)
+    SWITCH.wait()  # always: the next process of this cache directory must find it warm
+    record["takeover"] = time.perf_counter() - imported
+    record["failure"] = SWITCH.failure
+    if not takeover:
+        return record
+    action = env.action_space.sample()
+    start = time.perf_counter()
+    env.step(action)
+    record["hiccup"] = time.perf_counter() - start
+    record["compiled_rate"] = _steps_per_second(env, 2.0)
+    return record
+
+
+def _child(case: str, num_envs: int, targets: int, breakdown: bool, takeover: bool) -> None:
     """Run one case in this (fresh) process and print its timings as one JSON line."""
     recorder = None
     if breakdown:
@@ -71,14 +113,15 @@ def _child(case: str, num_envs: int, targets: int, breakdown: bool) -> None:
     import chain_env  # noqa: F401
 
     imported = time.perf_counter()
+    stepped: Any = None
     if case == "env":
-        env = gym.make("NLinkChain-v0", n_links=10)
-        env.reset(seed=0)
-        env.step(env.action_space.sample())
+        stepped = gym.make("NLinkChain-v0", n_links=10)
+        stepped.reset(seed=0)
+        stepped.step(stepped.action_space.sample())
     elif case == "vector":
-        envs = gym.make_vec("NLinkChain-v0", num_envs=num_envs, n_links=10)
-        envs.reset(seed=0)
-        envs.step(envs.action_space.sample())
+        stepped = gym.make_vec("NLinkChain-v0", num_envs=num_envs, n_links=10)
+        stepped.reset(seed=0)
+        stepped.step(stepped.action_space.sample())
     elif case == "solve":
         from baselines import solve
 
@@ -91,6 +134,8 @@ def _child(case: str, num_envs: int, targets: int, breakdown: bool) -> None:
         solve_batch("ccd", 10, points, 10.0)
     done = time.perf_counter()
     record: dict[str, Any] = {"import": imported - start, "call": done - imported}
+    if stepped is not None:
+        record.update(_takeover(stepped, imported, takeover))
     if recorder is not None:
         record["compiles"] = _compiles(recorder.buffer)
     print(json.dumps(record))
@@ -113,14 +158,18 @@ def _compiles(buffer: list[tuple[float, Any]]) -> list[list[Any]]:
     return out
 
 
-def _run(case: str, cache: str, args: argparse.Namespace, breakdown: bool) -> dict[str, Any]:
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+def _run(
+    case: str, cache: str, args: argparse.Namespace, breakdown: bool, mode: str = "background"
+) -> dict[str, Any]:
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "NLINKCHAIN_COMPILE": mode}
     if cache:
         env["NUMBA_CACHE_DIR"] = cache
     command = [sys.executable, __file__, "--child", case]
     command += ["--num-envs", str(args.num_envs), "--targets", str(args.targets)]
     if breakdown:
         command.append("--breakdown")
+    if args.takeover:
+        command.append("--takeover")
     done = subprocess.run(command, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f"{case}: the child failed:\n{done.stderr}")
@@ -143,9 +192,19 @@ def main() -> None:
     parser.add_argument(
         "--installed", action="store_true", help="one process per call on the default cache"
     )
+    parser.add_argument(
+        "--takeover",
+        action="store_true",
+        help="env cases: steps/s interpreted and compiled, and the switch's first step",
+    )
+    parser.add_argument(
+        "--foreground",
+        action="store_true",
+        help="also measure cold with NLINKCHAIN_COMPILE=foreground (compiling first, as before)",
+    )
     args = parser.parse_args()
     if args.child:
-        _child(args.child, args.num_envs, args.targets, args.breakdown)
+        _child(args.child, args.num_envs, args.targets, args.breakdown, args.takeover)
         return
     if args.installed:
         print(f"{'call':<26} {'installed s':>11} {'compiles':>8}")
@@ -156,9 +215,12 @@ def main() -> None:
         return
     rows: dict[str, tuple[float, float]] = {}
     breakdowns: dict[str, list[list[Any]]] = {}
+    firsts: dict[str, dict[str, Any]] = {}
+    foreground: dict[str, float] = {}
     for case in args.cases:
         cold: list[float] = []
         warm: list[float] = []
+        forced: list[float] = []
         for _ in range(args.repeat):
             cache = tempfile.mkdtemp(prefix="nlink-cold-")
             try:
@@ -167,13 +229,37 @@ def main() -> None:
                 warm.append(_seconds(_run(case, cache, args, False), case))
             finally:
                 shutil.rmtree(cache, ignore_errors=True)
+            if args.foreground and case in ("env", "vector"):
+                cache = tempfile.mkdtemp(prefix="nlink-cold-")
+                try:
+                    forced.append(_seconds(_run(case, cache, args, False, "foreground"), case))
+                finally:
+                    shutil.rmtree(cache, ignore_errors=True)
             breakdowns[case] = first.get("compiles", [])
+            firsts[case] = first
         rows[case] = (statistics.median(cold), statistics.median(warm))
+        if forced:
+            foreground[case] = statistics.median(forced)
         print(f"  {LABELS[case]}: cold {rows[case][0]:.2f} s, warm {rows[case][1]:.2f} s")
     print(f"\nnum_envs={args.num_envs}, targets={args.targets}, repeat={args.repeat}")
-    print(f"{'call':<26} {'cold s':>8} {'warm s':>8}")
+    print(f"{'call':<26} {'cold s':>8} {'warm s':>8} {'cold kernels':>13} {'compiled after s':>17}")
     for case, (cold_s, warm_s) in rows.items():
-        print(f"{LABELS[case]:<26} {cold_s:>8.2f} {warm_s:>8.2f}")
+        first = firsts[case]
+        kernels = first.get("mode", "")
+        after = f"{first['takeover']:.1f}" if "takeover" in first else ""
+        print(f"{LABELS[case]:<26} {cold_s:>8.2f} {warm_s:>8.2f} {kernels:>13} {after:>17}")
+    for case, seconds in foreground.items():
+        print(f"{LABELS[case] + ' fg':<26} {seconds:>8.2f}  (NLINKCHAIN_COMPILE=foreground, cold)")
+    for case, first in firsts.items():
+        if "compiled_rate" in first:
+            print(
+                f"{LABELS[case]}: interpreted {first['interpreted_rate']:.0f} steps/s, "
+                f"compiled {first['compiled_rate']:.0f} steps/s "
+                f"({first['compiled_rate'] / first['interpreted_rate']:.1f}x), first compiled "
+                f"step {first['hiccup'] * 1e3:.0f} ms"
+            )
+        if first.get("failure"):
+            print(f"{LABELS[case]}: {first['failure']}")
     if args.breakdown:
         for case, compiles in breakdowns.items():
             if not compiles:

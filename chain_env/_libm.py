@@ -30,6 +30,8 @@ library.
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import math
 from typing import Any
 
@@ -37,6 +39,8 @@ import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
+
+from chain_env._twins import register_twin
 
 __all__ = [
     "JIT",
@@ -207,6 +211,11 @@ def _from_bits(typingctx: Any, bits: Any) -> Any:  # pragma: no cover - compiled
     return types.float64(bits), codegen
 
 
+# Python twins of the intrinsics, for the interpreted kernels (chain_env._twins): the same bits.
+register_twin(_bits, lambda x: np.float64(x).view(np.int64))
+register_twin(_from_bits, lambda bits: np.int64(bits).view(np.float64))
+
+
 # Inlined into its callers' numba IR: LLVM's inliner leaves a function this size (two
 # divisions) a call, which stops the callers' loops from vectorising. The inlined divisions
 # take the caller's error model: callers compile with error_model="numpy" (no ZeroDivisionError
@@ -276,3 +285,19 @@ def next_double(typingctx: Any, function: Any, state: Any) -> Any:  # pragma: no
         return builder.call(callee, [builder.inttoptr(args[1], void_p)])
 
     return types.float64(function, state), codegen
+
+
+_DRAW = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_void_p)
+
+
+@functools.cache
+def _draw_function(function: int) -> Any:
+    return _DRAW(function)
+
+
+def _next_double_twin(function: int, state: int) -> np.float64:
+    """:func:`next_double` from Python: the same C function on the same state, by ctypes."""
+    return np.float64(_draw_function(int(function))(int(state)))
+
+
+register_twin(next_double, _next_double_twin)

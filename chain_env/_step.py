@@ -60,10 +60,12 @@ from chain_env._state import (
     SKIPPED,
     UPDATES,
 )
+from chain_env._switch import KernelSet
 from chain_env.reward import step_reward
 
 __all__ = [
     "DISABLED",
+    "KERNELS",
     "NEXT_STEP",
     "SAME_STEP",
     "draw_rows",
@@ -251,3 +253,8 @@ def step_single(
         np.int64(params[PARAM_REWARD]),
     )
     return counters[UPDATES, 0], error, counters[NEXT, 0], reward
+
+
+KERNELS = KernelSet(step_batch, step_single, reset_rows, draw_rows)
+"""The entry points as Python calls them (``_step.KERNELS.step_single(...)``): compiled, or
+interpreted while numba's cache lacks them (:mod:`chain_env._switch`)."""

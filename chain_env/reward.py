@@ -28,6 +28,8 @@ import numpy.typing as npt
 from numba import njit
 
 from chain_env._libm import JIT, log1p
+from chain_env._switch import KernelSet
+from chain_env._twins import entry
 
 __all__ = [
     "REWARD_TYPES",
@@ -57,9 +59,20 @@ def reward_code(reward_type: object) -> int:
 
 
 @njit(**JIT)
-def log_scale(total_length: float, error_limit: float) -> float:  # pragma: no cover - compiled
-    """The ``"log"`` reward's normaliser ``log(1 + 2 L / eps)``."""
+def _log_scale(total_length: float, error_limit: float) -> float:  # pragma: no cover - compiled
     return log1p(2.0 * total_length / error_limit)
+
+
+_LOG_SCALE = entry(_log_scale)
+
+
+def log_scale(total_length: float, error_limit: float) -> float:
+    """The ``"log"`` reward's normaliser ``log(1 + 2 L / eps)``, as the kernels compute it.
+
+    Once per env: the kernel's body run by Python (:mod:`chain_env._twins`, the same bits),
+    so that making an env compiles nothing.
+    """
+    return float(_LOG_SCALE(total_length, error_limit))
 
 
 # Inlined into its callers (numba IR), as log1p is: LLVM would not inline a function this size,
@@ -92,7 +105,7 @@ def step_reward(
 def _rewards_into(
     errors: np.ndarray, out: np.ndarray, error_limit: float, total_length: float, code: int
 ) -> None:  # pragma: no cover - compiled
-    scale = log_scale(total_length, error_limit)
+    scale = _log_scale(total_length, error_limit)
     if code == LOG:  # the constant lets LLVM drop the other cases: a lean vectorised loop
         for k in range(errors.shape[0]):
             out[k] = step_reward(errors[k], error_limit, total_length, scale, LOG)
@@ -125,5 +138,10 @@ def compute_reward(
     errors = np.asarray(error, dtype=np.float64)
     out = np.empty(errors.shape, dtype=np.float64)
     flat = np.ascontiguousarray(errors).reshape(-1)
-    _rewards_into(flat, out.reshape(-1), float(error_limit), float(total_length), code)
+    _KERNELS._rewards_into(flat, out.reshape(-1), float(error_limit), float(total_length), code)
     return out
+
+
+_KERNELS = KernelSet(_rewards_into)
+"""The batched reward as Python calls it: compiled, or interpreted until it is
+(:mod:`chain_env._switch`)."""

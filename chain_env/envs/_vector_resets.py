@@ -126,7 +126,7 @@ class SubEnvResets:
                 self._set_rng(k, seeding.np_random(seed)[0])
         if targets is None and angles is None and self._sampler is None:
             known = self._rng_addresses[_state.RNG_NEXT_DOUBLE, rows] != 0
-            _step.draw_rows(
+            _step.KERNELS.draw_rows(
                 self._state,
                 self._counters,
                 self._params,
@@ -159,7 +159,7 @@ class SubEnvResets:
                     target = task.check_reachable(drawn, self._lengths, name="sampled target")
             self._target[:, k] = target
             self._q[:, k] = q
-        _step.reset_rows(
+        _step.KERNELS.reset_rows(
             self._state,
             self._counters,
             self._params,

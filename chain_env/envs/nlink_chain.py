@@ -275,7 +275,7 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
         self._cycles = 0
         self._joint_updates = 0
         self._next_joint = joint_at(self._config.schedule, 0, n) if self._cyclic else -1
-        _step.reset_rows(
+        _step.KERNELS.reset_rows(
             state, self._counters, self._params, self._scratch, self._obs, self._column0
         )
         self._error = float(state[7 * n + _state.ERROR, 0])
@@ -320,7 +320,7 @@ class NLinkChainEnv(ChainSettings, gym.Env[ObsType, ActType]):
             raise ValueError(
                 f"action must have shape {self._action_shape}, got shape {action.shape}"
             )
-        updates, error, upcoming, reward = _step.step_single(
+        updates, error, upcoming, reward = _step.KERNELS.step_single(
             self._state, self._counters, self._params, self._scratch, action, self._obs
         )
         if updates < 0:

@@ -339,7 +339,7 @@ class NLinkChainVectorEnv(ChainSettings, SubEnvAccess, SubEnvResets, VectorEnv):
         final_values, final_counts, final_flags = self._spare_final
         # One compiled call steps every sub-env and resets those that end (autoreset_mode);
         # what it cannot draw (a target sampler, a sub-env without a known generator) it lists.
-        bad, ended, left = _step.step_batch(
+        bad, ended, left = _step.KERNELS.step_batch(
             self._state,
             self._counters,
             self._params,
