@@ -4,12 +4,11 @@ Row ``k`` of a batch is exactly the solve of ``solve(method, n_links, targets[k]
 same cycles, reached flag, position and joint updates, final error and ``q``, bit for bit.
 Only ``time_s`` differs (one wall time for the whole batch).
 
-* ``"ccd"`` and ``"iccd"`` run in one compiled call (numba ``prange`` over the rows, each row
-  the cycles of the one-solve kernel of ``solve``, two rows at a time per thread:
-  :func:`baselines.kernels.solve_cyclic_rows`), spread over the available cores (``workers``
-  caps the threads); then numpy's ``arctan2`` of the final joints and
-  :func:`baselines.kernels.end_error` of every row, in a second compiled call, as ``solve``
-  does for one.
+* ``"ccd"`` and ``"iccd"`` run in a compiled kernel that solves several rows per thread side
+  by side in SIMD lanes, each row with the cycles of the one-solve kernel of ``solve``
+  (:func:`baselines.lanes.solve_cyclic_lanes`), on ``workers`` Python threads (the kernel
+  releases the GIL); then numpy's ``arctan2`` of the final joints and every row's final error
+  in numpy, the same operations as ``solve``'s compiled :func:`baselines.kernels.end_error`.
 * The other methods (``"jt"``, ``"dls"``, ``"fabrik"``, ``"two_joint"``) loop over the solver
   of :func:`baselines.solve.solve` in this thread.
 
@@ -22,11 +21,8 @@ input). Targets outside the reachable annulus are solved anyway, reported as not
 arrays would exceed :data:`~chain_env.constants.MAX_ARRAY_BYTES` (16 GiB, estimated from ``N``
 and ``n`` before anything is allocated) is refused with a ``ValueError`` naming the sizes.
 
-Threads: :func:`solve_batch` may be called from several Python threads at once. Under numba's
-``workqueue`` threading layer (its fallback where neither TBB nor OpenMP is present, see
-``numba.threading_layer()``), which aborts the process on concurrent parallel calls, the
-compiled calls take turns on a module lock; under TBB and OpenMP they run side by side. The
-results are the same either way.
+Threads: :func:`solve_batch` may be called from several Python threads at once; no numba
+threading layer is involved (the rows' threads are plain Python threads).
 
 >>> import numpy as np
 >>> from baselines.solve import solve
@@ -37,10 +33,9 @@ results are the same either way.
 
 from __future__ import annotations
 
-import contextlib
+import concurrent.futures
 import dataclasses
 import functools
-import threading
 import time
 import types
 import warnings
@@ -48,12 +43,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
 from baselines.cores import check_workers
-from baselines.kernels import end_error, solve_cyclic_rows
+from baselines.lanes import prepare_lanes, solve_cyclic_lanes
 from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
 from baselines.solve import (
     _chain_of,
@@ -65,7 +59,7 @@ from baselines.solve import (
 )
 from chain_env.arrays import short_repr
 from chain_env.constants import DEFAULT_ERROR_LIMIT, MAX_ARRAY_BYTES
-from chain_env.kinematics import FloatArray
+from chain_env.kinematics import FloatArray, wrap_angle
 from chain_env.task import REACH_RTOL, reach_limits
 
 __all__ = ["COMPILED_METHODS", "BatchResult", "solve_batch"]
@@ -335,81 +329,18 @@ def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-@numba.njit(parallel=True, cache=True, nogil=True)
-def _cyclic_batch(
-    lengths: FloatArray,
-    q0: FloatArray,
-    targets: FloatArray,
-    cos_step: float,
-    sin_step: float,
-    clamp: bool,
-    limit_sq: float,
-    max_cycles: int,
-    iccd: bool,
-    zc: FloatArray,
-    zs: FloatArray,
-    cycles: IntArray,
-    position_updates: IntArray,
-    moves: IntArray,
-    stride: int,
-) -> None:  # pragma: no cover - compiled
-    """Row ``k``: :func:`~baselines.kernels.solve_cyclic` from ``q0[k]`` to ``targets[k]``.
+def _end_errors(q: FloatArray, lengths: FloatArray, points: FloatArray) -> FloatArray:
+    """Every row's :func:`~baselines.kernels.end_error` (``q`` wrapped in place), in numpy.
 
-    ``zc[k]``, ``zs[k]`` receive the row's final joints (cos and sin). The ``stride`` threads
-    take every ``stride``-th row (thread ``s`` the rows ``s, s + stride, ...``, two at a time:
-    :func:`~baselines.kernels.solve_cyclic_rows`), so that a batch whose hard targets come
-    together (sorted by radius, say) still shares the work evenly.
+    The same operations in the same order as the compiled one (numpy's wrap, a running sum
+    along the row, the C library's ``cos`` and ``sin``, numpy's pairwise row sums), hence the
+    same bits (a test pins it); numpy needs nothing compiled.
     """
-    for s in numba.prange(stride):
-        solve_cyclic_rows(
-            lengths, q0, targets, cos_step, sin_step, clamp, limit_sq, max_cycles, iccd, zc, zs,
-            cycles, position_updates, moves, np.int64(s), stride,
-        )  # fmt: skip
-
-
-@numba.njit(parallel=True, cache=True, nogil=True)
-def _end_errors(
-    q: FloatArray, lengths: FloatArray, targets: FloatArray, final_error: FloatArray, stride: int
-) -> None:  # pragma: no cover - compiled
-    """Row ``k``: :func:`~baselines.kernels.end_error` (``q[k]`` wrapped in place)."""
-    rows = targets.shape[0]
-    for s in numba.prange(stride):
-        for k in range(s, rows, stride):
-            final_error[k] = end_error(q[k], lengths, targets[k, 0], targets[k, 1])
-
-
-_compiled = False
-# numba's workqueue threading layer (its fallback where neither TBB nor OpenMP is present) is
-# not threadsafe: two threads in its parallel region at once abort the process ("Concurrent
-# access has been detected"). Under it the compiled calls take turns on this lock; TBB and
-# OpenMP run them side by side.
-_WORKQUEUE_LOCK = threading.Lock()
-_take_turns = True  # until the first call has started the threading layer and it is known
-
-
-def _ensure_compiled() -> None:
-    # Compile (or load from numba's cache) outside the timed region, once per process; the
-    # first parallel call starts numba's threading layer, so it takes the lock too.
-    global _compiled, _take_turns
-    if not _compiled:
-        with _WORKQUEUE_LOCK:
-            if not _compiled:
-                one = np.zeros(1, dtype=np.int64)
-                point = np.full((1, 2), 0.5)
-                lengths = np.ones(1)
-                lengths.flags.writeable = False  # as _solve_cyclic's
-                _cyclic_batch(
-                    lengths, np.zeros((1, 1)), point, 1.0, 0.0, True, 1e-4, 1, False,
-                    np.ones((1, 1)), np.zeros((1, 1)), one, one.copy(), one.copy(), 1,
-                )  # fmt: skip
-                _end_errors(np.zeros((1, 1)), lengths, point, np.zeros(1), 1)
-                _take_turns = numba.threading_layer() == "workqueue"
-                _compiled = True
-
-
-def _parallel_region() -> contextlib.AbstractContextManager[Any]:
-    """The guard of the compiled parallel calls: the lock under workqueue, else none."""
-    return _WORKQUEUE_LOCK if _take_turns else contextlib.nullcontext()
+    q[...] = wrap_angle(q)
+    theta = np.cumsum(q, axis=1)
+    x = (lengths * np.cos(theta)).sum(axis=1)
+    y = (lengths * np.sin(theta)).sum(axis=1)
+    return np.hypot(x - points[:, 0], y - points[:, 1])
 
 
 def _solve_cyclic(
@@ -429,31 +360,34 @@ def _solve_cyclic(
     cycles = np.zeros(rows, dtype=np.int64)
     position_updates = np.zeros(rows, dtype=np.int64)
     moves = np.zeros(rows, dtype=np.int64)
-    final_error = np.empty(rows)
-    # A read-only copy: the compiled signature is that of _ensure_compiled and of solve's
-    # kernels (a writable array is another type, which numba would compile besides).
+    # A read-only copy: one compiled signature, that of solve's kernels and of precompile
+    # (a writable array is another type, which numba would compile besides).
     lengths_arg = np.array(lengths, dtype=np.float64)
     lengths_arg.flags.writeable = False
-    _ensure_compiled()
     # More threads than rows would only wait for each other.
-    threads = max(1, min(workers, rows, numba.config.NUMBA_NUM_THREADS))
-    # numba's thread count is this thread's own setting (set_num_threads is thread-local).
-    previous = numba.get_num_threads()
-    numba.set_num_threads(threads)
-    try:
-        with _parallel_region():
-            clock = time.perf_counter()
-            _cyclic_batch(
-                lengths_arg, starts, points, *constants, method == "iccd", zc, zs, cycles,
-                position_updates, moves, threads,
-            )  # fmt: skip
-            elapsed = time.perf_counter() - clock
-            # As solve: numpy's atan2 (the C library's differs in the last bit), then the
-            # compiled wrap and forward-kinematics error.
-            q = np.arctan2(zs, zc)
-            _end_errors(q, lengths_arg, points, final_error, threads)
-    finally:
-        numba.set_num_threads(previous)
+    threads = max(1, min(workers, rows))
+    iccd = np.bool_(method == "iccd")
+    args = [
+        (lengths_arg, starts, points, *constants, iccd, zc, zs, cycles, position_updates, moves,
+         np.int64(s), np.int64(threads))
+        for s in range(threads)
+    ]  # fmt: skip
+    prepare_lanes(args[0])
+    clock = time.perf_counter()
+    # Thread s takes the rows s, s + threads, ... (so that a batch whose hard targets come
+    # together, sorted by radius say, still shares the work evenly); the kernel releases the
+    # GIL, so plain Python threads run it side by side.
+    if threads == 1:
+        solve_cyclic_lanes(*args[0])
+    else:
+        with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+            for done in [pool.submit(solve_cyclic_lanes, *a) for a in args]:
+                done.result()
+    elapsed = time.perf_counter() - clock
+    # As solve: numpy's atan2 (the C library's differs in the last bit), then the wrap and the
+    # forward-kinematics error.
+    q = np.arctan2(zs, zc)
+    final_error = _end_errors(q, lengths, points)
     return BatchResult(
         method=method,
         reached=final_error < error_limit,
@@ -555,8 +489,7 @@ def solve_batch(
         workers: Threads of the compiled call; ``None`` for every available core. More than the
             cores warns and is capped.
 
-    Safe to call from several threads at once under every numba threading layer (under
-    ``workqueue`` the compiled calls take turns; module docstring).
+    Safe to call from several threads at once.
 
     Returns:
         A :class:`BatchResult` of ``N`` rows.

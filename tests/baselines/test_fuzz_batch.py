@@ -23,11 +23,10 @@ from chain_env.constants import MAX_ARRAY_BYTES, MAX_LINKS
 ROOT = Path(__file__).resolve().parents[2]
 
 # Two threads call solve_batch at once, each many times, and compare with the results of one
-# thread; under the workqueue layer the unguarded kernels abort ("Concurrent access").
+# thread (two batches at once share nothing but the input).
 _THREADS_SCRIPT = textwrap.dedent(
     """
     import threading
-    import numba
     import numpy as np
     from baselines import solve_batch
 
@@ -53,13 +52,15 @@ _THREADS_SCRIPT = textwrap.dedent(
         t.start()
     for t in threads:
         t.join()
-    print(numba.threading_layer(), "failures", len(failures))
+    print("failures", len(failures))
     """
 )
 
 
 @pytest.mark.subprocess
-def test_two_threads_under_the_workqueue_layer_get_the_single_thread_results() -> None:
+def test_two_threads_at_once_get_the_single_thread_results() -> None:
+    # The workqueue layer aborted the process on concurrent parallel calls when the batch was a
+    # numba parfor; the batch's threads are Python threads now, under any layer set.
     env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue", "OPENBLAS_NUM_THREADS": "1"}
     done = subprocess.run(
         [sys.executable, "-W", "ignore", "-c", _THREADS_SCRIPT],
@@ -71,7 +72,7 @@ def test_two_threads_under_the_workqueue_layer_get_the_single_thread_results() -
         check=False,
     )
     assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
-    assert done.stdout.split() == ["workqueue", "failures", "0"], done.stdout
+    assert done.stdout.split() == ["failures", "0"], done.stdout
 
 
 @pytest.mark.parametrize("method", ["ccd", "jt"])
