@@ -248,9 +248,33 @@ class Switch:
 
     def _finish(self, reason: str) -> None:
         if is_warm(self.cache_directory()):
+            self._preload()
             self.use_compiled()
         else:
             self._fail(reason)
+
+    def _preload(self) -> None:
+        """Load the cached machine code here, in the watcher thread, before the switch.
+
+        numba's CPU target (its first use in the process: about 0.8 s) and each cached
+        signature of every entry (a few ms each): done here, the switch costs the caller's
+        thread nothing. Only the signatures whose index entries match this source and CPU
+        are loaded, so this never compiles; if numba's private cache API differs, the
+        kernels load on their first call instead.
+        """
+        try:
+            cpu_target.target_context.refresh()
+            with self._lock:
+                dispatchers = [d for kernels in self._sets for d in kernels.dispatchers()]
+            codegen = cpu_target.target_context.codegen()
+            for dispatcher in dispatchers:
+                cache = dispatcher._cache
+                for key in list(cache._cache_file._load_index()):
+                    signature = key[0]
+                    if cache._index_key(signature, codegen) == key:
+                        dispatcher.compile(signature)
+        except Exception:  # an optimisation only: the first call loads instead
+            return
 
     def _fail(self, reason: str) -> None:
         log = self.cache_directory() / LOG
