@@ -13,12 +13,14 @@ $(BIN)/python:
 
 # torch goes in first, on its own, so that the CPU build pinned in the constraints is the one taken.
 # Then the kernels of `nlink-eval paper` and of the envs are compiled into numba's cache
-# (baselines/evaluation/precompile.py), so that neither the first `make paper` nor the first
-# env step of a test or a user spends its first seconds compiling.
+# (baselines/evaluation/precompile.py; the envs' through chain_env.warmup, which marks the cache
+# warm), in this process (NLINKCHAIN_COMPILE=foreground: no background compiler), so that
+# neither the first `make paper` nor the first env step of a test or a user runs interpreted
+# or compiles. After a plain `pip install`: `python -m chain_env.warmup`.
 $(VENV)/.installed: $(BIN)/python pyproject.toml requirements/constraints.txt
 	$(PIP_INSTALL) "torch==2.13.0"
 	$(PIP_INSTALL) -e ".[train,test,bench,scale,stats]"
-	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m baselines.evaluation.precompile
+	OPENBLAS_NUM_THREADS=1 NLINKCHAIN_COMPILE=foreground $(BIN)/python -m baselines.evaluation.precompile
 	touch $@
 
 install: $(VENV)/.installed

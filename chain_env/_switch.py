@@ -239,7 +239,11 @@ class Switch:
     def _watch_process(self) -> None:
         assert self.compiler is not None  # set before this thread starts
         code = self.compiler.wait()
-        self._finish(f"exit status {code}" if code else "no marker written")
+        self._finish(
+            f"exit status {code}"
+            if code
+            else "it left no marker of these sources (one changed while it compiled?)"
+        )
 
     def _watch_lock(self, lock: FileLock) -> None:
         with lock:  # the other compiler has finished (or died) when it is ours

@@ -10,7 +10,10 @@ call has:
 
 * the kernels of ``nlink-eval paper``: the quick grid (``--quick``: n = 10, 20) with 2 targets
   per cell of the distribution study, into a temporary directory (nothing is kept);
-* the environment's: ``NLinkChain-v0`` in joints mode and in cyclic mode (both schedules),
+* the environment's: every env kernel through ``chain_env.warmup`` (``python -m
+  chain_env.warmup`` alone after a ``pip install``), which also writes the marker that lets a
+  process use them at once instead of running them interpreted while it compiles them in the
+  background; then ``NLinkChain-v0`` in joints mode and in cyclic mode (both schedules),
   its native vector env in both autoreset modes, the goal env, each reset and stepped, and the
   CCD policy and the shipped learned policy acting on them.
 
@@ -32,6 +35,7 @@ from baselines.evaluation.runner import run_paper
 from baselines.learned import load_learned
 from baselines.policies import CCDPolicy, ICCDPolicy
 from chain_env.envs.vector import NLinkChainVectorEnv
+from chain_env.warmup import warm as warm_env_kernels
 
 __all__ = ["main", "warm_envs", "warm_paper"]
 
@@ -54,7 +58,13 @@ def _step_env(env: gym.Env, policy: object | None = None) -> None:
 
 
 def warm_envs() -> None:
-    """Reset and step every env kind, the vector env in both autoreset modes, and the policies."""
+    """Every env kernel, then every env kind stepped and the policies acting on them.
+
+    :func:`chain_env.warmup.warm` first (every env kernel, and the marker that says the cache
+    is warm); then each env kind reset and stepped, the vector env in both autoreset modes,
+    and the policies.
+    """
+    warm_env_kernels()
     for mode, schedule in (("joints", "ccd"), ("cyclic", "ccd"), ("cyclic", "iccd")):
         kwargs = {"n_links": 5, "action_mode": mode, "schedule": schedule}
         _step_env(gym.make("NLinkChain-v0", **kwargs))
