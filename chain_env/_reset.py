@@ -18,7 +18,9 @@ observation's :mod:`chain_env.observation`'s.
 * A start rebuilds a chain's cached rows from ``q`` stage by stage over the chains that start
   (one state row at a time, not chain by chain down the columns: fewer cache conflicts), the
   straight start's as the constants they are (a row of consecutive chains, as those that
-  started together end together, by vectorised stores), then its error and observation; over
+  started together end together, by vectorised stores; chains scattered over the batch, as
+  staggered episodes end, column by column: walking each row's few runs cost about three
+  times the stores themselves), then its error and observation; over
   the span of the chains when they are dense in it, since those stages give every other chain
   what it already has. Joints mode rebuilds only what its stages read (the ``cos``/``sin``
   rows and the end point): they recompute everything else from ``q``.
@@ -145,6 +147,12 @@ def _draw(
             state[t + 1, r] = params[PARAM_TARGET_Y]
     if params[PARAM_RANDOM_START] == 0.0:
         runs, number = _runs(rows, count)
+        if DENSE * number > count:  # scattered chains: column by column (module docstring)
+            for k in range(count):
+                r = rows[k]
+                for i in range(n):
+                    state[i, r] = 0.0
+            return
         for i in range(n):
             _fill(state, i, 0.0, runs, number)
         return
@@ -163,6 +171,15 @@ def _restart_counters(
     n = params.shape[0] - PARAM_COUNT
     last = n - 1 if params[PARAM_ICCD] != 0.0 else 0
     runs, number = _runs(rows, count)
+    if DENSE * number > count:  # scattered chains: column by column (module docstring)
+        for k in range(count):
+            r = rows[k]
+            counters[CYCLES, r] = 0
+            counters[UPDATES, r] = 0
+            counters[NEXT, r] = n - 1
+            counters[PASS_END, r] = last
+            counters[LOW, r] = n
+        return
     zero = np.int64(0)  # np.int64, not literals: chain_env._libm.JIT says why
     _fill(counters, np.int64(CYCLES), zero, runs, number)
     _fill(counters, np.int64(UPDATES), zero, runs, number)
@@ -325,6 +342,10 @@ def _prepare_straight(
     n = params.shape[0] - PARAM_COUNT
     cyclic = params[PARAM_CYCLIC] != 0.0
     runs, number = _runs(rows, count)
+    scattered = DENSE * number > count
+    if scattered:  # the first chain's column row by row, then copied column by column
+        number = 1
+        runs[1, 0] = 1
     if cyclic:
         _fill(state, 5 * n, 0.0, runs, number)
         _fill(state, 5 * n + 1, 0.0, runs, number)
@@ -343,6 +364,17 @@ def _prepare_straight(
         _fill(state, 4 * n, 0.0, runs, number)
         _fill(state, 7 * n, x, runs, number)
         _fill(state, 7 * n + 1, 0.0, runs, number)
+    if scattered:  # (a scattered start touches a cache line per row and chain anyway)
+        first = rows[0]
+        top = 7 * n + 2 if cyclic else 3 * n + 1  # the rows written above, but joints mode's
+        for k in range(1, count):
+            r = rows[k]
+            for i in range(n, top):
+                state[i, r] = state[i, first]
+            if not cyclic:
+                state[4 * n, r] = state[4 * n, first]
+                state[7 * n, r] = state[7 * n, first]
+                state[7 * n + 1, r] = state[7 * n + 1, first]
     for k in range(count):  # the observation is row-major: chain by chain
         r = rows[k]
         for i in range(n):
