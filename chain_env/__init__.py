@@ -17,6 +17,12 @@ training horizon in the spec, for clients that take only an id:
 
 ``gym.make("chain_env:NLinkChain-v0")`` imports the package itself, which is the form to use in
 worker processes (``SubprocVecEnv``).
+
+The environments' kernels are numba-compiled and cached on disk. With an empty cache (a fresh
+installation, a new container), a process runs them interpreted (the same source, the same
+bits) while ``python -m chain_env.warmup --background`` compiles them, then switches to the
+compiled ones (:mod:`chain_env._switch`); ``python -m chain_env.warmup`` fills the cache
+beforehand, and ``NLINKCHAIN_COMPILE=foreground`` compiles in the calling process instead.
 """
 
 from __future__ import annotations

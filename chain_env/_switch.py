@@ -54,6 +54,7 @@ __all__ = [
     "bound",
     "compile_mode",
     "is_warm",
+    "marker_key",
     "write_marker",
 ]
 
@@ -78,8 +79,8 @@ def compile_mode() -> str:
     return mode
 
 
-def _key() -> dict[str, Any]:
-    """What the cache's machine code depends on: numba, Python, the CPU, the sources."""
+def marker_key() -> dict[str, Any]:
+    """What the cache's machine code depends on: numba, Python, the CPU, the sources (now)."""
     sources = {}
     for path in sorted(_PACKAGE.rglob("*.py")):
         stat = path.stat()
@@ -98,14 +99,20 @@ def is_warm(directory: Path) -> bool:
         marker = json.loads((directory / MARKER).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return False
-    return marker == _key()
+    return marker == marker_key()
 
 
-def write_marker(directory: Path) -> None:
-    """Say that every env kernel of these sources is in ``directory``'s cache (atomically)."""
+def write_marker(directory: Path, key: dict[str, Any] | None = None) -> None:
+    """Say that every env kernel of these sources is in ``directory``'s cache (atomically).
+
+    Args:
+        directory: The cache directory.
+        key: :func:`marker_key` as it was when the compile started (default: now), so that a
+            source edited during the compile leaves a marker that no longer matches.
+    """
     directory.mkdir(parents=True, exist_ok=True)
     temporary = directory / f"{MARKER}.{os.getpid()}.tmp"
-    temporary.write_text(json.dumps(_key()), encoding="utf-8")
+    temporary.write_text(json.dumps(marker_key() if key is None else key), encoding="utf-8")
     os.replace(temporary, directory / MARKER)
 
 
@@ -169,6 +176,18 @@ class Switch:
         self.command = [sys.executable, "-m", "chain_env.warmup", "--background"]
         self.directory: Path | None = None
 
+    def after_fork(self) -> None:
+        """In a forked child: decide again at its first call (the watcher did not fork).
+
+        A child forked while the kernels run interpreted (``SubprocVecEnv`` workers on
+        ``fork``) would otherwise stay interpreted: its first call checks the marker again
+        and, if the cache is still cold, waits for the compiler that holds the lock.
+        """
+        self._lock = threading.RLock()  # one held by another thread at the fork stays held
+        if self.mode == "interpreted":
+            self.compiler = None
+            self._bind(None)
+
     def register(self, kernels: KernelSet) -> None:
         """Add a set (bound at once if the others already are)."""
         with self._lock:
@@ -192,7 +211,11 @@ class Switch:
         """
         with self._lock:
             if self.mode is None:
-                if compile_mode() == "foreground" or is_warm(self.cache_directory()):
+                try:
+                    directory: Path | None = self.cache_directory()
+                except (AttributeError, TypeError):  # no on-disk cache: nothing to wait for
+                    directory = None
+                if compile_mode() == "foreground" or directory is None or is_warm(directory):
                     self.use_compiled()
                 else:
                     self._bind("interpreted")
@@ -312,6 +335,9 @@ def _spawn(command: list[str], directory: Path) -> subprocess.Popen[bytes]:
 
 SWITCH = Switch()
 """The one switch of the process."""
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=SWITCH.after_fork)
 
 
 @contextlib.contextmanager

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 import gymnasium as gym
 import numpy as np
 
-from chain_env._switch import SWITCH, compile_lock, is_warm, write_marker
+from chain_env._switch import SWITCH, compile_lock, is_warm, marker_key, write_marker
 from chain_env.envs.goal import NLinkChainGoalEnv
 from chain_env.envs.nlink_chain import NLinkChainEnv
 from chain_env.envs.vector import NLinkChainVectorEnv
@@ -72,8 +72,9 @@ def warm(*, unless_warm: bool = False) -> float:
     directory = SWITCH.cache_directory()
     with compile_lock(directory):
         if not (unless_warm and is_warm(directory)):
+            key = marker_key()  # the sources compiled: an edit meanwhile leaves it stale
             _exercise()
-            write_marker(directory)
+            write_marker(directory, key)
     return time.perf_counter() - start
 
 
@@ -87,9 +88,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.background and hasattr(os, "nice"):
         os.nice(10)  # the user's own process, interpreted meanwhile, comes first
     seconds = warm(unless_warm=args.background)
-    print(
-        f"chain_env's kernels compiled or loaded in {seconds:.1f} s ({SWITCH.cache_directory()})"
-    )
+    print(f"chain_env's kernels compiled or loaded in {seconds:.1f} s ({SWITCH.cache_directory()})")
     return 0
 
 

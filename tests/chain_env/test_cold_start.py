@@ -200,3 +200,15 @@ def test_the_background_compile_fills_the_cache_for_every_env_kernel(tmp_path):
     again = run_cold(tmp_path, wait=True)
     assert again["mode"] == "compiled"
     assert again["compiles"] == [] and again["compiles_after"] == 0
+
+
+def test_a_forked_child_decides_again_at_its_first_call(monkeypatch, tmp_path):
+    """A fork while interpreted (SubprocVecEnv on fork) must not stay interpreted for good."""
+    monkeypatch.delenv("NLINKCHAIN_COMPILE", raising=False)
+    switch, kernels = fresh(tmp_path)
+    switch.use_interpreted()
+    assert kernels.step_single is not _step.step_single
+    switch.after_fork()  # what os.register_at_fork runs in the child
+    assert switch.mode is None and "step_single" not in vars(kernels)
+    write_marker(tmp_path)  # meanwhile the parent's compiler has finished
+    assert kernels.step_single is _step.step_single
