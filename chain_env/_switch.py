@@ -262,6 +262,9 @@ class Switch:
     def _watch_process(self) -> None:
         assert self.compiler is not None  # set before this thread starts
         code = self.compiler.wait()
+        # It leaves at once if it finds another compiler (started at the same moment) at work.
+        with compile_lock(self.cache_directory()):
+            pass
         self._finish(
             f"exit status {code}"
             if code
@@ -320,7 +323,7 @@ def _spawn(command: list[str], directory: Path) -> subprocess.Popen[bytes]:
     path = environment.get("PYTHONPATH")
     root = str(_PACKAGE.parent)
     environment["PYTHONPATH"] = root if not path else f"{root}{os.pathsep}{path}"
-    with open(directory / LOG, "wb") as log:
+    with open(directory / LOG, "ab") as log:  # appended: compilers started together share it
         return subprocess.Popen(
             command,
             stdin=subprocess.DEVNULL,

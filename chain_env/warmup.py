@@ -26,6 +26,7 @@ from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
+from filelock import Timeout
 
 from chain_env._switch import SWITCH, compile_lock, is_warm, marker_key, write_marker
 from chain_env.envs.goal import NLinkChainGoalEnv
@@ -85,8 +86,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--background", action="store_true", help="at low priority; nothing if already warm"
     )
     args = parser.parse_args(argv)
-    if args.background and hasattr(os, "nice"):
-        os.nice(10)  # the user's own process, interpreted meanwhile, comes first
+    if args.background:
+        if hasattr(os, "nice"):
+            os.nice(10)  # the user's own process, interpreted meanwhile, comes first
+        lock = compile_lock(SWITCH.cache_directory())
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:  # another compiler is at work: the env waits for it, not for this one
+            print("chain_env.warmup: another process compiles into this cache")
+            return 0
+        lock.release()  # warm() takes it again (and does nothing if one got in between)
     seconds = warm(unless_warm=args.background)
     print(f"chain_env's kernels compiled or loaded in {seconds:.1f} s ({SWITCH.cache_directory()})")
     return 0
