@@ -185,6 +185,7 @@ class Switch:
         """
         self._lock = threading.RLock()  # one held by another thread at the fork stays held
         if self.mode == "interpreted":
+            self._switched = threading.Event()
             self.compiler = None
             self._bind(None)
 
@@ -194,6 +195,11 @@ class Switch:
             self._sets.append(kernels)
             if self.mode is not None:
                 kernels.bind(self.mode == "compiled")
+
+    def dispatchers(self) -> list[Dispatcher]:
+        """The entries of every set."""
+        with self._lock:
+            return [d for kernels in self._sets for d in kernels.dispatchers()]
 
     def cache_directory(self) -> Path:
         """The directory of the marker: :attr:`directory`, or numba's cache of the kernels."""
@@ -294,10 +300,8 @@ class Switch:
         """
         try:
             cpu_target.target_context.refresh()
-            with self._lock:
-                dispatchers = [d for kernels in self._sets for d in kernels.dispatchers()]
             codegen = cpu_target.target_context.codegen()
-            for dispatcher in dispatchers:
+            for dispatcher in self.dispatchers():
                 cache = dispatcher._cache
                 for key in list(cache._cache_file._load_index()):
                     signature = key[0]

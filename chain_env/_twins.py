@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numba.core.dispatcher import Dispatcher
 
-__all__ = ["entry", "interpreted", "register_twin"]
+__all__ = ["entry", "interpreted", "reachable", "register_twin"]
 
 _LIBM = ctypes.CDLL(ctypes.util.find_library("m"))
 _C_SIN = _LIBM.sin
@@ -106,6 +106,19 @@ def _twin(dispatcher: Dispatcher) -> types.FunctionType:
             found.__doc__ = py_func.__doc__
             _FUNCTIONS[id(dispatcher)] = found
     return found
+
+
+def reachable(dispatchers: list[Dispatcher]) -> list[Dispatcher]:
+    """``dispatchers`` and every dispatcher in the globals of their modules, transitively."""
+    seen: dict[int, Dispatcher] = {}
+    stack = list(dispatchers)
+    while stack:
+        dispatcher = stack.pop()
+        if id(dispatcher) not in seen:
+            seen[id(dispatcher)] = dispatcher
+            module = dispatcher.py_func.__globals__
+            stack += [value for value in module.values() if isinstance(value, Dispatcher)]
+    return list(seen.values())
 
 
 def interpreted(dispatcher: Dispatcher) -> types.FunctionType:

@@ -29,6 +29,7 @@ import numpy as np
 from filelock import Timeout
 
 from chain_env._switch import SWITCH, compile_lock, is_warm, marker_key, write_marker
+from chain_env._twins import reachable
 from chain_env.envs.goal import NLinkChainGoalEnv
 from chain_env.envs.nlink_chain import NLinkChainEnv
 from chain_env.envs.vector import NLinkChainVectorEnv
@@ -61,6 +62,17 @@ def _exercise() -> None:
     goal.step(goal.action_space.sample())
 
 
+def _forget() -> None:
+    """Empty numba's index of every env kernel, so that each compiles from today's sources.
+
+    numba keys a kernel's cache by its own file only: after an edit of ``_moves.py`` it would
+    still load the ``step_single`` that was linked with the old moves. The marker covers every
+    source, so when it does not match, every kernel compiles again.
+    """
+    for dispatcher in reachable(SWITCH.dispatchers()):
+        dispatcher._cache.flush()
+
+
 def warm(*, unless_warm: bool = False) -> float:
     """Compile (or load) every env kernel and write the marker; the seconds it took.
 
@@ -72,8 +84,11 @@ def warm(*, unless_warm: bool = False) -> float:
     SWITCH.use_compiled()
     directory = SWITCH.cache_directory()
     with compile_lock(directory):
-        if not (unless_warm and is_warm(directory)):
+        warm_already = is_warm(directory)
+        if not (unless_warm and warm_already):
             key = marker_key()  # the sources compiled: an edit meanwhile leaves it stale
+            if not warm_already:
+                _forget()
             _exercise()
             write_marker(directory, key)
     return time.perf_counter() - start

@@ -212,3 +212,20 @@ def test_a_forked_child_decides_again_at_its_first_call(monkeypatch, tmp_path):
     assert switch.mode is None and "step_single" not in vars(kernels)
     write_marker(tmp_path)  # meanwhile the parent's compiler has finished
     assert kernels.step_single is _step.step_single
+
+
+def test_a_stale_marker_makes_every_env_kernel_compile_again(monkeypatch):
+    """numba keys a cache by the kernel's own file; the marker by all: an edited callee
+    (``_libm``, ``_moves``) must not leave the ``step_single`` linked with the old one."""
+    from chain_env import _libm, _moves, warmup
+    from chain_env._switch import SWITCH
+    from chain_env._twins import reachable
+
+    flushed = []
+    every = reachable(SWITCH.dispatchers())
+    for dispatcher in every:
+        monkeypatch.setattr(dispatcher._cache, "flush", lambda d=dispatcher: flushed.append(d))
+    warmup._forget()
+    for kernel in (_step.step_single, _step.step_batch, _moves.advance, _libm.sincos):
+        assert any(d is kernel for d in flushed), kernel
+    assert len(flushed) == len(every)

@@ -245,3 +245,16 @@ def test_log_scale_is_the_compiled_kernel_bit_for_bit():
     cases = itertools.product([1e-9, 0.3, 1.0, 10.0, 1e5, 1e9], [1e-12, 1e-3, 0.01, 1.0, 1e9])
     for total, eps in cases:
         assert bits(log_scale(total, eps)) == bits(_log_scale(total, eps))
+
+
+@pytest.mark.parametrize(("mode", "schedule"), MODES)
+def test_other_lengths_steps_and_limits_interpreted_equal_compiled(mode, schedule):
+    """Uneven links, a large step and a wide success radius: many ends and resets."""
+    kwargs = {"n_links": 6, "action_mode": mode, "schedule": schedule, "max_cycles": 30}
+    kwargs |= {"link_lengths": (0.5, 2.0, 1.0, 3.0, 0.25, 1.5), "max_step_deg": 90.0}
+    kwargs |= {"error_limit": 0.8, "start": "random"}
+    compiled, interpreted = both(lambda: single_run(lambda: NLinkChainEnv(**kwargs), 150))
+    assert interpreted == compiled
+    vector = {**kwargs, "autoreset_mode": AUTORESETS[2]}
+    compiled, interpreted = both(lambda: vector_run(vector, 60))
+    assert interpreted == compiled
