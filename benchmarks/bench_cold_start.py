@@ -25,7 +25,18 @@ processes also record numba's ``numba:compile`` events and the script lists, per
 function compiled, its signature count and its seconds (its own, without the functions it
 compiled inside; and inclusive).
 
+The env cases run as a user's process does (``NLINKCHAIN_COMPILE`` unset, so ``background``):
+cold, their first step runs the kernels interpreted while ``python -m chain_env.warmup``
+compiles them in the background (``chain_env._switch``); the table says which kernels the
+first step ran and the seconds from ``import chain_env`` until the compiled ones took over
+(the cold child waits for it, so that the warm child finds the cache filled). ``--takeover``
+adds steps/s interpreted and compiled (one process, about 2 s each) and the first compiled
+step (the switch's hiccup); ``--foreground`` adds a cold run with
+``NLINKCHAIN_COMPILE=foreground`` (compiling before the first step, as before the switch).
+
     OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_cold_start.py [--breakdown]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_cold_start.py --cases env vector \
+        --takeover --foreground
 
 After ``make install`` (or ``python -m baselines.evaluation.precompile``), every process meets
 the warm figure on the installation's own cache; ``--installed`` measures that (one process per
