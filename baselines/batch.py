@@ -8,7 +8,7 @@ Only ``time_s`` differs (one wall time for the whole batch).
   by side in SIMD lanes, each row with the cycles of the one-solve kernel of ``solve``
   (:func:`baselines.lanes.solve_cyclic_lanes`), on ``workers`` Python threads (the kernel
   releases the GIL); then numpy's ``arctan2`` of the final joints and every row's final error
-  in numpy, the same operations as ``solve``'s compiled :func:`baselines.kernels.end_error`.
+  in numpy (:func:`baselines.kernels.end_errors`, ``solve``'s too).
 * The other methods (``"jt"``, ``"dls"``, ``"fabrik"``, ``"two_joint"``) loop over the solver
   of :func:`baselines.solve.solve` in this thread.
 
@@ -47,6 +47,7 @@ import numpy as np
 import numpy.typing as npt
 
 from baselines.cores import check_workers
+from baselines.kernels import end_errors
 from baselines.lanes import prepare_lanes, solve_cyclic_lanes
 from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
 from baselines.solve import (
@@ -59,7 +60,7 @@ from baselines.solve import (
 )
 from chain_env.arrays import short_repr
 from chain_env.constants import DEFAULT_ERROR_LIMIT, MAX_ARRAY_BYTES
-from chain_env.kinematics import FloatArray, wrap_angle
+from chain_env.kinematics import FloatArray
 from chain_env.task import REACH_RTOL, reach_limits
 
 __all__ = ["COMPILED_METHODS", "BatchResult", "solve_batch"]
@@ -329,20 +330,6 @@ def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def _end_errors(q: FloatArray, lengths: FloatArray, points: FloatArray) -> FloatArray:
-    """Every row's :func:`~baselines.kernels.end_error` (``q`` wrapped in place), in numpy.
-
-    The same operations in the same order as the compiled one (numpy's wrap, a running sum
-    along the row, the C library's ``cos`` and ``sin``, numpy's pairwise row sums), hence the
-    same bits (a test pins it); numpy needs nothing compiled.
-    """
-    q[...] = wrap_angle(q)
-    theta = np.cumsum(q, axis=1)
-    x = (lengths * np.cos(theta)).sum(axis=1)
-    y = (lengths * np.sin(theta)).sum(axis=1)
-    return np.hypot(x - points[:, 0], y - points[:, 1])
-
-
 def _solve_cyclic(
     method: str,
     lengths: FloatArray,
@@ -387,7 +374,7 @@ def _solve_cyclic(
     # As solve: numpy's atan2 (the C library's differs in the last bit), then the wrap and the
     # forward-kinematics error.
     q = np.arctan2(zs, zc)
-    final_error = _end_errors(q, lengths, points)
+    final_error = end_errors(q, lengths, points)
     return BatchResult(
         method=method,
         reached=final_error < error_limit,

@@ -48,7 +48,8 @@ from chain_env.schedules import Schedule, validate_schedule
 __all__ = [
     "CyclicRun",
     "cyclic_kernel",
-    "end_error",
+    "cyclic_work",
+    "end_errors",
     "pairwise_sum",
     "run_cyclic",
     "solve_cyclic",
@@ -56,6 +57,14 @@ __all__ = [
 ]
 
 IntArray = npt.NDArray[np.int64]
+CyclicWork = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+"""The scratch of :func:`cyclic_kernel`: absolute rotations (cos, sin), shapes ``(n,)``, and
+joint positions (x, y), shapes ``(n + 1,)``."""
+
+
+def cyclic_work(n: int) -> CyclicWork:
+    """Fresh scratch arrays of :func:`cyclic_kernel` for a chain of ``n`` links."""
+    return np.empty(n), np.empty(n), np.empty(n + 1), np.empty(n + 1)
 
 
 @numba.njit(cache=True)
@@ -182,6 +191,7 @@ def cyclic_kernel(
     iccd: bool,
     trace: IntArray,
     end: FloatArray,
+    work: CyclicWork,
 ) -> tuple[int, int, int, bool]:
     """Run CCD (``iccd=False``) or iCCD (``iccd=True``) from the joints ``(zc, zs)``.
 
@@ -201,16 +211,17 @@ def cyclic_kernel(
             updated at every cycle (for the tests that tie the inlined schedule to
             :mod:`chain_env.schedules`).
         end: Shape ``(2,)``; receives the kernel's end point.
+        work: :func:`cyclic_work` of ``n``, overwritten (the caller allocates it: numpy's
+            allocators compiled into the kernel were a second of a cold start).
 
     Returns:
         ``(cycles, position_updates, joint_moves, reached)``: ``joint_moves`` counts the cycles
         that moved their joint (``delta != 0``).
     """
     n = lengths.shape[0]
-    ac = np.empty(n)
-    a_s = np.empty(n)
-    px = np.zeros(n + 1)
-    py = np.zeros(n + 1)
+    ac, a_s, px, py = work
+    px[0] = 0.0
+    py[0] = 0.0
     _rebuild(lengths, zc, zs, ac, a_s, px, py, np.int64(0))
     ex = px[n]
     ey = py[n]
@@ -269,11 +280,15 @@ def solve_cyclic(
     iccd: bool,
     zc: FloatArray,
     zs: FloatArray,
+    trace: IntArray,
+    end: FloatArray,
+    work: CyclicWork,
 ) -> tuple[int, int, int]:
     """:func:`cyclic_kernel` from the angles ``q0``: one compiled call per solve.
 
     ``zc`` and ``zs`` (shape ``(n,)``) receive ``cos q0`` and ``sin q0`` (the values of
-    ``np.cos`` and ``np.sin``: both are the C library's) and leave with the final joints.
+    ``np.cos`` and ``np.sin``: both are the C library's) and leave with the final joints;
+    ``trace``, ``end`` and ``work`` are :func:`cyclic_kernel`'s.
 
     Returns:
         ``(cycles, position_updates, joint_moves)``.
@@ -282,8 +297,8 @@ def solve_cyclic(
         zc[i] = math.cos(q0[i])
         zs[i] = math.sin(q0[i])
     cycles, position_updates, moves, _ = cyclic_kernel(
-        lengths, zc, zs, tx, ty, cos_step, sin_step, clamp, limit_sq, max_cycles, iccd,
-        np.empty(0, dtype=np.int64), np.empty(2),
+        lengths, zc, zs, tx, ty, cos_step, sin_step, clamp, limit_sq, max_cycles, iccd, trace,
+        end, work,
     )  # fmt: skip
     return cycles, position_updates, moves
 
@@ -598,25 +613,20 @@ def pairwise_sum(values: FloatArray) -> float:
     return result
 
 
-@numba.njit(cache=True)
-def end_error(q: FloatArray, lengths: FloatArray, tx: float, ty: float) -> float:
-    """Wrap ``q`` into ``(-pi, pi]`` in place and return ``|p_n(q) - t|``.
+def end_errors(q: FloatArray, lengths: FloatArray, points: FloatArray) -> FloatArray:
+    """Wrap every row of ``q`` into ``(-pi, pi]`` in place and return each ``|p_n(q) - t|``.
 
-    The same float64 operations, in the same order, as
-    ``hypot(*(end_point(wrap_angle(q), lengths) - t))`` in numpy
-    (:func:`chain_env.kinematics.end_point`), so the two agree bit for bit; a test pins it.
+    ``q`` has shape ``(rows, n)`` (a 1-row view for one solve), ``points`` ``(rows, 2)``. The
+    float64 operations of ``hypot(*(end_point(wrap_angle(q), lengths) - t))`` row by row
+    (:func:`chain_env.kinematics.end_point`: numpy's wrap, a running sum along the row, the
+    cosines and sines, numpy's pairwise row sums), so that ``solve`` and ``solve_batch`` give
+    one row the same bits; numpy, not a compiled kernel, so that nothing is compiled for it.
     """
-    n = q.shape[0]
-    dx = np.empty(n)
-    dy = np.empty(n)
-    theta = 0.0
-    for i in range(n):
-        wrapped = math.pi - (math.pi - q[i]) % (2.0 * math.pi)
-        q[i] = wrapped
-        theta = wrapped if i == 0 else theta + wrapped
-        dx[i] = lengths[i] * math.cos(theta)
-        dy[i] = lengths[i] * math.sin(theta)
-    return math.hypot(pairwise_sum(dx) - tx, pairwise_sum(dy) - ty)
+    q[...] = wrap_angle(q)
+    theta = np.cumsum(q, axis=1)
+    x = (lengths * np.cos(theta)).sum(axis=1)
+    y = (lengths * np.sin(theta)).sum(axis=1)
+    return np.hypot(x - points[:, 0], y - points[:, 1])
 
 
 class CyclicRun(NamedTuple):
@@ -653,7 +663,7 @@ def _ensure_compiled() -> None:
         end = np.empty(2)
         cyclic_kernel(
             np.ones(1), np.ones(1), np.zeros(1), 0.5, 0.5, 1.0, 0.0, True, 1e-4, 1, False,
-            np.empty(0, dtype=np.int64), end,
+            np.empty(0, dtype=np.int64), end, cyclic_work(1),
         )  # fmt: skip
         _compiled = True
 
@@ -709,7 +719,7 @@ def run_cyclic(
     start = time.perf_counter()
     cycles, position_updates, moves, reached = cyclic_kernel(
         lengths, zc, zs, float(t[0]), float(t[1]), math.cos(max_step), math.sin(max_step),
-        clamp, float(error_limit) ** 2, cap, iccd, trace, end,
+        clamp, float(error_limit) ** 2, cap, iccd, trace, end, cyclic_work(lengths.shape[0]),
     )  # fmt: skip
     elapsed = time.perf_counter() - start
     q = wrap_angle(np.arctan2(zs, zc))

@@ -41,7 +41,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from baselines.kernels import end_error, run_cyclic, solve_cyclic
+from baselines.kernels import cyclic_work, end_errors, run_cyclic, solve_cyclic
 from baselines.result import SolveResult
 from chain_env import task
 from chain_env.arrays import real_array, short_repr
@@ -379,17 +379,17 @@ def _target_of(target: object, chain: _Chain) -> tuple[float, float]:
 def _solve_cyclic(method: str, chain: _Chain, start: FloatArray, x: float, y: float) -> SolveResult:
     """CCD or iCCD on one target in one compiled call (see :func:`solve`)."""
     n = start.shape[0]
-    zc = np.empty(n)
-    zs = np.empty(n)
+    zc, zs = np.empty(n), np.empty(n)
     _ensure_compiled()
     clock = time.perf_counter()
     lengths = chain.lengths
     cycles, position_updates, moves = solve_cyclic(
-        lengths, start, x, y, *chain.kernel_constants, method == "iccd", zc, zs
-    )
+        lengths, start, x, y, *chain.kernel_constants, method == "iccd", zc, zs, _NO_TRACE,
+        np.empty(2), cyclic_work(n),
+    )  # fmt: skip
     elapsed = time.perf_counter() - clock
     q = np.arctan2(zs, zc)  # numpy's, as run_cyclic: the C library's atan2 differs in the last bit
-    final_error = end_error(q, lengths, x, y)  # wraps q in place
+    final_error = float(end_errors(q[None], lengths, np.array([[x, y]]))[0])  # wraps q in place
     reached = final_error < chain.error_limit
     return SolveResult.of_one_target(
         method,
@@ -408,6 +408,7 @@ def _solve_cyclic(method: str, chain: _Chain, start: FloatArray, x: float, y: fl
 
 
 _compiled = False
+_NO_TRACE = np.empty(0, dtype=np.int64)  # solve records no joint trace (nothing is written)
 
 
 def _ensure_compiled() -> None:
@@ -420,9 +421,9 @@ def _ensure_compiled() -> None:
         lengths = one.copy()
         lengths.flags.writeable = False
         solve_cyclic(
-            lengths, np.zeros(1), 0.5, 0.5, 1.0, 0.0, True, 1e-4, 1, False, one.copy(), one.copy()
-        )
-        end_error(np.zeros(1), lengths, 0.0, 0.0)
+            lengths, np.zeros(1), 0.5, 0.5, 1.0, 0.0, True, 1e-4, 1, False, one.copy(), one.copy(),
+            _NO_TRACE, np.empty(2), cyclic_work(1),
+        )  # fmt: skip
         _compiled = True
 
 

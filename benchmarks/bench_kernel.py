@@ -38,7 +38,7 @@ import numba
 import numpy as np
 
 from baselines import solve
-from baselines.kernels import cyclic_kernel
+from baselines.kernels import cyclic_kernel, cyclic_work
 from chain_env.task import paper_point, sample_targets
 
 
@@ -136,7 +136,7 @@ def _kernel_solve(
     clamp = step < math.pi
     cycles, _, _, _ = cyclic_kernel(
         lengths, zc, zs, tx, ty, math.cos(step), math.sin(step), clamp, limit * limit, cap, iccd,
-        trace, end,
+        trace, end, cyclic_work(n),
     )  # fmt: skip
     return cycles
 
@@ -233,13 +233,14 @@ def _per_call_row(n: int, point: int, step_deg: float, repeat: int) -> str:
     step = math.radians(step_deg)
     cos_step, sin_step, cap = math.cos(step), math.sin(step), 10000 * n
     trace = np.empty(0, dtype=np.int64)
+    work = cyclic_work(n)
 
     def kernel() -> int:
         zc = np.ones(n)
         zs = np.zeros(n)
         cycles, _, _, _ = cyclic_kernel(
             lengths, zc, zs, tx, ty, cos_step, sin_step, True, 1e-4, cap, False, trace,
-            np.empty(2),
+            np.empty(2), work,
         )  # fmt: skip
         return cycles
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from baselines import solve
-from baselines.kernels import end_error, pairwise_sum
+from baselines.kernels import end_errors, pairwise_sum
 from baselines.result import ShapeMetrics, shape_metrics, shape_metrics_batch
 from chain_env.kinematics import count_link_crossings, end_point, forward_kinematics, wrap_angle
 from chain_env.task import sample_targets
@@ -57,13 +57,13 @@ def test_pairwise_sum_is_numpys_sum_bit_for_bit() -> None:
         assert pairwise_sum(values) == values.sum(), n
 
 
-def test_end_error_is_numpys_forward_kinematics_bit_for_bit() -> None:
+def test_end_errors_is_numpys_forward_kinematics_bit_for_bit() -> None:
     rng = np.random.default_rng(2)
     for q, lengths in random_chains(2, SIZES, per_size=3):
         q = q * 5.0  # also angles beyond a turn, which the wrap folds back
         target = rng.uniform(-5.0, 5.0, 2)
         wrapped = q.copy()
-        error = end_error(wrapped, lengths, float(target[0]), float(target[1]))
+        error = end_errors(wrapped[None], lengths, target[None])[0]
         np.testing.assert_array_equal(wrapped, wrap_angle(q))
         assert error == float(np.hypot(*(end_point(wrap_angle(q), lengths) - target)))
 
