@@ -38,7 +38,18 @@ from numba.core.dispatcher import Dispatcher
 
 __all__ = ["entry", "interpreted", "reachable", "register_twin"]
 
-_LIBM = ctypes.CDLL(ctypes.util.find_library("m"))
+
+def _c_library() -> ctypes.CDLL:
+    """The C library's math functions as the process has them (numba's resolve the same)."""
+    try:
+        process = ctypes.CDLL(None)  # Python links libm: no search (find_library runs ldconfig)
+        process.hypot  # noqa: B018 - raises AttributeError where it is not in the process
+    except (OSError, AttributeError, TypeError):
+        return ctypes.CDLL(ctypes.util.find_library("m"))
+    return process
+
+
+_LIBM = _c_library()
 _C_SIN = _LIBM.sin
 _C_COS = _LIBM.cos
 _C_HYPOT = _LIBM.hypot
