@@ -107,21 +107,22 @@ def _angle_cosines(state: np.ndarray, n: int, m: int) -> None:  # pragma: no cov
 
 @njit(**JIT)
 def _rebuild(
-    state: np.ndarray, params: np.ndarray, r: int, n: int, low: int
+    state: np.ndarray, links: np.ndarray, params: np.ndarray, r: int, n: int, low: int
 ) -> None:  # pragma: no cover
     """Directions and positions of links ``low .. n-1`` of chain ``r`` (end point included).
 
     ``theta_i``'s direction is ``theta_{i-1}``'s times ``(cos q_i, sin q_i)``; joints
-    ``0 .. low`` and links ``0 .. low-1`` are unchanged and read from the state.
+    ``0 .. low`` and links ``0 .. low-1`` are unchanged and read from the chain's row of
+    ``links`` (the chain-major view of the state's cyclic rows, :mod:`chain_env._state`).
     """
     if low == 0:
         c = 1.0
         s = 0.0
     else:
-        c = state[3 * n + low - 1, r]
-        s = state[4 * n + low - 1, r]
-    x = state[5 * n + 2 * low, r]
-    y = state[5 * n + 2 * low + 1, r]
+        c = links[r, 4 * low - 4]
+        s = links[r, 4 * low - 3]
+    x = links[r, 4 * low + 2]
+    y = links[r, 4 * low + 3]
     for i in range(low, n):
         cq = state[n + i, r]
         sq = state[2 * n + i, r]
@@ -130,13 +131,16 @@ def _rebuild(
             s = sq
         else:
             c, s = c * cq - s * sq, s * cq + c * sq
-        state[3 * n + i, r] = c
-        state[4 * n + i, r] = s
+        links[r, 4 * i] = c
+        links[r, 4 * i + 1] = s
         length = params[PARAM_COUNT + i]
         x += length * c
         y += length * s
-        state[5 * n + 2 * i + 2, r] = x  # row 7n, 7n + 1 for i = n - 1: the end point
-        state[5 * n + 2 * i + 3, r] = y
+        if i + 1 < n:  # joint i + 1; the last is the end point, in the state's own rows
+            links[r, 4 * i + 6] = x
+            links[r, 4 * i + 7] = y
+    state[7 * n, r] = x
+    state[7 * n + 1, r] = y
 
 
 @njit(**JIT)
@@ -218,6 +222,7 @@ def _move_cyclic(
     """
     max_step = params[PARAM_MAX_STEP]
     iccd = params[PARAM_ICCD] != 0.0
+    links = state[3 * n : 7 * n].reshape(state.shape[1], 4 * n)  # chain_env._state: links
     N = SCRATCH_NEW  # scratch rows: new angle, its sin, its cos
     for r in range(m):
         j = counters[NEXT, r]
@@ -271,11 +276,11 @@ def _move_cyclic(
                 counters[PASS_END, r] = last - 1 if last > 0 else n - 1
         counters[NEXT, r] = nj
         if nj >= low:  # the next pivot has moved (a pass ends): rebuild from the lowest moved
-            _rebuild(state, params, r, n, low)
+            _rebuild(state, links, params, r, n, low)
             low = n
         elif moved:  # joints 0 .. j keep their place: rotate the end point about p_j
-            px = state[5 * n + 2 * j, r]
-            py = state[5 * n + 2 * j + 1, r]
+            px = links[r, 4 * j + 2]
+            py = links[r, 4 * j + 3]
             ux = state[7 * n, r] - px
             uy = state[7 * n + 1, r] - py
             state[7 * n, r] = px + (rc * ux - rs * uy)

@@ -16,7 +16,8 @@ observation's :mod:`chain_env.observation`'s.
   ``sin`` are the C library's, as NumPy's are), so the generators end where the single env's
   do (``tests/chain_env/test_autoreset.py`` checks both).
 * A start rebuilds a chain's cached rows from ``q`` stage by stage over the chains that start
-  (one state row at a time, not chain by chain down the columns: fewer cache conflicts), the
+  (one state row at a time, not chain by chain down the columns: fewer cache conflicts; the
+  links of cyclic mode, laid out chain by chain (:mod:`chain_env._state`), chain by chain), the
   straight start's as the constants they are (a row of consecutive chains, as those that
   started together end together, by vectorised stores; chains scattered over the batch, as
   staggered episodes end, column by column: walking each row's few runs cost about three
@@ -286,23 +287,29 @@ def _prepare(
         _end_points_of(state, params, rows, count)
         _restart_counters(counters, params, rows, count)
         return
-    for k in range(count):
-        state[5 * n, rows[k]] = 0.0
-        state[5 * n + 1, rows[k]] = 0.0
-    for i in range(n):
-        length = params[PARAM_COUNT + i]
-        for k in range(count):
-            r = rows[k]
+    links = state[3 * n : 7 * n].reshape(state.shape[1], 4 * n)  # chain_env._state: links
+    for k in range(count):  # chain by chain: a chain's links are one stretch of memory
+        r = rows[k]
+        x = 0.0
+        y = 0.0
+        links[r, 2] = x
+        links[r, 3] = y
+        for i in range(n):
             c = state[n + i, r]
             s = state[2 * n + i, r]
             if i > 0:
-                pc = state[3 * n + i - 1, r]
-                ps = state[4 * n + i - 1, r]
+                pc = links[r, 4 * i - 4]
+                ps = links[r, 4 * i - 3]
                 c, s = pc * c - ps * s, ps * c + pc * s
-            state[3 * n + i, r] = c
-            state[4 * n + i, r] = s
-            state[5 * n + 2 * i + 2, r] = state[5 * n + 2 * i, r] + length * c
-            state[5 * n + 2 * i + 3, r] = state[5 * n + 2 * i + 1, r] + length * s
+            links[r, 4 * i] = c
+            links[r, 4 * i + 1] = s
+            x = x + params[PARAM_COUNT + i] * c
+            y = y + params[PARAM_COUNT + i] * s
+            if i + 1 < n:  # joint i + 1; the last is the end point, in the state's own rows
+                links[r, 4 * i + 6] = x
+                links[r, 4 * i + 7] = y
+        state[7 * n, r] = x
+        state[7 * n + 1, r] = y
     _restart_counters(counters, params, rows, count)
     _one_hot_start(params, obs, rows, count)
 
@@ -346,35 +353,38 @@ def _prepare_straight(
     if scattered:  # the first chain's column row by row, then copied column by column
         number = 1
         runs[1, 0] = 1
-    if cyclic:
-        _fill(state, 5 * n, 0.0, runs, number)
-        _fill(state, 5 * n + 1, 0.0, runs, number)
     x = 0.0
     for i in range(n):
         x = x + params[PARAM_COUNT + i] * 1.0
         _fill(state, n + i, 1.0, runs, number)
         _fill(state, 2 * n + i, 0.0, runs, number)
-        if cyclic:
-            _fill(state, 3 * n + i, 1.0, runs, number)
-            _fill(state, 4 * n + i, 0.0, runs, number)
-            _fill(state, 5 * n + 2 * i + 2, x, runs, number)
-            _fill(state, 5 * n + 2 * i + 3, 0.0, runs, number)
-    if not cyclic:  # _end_points_of's values: the last link's direction, the end point
+    if not cyclic:  # _end_points_of's values: the last link's direction
         _fill(state, 3 * n, 1.0, runs, number)
         _fill(state, 4 * n, 0.0, runs, number)
-        _fill(state, 7 * n, x, runs, number)
-        _fill(state, 7 * n + 1, 0.0, runs, number)
+    _fill(state, 7 * n, x, runs, number)  # the end point
+    _fill(state, 7 * n + 1, 0.0, runs, number)
     if scattered:  # (a scattered start touches a cache line per row and chain anyway)
         first = rows[0]
-        top = 7 * n + 2 if cyclic else 3 * n + 1  # the rows written above, but joints mode's
         for k in range(1, count):
             r = rows[k]
-            for i in range(n, top):
+            for i in range(n, 3 * n):
                 state[i, r] = state[i, first]
             if not cyclic:
+                state[3 * n, r] = state[3 * n, first]
                 state[4 * n, r] = state[4 * n, first]
-                state[7 * n, r] = state[7 * n, first]
-                state[7 * n + 1, r] = state[7 * n + 1, first]
+            state[7 * n, r] = state[7 * n, first]
+            state[7 * n + 1, r] = state[7 * n + 1, first]
+    if cyclic:  # the links, chain by chain (each chain's are one stretch of memory)
+        links = state[3 * n : 7 * n].reshape(state.shape[1], 4 * n)  # chain_env._state
+        for k in range(count):
+            r = rows[k]
+            p = 0.0
+            for i in range(n):
+                links[r, 4 * i] = 1.0
+                links[r, 4 * i + 1] = 0.0
+                links[r, 4 * i + 2] = p
+                links[r, 4 * i + 3] = 0.0
+                p = p + params[PARAM_COUNT + i] * 1.0
     for k in range(count):  # the observation is row-major: chain by chain
         r = rows[k]
         for i in range(n):

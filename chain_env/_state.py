@@ -15,16 +15,21 @@ The arrays:
     ``[0, n)``          joint angles ``q_i`` [rad], unwrapped
     ``[n, 2n)``         ``cos q_i`` (recomputed from ``q_i`` whenever it changes)
     ``[2n, 3n)``        ``sin q_i``
-    ``[3n, 4n)``        ``cos theta_i``, ``theta_i = q_0 + ... + q_i`` (cyclic mode; in
-                        joints mode row ``3n`` accumulates them, the others are unused)
-    ``[4n, 5n)``        ``sin theta_i`` (cyclic mode; joints mode: as ``cos``)
-    ``[5n, 7n)``        joint ``i``'s position ``p_i`` at rows ``5n + 2i``, ``5n + 2i + 1``
-                        (cyclic mode, unused in joints mode; valid up to the lowest joint
-                        moved since a rebuild)
+    ``[3n, 7n)``        cyclic mode: the links, chain by chain (below); joints mode: rows
+                        ``3n`` and ``4n`` accumulate the directions, the others are unused
     ``7n + END``        end point ``p_n`` (x, y)
     ``7n + TARGET``     target ``t`` (x, y)
     ``7n + ERROR``      error ``|p_n - t|``
     ==================  ==================================================================
+
+The links of cyclic mode (rows ``[3n, 7n)``) are laid out chain by chain, not row by row:
+the kernels view those rows as ``links = state[3n:7n].reshape(c, 4n)``, and chain ``r``'s link
+``i`` is ``links[r, 4i : 4i + 4]`` = ``cos theta_i``, ``sin theta_i`` (``theta_i = q_0 + ... +
+q_i``) and joint ``i``'s position ``p_i`` (x, y; valid up to the lowest joint moved since a
+rebuild). A cyclic step reads one joint's entries of each chain, a pass end rewrites a chain's
+links from the lowest joint moved, a start writes them all: with episodes out of step (each
+chain at its own joint, its own pass end, its own reset) these touch a few cache lines of the
+chain instead of one per row.
 
 ``counters`` (int64, ``(COUNTER_ROWS, m)``)
     ``CYCLES`` (steps since the reset), ``UPDATES`` (joint updates), ``NEXT`` (the joint the
