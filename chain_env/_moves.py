@@ -119,26 +119,26 @@ def _rebuild(
         c = 1.0
         s = 0.0
     else:
-        c = links[r, 4 * low - 4]
-        s = links[r, 4 * low - 3]
-    x = links[r, 4 * low + 2]
-    y = links[r, 4 * low + 3]
+        c = links[r, 6 * low - 4]
+        s = links[r, 6 * low - 3]
+    x = links[r, 6 * low + 4]
+    y = links[r, 6 * low + 5]
     for i in range(low, n):
-        cq = state[n + i, r]
-        sq = state[2 * n + i, r]
+        cq = links[r, 6 * i]
+        sq = links[r, 6 * i + 1]
         if i == 0:
             c = cq
             s = sq
         else:
             c, s = c * cq - s * sq, s * cq + c * sq
-        links[r, 4 * i] = c
-        links[r, 4 * i + 1] = s
+        links[r, 6 * i + 2] = c
+        links[r, 6 * i + 3] = s
         length = params[PARAM_COUNT + i]
         x += length * c
         y += length * s
         if i + 1 < n:  # joint i + 1; the last is the end point, in the state's own rows
-            links[r, 4 * i + 6] = x
-            links[r, 4 * i + 7] = y
+            links[r, 6 * i + 10] = x
+            links[r, 6 * i + 11] = y
     state[7 * n, r] = x
     state[7 * n + 1, r] = y
 
@@ -222,7 +222,7 @@ def _move_cyclic(
     """
     max_step = params[PARAM_MAX_STEP]
     iccd = params[PARAM_ICCD] != 0.0
-    links = state[3 * n : 7 * n].reshape(state.shape[1], 4 * n)  # chain_env._state: links
+    links = state[n : 7 * n].reshape(state.shape[1], 6 * n)  # chain_env._state: the links
     N = SCRATCH_NEW  # scratch rows: new angle, its sin, its cos
     for r in range(m):
         j = counters[NEXT, r]
@@ -256,10 +256,10 @@ def _move_cyclic(
             state[j, r] = scratch[N, r]
             sn = scratch[N + 1, r]
             cn = scratch[N + 2, r]
-            co = state[n + j, r]
-            so = state[2 * n + j, r]
-            state[n + j, r] = cn
-            state[2 * n + j, r] = sn
+            co = links[r, 6 * j]
+            so = links[r, 6 * j + 1]
+            links[r, 6 * j] = cn
+            links[r, 6 * j + 1] = sn
             obs[r, COS_BLOCK * n + j] = cn
             obs[r, SIN_BLOCK * n + j] = sn
             # Rotation by the effective change q_new - q_old: (cn + i sn) / (co + i so).
@@ -279,8 +279,8 @@ def _move_cyclic(
             _rebuild(state, links, params, r, n, low)
             low = n
         elif moved:  # joints 0 .. j keep their place: rotate the end point about p_j
-            px = links[r, 4 * j + 2]
-            py = links[r, 4 * j + 3]
+            px = links[r, 6 * j + 4]
+            py = links[r, 6 * j + 5]
             ux = state[7 * n, r] - px
             uy = state[7 * n + 1, r] - py
             state[7 * n, r] = px + (rc * ux - rs * uy)

@@ -100,11 +100,11 @@ def pivot_rows(
     """The CCD angle's rows (direction from ``p_n - p_j`` to ``t - p_j``) into the scratch."""
     X = 7 * n
     C = SCRATCH_TASK + TASK_ROWS
-    links = state[3 * n : 7 * n].reshape(state.shape[1], 4 * n)  # chain_env._state: links
+    links = state[n : 7 * n].reshape(state.shape[1], 6 * n)  # chain_env._state: the links
     for r in range(np.uint64(r0), np.uint64(r1)):  # unsigned: module docstring
         j = counters[NEXT, r]
-        px = links[r, 4 * j + 2]
-        py = links[r, 4 * j + 3]
+        px = links[r, 6 * j + 4]
+        py = links[r, 6 * j + 5]
         ux = state[X, r] - px
         uy = state[X + 1, r] - py
         wx = state[X + 2, r] - px

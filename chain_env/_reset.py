@@ -252,6 +252,8 @@ def _prepare(
     if straight:
         _prepare_straight(state, counters, params, obs, rows, count)
         return
+    cyclic = params[PARAM_CYCLIC] != 0.0
+    links = state[n : 7 * n].reshape(state.shape[1], 6 * n)  # chain_env._state: the links
     Q, SIN, COS = SCRATCH_NEW, SCRATCH_NEW + 1, SCRATCH_NEW + 2
     for i in range(n):
         # q_i of the chains gathered into a scratch row, so that sincos runs vectorised.
@@ -279,35 +281,38 @@ def _prepare(
             # All zero (the straight start): sincos(+-0.0) is (+-0.0, 1.0) exactly.
             s = scratch[SIN, k] if moved else scratch[Q, k]
             c = scratch[COS, k] if moved else 1.0
-            state[n + i, r] = c
-            state[2 * n + i, r] = s
+            if cyclic:
+                links[r, 6 * i] = c
+                links[r, 6 * i + 1] = s
+            else:
+                state[n + i, r] = c
+                state[2 * n + i, r] = s
             obs[r, COS_BLOCK * n + i] = c
             obs[r, SIN_BLOCK * n + i] = s
-    if params[PARAM_CYCLIC] == 0.0:
+    if not cyclic:
         _end_points_of(state, params, rows, count)
         _restart_counters(counters, params, rows, count)
         return
-    links = state[3 * n : 7 * n].reshape(state.shape[1], 4 * n)  # chain_env._state: links
     for k in range(count):  # chain by chain: a chain's links are one stretch of memory
         r = rows[k]
         x = 0.0
         y = 0.0
-        links[r, 2] = x
-        links[r, 3] = y
+        links[r, 4] = x
+        links[r, 5] = y
         for i in range(n):
-            c = state[n + i, r]
-            s = state[2 * n + i, r]
+            c = links[r, 6 * i]
+            s = links[r, 6 * i + 1]
             if i > 0:
-                pc = links[r, 4 * i - 4]
-                ps = links[r, 4 * i - 3]
+                pc = links[r, 6 * i - 4]
+                ps = links[r, 6 * i - 3]
                 c, s = pc * c - ps * s, ps * c + pc * s
-            links[r, 4 * i] = c
-            links[r, 4 * i + 1] = s
+            links[r, 6 * i + 2] = c
+            links[r, 6 * i + 3] = s
             x = x + params[PARAM_COUNT + i] * c
             y = y + params[PARAM_COUNT + i] * s
             if i + 1 < n:  # joint i + 1; the last is the end point, in the state's own rows
-                links[r, 4 * i + 6] = x
-                links[r, 4 * i + 7] = y
+                links[r, 6 * i + 10] = x
+                links[r, 6 * i + 11] = y
         state[7 * n, r] = x
         state[7 * n + 1, r] = y
     _restart_counters(counters, params, rows, count)
@@ -343,48 +348,52 @@ def _prepare_straight(
 
     The values :func:`_prepare` computes from ``q = +0.0``, exactly: ``(cos, sin) = (1, +0)``,
     directions ``1 * 1 - 0 * 0 = 1`` and ``0 * 1 + 1 * 0 = +0``, joint ``i + 1`` at
-    ``(x_i + l_i * 1, y_i + l_i * 0) = (x_i + l_i, +0)``; the same for every chain. Rows of
-    consecutive chains (:func:`_runs`) are filled by vectorised stores.
+    ``(x_i + l_i * 1, y_i + l_i * 0) = (x_i + l_i, +0)``; the same for every chain. Cyclic
+    mode's links chain by chain; joints mode's rows of consecutive chains (:func:`_runs`) by
+    vectorised stores.
     """
     n = params.shape[0] - PARAM_COUNT
     cyclic = params[PARAM_CYCLIC] != 0.0
-    runs, number = _runs(rows, count)
-    scattered = DENSE * number > count
-    if scattered:  # the first chain's column row by row, then copied column by column
-        number = 1
-        runs[1, 0] = 1
-    x = 0.0
-    for i in range(n):
-        x = x + params[PARAM_COUNT + i] * 1.0
-        _fill(state, n + i, 1.0, runs, number)
-        _fill(state, 2 * n + i, 0.0, runs, number)
-    if not cyclic:  # _end_points_of's values: the last link's direction
-        _fill(state, 3 * n, 1.0, runs, number)
-        _fill(state, 4 * n, 0.0, runs, number)
-    _fill(state, 7 * n, x, runs, number)  # the end point
-    _fill(state, 7 * n + 1, 0.0, runs, number)
-    if scattered:  # (a scattered start touches a cache line per row and chain anyway)
-        first = rows[0]
-        for k in range(1, count):
-            r = rows[k]
-            for i in range(n, 3 * n):
-                state[i, r] = state[i, first]
-            if not cyclic:
-                state[3 * n, r] = state[3 * n, first]
-                state[4 * n, r] = state[4 * n, first]
-            state[7 * n, r] = state[7 * n, first]
-            state[7 * n + 1, r] = state[7 * n + 1, first]
     if cyclic:  # the links, chain by chain (each chain's are one stretch of memory)
-        links = state[3 * n : 7 * n].reshape(state.shape[1], 4 * n)  # chain_env._state
+        links = state[n : 7 * n].reshape(state.shape[1], 6 * n)  # chain_env._state
         for k in range(count):
             r = rows[k]
             p = 0.0
             for i in range(n):
-                links[r, 4 * i] = 1.0
-                links[r, 4 * i + 1] = 0.0
-                links[r, 4 * i + 2] = p
-                links[r, 4 * i + 3] = 0.0
+                links[r, 6 * i] = 1.0
+                links[r, 6 * i + 1] = 0.0
+                links[r, 6 * i + 2] = 1.0
+                links[r, 6 * i + 3] = 0.0
+                links[r, 6 * i + 4] = p
+                links[r, 6 * i + 5] = 0.0
                 p = p + params[PARAM_COUNT + i] * 1.0
+            state[7 * n, r] = p  # the end point
+            state[7 * n + 1, r] = 0.0
+    else:  # joints mode's rows, of consecutive chains by vectorised stores (_runs)
+        runs, number = _runs(rows, count)
+        scattered = DENSE * number > count
+        if scattered:  # the first chain's column row by row, then copied column by column
+            number = 1
+            runs[1, 0] = 1
+        x = 0.0
+        for i in range(n):
+            x = x + params[PARAM_COUNT + i] * 1.0
+            _fill(state, n + i, 1.0, runs, number)
+            _fill(state, 2 * n + i, 0.0, runs, number)
+        # _end_points_of's values: the last link's direction, the end point
+        _fill(state, 3 * n, 1.0, runs, number)
+        _fill(state, 4 * n, 0.0, runs, number)
+        _fill(state, 7 * n, x, runs, number)
+        _fill(state, 7 * n + 1, 0.0, runs, number)
+        if scattered:  # (a scattered start touches a cache line per row and chain anyway)
+            first = rows[0]
+            for k in range(1, count):
+                r = rows[k]
+                for i in range(n, 3 * n + 1):
+                    state[i, r] = state[i, first]
+                state[4 * n, r] = state[4 * n, first]
+                state[7 * n, r] = state[7 * n, first]
+                state[7 * n + 1, r] = state[7 * n + 1, first]
     for k in range(count):  # the observation is row-major: chain by chain
         r = rows[k]
         for i in range(n):

@@ -13,23 +13,25 @@ The arrays:
     rows                content
     ==================  ==================================================================
     ``[0, n)``          joint angles ``q_i`` [rad], unwrapped
-    ``[n, 2n)``         ``cos q_i`` (recomputed from ``q_i`` whenever it changes)
-    ``[2n, 3n)``        ``sin q_i``
-    ``[3n, 7n)``        cyclic mode: the links, chain by chain (below); joints mode: rows
-                        ``3n`` and ``4n`` accumulate the directions, the others are unused
+    ``[n, 2n)``         joints mode: ``cos q_i`` (recomputed from ``q_i`` whenever it
+                        changes); cyclic mode: the links, chain by chain (below)
+    ``[2n, 3n)``        joints mode: ``sin q_i``; cyclic mode: the links
+    ``[3n, 7n)``        joints mode: rows ``3n`` and ``4n`` accumulate the directions, the
+                        others are unused; cyclic mode: the links
     ``7n + END``        end point ``p_n`` (x, y)
     ``7n + TARGET``     target ``t`` (x, y)
     ``7n + ERROR``      error ``|p_n - t|``
     ==================  ==================================================================
 
-The links of cyclic mode (rows ``[3n, 7n)``) are laid out chain by chain, not row by row:
-the kernels view those rows as ``links = state[3n:7n].reshape(c, 4n)``, and chain ``r``'s link
-``i`` is ``links[r, 4i : 4i + 4]`` = ``cos theta_i``, ``sin theta_i`` (``theta_i = q_0 + ... +
-q_i``) and joint ``i``'s position ``p_i`` (x, y; valid up to the lowest joint moved since a
-rebuild). A cyclic step reads one joint's entries of each chain, a pass end rewrites a chain's
-links from the lowest joint moved, a start writes them all: with episodes out of step (each
-chain at its own joint, its own pass end, its own reset) these touch a few cache lines of the
-chain instead of one per row.
+In cyclic mode rows ``[n, 7n)`` hold the links chain by chain, not row by row: the kernels
+view them as ``links = state[n:7n].reshape(c, 6n)``, and chain ``r``'s link ``i`` is
+``links[r, 6i : 6i + 6]`` = ``cos q_i``, ``sin q_i``, ``cos theta_i``, ``sin theta_i``
+(``theta_i = q_0 + ... + q_i``) and joint ``i``'s position ``p_i`` (x, y; valid up to the
+lowest joint moved since a rebuild). A cyclic step reads and writes one joint's entries of each
+chain, a pass end rewrites a chain's links from the lowest joint moved, a start writes them
+all: with episodes out of step (each chain at its own joint, its own pass end, its own reset)
+these touch a few cache lines of the chain, not one per row. Joints mode keeps every row row by
+row: its stages are vectorised loops over the chains, one row at a time.
 
 ``counters`` (int64, ``(COUNTER_ROWS, m)``)
     ``CYCLES`` (steps since the reset), ``UPDATES`` (joint updates), ``NEXT`` (the joint the

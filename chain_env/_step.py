@@ -81,7 +81,7 @@ DISABLED, NEXT_STEP, SAME_STEP = range(3)
 # alone, not by the stages they call (chain_env._moves, _observe, _outputs, _reset): a change
 # of a stage or of the state's layout must change this line too, or a warm cache goes on
 # running the old stages (with a new reset_rows, which _reset.py's text keys: a mixed layout).
-STAGES_REVISION = 2  # 2: the cyclic mode's link rows chain by chain (chain_env._state)
+STAGES_REVISION = 3  # 3: cyclic mode's cos/sin q and link rows chain by chain (chain_env._state)
 
 
 @njit(**JIT)
