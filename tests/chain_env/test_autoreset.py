@@ -356,7 +356,9 @@ def test_next_step_resets_inside_the_step() -> None:
 _CACHED_STEPS = (
     "import numpy as np\n"
     "from chain_env import _step\n"
+    "from chain_env._switch import SWITCH\n"
     "from chain_env.envs.vector import NLinkChainVectorEnv\n"
+    "SWITCH.use_compiled()  # even if the cache's marker is stale: chain_env._switch\n"
     "env = NLinkChainVectorEnv(3, n_links=3, max_cycles=2, autoreset_mode='SameStep')\n"
     "env.reset(seed=0)\n"
     "for _ in range(3):\n"
