@@ -68,12 +68,12 @@ _PACKAGE = Path(__file__).resolve().parent
 
 
 def compile_mode() -> str:
-    """``NLINKCHAIN_COMPILE``: ``"background"`` (default) or ``"foreground"``.
+    """``NLINKCHAIN_COMPILE``: ``"background"`` (the default, also when empty) or ``"foreground"``.
 
     Raises:
         ValueError: On another value.
     """
-    mode = os.environ.get("NLINKCHAIN_COMPILE", "background")
+    mode = os.environ.get("NLINKCHAIN_COMPILE") or "background"
     if mode not in COMPILE_MODES:
         raise ValueError(f"NLINKCHAIN_COMPILE must be one of {COMPILE_MODES}, got {mode!r}")
     return mode

@@ -43,6 +43,8 @@ def test_compile_mode_refuses_an_unknown_value(monkeypatch, tmp_path):
     with pytest.raises(ValueError, match="'later'"):
         kernels.step_single  # noqa: B018 - the first use decides
     assert switch.mode is None and switch.compiler is None
+    monkeypatch.setenv("NLINKCHAIN_COMPILE", "")  # empty: unset, the default
+    assert compile_mode() == "background"
 
 
 def test_the_marker_names_the_sources_numba_and_python(monkeypatch, tmp_path):
