@@ -9,7 +9,8 @@ fixture it uses (:data:`FIXTURE_MARKS`), so that a new test of a fixture is mark
 line of its own.
 
 ``make test`` runs the suite in two pytest-xdist workers; in a worker, numba's cache files are
-written and read under a file lock (:func:`lock_numba_cache`).
+written and read under a file lock (:func:`lock_numba_cache`). The env's kernels compile in
+the foreground (``NLINKCHAIN_COMPILE``, :mod:`chain_env._switch`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,11 @@ from typing import Any
 
 # Before anything imports matplotlib: render_mode="human" must not need a display in CI.
 os.environ.setdefault("MPLBACKEND", "Agg")
+# The env's kernels compile in the test process, as numba does on its own, instead of running
+# interpreted while a background compiler fills the cache (chain_env._switch): a source edit
+# leaves the cache's marker stale, and every worker would then step 60-300x slower. The tests of
+# the switch set the mode they test themselves.
+os.environ.setdefault("NLINKCHAIN_COMPILE", "foreground")
 
 import pytest
 from hypothesis import settings
