@@ -33,8 +33,10 @@ Resets and the generators
 
 Cost per sub-env step
     The kernels' stages are loops over the sub-envs (structure-of-arrays state), which LLVM
-    vectorises. ``"joints"`` mode moves every joint: ``n`` vectorised ``sincos`` and the link
-    directions as complex products, O(n). ``"cyclic"`` mode moves joint ``j`` only: one
+    vectorises; cyclic mode keeps its links chain by chain instead (:mod:`chain_env._state`),
+    since out-of-step episodes read and rewrite them chain by chain. ``"joints"`` mode moves
+    every joint: ``n`` vectorised ``sincos`` and the link directions as complex products,
+    O(n). ``"cyclic"`` mode moves joint ``j`` only: one
     ``sincos`` and a rotation of the end point about ``p_j``, with the joint positions rebuilt
     once per pass, amortised O(1) (see :mod:`chain_env._moves`); the reward's ``log1p`` is
     branch-free too (:mod:`chain_env._libm`). An automatic reset costs about one sub-env step
