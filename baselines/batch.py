@@ -48,7 +48,7 @@ import numpy.typing as npt
 
 from baselines.cores import check_workers
 from baselines.kernels import end_errors
-from baselines.lanes import prepare_lanes, solve_cyclic_lanes
+from baselines.lanes import lane_work, solve_cyclic_lanes
 from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
 from baselines.solve import (
     _chain_of,
@@ -356,10 +356,9 @@ def _solve_cyclic(
     iccd = np.bool_(method == "iccd")
     args = [
         (lengths_arg, starts, points, *constants, iccd, zc, zs, cycles, position_updates, moves,
-         np.int64(s), np.int64(threads))
+         np.int64(s), np.int64(threads), lane_work(n))
         for s in range(threads)
     ]  # fmt: skip
-    prepare_lanes(args[0])
     clock = time.perf_counter()
     # Thread s takes the rows s, s + threads, ... (so that a batch whose hard targets come
     # together, sorted by radius say, still shares the work evenly); the kernel releases the

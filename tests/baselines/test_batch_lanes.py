@@ -9,7 +9,7 @@ import pytest
 
 from baselines import solve, solve_batch
 from baselines.kernels import solve_cyclic_rows
-from baselines.lanes import LANES, prepare_lanes, solve_cyclic_lanes
+from baselines.lanes import LANES, lane_work, solve_cyclic_lanes
 from chain_env.task import sample_targets
 
 
@@ -85,7 +85,7 @@ def test_lanes_equal_the_two_row_kernel_on_every_stride(iccd: bool) -> None:
                 zc, zs, *counts, np.int64(first), np.int64(3),
             )  # fmt: skip
             if kernel is solve_cyclic_lanes:
-                prepare_lanes(args)
+                args = (*args, lane_work(n))
             kernel(*args)
         outs.append((zc, zs, *counts))
     for a, b in zip(*outs, strict=True):
