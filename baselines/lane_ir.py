@@ -1,10 +1,10 @@
-"""The two loops of the lane kernel as explicit LLVM vector code (numba intrinsics).
+"""One round of the lane kernel as explicit LLVM vector code (a numba intrinsic).
 
-:func:`baselines.lanes.solve_cyclic_lanes` keeps :data:`LANES` rows side by side; its two
-inner loops, a pass of cycles (:func:`lane_pass`) and the rebuild of positions
-(:func:`lane_rebuild`), are written here as LLVM IR on ``<4 x double>`` vectors, one vector per
-:data:`WIDTH` lanes, :data:`GROUPS` vectors interleaved so that one group's dependency chain
-fills another's wait. Each lane does exactly the operations of
+:func:`baselines.lanes.solve_cyclic_lanes` keeps :data:`LANES` rows side by side; everything
+it does between two row changes, one round (:func:`lane_round`: the rebuild of positions, a
+pass of cycles and each lane's counters), is written here as LLVM IR on ``<4 x double>``
+vectors, one vector per :data:`WIDTH` lanes, :data:`GROUPS` vectors interleaved so that one
+group's dependency chain fills another's wait. Each lane does exactly the operations of
 :func:`baselines.kernels.cyclic_kernel` in its order (IEEE add, multiply, divide, square root
 and ``copysign`` give the same bits in a vector as in a scalar register; no fused
 multiply-add is emitted), with ``select`` where the one-row kernel branches: an idle lane
@@ -27,7 +27,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["FIELDS", "GROUPS", "LANES", "WIDTH", "lane_pass", "lane_rebuild"]
+__all__ = ["FIELDS", "GROUPS", "LANES", "WIDTH", "lane_round"]
 
 WIDTH = 4
 """Doubles per vector (AVX2)."""
@@ -36,11 +36,12 @@ GROUPS = 2
 LANES = WIDTH * GROUPS
 """Rows side by side per thread."""
 
-# The fields of the pass state, rows of a (FIELDS, LANES) float64 array: end point, target,
-# lowest joint of the lane's pass, running (1.0 / 0.0), the joint at which the lane reached the
-# target (-1.0: not yet), the lowest joint moved (n: none), joint moves.
-EX, EY, TX, TY, LOW, RUN, HIT, DIRTY, MOVES = range(9)
-FIELDS = 9
+# The fields of a lane's state, rows of a (FIELDS, LANES) float64 array (integers are exact in
+# a double, and the counters share the lanes' vectors): end point, target, iCCD window, lowest
+# joint moved since the last rebuild (n: none), cycles, position updates, joint moves, holds a
+# row (1.0 / 0.0), reached the target (1.0 / 0.0).
+EX, EY, TX, TY, WINDOW, DIRTY, CYCLES, UPDATES, MOVES, LIVE, REACHED = range(11)
+FIELDS = 11
 
 _F64 = ir.DoubleType()
 _I64 = ir.IntType(64)
@@ -152,253 +153,303 @@ def _is_lane_array(t: types.Type, dtype: types.Type = types.float64) -> bool:
     return isinstance(t, types.Array) and t.layout == "C" and t.dtype == dtype
 
 
-@intrinsic
-def lane_pass(typingctx, px, py, zc, zs, state, cos_step, sin_step, cos_sq, limit_sq, clamp,
-              positive, top, lowest):  # type: ignore[no-untyped-def]  # fmt: skip
-    """One pass of every lane, joints ``top`` down to ``lowest`` (at least one), in place.
+class _Round:
+    """The IR of one :func:`lane_round`: the arrays' data pointers and the shared constants."""
 
-    ``px, py`` (shape ``(n + 1, LANES)``) are the joint positions, ``zc, zs`` (``(n, LANES)``)
-    the joints, updated where a lane moves one; ``state`` (``(FIELDS, LANES)``) the lanes'
-    pass state (the fields above), read at the start and written back at the end. The pass
-    ends early once no lane runs. Each lane's cycle is
-    :func:`baselines.kernels._cycle` followed by the one-row kernel's target test.
-    """
-    arrays = (px, py, zc, zs, state)
-    if not all(_is_lane_array(a) for a in arrays):
-        return None
-    if not all(isinstance(a, types.Float) for a in (cos_step, sin_step, cos_sq, limit_sq)):
-        return None
-    if not all(isinstance(a, types.Boolean) for a in (clamp, positive)):
-        return None
-    if not all(isinstance(a, types.Integer) for a in (top, lowest)):
-        return None
-    signature = types.none(px, py, zc, zs, state, cos_step, sin_step, cos_sq, limit_sq, clamp,
-                           positive, top, lowest)  # fmt: skip
-
-    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+    def __init__(self, context, builder: ir.IRBuilder, sig, args) -> None:  # type: ignore[no-untyped-def]
         b = builder
-        v = _Vectors(b)
+        self.b = b
+        self.v = v = _Vectors(b)
         t = sig.args
-        bx_d, by_d, zc_d, zs_d, st_d = (_data(context, b, t[k], args[k]) for k in range(5))
-        cs, ss, csq, lim = (
-            v.splat(context.cast(b, args[k], t[k], types.float64)) for k in range(5, 9)
-        )
-        clamp_v = v.mask(args[9])
-        positive_v = v.mask(args[10])
-        negative_v = v.negate(positive_v)
-        top_i = context.cast(b, args[11], t[11], types.int64)
-        lowest_i = context.cast(b, args[12], t[12], types.int64)
-        zero, one, lanes = v.const(0.0), v.const(1.0), ir.Constant(_I64, LANES)
-
-        def field(f: int, g: int) -> ir.Value:
-            return ir.Constant(_I64, f * LANES + g * WIDTH)
-
-        # Per group: the running values (end point, running, hit joint, dirty, moves) and the
-        # fixed ones (target, lowest joint of the pass).
-        start = []
-        fixed = []
-        for g in range(GROUPS):
-            run = v.cmp("!=", v.load(st_d, field(RUN, g)), zero)
-            start.append(
-                [v.load(st_d, field(EX, g)), v.load(st_d, field(EY, g)), run]
-                + [v.load(st_d, field(f, g)) for f in (HIT, DIRTY, MOVES)]
-            )
-            fixed.append([v.load(st_d, field(f, g)) for f in (TX, TY, LOW)])
-        entry = b.basic_block
-        loop = b.append_basic_block("lane_pass.loop")
-        done = b.append_basic_block("lane_pass.done")
-        b.branch(loop)
-        b.position_at_end(loop)
-        i = b.phi(_I64)
-        i.add_incoming(top_i, entry)
-        phis = []
-        for g in range(GROUPS):
-            group = [b.phi(x.type) for x in start[g]]
-            for phi, x in zip(group, start[g], strict=True):
-                phi.add_incoming(x, entry)
-            phis.append(group)
-        fi = v.splat(b.sitofp(i, _F64))
-        row = b.mul(i, lanes)
-        ends = []
-        any_running = None
-        for g in range(GROUPS):
-            ex, ey, run, hit_at, dirty, moves = phis[g]
-            tx, ty, low = fixed[g]
-            at = _offset(b, row, g * WIDTH)
-            act = v.both(run, v.cmp(">=", fi, low))
-            bx = v.load(bx_d, at)
-            by = v.load(by_d, at)
-            zci = v.load(zc_d, at)
-            zsi = v.load(zs_d, at)
-            ux = v.sub(ex, bx)
-            uy = v.sub(ey, by)
-            wx = v.sub(tx, bx)
-            wy = v.sub(ty, by)
-            uu = v.add(v.mul(ux, ux), v.mul(uy, uy))
-            ww = v.add(v.mul(wx, wx), v.mul(wy, wy))
-            prod = v.mul(uu, ww)
-            d = v.add(v.mul(ux, wx), v.mul(uy, wy))
-            c = v.sub(v.mul(ux, wy), v.mul(uy, wx))
-            moved = v.both(
-                v.both(act, v.cmp(">", prod, zero)),
-                v.either(v.cmp("!=", c, zero), v.cmp("<", d, zero)),
-            )
-            dd = v.mul(d, d)
-            cp = v.mul(csq, prod)
-            negative_d = v.cmp("<", d, zero)
-            clamped = v.both(
-                clamp_v,
-                v.either(
-                    v.both(positive_v, v.either(negative_d, v.cmp("<", dd, cp))),
-                    v.both(v.both(negative_v, negative_d), v.cmp(">", dd, cp)),
-                ),
-            )
-            rs_clamp = v.copysign(ss, c)
-            ex_clamp = v.sub(v.add(bx, v.mul(cs, ux)), v.mul(rs_clamp, uy))
-            ey_clamp = v.add(v.add(by, v.mul(rs_clamp, ux)), v.mul(cs, uy))
-            inv_w = v.div(one, v.sqrt(ww))
-            norm_u = v.sqrt(uu)
-            k = v.mul(norm_u, inv_w)
-            ex_free = v.add(bx, v.mul(wx, k))
-            ey_free = v.add(by, v.mul(wy, k))
-            inv = v.div(inv_w, norm_u)
-            rc = v.pick(clamped, cs, v.mul(d, inv))
-            rs = v.pick(clamped, rs_clamp, v.mul(c, inv))
-            ex = v.pick(moved, v.pick(clamped, ex_clamp, ex_free), ex)
-            ey = v.pick(moved, v.pick(clamped, ey_clamp, ey_free), ey)
-            zc_new = v.sub(v.mul(zci, rc), v.mul(zsi, rs))
-            zs_new = v.add(v.mul(zci, rs), v.mul(zsi, rc))
-            dx = v.sub(ex, tx)
-            dy = v.sub(ey, ty)
-            hit = v.both(act, v.cmp("<", v.add(v.mul(dx, dx), v.mul(dy, dy)), lim))
-            run = v.both(run, v.negate(hit))
-            v.store(v.pick(moved, zc_new, zci), zc_d, at)
-            v.store(v.pick(moved, zs_new, zsi), zs_d, at)
-            ends.append(
-                [ex, ey, run, v.pick(hit, fi, hit_at), v.pick(moved, fi, dirty),
-                 v.add(moves, v.pick(moved, one, zero))]
-            )  # fmt: skip
-            any_running = run if any_running is None else v.either(any_running, run)
-        signs = b.icmp_signed("<", any_running, ir.Constant(_IVEC, 0))
-        running = b.icmp_unsigned(
-            "!=", b.bitcast(signs, ir.IntType(WIDTH)), ir.Constant(ir.IntType(WIDTH), 0)
-        )
-        i_next = b.sub(i, ir.Constant(_I64, 1))
-        more = b.and_(running, b.icmp_signed(">=", i_next, lowest_i))
-        body = b.basic_block
-        i.add_incoming(i_next, body)
-        for g in range(GROUPS):
-            for phi, x in zip(phis[g], ends[g], strict=True):
-                phi.add_incoming(x, body)
-        b.cbranch(more, loop, done)
-        b.position_at_end(done)
-        for g in range(GROUPS):
-            ex, ey, run, hit_at, dirty, moves = ends[g]
-            v.store(ex, st_d, field(EX, g))
-            v.store(ey, st_d, field(EY, g))
-            v.store(v.pick(run, one, zero), st_d, field(RUN, g))
-            v.store(hit_at, st_d, field(HIT, g))
-            v.store(dirty, st_d, field(DIRTY, g))
-            v.store(moves, st_d, field(MOVES, g))
-        return context.get_dummy_value()
-
-    return signature, codegen
-
-
-@intrinsic
-def lane_rebuild(typingctx, lengths, zc, zs, ac, a_s, px, py, dirty, start):  # type: ignore[no-untyped-def]
-    """:func:`baselines.kernels._rebuild` of every lane from joint ``start`` (``< n``), in place.
-
-    Lane ``l`` renormalises its joints from ``dirty[l]`` (int64, shape ``(LANES,)``) up; below,
-    it recomputes the rotations and positions from the joints it holds (the same operations on
-    the same values: the stored bits). ``ac, a_s`` (``(n, LANES)``) receive the absolute
-    rotations, ``px, py`` (``(n + 1, LANES)``) the positions.
-    """
-    if not (isinstance(lengths, types.Array) and lengths.ndim == 1 and lengths.layout == "C"):
-        return None
-    if not all(_is_lane_array(a) for a in (zc, zs, ac, a_s, px, py)):
-        return None
-    if not _is_lane_array(dirty, types.int64) or not isinstance(start, types.Integer):
-        return None
-    signature = types.none(lengths, zc, zs, ac, a_s, px, py, dirty, start)
-
-    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
-        b = builder
-        v = _Vectors(b)
-        t = sig.args
-        len_d, zc_d, zs_d, ac_d, as_d, px_d, py_d, dirty_d = (
+        (self.lengths, self.zc, self.zs, self.ac, self.a_s, self.px, self.py, self.state) = (
             _data(context, b, t[k], args[k]) for k in range(8)
         )
-        n = context.make_array(t[0])(context, b, args[0]).shape
-        n = b.extract_value(n, 0)
-        start_i = context.cast(b, args[8], t[8], types.int64)
-        lanes = ir.Constant(_I64, LANES)
+        self.n = b.extract_value(context.make_array(t[0])(context, b, args[0]).shape, 0)
+        self.n_f = b.sitofp(self.n, _F64)
+        self.n_v = v.splat(self.n_f)
+        cos_step = context.cast(b, args[8], t[8], types.float64)
+        self.cs = v.splat(cos_step)
+        self.ss = v.splat(context.cast(b, args[9], t[9], types.float64))
+        self.csq = v.splat(b.fmul(cos_step, cos_step))
+        self.lim = v.splat(context.cast(b, args[10], t[10], types.float64))
+        self.cap = v.splat(b.sitofp(context.cast(b, args[11], t[11], types.int64), _F64))
+        self.clamp = v.mask(args[12])
+        self.iccd = v.mask(args[13])
+        self.positive = v.cmp(">=", self.cs, v.const(0.0))
+        self.lanes = ir.Constant(_I64, LANES)
+
+    def field(self, f: int, g: int) -> ir.Value:
+        return ir.Constant(_I64, f * LANES + g * WIDTH)
+
+    def get(self, f: int, g: int) -> ir.Value:
+        return self.v.load(self.state, self.field(f, g))
+
+    def put(self, value: ir.Value, f: int, g: int) -> None:
+        self.v.store(value, self.state, self.field(f, g))
+
+    def smallest(self, vectors: list[ir.Value]) -> ir.Value:
+        """The smallest element of ``vectors`` (doubles holding integers), as an i64."""
+        b, v = self.b, self.v
+        low = vectors[0]
+        for x in vectors[1:]:
+            low = v.pick(v.cmp("<", x, low), x, low)
+        out = b.extract_element(low, ir.Constant(_I32, 0))
+        for k in range(1, WIDTH):
+            x = b.extract_element(low, ir.Constant(_I32, k))
+            out = b.select(b.fcmp_ordered("<", x, out), x, out)
+        return b.fptosi(out, _I64)
+
+    def loop(self, name: str, start: ir.Value, values: list[list[ir.Value]]):  # type: ignore[no-untyped-def]
+        """Open a loop block: its i64 counter and the ``phi`` of every group's running values."""
+        b = self.b
+        entry = b.basic_block
+        body = b.append_basic_block(f"lane_round.{name}")
+        b.branch(body)
+        b.position_at_end(body)
+        counter = b.phi(_I64)
+        counter.add_incoming(start, entry)
+        phis = []
+        for group in values:
+            phis.append([b.phi(x.type) for x in group])
+            for phi, x in zip(phis[-1], group, strict=True):
+                phi.add_incoming(x, entry)
+        return counter, phis
+
+    def close(self, name: str, counter, following, phis, ends, more) -> None:  # type: ignore[no-untyped-def]
+        """Close a loop opened by :meth:`loop`: repeat while ``more``, else go on after it."""
+        b = self.b
+        body = b.basic_block
+        counter.add_incoming(following, body)
+        for group_phis, group_ends in zip(phis, ends, strict=True):
+            for phi, x in zip(group_phis, group_ends, strict=True):
+                phi.add_incoming(x, body)
+        after = b.append_basic_block(f"lane_round.{name}.done")
+        b.cbranch(more, body, after)
+        b.position_at_end(after)
+
+    def rebuild(self, start: ir.Value, dirties: list[ir.Value]) -> None:
+        """:func:`baselines.kernels._rebuild` of every lane from joint ``start`` (``< n``).
+
+        Lane ``l`` renormalises its joints from its ``dirty`` up; below, it recomputes the
+        rotations and positions from the joints it holds (the same operations on the same
+        values: the stored bits).
+        """
+        b, v = self.b, self.v
         zero, one = v.const(0.0), v.const(1.0)
         half, three = v.const(0.5), v.const(3.0)
-        first_link = b.icmp_signed("==", start_i, ir.Constant(_I64, 0))
-        below = b.select(first_link, ir.Constant(_I64, 0), b.sub(start_i, ir.Constant(_I64, 1)))
-        below_row = b.mul(below, lanes)
-        start_row = b.mul(start_i, lanes)
+        first_link = b.icmp_signed("==", start, ir.Constant(_I64, 0))
+        below = b.select(first_link, ir.Constant(_I64, 0), b.sub(start, ir.Constant(_I64, 1)))
+        below_row = b.mul(below, self.lanes)
+        start_row = b.mul(start, self.lanes)
         begin = []
-        dirties = []
         for g in range(GROUPS):
             at_below = _offset(b, below_row, g * WIDTH)
             at_start = _offset(b, start_row, g * WIDTH)
             begin.append([
-                v.pick(first_link, one, v.load(ac_d, at_below)),
-                v.pick(first_link, zero, v.load(as_d, at_below)),
-                v.load(px_d, at_start),
-                v.load(py_d, at_start),
+                v.pick(first_link, one, v.load(self.ac, at_below)),
+                v.pick(first_link, zero, v.load(self.a_s, at_below)),
+                v.load(self.px, at_start),
+                v.load(self.py, at_start),
             ])  # fmt: skip
-            dirties.append(v.load(dirty_d, ir.Constant(_I64, g * WIDTH), _IVEC))
-        entry = b.basic_block
-        loop = b.append_basic_block("lane_rebuild.loop")
-        done = b.append_basic_block("lane_rebuild.done")
-        b.branch(loop)
-        b.position_at_end(loop)
-        j = b.phi(_I64)
-        j.add_incoming(start_i, entry)
-        phis = []
-        for g in range(GROUPS):
-            group = [b.phi(_VEC) for _ in range(4)]
-            for phi, x in zip(group, begin[g], strict=True):
-                phi.add_incoming(x, entry)
-            phis.append(group)
-        length = v.splat(b.load(b.gep(len_d, [j], inbounds=True)))
+        j, phis = self.loop("rebuild", start, begin)
+        length = v.splat(b.load(b.gep(self.lengths, [j], inbounds=True)))
         first = b.icmp_signed("==", j, ir.Constant(_I64, 0))
-        j_vec = v.splat(j)
-        row = b.mul(j, lanes)
-        next_row = b.add(row, lanes)
+        fj = v.splat(b.sitofp(j, _F64))
+        row = b.mul(j, self.lanes)
+        next_row = b.add(row, self.lanes)
         ends = []
         for g in range(GROUPS):
             rot_c, rot_s, x, y = phis[g]
             at = _offset(b, row, g * WIDTH)
-            c0 = v.load(zc_d, at)
-            s0 = v.load(zs_d, at)
+            c0 = v.load(self.zc, at)
+            s0 = v.load(self.zs, at)
             scale = v.mul(half, v.sub(three, v.add(v.mul(c0, c0), v.mul(s0, s0))))
-            renorm = b.icmp_signed(">=", j_vec, dirties[g])
+            renorm = v.cmp(">=", fj, dirties[g])
             c = v.pick(renorm, v.mul(c0, scale), c0)
             sn = v.pick(renorm, v.mul(s0, scale), s0)
             new_c = v.pick(first, c, v.sub(v.mul(rot_c, c), v.mul(rot_s, sn)))
             new_s = v.pick(first, sn, v.add(v.mul(rot_c, sn), v.mul(rot_s, c)))
             x = v.add(x, v.mul(length, new_c))
             y = v.add(y, v.mul(length, new_s))
-            v.store(c, zc_d, at)
-            v.store(sn, zs_d, at)
-            v.store(new_c, ac_d, at)
-            v.store(new_s, as_d, at)
+            v.store(c, self.zc, at)
+            v.store(sn, self.zs, at)
+            v.store(new_c, self.ac, at)
+            v.store(new_s, self.a_s, at)
             at_next = _offset(b, next_row, g * WIDTH)
-            v.store(x, px_d, at_next)
-            v.store(y, py_d, at_next)
+            v.store(x, self.px, at_next)
+            v.store(y, self.py, at_next)
             ends.append([new_c, new_s, x, y])
         j_next = b.add(j, ir.Constant(_I64, 1))
-        body = b.basic_block
-        j.add_incoming(j_next, body)
+        self.close("rebuild", j, j_next, phis, ends, b.icmp_signed("<", j_next, self.n))
+
+    def cycle(self, i, fi, row, g, values, fixed):  # type: ignore[no-untyped-def]
+        """Lane group ``g``'s cycle at joint ``i``: ``cyclic_kernel``'s ``_cycle`` and target test.
+
+        ``values`` are the running (end point, running mask, hit joint, lowest joint moved,
+        moves), ``fixed`` the target and the lowest joint of each lane's pass; a lane that does
+        not run, or whose pass stops above ``i``, computes the cycle and keeps its values.
+        """
+        b, v = self.b, self.v
+        zero, one = v.const(0.0), v.const(1.0)
+        ex, ey, run, hit_at, dirty, moves = values
+        tx, ty, low = fixed
+        at = _offset(b, row, g * WIDTH)
+        act = v.both(run, v.cmp(">=", fi, low))
+        bx = v.load(self.px, at)
+        by = v.load(self.py, at)
+        zci = v.load(self.zc, at)
+        zsi = v.load(self.zs, at)
+        ux = v.sub(ex, bx)
+        uy = v.sub(ey, by)
+        wx = v.sub(tx, bx)
+        wy = v.sub(ty, by)
+        uu = v.add(v.mul(ux, ux), v.mul(uy, uy))
+        ww = v.add(v.mul(wx, wx), v.mul(wy, wy))
+        prod = v.mul(uu, ww)
+        d = v.add(v.mul(ux, wx), v.mul(uy, wy))
+        c = v.sub(v.mul(ux, wy), v.mul(uy, wx))
+        moved = v.both(
+            v.both(act, v.cmp(">", prod, zero)),
+            v.either(v.cmp("!=", c, zero), v.cmp("<", d, zero)),
+        )
+        dd = v.mul(d, d)
+        cp = v.mul(self.csq, prod)
+        negative_d = v.cmp("<", d, zero)
+        clamped = v.both(
+            self.clamp,
+            v.either(
+                v.both(self.positive, v.either(negative_d, v.cmp("<", dd, cp))),
+                v.both(v.both(v.negate(self.positive), negative_d), v.cmp(">", dd, cp)),
+            ),
+        )
+        rs_clamp = v.copysign(self.ss, c)
+        ex_clamp = v.sub(v.add(bx, v.mul(self.cs, ux)), v.mul(rs_clamp, uy))
+        ey_clamp = v.add(v.add(by, v.mul(rs_clamp, ux)), v.mul(self.cs, uy))
+        inv_w = v.div(one, v.sqrt(ww))
+        norm_u = v.sqrt(uu)
+        k = v.mul(norm_u, inv_w)
+        ex_free = v.add(bx, v.mul(wx, k))
+        ey_free = v.add(by, v.mul(wy, k))
+        inv = v.div(inv_w, norm_u)
+        rc = v.pick(clamped, self.cs, v.mul(d, inv))
+        rs = v.pick(clamped, rs_clamp, v.mul(c, inv))
+        ex = v.pick(moved, v.pick(clamped, ex_clamp, ex_free), ex)
+        ey = v.pick(moved, v.pick(clamped, ey_clamp, ey_free), ey)
+        zc_new = v.sub(v.mul(zci, rc), v.mul(zsi, rs))
+        zs_new = v.add(v.mul(zci, rs), v.mul(zsi, rc))
+        dx = v.sub(ex, tx)
+        dy = v.sub(ey, ty)
+        hit = v.both(act, v.cmp("<", v.add(v.mul(dx, dx), v.mul(dy, dy)), self.lim))
+        v.store(v.pick(moved, zc_new, zci), self.zc, at)
+        v.store(v.pick(moved, zs_new, zsi), self.zs, at)
+        return [
+            ex, ey, v.both(run, v.negate(hit)), v.pick(hit, fi, hit_at),
+            v.pick(moved, fi, dirty), v.add(moves, v.pick(moved, one, zero)),
+        ]  # fmt: skip
+
+    def run(self) -> ir.Value:
+        """The round; returns the bit mask of the lanes that finished their row in it."""
+        b, v = self.b, self.v
+        zero, one, n_v = v.const(0.0), v.const(1.0), self.n_v
+        live = [v.cmp("!=", self.get(LIVE, g), zero) for g in range(GROUPS)]
+        dirties = [v.pick(live[g], self.get(DIRTY, g), n_v) for g in range(GROUPS)]
+        # The rebuild, from the lowest joint any lane moved (none: no rebuild).
+        start = self.smallest(dirties)
+        rebuild = b.append_basic_block("lane_round.rebuild.enter")
+        passing = b.append_basic_block("lane_round.pass.enter")
+        b.cbranch(b.icmp_signed("<", start, self.n), rebuild, passing)
+        b.position_at_end(rebuild)
+        self.rebuild(start, dirties)
+        b.branch(passing)
+        b.position_at_end(passing)
+        # Each lane's pass: from n - 1 down to n - min(window, cycles left); the end point is
+        # the rebuilt chain's where the lane moved a joint.
+        end_row = b.mul(self.n, self.lanes)
+        begin = []
+        fixed = []
+        lows = []
         for g in range(GROUPS):
-            for phi, x in zip(phis[g], ends[g], strict=True):
-                phi.add_incoming(x, body)
-        b.cbranch(b.icmp_signed("<", j_next, n), loop, done)
-        b.position_at_end(done)
-        return context.get_dummy_value()
+            rebuilt = v.cmp("<", dirties[g], n_v)
+            at_end = _offset(b, end_row, g * WIDTH)
+            ex = v.pick(rebuilt, v.load(self.px, at_end), self.get(EX, g))
+            ey = v.pick(rebuilt, v.load(self.py, at_end), self.get(EY, g))
+            window = self.get(WINDOW, g)
+            left = v.sub(self.cap, self.get(CYCLES, g))
+            low = v.sub(n_v, v.pick(v.cmp("<", left, window), left, window))
+            lows.append(v.pick(live[g], low, n_v))
+            begin.append([ex, ey, live[g], v.const(-1.0), n_v, zero])
+            fixed.append([self.get(TX, g), self.get(TY, g), low])
+        lowest = self.smallest(lows)
+        top = b.sub(self.n, ir.Constant(_I64, 1))
+        i, phis = self.loop("pass", top, begin)
+        fi = v.splat(b.sitofp(i, _F64))
+        row = b.mul(i, self.lanes)
+        ends = [self.cycle(i, fi, row, g, phis[g], fixed[g]) for g in range(GROUPS)]
+        running = ends[0][2]
+        for g in range(1, GROUPS):
+            running = v.either(running, ends[g][2])
+        i_next = b.sub(i, ir.Constant(_I64, 1))
+        more = b.and_(self.any(running), b.icmp_signed(">=", i_next, lowest))
+        self.close("pass", i, i_next, phis, ends, more)
+        # Each lane's counters: its cycles are the joints from n - 1 to where it stopped.
+        finished = ir.Constant(_I64, 0)
+        for g in range(GROUPS):
+            ex, ey, _, hit_at, dirty, moves = ends[g]
+            hit = v.cmp(">=", hit_at, zero)
+            count = v.pick(live[g], v.sub(n_v, v.pick(hit, hit_at, fixed[g][2])), zero)
+            cycles = v.add(self.get(CYCLES, g), count)
+            updates = v.mul(v.mul(count, v.add(count, one)), v.const(0.5))
+            window = self.get(WINDOW, g)
+            turned = v.pick(v.cmp("<", window, n_v), v.add(window, one), one)
+            self.put(ex, EX, g)
+            self.put(ey, EY, g)
+            self.put(v.pick(v.both(live[g], self.iccd), turned, window), WINDOW, g)
+            self.put(dirty, DIRTY, g)
+            self.put(cycles, CYCLES, g)
+            self.put(v.add(self.get(UPDATES, g), updates), UPDATES, g)
+            self.put(v.add(self.get(MOVES, g), moves), MOVES, g)
+            self.put(v.pick(v.both(live[g], hit), one, zero), REACHED, g)
+            done = v.both(live[g], v.either(hit, v.cmp(">=", cycles, self.cap)))
+            bits = b.zext(self._bits(done), _I64)
+            finished = b.or_(finished, b.shl(bits, ir.Constant(_I64, g * WIDTH)))
+        return finished
+
+    def _bits(self, mask: ir.Value) -> ir.Value:
+        signs = self.b.icmp_signed("<", mask, ir.Constant(_IVEC, 0))
+        return self.b.bitcast(signs, ir.IntType(WIDTH))
+
+    def any(self, mask: ir.Value) -> ir.Value:
+        return self.b.icmp_unsigned("!=", self._bits(mask), ir.Constant(ir.IntType(WIDTH), 0))
+
+
+@intrinsic
+def lane_round(typingctx, lengths, zc, zs, ac, a_s, px, py, state, cos_step, sin_step, limit_sq,
+               max_cycles, clamp, iccd):  # type: ignore[no-untyped-def]  # fmt: skip
+    """One round of every lane, in place; returns the bit mask of the lanes whose row finished.
+
+    A round is what :func:`baselines.kernels.cyclic_kernel` does between two passes and the
+    pass itself: the rebuild from the lowest joint a lane moved (:meth:`_Round.rebuild`), one
+    pass of each lane with a row (``state``'s ``LIVE``), from joint ``n - 1`` down to where its
+    window or the cap stops it, or to where it reaches the target, and the lane's counters and
+    window. The pass runs until the lowest joint of any lane; the lanes whose own pass has
+    ended idle. ``zc, zs, ac, a_s`` have shape ``(n, LANES)``, ``px, py`` ``(n + 1, LANES)``,
+    ``state`` ``(FIELDS, LANES)``; at least one lane must hold a row. A row has finished once
+    it reached the target or the cap (bit ``l`` of the result: lane ``l``).
+    """
+    if not (isinstance(lengths, types.Array) and lengths.ndim == 1 and lengths.layout == "C"):
+        return None
+    if not all(_is_lane_array(a) for a in (zc, zs, ac, a_s, px, py, state)):
+        return None
+    if not all(isinstance(a, types.Float) for a in (cos_step, sin_step, limit_sq)):
+        return None
+    if not isinstance(max_cycles, types.Integer):
+        return None
+    if not all(isinstance(a, types.Boolean) for a in (clamp, iccd)):
+        return None
+    signature = types.int64(lengths, zc, zs, ac, a_s, px, py, state, cos_step, sin_step,
+                            limit_sq, max_cycles, clamp, iccd)  # fmt: skip
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        return _Round(context, builder, sig, args).run()
 
     return signature, codegen

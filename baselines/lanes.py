@@ -28,20 +28,20 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from baselines.lane_ir import DIRTY as STATE_DIRTY
 from baselines.lane_ir import (
+    CYCLES,
+    DIRTY,
     EX,
     EY,
     FIELDS,
-    HIT,
     LANES,
-    LOW,
+    LIVE,
     MOVES,
-    RUN,
     TX,
     TY,
-    lane_pass,
-    lane_rebuild,
+    UPDATES,
+    WINDOW,
+    lane_round,
 )
 from chain_env.kinematics import FloatArray
 
@@ -129,23 +129,19 @@ LaneWork = tuple[
 ]
 """The scratch of :func:`solve_cyclic_lanes` (:func:`lane_work`)."""
 
-# Rows of the per-lane integer counters: the lane's row (-1: none), iCCD window, lowest joint
-# moved since the last rebuild (n: none), cycles, position updates, joint moves, reached.
-_ROW, _WINDOW, _DIRTY, _CYCLES, _UPDATES, _MOVES, _REACHED = range(7)
-
 
 def lane_work(n: int) -> LaneWork:
     """Fresh scratch of :func:`solve_cyclic_lanes` for a chain of ``n`` links (one thread's).
 
     The joints' cos and sin and the absolute rotations, shapes ``(n, LANES)``, the positions,
-    ``(n + 1, LANES)``, the pass state of :func:`baselines.lane_ir.lane_pass` and the per-lane
-    counters; allocated by the caller, since numpy's allocators compiled into the kernel cost
-    its cold start.
+    ``(n + 1, LANES)``, the lanes' state of :func:`baselines.lane_ir.lane_round` and each
+    lane's row; allocated by the caller, since numpy's allocators compiled into the kernel
+    cost its cold start.
     """
     return (
         np.empty((n, LANES)), np.empty((n, LANES)), np.empty((n, LANES)), np.empty((n, LANES)),
         np.zeros((n + 1, LANES)), np.zeros((n + 1, LANES)), np.zeros((FIELDS, LANES)),
-        np.zeros((7, LANES), dtype=np.int64),
+        np.full(LANES, -1, dtype=np.int64),
     )  # fmt: skip
 
 
@@ -177,36 +173,30 @@ def solve_cyclic_lanes(
     """
     n = lengths.shape[0]
     rows = targets.shape[0]
-    cos_sq = cos_step * cos_step
-    positive = cos_step >= 0.0
-    zc, zs, ac, a_s, px, py, state, counters = work
-    px[0, :] = 0.0
-    py[0, :] = 0.0
-    counters[_ROW, :] = -1
-    counters[_DIRTY, :] = n
-    row_of = counters[_ROW]
-    window = counters[_WINDOW]
-    dirty = counters[_DIRTY]
-    cycles = counters[_CYCLES]
-    updates = counters[_UPDATES]
-    moves = counters[_MOVES]
-    reached = counters[_REACHED]
+    zc, zs, ac, a_s, px, py, state, row_of = work
+    for lane in range(LANES):
+        px[0, lane] = 0.0
+        py[0, lane] = 0.0
+        row_of[lane] = -1
+        state[LIVE, lane] = 0.0
     next_row = first
+    live = 0
+    finished = (1 << LANES) - 1  # every lane takes a row
     while True:
-        # Turn every lane as cyclic_kernel turns at the end of a pass; refill finished lanes.
-        rebuild_from = n
-        live = 0
+        # Store the finished rows; give their lanes the next rows that need a cycle.
         for lane in range(LANES):
+            if not (finished >> lane) & 1:
+                continue
             if row_of[lane] >= 0:
-                if iccd:
-                    window[lane] = window[lane] + 1 if window[lane] < n else 1
-                if reached[lane] or cycles[lane] >= max_cycles:
-                    _store_lane(
-                        lane, row_of[lane], zc, zs, cycles[lane], updates[lane], moves[lane],
-                        zc_out, zs_out, cycles_out, updates_out, moves_out,
-                    )  # fmt: skip
-                    row_of[lane] = -1
-            while row_of[lane] < 0 and next_row < rows:
+                _store_lane(
+                    lane, row_of[lane], zc, zs, np.int64(state[CYCLES, lane]),
+                    np.int64(state[UPDATES, lane]), np.int64(state[MOVES, lane]), zc_out,
+                    zs_out, cycles_out, updates_out, moves_out,
+                )  # fmt: skip
+                row_of[lane] = -1
+                state[LIVE, lane] = 0.0
+                live -= 1
+            while next_row < rows:
                 row = next_row
                 next_row += stride
                 if _start_lane(
@@ -214,58 +204,25 @@ def solve_cyclic_lanes(
                     px, py,
                 ):  # fmt: skip
                     row_of[lane] = row
-                    state[TX, lane] = targets[row, 0]
-                    state[TY, lane] = targets[row, 1]
                     state[EX, lane] = px[n, lane]
                     state[EY, lane] = py[n, lane]
-                    window[lane] = n if not iccd else 1
-                    dirty[lane] = n
-                    cycles[lane] = 0
-                    updates[lane] = 0
-                    moves[lane] = 0
-                    reached[lane] = 0
-                else:
-                    zero = np.int64(0)
-                    _store_lane(
-                        lane, row, zc, zs, zero, zero, zero, zc_out, zs_out, cycles_out,
-                        updates_out, moves_out,
-                    )  # fmt: skip
-            if row_of[lane] >= 0:
-                live += 1
-                rebuild_from = min(rebuild_from, dirty[lane])
+                    state[TX, lane] = targets[row, 0]
+                    state[TY, lane] = targets[row, 1]
+                    state[WINDOW, lane] = float(n) if not iccd else 1.0
+                    state[DIRTY, lane] = float(n)
+                    for field in (CYCLES, UPDATES, MOVES):
+                        state[field, lane] = 0.0
+                    state[LIVE, lane] = 1.0
+                    live += 1
+                    break
+                zero = np.int64(0)
+                _store_lane(
+                    lane, row, zc, zs, zero, zero, zero, zc_out, zs_out, cycles_out,
+                    updates_out, moves_out,
+                )  # fmt: skip
         if live == 0:
             return
-        if rebuild_from < n:
-            lane_rebuild(lengths, zc, zs, ac, a_s, px, py, dirty, rebuild_from)
-        lowest = n
-        for lane in range(LANES):
-            has_row = row_of[lane] >= 0
-            if has_row and dirty[lane] < n:
-                state[EX, lane] = px[n, lane]
-                state[EY, lane] = py[n, lane]
-            dirty[lane] = n
-            low = n - min(window[lane], max_cycles - cycles[lane])
-            state[LOW, lane] = float(low)
-            state[RUN, lane] = 1.0 if has_row else 0.0
-            state[HIT, lane] = -1.0
-            state[STATE_DIRTY, lane] = float(n)
-            state[MOVES, lane] = 0.0
-            if has_row:
-                lowest = min(lowest, low)
-        lane_pass(
-            px, py, zc, zs, state, cos_step, sin_step, cos_sq, limit_sq, clamp, positive,
-            n - 1, lowest,
+        finished = lane_round(
+            lengths, zc, zs, ac, a_s, px, py, state, cos_step, sin_step, limit_sq, max_cycles,
+            clamp, iccd,
         )  # fmt: skip
-        # Each lane's cycles are the joints from n - 1 to where it stopped.
-        for lane in range(LANES):
-            if row_of[lane] < 0:
-                continue
-            hit_at = state[HIT, lane]
-            hit = hit_at >= 0.0
-            stop = np.int64(hit_at) if hit else np.int64(state[LOW, lane])
-            count = n - stop
-            cycles[lane] += count
-            updates[lane] += count * (count + 1) // 2
-            moves[lane] += np.int64(state[MOVES, lane])
-            dirty[lane] = np.int64(state[STATE_DIRTY, lane])
-            reached[lane] = 1 if hit else 0
