@@ -218,13 +218,13 @@ class _Round:
     def close(self, name: str, counter, following, phis, ends, more) -> None:  # type: ignore[no-untyped-def]
         """Close a loop opened by :meth:`loop`: repeat while ``more``, else go on after it."""
         b = self.b
-        body = b.basic_block
-        counter.add_incoming(following, body)
+        latch = b.basic_block
+        counter.add_incoming(following, latch)
         for group_phis, group_ends in zip(phis, ends, strict=True):
             for phi, x in zip(group_phis, group_ends, strict=True):
-                phi.add_incoming(x, body)
+                phi.add_incoming(x, latch)
         after = b.append_basic_block(f"lane_round.{name}.done")
-        b.cbranch(more, body, after)
+        b.cbranch(more, counter.parent, after)
         b.position_at_end(after)
 
     def rebuild(self, start: ir.Value, dirties: list[ir.Value]) -> None:

@@ -1,23 +1,24 @@
-"""CCD and iCCD on many rows per thread, side by side in SIMD lanes (numba, AVX2).
+"""CCD and iCCD on many rows per thread, side by side in SIMD lanes (numba, LLVM vectors).
 
 :func:`solve_cyclic_lanes` runs :data:`LANES` rows of one chain at once, each in its own lane:
 every lane does :func:`baselines.kernels.cyclic_kernel`'s operations in its order, so each row
 stays bit for bit ``solve``'s (cycles, position updates, joint moves, final joints). What
 makes lanes exact is that the cycle has no transcendental function: IEEE add, multiply,
-divide and square root give the same bits in a vector register as in a scalar one, and numba
-compiles without fast-math (no fused multiply-add contraction).
+divide and square root give the same bits in a vector register as in a scalar one, and no
+fused multiply-add is emitted.
 
 The lanes walk their passes in phase: one joint ``i`` for every lane at a time (so each load
 and store of the joint arrays, laid out ``(joint, lane)``, is one contiguous vector), from
 ``n - 1`` down to the lowest joint any lane's pass reaches. A lane whose own pass (iCCD: its
 window; the cap) stops above ``i``, or whose row reached the target, idles under a mask: its
-cycle is computed and thrown away (``a if c else b`` selects, no branch). At the end of the
-group's pass each lane turns as :func:`~baselines.kernels.cyclic_kernel` turns; a finished
-lane stores its row and takes the next. The rebuild of positions runs for all lanes at once
-from the lowest ``dirty`` joint among them; a lane whose own ``dirty`` joint lies higher
-recomputes its lower links from the joints it stored the last time (the same operations on
-the same values: the same bits) but does not renormalise them, since only the joints a pass
-moved are renormalised in the one-row kernel.
+cycle is computed and thrown away (selects, no branch). At the end of the pass each lane
+turns as :func:`~baselines.kernels.cyclic_kernel` turns. The rebuild of positions runs for all
+lanes at once from the lowest ``dirty`` joint among them; a lane whose own ``dirty`` joint
+lies higher recomputes its lower links from the joints it stored the last time (the same
+operations on the same values: the same bits) but does not renormalise them, since only the
+joints a pass moved are renormalised in the one-row kernel. All of that, one round, is
+:func:`baselines.lane_ir.lane_round` (LLVM IR on vectors of lanes); this module's compiled
+code runs only where a row finishes: it stores the row and loads the next one into the lane.
 """
 
 from __future__ import annotations
@@ -48,6 +49,11 @@ from chain_env.kinematics import FloatArray
 __all__ = ["LANES", "LaneWork", "lane_work", "solve_cyclic_lanes"]
 
 IntArray = npt.NDArray[np.int64]
+
+# numba keys the cached machine code of solve_cyclic_lanes by this file's text alone, not by
+# the IR that baselines/lane_ir.py emits into it: the digest of that file keeps the key honest
+# (tests/baselines/test_batch_lanes.py fails until it is updated after an edit of lane_ir.py).
+LANE_IR_SHA256 = "69f5c223a45e07dd"
 
 
 @numba.njit(cache=True)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from baselines import solve, solve_batch
+from baselines import lane_ir, lanes, solve, solve_batch
 from baselines.kernels import solve_cyclic_rows
 from baselines.lanes import LANES, lane_work, solve_cyclic_lanes
 from chain_env.task import sample_targets
@@ -90,3 +92,11 @@ def test_lanes_equal_the_two_row_kernel_on_every_stride(iccd: bool) -> None:
         outs.append((zc, zs, *counts))
     for a, b in zip(*outs, strict=True):
         assert np.array_equal(a, b)
+
+
+def test_lanes_cache_key_follows_the_emitted_ir() -> None:
+    # numba keys solve_cyclic_lanes' cached machine code by lanes.py's text alone: an edit of
+    # lane_ir.py (the IR inlined into it) must come with the new digest in lanes.py, or a
+    # warm cache keeps running the old IR (with a new LANES, out of bounds).
+    digest = hashlib.sha256(Path(lane_ir.__file__).read_bytes()).hexdigest()[:16]
+    assert lanes.LANE_IR_SHA256 == digest, "update baselines/lanes.py's LANE_IR_SHA256"
