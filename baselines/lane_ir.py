@@ -13,8 +13,9 @@ computes a cycle and throws it away.
 Why IR and not numba code that LLVM vectorises: the earlier straight-line version (every lane
 written out, LLVM's SLP vectoriser switched on for it) kept the lanes' running state in
 registers only partly, took the per-lane selects apart lane by lane, and compiled for about
-13 s. Here the state lives in vector registers (``phi`` nodes) for the whole pass, and the
-functions compile in well under a second.
+13 s. Here the state lives in vector registers (``phi`` nodes) for the whole pass, the lanes'
+counters in vectors too, and the kernel compiles in about a second (a cold ``solve_batch``
+under 2 s).
 
 Layout: every per-lane array is C-contiguous with the lanes last, ``(rows, LANES)`` float64,
 element ``[r, l]`` at ``r * LANES + l``; the callers allocate them so (``lane_work``).
@@ -39,9 +40,10 @@ LANES = WIDTH * GROUPS
 # The fields of a lane's state, rows of a (FIELDS, LANES) float64 array (integers are exact in
 # a double, and the counters share the lanes' vectors): end point, target, iCCD window, lowest
 # joint moved since the last rebuild (n: none), cycles, position updates, joint moves, holds a
-# row (1.0 / 0.0), reached the target (1.0 / 0.0).
-EX, EY, TX, TY, WINDOW, DIRTY, CYCLES, UPDATES, MOVES, LIVE, REACHED = range(11)
-FIELDS = 11
+# row (1.0 / 0.0), reached the target (1.0 / 0.0), took its row since the last round (1.0 / 0.0:
+# its joints are cos q0 and sin q0, its dirty joint 0, its end point not yet known).
+EX, EY, TX, TY, WINDOW, DIRTY, CYCLES, UPDATES, MOVES, LIVE, REACHED, FRESH = range(12)
+FIELDS = 12
 
 _F64 = ir.DoubleType()
 _I64 = ir.IntType(64)
@@ -363,22 +365,32 @@ class _Round:
         b.branch(passing)
         b.position_at_end(passing)
         # Each lane's pass: from n - 1 down to n - min(window, cycles left); the end point is
-        # the rebuilt chain's where the lane moved a joint.
+        # the rebuilt chain's where the lane moved a joint. A row that starts within the limit
+        # (or with a cap of 0) runs no cycle, as in cyclic_kernel; if no lane runs, the pass is
+        # one idle cycle.
         end_row = b.mul(self.n, self.lanes)
         begin = []
         fixed = []
         lows = []
+        runs = []
         for g in range(GROUPS):
             rebuilt = v.cmp("<", dirties[g], n_v)
             at_end = _offset(b, end_row, g * WIDTH)
             ex = v.pick(rebuilt, v.load(self.px, at_end), self.get(EX, g))
             ey = v.pick(rebuilt, v.load(self.py, at_end), self.get(EY, g))
+            tx, ty = self.get(TX, g), self.get(TY, g)
+            dx = v.sub(ex, tx)
+            dy = v.sub(ey, ty)
+            within = v.cmp("<", v.add(v.mul(dx, dx), v.mul(dy, dy)), self.lim)
+            no_cycle = v.either(within, v.cmp("<=", self.cap, zero))
+            at_start = v.both(v.cmp("!=", self.get(FRESH, g), zero), no_cycle)
+            runs.append(v.both(live[g], v.negate(at_start)))
             window = self.get(WINDOW, g)
             left = v.sub(self.cap, self.get(CYCLES, g))
             low = v.sub(n_v, v.pick(v.cmp("<", left, window), left, window))
-            lows.append(v.pick(live[g], low, n_v))
-            begin.append([ex, ey, live[g], v.const(-1.0), n_v, zero])
-            fixed.append([self.get(TX, g), self.get(TY, g), low])
+            lows.append(v.pick(runs[g], low, n_v))
+            begin.append([ex, ey, runs[g], v.const(-1.0), n_v, zero])
+            fixed.append([tx, ty, low])
         lowest = self.smallest(lows)
         top = b.sub(self.n, ir.Constant(_I64, 1))
         i, phis = self.loop("pass", top, begin)
@@ -396,7 +408,7 @@ class _Round:
         for g in range(GROUPS):
             ex, ey, _, hit_at, dirty, moves = ends[g]
             hit = v.cmp(">=", hit_at, zero)
-            count = v.pick(live[g], v.sub(n_v, v.pick(hit, hit_at, fixed[g][2])), zero)
+            count = v.pick(runs[g], v.sub(n_v, v.pick(hit, hit_at, fixed[g][2])), zero)
             cycles = v.add(self.get(CYCLES, g), count)
             updates = v.mul(v.mul(count, v.add(count, one)), v.const(0.5))
             window = self.get(WINDOW, g)
@@ -409,7 +421,9 @@ class _Round:
             self.put(v.add(self.get(UPDATES, g), updates), UPDATES, g)
             self.put(v.add(self.get(MOVES, g), moves), MOVES, g)
             self.put(v.pick(v.both(live[g], hit), one, zero), REACHED, g)
-            done = v.both(live[g], v.either(hit, v.cmp(">=", cycles, self.cap)))
+            self.put(zero, FRESH, g)
+            stop = v.either(v.negate(runs[g]), v.either(hit, v.cmp(">=", cycles, self.cap)))
+            done = v.both(live[g], stop)
             bits = b.zext(self._bits(done), _I64)
             finished = b.or_(finished, b.shl(bits, ir.Constant(_I64, g * WIDTH)))
         return finished
@@ -433,8 +447,11 @@ def lane_round(typingctx, lengths, zc, zs, ac, a_s, px, py, state, cos_step, sin
     window or the cap stops it, or to where it reaches the target, and the lane's counters and
     window. The pass runs until the lowest joint of any lane; the lanes whose own pass has
     ended idle. ``zc, zs, ac, a_s`` have shape ``(n, LANES)``, ``px, py`` ``(n + 1, LANES)``,
-    ``state`` ``(FIELDS, LANES)``; at least one lane must hold a row. A row has finished once
-    it reached the target or the cap (bit ``l`` of the result: lane ``l``).
+    ``state`` ``(FIELDS, LANES)``; at least one lane must hold a row. A lane that took its row
+    since the last round (``FRESH``: its joints ``cos q0, sin q0``, its ``DIRTY`` 0) is rebuilt
+    from joint 0 like the others, then tested at its start: within the limit (or with a cap of
+    0) it runs no cycle. A row has finished once it reached the target or the cap, or finished
+    at its start (bit ``l`` of the result: lane ``l``).
     """
     if not (isinstance(lengths, types.Array) and lengths.ndim == 1 and lengths.layout == "C"):
         return None

@@ -32,9 +32,8 @@ import numpy.typing as npt
 from baselines.lane_ir import (
     CYCLES,
     DIRTY,
-    EX,
-    EY,
     FIELDS,
+    FRESH,
     LANES,
     LIVE,
     MOVES,
@@ -53,60 +52,10 @@ IntArray = npt.NDArray[np.int64]
 # numba keys the cached machine code of solve_cyclic_lanes by this file's text alone, not by
 # the IR that baselines/lane_ir.py emits into it: the digest of that file keeps the key honest
 # (tests/baselines/test_batch_lanes.py fails until it is updated after an edit of lane_ir.py).
-LANE_IR_SHA256 = "69f5c223a45e07dd"
+LANE_IR_SHA256 = "fe34ae448b256281"
 
 
-@numba.njit(cache=True)
-def _start_lane(
-    lane: int,
-    row: int,
-    lengths: FloatArray,
-    q0: FloatArray,
-    targets: FloatArray,
-    limit_sq: float,
-    max_cycles: int,
-    zc: FloatArray,
-    zs: FloatArray,
-    ac: FloatArray,
-    a_s: FloatArray,
-    px: FloatArray,
-    py: FloatArray,
-) -> bool:
-    """Load row ``row`` into ``lane`` and rebuild its chain; ``True`` if it needs a cycle.
-
-    The rebuild is :func:`baselines.kernels._rebuild` from joint 0 on this lane's column.
-    """
-    n = lengths.shape[0]
-    rot_c = 1.0
-    rot_s = 0.0
-    x = 0.0
-    y = 0.0
-    px[0, lane] = 0.0
-    py[0, lane] = 0.0
-    for j in range(n):
-        c = math.cos(q0[row, j])
-        s = math.sin(q0[row, j])
-        scale = 0.5 * (3.0 - (c * c + s * s))
-        c *= scale
-        s *= scale
-        zc[j, lane] = c
-        zs[j, lane] = s
-        if j == 0:
-            rot_c, rot_s = c, s
-        else:
-            rot_c, rot_s = rot_c * c - rot_s * s, rot_c * s + rot_s * c
-        ac[j, lane] = rot_c
-        a_s[j, lane] = rot_s
-        x = x + lengths[j] * rot_c
-        y = y + lengths[j] * rot_s
-        px[j + 1, lane] = x
-        py[j + 1, lane] = y
-    dx = x - targets[row, 0]
-    dy = y - targets[row, 1]
-    return not (dx * dx + dy * dy < limit_sq or max_cycles <= 0)
-
-
-@numba.njit(cache=True)
+@numba.njit(inline="always")
 def _store_lane(
     lane: int,
     row: int,
@@ -185,6 +134,7 @@ def solve_cyclic_lanes(
         py[0, lane] = 0.0
         row_of[lane] = -1
         state[LIVE, lane] = 0.0
+        state[FRESH, lane] = 0.0
     next_row = first
     live = 0
     finished = (1 << LANES) - 1  # every lane takes a row
@@ -202,30 +152,25 @@ def solve_cyclic_lanes(
                 row_of[lane] = -1
                 state[LIVE, lane] = 0.0
                 live -= 1
-            while next_row < rows:
+            if next_row < rows:
+                # The round rebuilds the lane from joint 0 (renormalising every joint) and
+                # tests the start against the limit, as cyclic_kernel does.
                 row = next_row
                 next_row += stride
-                if _start_lane(
-                    lane, row, lengths, q0, targets, limit_sq, max_cycles, zc, zs, ac, a_s,
-                    px, py,
-                ):  # fmt: skip
-                    row_of[lane] = row
-                    state[EX, lane] = px[n, lane]
-                    state[EY, lane] = py[n, lane]
-                    state[TX, lane] = targets[row, 0]
-                    state[TY, lane] = targets[row, 1]
-                    state[WINDOW, lane] = float(n) if not iccd else 1.0
-                    state[DIRTY, lane] = float(n)
-                    for field in (CYCLES, UPDATES, MOVES):
-                        state[field, lane] = 0.0
-                    state[LIVE, lane] = 1.0
-                    live += 1
-                    break
-                zero = np.int64(0)
-                _store_lane(
-                    lane, row, zc, zs, zero, zero, zero, zc_out, zs_out, cycles_out,
-                    updates_out, moves_out,
-                )  # fmt: skip
+                for j in range(n):
+                    zc[j, lane] = math.cos(q0[row, j])
+                    zs[j, lane] = math.sin(q0[row, j])
+                row_of[lane] = row
+                state[TX, lane] = targets[row, 0]
+                state[TY, lane] = targets[row, 1]
+                state[WINDOW, lane] = float(n) if not iccd else 1.0
+                state[DIRTY, lane] = 0.0
+                state[CYCLES, lane] = 0.0
+                state[UPDATES, lane] = 0.0
+                state[MOVES, lane] = 0.0
+                state[LIVE, lane] = 1.0
+                state[FRESH, lane] = 1.0
+                live += 1
         if live == 0:
             return
         finished = lane_round(
