@@ -139,11 +139,9 @@ def solve_cyclic_lanes(
     live = 0
     finished = (1 << LANES) - 1  # every lane takes a row
     while True:
-        # Store the finished rows; give their lanes the next rows that need a cycle.
+        # Store the finished rows.
         for lane in range(LANES):
-            if not (finished >> lane) & 1:
-                continue
-            if row_of[lane] >= 0:
+            if (finished >> lane) & 1 and row_of[lane] >= 0:
                 _store_lane(
                     lane, row_of[lane], zc, zs, np.int64(state[CYCLES, lane]),
                     np.int64(state[UPDATES, lane]), np.int64(state[MOVES, lane]), zc_out,
@@ -152,6 +150,19 @@ def solve_cyclic_lanes(
                 row_of[lane] = -1
                 state[LIVE, lane] = 0.0
                 live -= 1
+        # Give the idle lanes the next rows that need a cycle. In iCCD only when the live
+        # lanes' next pass has window 1, a new row's first: then every lane's window is the
+        # same in every pass, whereas a lane out of phase would idle under its mask for the
+        # rest of each longer pass (about half of every lane's time). Waiting costs a lane at
+        # most one round of n passes per row.
+        in_phase = True
+        if iccd and live > 0:
+            for lane in range(LANES):
+                if row_of[lane] >= 0 and state[WINDOW, lane] != 1.0:
+                    in_phase = False
+        for lane in range(LANES):
+            if row_of[lane] >= 0 or not in_phase:
+                continue
             if next_row < rows:
                 # The round rebuilds the lane from joint 0 (renormalising every joint) and
                 # tests the start against the limit, as cyclic_kernel does.
