@@ -322,7 +322,12 @@ class Switch:
 
 
 def _spawn(command: list[str], directory: Path) -> subprocess.Popen[bytes]:
-    """Start ``command`` detached, its output into the log, ``chain_env`` importable."""
+    """Start ``command`` detached, its output into the log, this ``chain_env`` importable.
+
+    It runs in the package's parent directory: ``python -m`` puts its working directory first
+    on ``sys.path``, so a caller's directory that holds another ``chain_env`` (a clone of the
+    project beside an installed one) would have it compile that one and mark another cache.
+    """
     environment = dict(os.environ)
     path = environment.get("PYTHONPATH")
     root = str(_PACKAGE.parent)
@@ -334,6 +339,7 @@ def _spawn(command: list[str], directory: Path) -> subprocess.Popen[bytes]:
             stdout=log,
             stderr=subprocess.STDOUT,
             env=environment,
+            cwd=root,
             # Its own session: a Ctrl-C of this program does not stop it halfway; it finishes
             # filling the cache for the next process.
             start_new_session=True,

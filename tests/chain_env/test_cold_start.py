@@ -231,3 +231,18 @@ def test_a_stale_marker_makes_every_env_kernel_compile_again(monkeypatch):
     for kernel in (_step.step_single, _step.step_batch, _moves.advance, _libm.sincos):
         assert any(d is kernel for d in flushed), kernel
     assert len(flushed) == len(every)
+
+
+@pytest.mark.subprocess
+def test_the_compiler_imports_this_chain_env_whatever_the_callers_directory(monkeypatch, tmp_path):
+    # python -m puts the working directory first on sys.path: a directory holding another
+    # chain_env (a clone beside the installed package) must not be the one compiled.
+    decoy = tmp_path / "elsewhere"
+    (decoy / "chain_env").mkdir(parents=True)
+    (decoy / "chain_env" / "__init__.py").write_text("raise ImportError('the decoy')\n")
+    monkeypatch.chdir(decoy)
+    probe = [sys.executable, "-c", "import chain_env; print(chain_env.__file__)"]
+    process = _switch._spawn(probe, tmp_path)
+    assert process.wait(timeout=60) == 0
+    log = (tmp_path / _switch.LOG).read_text()
+    assert str(Path(_switch.__file__).resolve().parent / "__init__.py") in log
