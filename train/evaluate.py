@@ -50,6 +50,7 @@ from chain_env.kinematics import validate_count
 from train.config import Args, StartName, read_run_args
 from train.eval_table import EVAL_COLUMNS, EVAL_CSV, EVAL_TABLE, eval_row
 from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy, load_policy
+from train.shared import LEARNED_SUBDIR
 
 __all__ = [
     "EPISODES_CSV",
@@ -242,15 +243,14 @@ def evaluate_run(
     # The run's own statistics, by the path its config names (normalised runs only).
     normalized = args.normalize or args.normalize_reward
     policy: Any
-    if args.features == "shared" and args.action_mode == "cyclic":
+    policy_path = _policy_path(directory, args)
+    if policy_path.name == LEARNED_SUBDIR:
         # The exported actor: the same weights, no unpickling, a compiled forward pass.
         from baselines.learned import load_learned
 
-        policy = load_learned(args.max_step_deg, directory / "learned")
+        policy = load_learned(args.max_step_deg, policy_path)
     else:
-        policy = load_policy(
-            directory / MODEL_FILE, directory / VECNORM_FILE if normalized else None
-        )
+        policy = load_policy(policy_path, directory / VECNORM_FILE if normalized else None)
     rows: list[dict[str, Any]] = []
     table: list[dict[str, Any]] = []
     for n in args.eval_sizes:
@@ -273,6 +273,13 @@ def evaluate_run(
         table += [{"n_links": n, **summary} for summary in summarize_by_policy(block)]
     _write_tables(directory, rows, table, args, eval_seed, eval_start)
     return table
+
+
+def _policy_path(directory: Path, args: Args) -> Path:
+    """What a run's evaluation loads: the exported actor of a shared cyclic run, else the model."""
+    if args.features == "shared" and args.action_mode == "cyclic":
+        return directory / LEARNED_SUBDIR
+    return directory / MODEL_FILE
 
 
 def _write_tables(
@@ -356,11 +363,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train evaluate") 
         except ValueError as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
-        policy_file = (
-            directory / "learned"
-            if run_args.features == "shared" and run_args.action_mode == "cyclic"
-            else directory / MODEL_FILE
-        )
+        policy_file = _policy_path(directory, run_args)
         if not policy_file.exists():
             print(
                 f"{prog}: error: {str(policy_file)!r} is missing: not a trained run",
