@@ -1,10 +1,10 @@
 """Compiled CCD and iCCD kernels (numba): an amortised O(1) update per cycle.
 
 One kernel, :func:`cyclic_kernel`, runs both joint schedules (``docs/semantics.md``, "A
-cycle" and "Joint schedules"); :func:`run_cyclic` is its typed Python front end, and
-:func:`solve_cyclic_rows` runs the rows of a batch two at a time with the same cycle
-(:func:`_cycle`), so that one row's dependency chain fills the other's wait. The cycle is the
-contract's, computed without a transcendental function:
+cycle" and "Joint schedules"); :func:`run_cyclic` is its typed Python front end and
+:func:`solve_cyclic` the one-solve call of ``solve`` (``solve_batch`` runs the same operations
+on many rows side by side: :mod:`baselines.lanes`). The cycle is the contract's, computed
+without a transcendental function:
 
 * Joint rotations are kept as unit complex numbers ``z_i = (cos q_i, sin q_i)``; the absolute
   rotation of link ``i`` is ``z_0 z_1 ... z_i``.
@@ -25,11 +25,6 @@ The cost model of the paper (``position_updates = sum (n - i)`` over cycles) is 
 the kernel itself does about the same work for every cycle whatever ``i``. The schedules are
 inlined (``chain_env.schedules`` is the definition; a test ties the two through the optional
 joint trace).
-
-The module runs past the house limit of 600 lines (up to 800) on purpose: the two-row loop of
-:func:`solve_cyclic_rows` writes each slot's step out in full, since folded into one inlined
-helper that takes every array numba keeps a reference-count update per array per cycle (five
-times slower), and the one-row and two-row kernels must sit beside the cycle they inline.
 """
 
 from __future__ import annotations
@@ -53,7 +48,6 @@ __all__ = [
     "pairwise_sum",
     "run_cyclic",
     "solve_cyclic",
-    "solve_cyclic_rows",
 ]
 
 IntArray = npt.NDArray[np.int64]
@@ -301,247 +295,6 @@ def solve_cyclic(
         end, work,
     )  # fmt: skip
     return cycles, position_updates, moves
-
-
-# A row's place in the two-row loop of :func:`solve_cyclic_rows`: (row, end x, end y, target x,
-# target y, next joint, lowest joint of the pass, iCCD window, lowest joint moved since the last
-# rebuild, cycles, position updates, joint moves). Row -1: the slot is empty.
-_Slot = tuple[int, float, float, float, float, int, int, int, int, int, int, int]
-# The settings of every row: (cos_step, sin_step, clamp, cos_step**2, limit_sq, max_cycles, iccd).
-_Settings = tuple[float, float, bool, float, float, int, bool]
-
-
-@numba.njit(cache=True)
-def _store_row(
-    row: int,
-    zc: FloatArray,
-    zs: FloatArray,
-    counts: tuple[int, int, int],
-    zc_out: FloatArray,
-    zs_out: FloatArray,
-    cycles_out: IntArray,
-    updates_out: IntArray,
-    moves_out: IntArray,
-) -> None:
-    """Write a finished row's joints and counters (cycles, position updates, joint moves)."""
-    # A loop, not a slice assignment: that compiles numba's shape-mismatch message (string
-    # formatting, seconds of a cold start).
-    for j in range(zc.shape[0]):
-        zc_out[row, j] = zc[j]
-        zs_out[row, j] = zs[j]
-    cycles_out[row], updates_out[row], moves_out[row] = counts
-
-
-@numba.njit(cache=True)
-def _take_row(
-    slot: _Slot,
-    row: int,
-    stride: int,
-    lengths: FloatArray,
-    q0: FloatArray,
-    targets: FloatArray,
-    settings: _Settings,
-    zc: FloatArray,
-    zs: FloatArray,
-    ac: FloatArray,
-    a_s: FloatArray,
-    px: FloatArray,
-    py: FloatArray,
-    zc_out: FloatArray,
-    zs_out: FloatArray,
-    cycles_out: IntArray,
-    updates_out: IntArray,
-    moves_out: IntArray,
-) -> tuple[_Slot, int]:
-    """Store the slot's finished row (if any) and start the next row that needs a cycle.
-
-    The next row is the first of ``row, row + stride, ...`` that needs one: a row within the
-    limit at its start (or with a cap of 0) is finished on the spot, as :func:`cyclic_kernel`
-    finishes it. Returns the slot (row -1: none left) and the row after.
-    """
-    if slot[0] >= 0:
-        counts = (slot[9], slot[10], slot[11])
-        _store_row(slot[0], zc, zs, counts, zc_out, zs_out, cycles_out, updates_out, moves_out)
-    _, _, _, _, limit_sq, max_cycles, iccd = settings
-    n = lengths.shape[0]
-    while row < targets.shape[0]:
-        for j in range(n):
-            zc[j] = math.cos(q0[row, j])
-            zs[j] = math.sin(q0[row, j])
-        _rebuild(lengths, zc, zs, ac, a_s, px, py, np.int64(0))
-        ex = px[n]
-        ey = py[n]
-        tx = targets[row, 0]
-        ty = targets[row, 1]
-        dx = ex - tx
-        dy = ey - ty
-        if dx * dx + dy * dy < limit_sq or max_cycles <= 0:
-            none = np.int64(0)
-            counts = (none, none, none)
-            _store_row(row, zc, zs, counts, zc_out, zs_out, cycles_out, updates_out, moves_out)
-            row += stride
-            continue
-        window = n if not iccd else 1
-        lowest = n - min(window, max_cycles)
-        return (row, ex, ey, tx, ty, n - 1, lowest, window, n, 0, 0, 0), row + stride
-    return (-1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, n, 0, 0, 0), row
-
-
-@numba.njit(inline="always")
-def _slot_cycle(
-    slot: _Slot,
-    px: FloatArray,
-    py: FloatArray,
-    zc: FloatArray,
-    zs: FloatArray,
-    settings: _Settings,
-    n: int,
-) -> tuple[_Slot, bool, bool]:
-    """One cycle of the slot's row, as :func:`cyclic_kernel` runs it.
-
-    Returns the slot, whether the row reached the target and whether it must turn (reached, or
-    at the end of its pass: :func:`_next_pass`). The turn is a separate, called function:
-    with its branches inlined here, numba kept a reference count update per array per cycle
-    (about 5x slower).
-    """
-    row, ex, ey, tx, ty, i, lowest, window, dirty, cycles, updates, moves = slot
-    cos_step, sin_step, clamp, cos_sq, limit_sq, _, _ = settings
-    ex, ey, moved = _cycle(i, ex, ey, tx, ty, px, py, zc, zs, cos_step, sin_step, clamp, cos_sq)
-    if moved:
-        dirty = i
-        moves += 1
-    cycles += 1
-    updates += n - i
-    dx = ex - tx
-    dy = ey - ty
-    reached = dx * dx + dy * dy < limit_sq
-    slot = (row, ex, ey, tx, ty, i - 1, lowest, window, dirty, cycles, updates, moves)
-    return slot, reached, reached or i == lowest
-
-
-@numba.njit(inline="always")
-def _next_pass(
-    slot: _Slot,
-    reached: bool,
-    lengths: FloatArray,
-    zc: FloatArray,
-    zs: FloatArray,
-    ac: FloatArray,
-    a_s: FloatArray,
-    px: FloatArray,
-    py: FloatArray,
-    settings: _Settings,
-) -> tuple[_Slot, bool]:
-    """The turn :func:`_slot_cycle` asked for, unless the row is done: its next pass.
-
-    The pass starts as :func:`cyclic_kernel` starts it. Returns the slot and whether the row
-    goes on (``False``: it reached the target or the cap, for :func:`_take_row`).
-    """
-    row, ex, ey, tx, ty, _, lowest, window, dirty, cycles, updates, moves = slot
-    if reached:
-        return slot, False
-    _, _, _, _, _, max_cycles, iccd = settings
-    n = lengths.shape[0]
-    if iccd:
-        window = window + 1 if window < n else 1
-    if cycles >= max_cycles:
-        return slot, False
-    if dirty < n:
-        _rebuild(lengths, zc, zs, ac, a_s, px, py, dirty)
-        ex = px[n]
-        ey = py[n]
-        dirty = n
-    lowest = n - min(window, max_cycles - cycles)
-    return (row, ex, ey, tx, ty, n - 1, lowest, window, dirty, cycles, updates, moves), True
-
-
-@numba.njit(cache=True)
-def solve_cyclic_rows(
-    lengths: FloatArray,
-    q0: FloatArray,
-    targets: FloatArray,
-    cos_step: float,
-    sin_step: float,
-    clamp: bool,
-    limit_sq: float,
-    max_cycles: int,
-    iccd: bool,
-    zc_out: FloatArray,
-    zs_out: FloatArray,
-    cycles_out: IntArray,
-    updates_out: IntArray,
-    moves_out: IntArray,
-    first: int,
-    stride: int,
-) -> None:
-    """:func:`solve_cyclic` on the rows ``first, first + stride, ...``, two at a time.
-
-    Two rows advance in turn, one cycle each, so that the CPU overlaps their dependency chains
-    (a row's cycle waits on its previous cycle's end point); a finished row's slot takes the
-    next row. Each row does :func:`cyclic_kernel`'s operations in its order, so row ``k`` is bit
-    for bit ``solve_cyclic(lengths, q0[k], *targets[k], ...)``.
-
-    Args:
-        lengths: Link lengths, shape ``(n,)``.
-        q0: Start angles, shape ``(N, n)``.
-        targets: Shape ``(N, 2)``.
-        cos_step: ``cos(max_step)``.
-        sin_step: ``sin(max_step)``.
-        clamp: ``max_step < pi``.
-        limit_sq: ``error_limit ** 2``.
-        max_cycles: The cycle cap.
-        iccd: Which schedule.
-        zc_out: Shape ``(N, n)``; row ``k`` receives the final ``cos q``.
-        zs_out: Shape ``(N, n)``; the final ``sin q``.
-        cycles_out: Shape ``(N,)``; cycles run.
-        updates_out: Shape ``(N,)``; position updates.
-        moves_out: Shape ``(N,)``; joint moves.
-        first: The first row.
-        stride: The step between rows.
-    """
-    n = lengths.shape[0]
-    settings = (cos_step, sin_step, clamp, cos_step * cos_step, limit_sq, max_cycles, iccd)
-    # Each slot's own joints, absolute rotations and positions (see _rebuild).
-    zc_a, zs_a, ac_a, as_a = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    px_a, py_a = np.zeros(n + 1), np.zeros(n + 1)
-    zc_b, zs_b, ac_b, as_b = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    px_b, py_b = np.zeros(n + 1), np.zeros(n + 1)
-    # np.int64, not literal ints: numba compiles a callee again for each literal argument type.
-    zero = np.int64(0)
-    empty = (np.int64(-1), 0.0, 0.0, 0.0, 0.0, zero, zero, zero, n, zero, zero, zero)
-    slot_a, row = _take_row(
-        empty, first, stride, lengths, q0, targets, settings, zc_a, zs_a, ac_a, as_a, px_a, py_a,
-        zc_out, zs_out, cycles_out, updates_out, moves_out,
-    )  # fmt: skip
-    slot_b, row = _take_row(
-        empty, row, stride, lengths, q0, targets, settings, zc_b, zs_b, ac_b, as_b, px_b, py_b,
-        zc_out, zs_out, cycles_out, updates_out, moves_out,
-    )  # fmt: skip
-    # The two slots' steps are written out: folded into one inlined helper that takes every
-    # array, they cost a reference count update per array per cycle (see _slot_cycle).
-    while slot_a[0] >= 0 or slot_b[0] >= 0:
-        if slot_a[0] >= 0:
-            slot_a, reached, turn = _slot_cycle(slot_a, px_a, py_a, zc_a, zs_a, settings, n)
-            if turn:
-                slot_a, more = _next_pass(
-                    slot_a, reached, lengths, zc_a, zs_a, ac_a, as_a, px_a, py_a, settings
-                )
-                if not more:
-                    slot_a, row = _take_row(
-                        slot_a, row, stride, lengths, q0, targets, settings, zc_a, zs_a, ac_a,
-                        as_a, px_a, py_a, zc_out, zs_out, cycles_out, updates_out, moves_out,
-                    )  # fmt: skip
-        if slot_b[0] >= 0:
-            slot_b, reached, turn = _slot_cycle(slot_b, px_b, py_b, zc_b, zs_b, settings, n)
-            if turn:
-                slot_b, more = _next_pass(
-                    slot_b, reached, lengths, zc_b, zs_b, ac_b, as_b, px_b, py_b, settings
-                )
-                if not more:
-                    slot_b, row = _take_row(
-                        slot_b, row, stride, lengths, q0, targets, settings, zc_b, zs_b, ac_b,
-                        as_b, px_b, py_b, zc_out, zs_out, cycles_out, updates_out, moves_out,
-                    )  # fmt: skip
 
 
 @numba.njit(cache=True)

@@ -123,8 +123,26 @@ def solve_cyclic_lanes(
     """``solve_cyclic`` on the rows ``first, first + stride, ...``, :data:`LANES` at a time.
 
     Row ``k`` is bit for bit ``solve_cyclic(lengths, q0[k], *targets[k], ...)`` (the module
-    docstring says why). Arguments as :func:`baselines.kernels.solve_cyclic_rows`, and
-    ``work``, :func:`lane_work` of ``n`` (overwritten).
+    docstring says why).
+
+    Args:
+        lengths: Link lengths, shape ``(n,)``.
+        q0: Start angles, shape ``(rows, n)``.
+        targets: Shape ``(rows, 2)``.
+        cos_step: ``cos(max_step)``.
+        sin_step: ``sin(max_step)``.
+        clamp: ``max_step < pi``.
+        limit_sq: ``error_limit ** 2``.
+        max_cycles: The cycle cap.
+        iccd: Which schedule.
+        zc_out: Receives each row's final ``cos q``, shape ``(rows, n)``.
+        zs_out: Its ``sin q``.
+        cycles_out: Each row's cycles, shape ``(rows,)``.
+        updates_out: Its position updates.
+        moves_out: Its joint moves.
+        first: The first row of this call.
+        stride: The step between its rows (one call per thread).
+        work: :func:`lane_work` of ``n`` (overwritten).
     """
     n = lengths.shape[0]
     rows = targets.shape[0]

@@ -10,15 +10,12 @@ and 10 degrees by default) are solved from the straight chain, for CCD and iCCD,
   as a user pays it: validation, the compiled call and the :class:`~baselines.BatchResult`
   (not its lazy shape metrics);
 * ``solve_batch w=1``: the same on one thread (the lane kernel's own gain per thread);
-* ``two-row w=1``: the kernel ``solve_batch`` used before the lanes,
-  :func:`baselines.kernels.solve_cyclic_rows` (two rows interleaved), in one compiled call on
-  one thread, without validation or the result (so a little flattered against the batch);
 * ``solve loop``: :func:`baselines.solve` called in a Python loop over the targets
   (``--loop-targets`` of them, since it is slow).
 
 Every figure is the best of ``--repeat`` timings, taken in turns so that a busy machine slows
 all of them alike; the ratios are ``solve_batch`` (all cores), ``solve_batch w=1`` (per
-thread) over ``trig loop`` and ``solve_batch w=1`` over ``two-row w=1``, and ``cores`` the CPU time
+thread) over ``trig loop``, and ``cores`` the CPU time
 per wall second that the best ``solve_batch`` timing got (the workers on an idle machine; less
 where other processes had the cores, and the ratio then understates the batch). The cycle
 totals of the two agree up to rounding on a rare cycle (the same algorithm). Compilation is
@@ -40,8 +37,6 @@ from bench_kernel import _drive, _trig_solve
 
 from baselines import solve, solve_batch
 from baselines.cores import available_cores
-from baselines.kernels import solve_cyclic_rows
-from chain_env.constants import DEFAULT_ERROR_LIMIT as LIMIT
 from chain_env.task import sample_targets
 
 
@@ -73,8 +68,6 @@ def main(argv: list[str] | None = None) -> None:
     targets = sample_targets(np.random.default_rng(args.seed), lengths, args.targets)
     step = math.radians(args.step)
     loop_targets = targets[: args.loop_targets]
-    readonly = np.ones(n)  # the lengths as solve_batch passes them (read-only)
-    readonly.flags.writeable = False
     workers = args.workers or available_cores()
 
     # Compile (or load numba's cache) before timing.
@@ -90,13 +83,12 @@ def main(argv: list[str] | None = None) -> None:
         "trig loop",
         "solve_batch",
         "solve_batch w=1",
-        "two-row w=1",
         f"solve loop ({len(loop_targets)})",
     )
     print(
         f"{'method':6} {'cycles':>10}  "
         + "  ".join(f"{h:>18}" for h in header)
-        + "   all/trig  w=1/trig  w=1/two-row  cores"
+        + "   all/trig  w=1/trig  cores"
     )
     for method in args.methods:
         iccd = method == "iccd"
@@ -110,16 +102,6 @@ def main(argv: list[str] | None = None) -> None:
                 result = solve_batch(m, n, targets, args.step, workers=threads)
             return int(result.cycles.sum())
 
-        def two_row(i: bool = iccd) -> int:
-            zc, zs = np.empty((len(targets), n)), np.empty((len(targets), n))
-            counts = [np.zeros(len(targets), dtype=np.int64) for _ in range(3)]
-            solve_cyclic_rows(
-                readonly, np.zeros((len(targets), n)), targets, math.cos(step), math.sin(step),
-                step < math.pi, LIMIT * LIMIT, 10000 * n, i, zc, zs, *counts, np.int64(0),
-                np.int64(1),
-            )  # fmt: skip
-            return int(counts[0].sum())
-
         def loop(m: str = method) -> int:
             return sum(solve(m, n, t, args.step).cycles for t in loop_targets)
 
@@ -127,12 +109,11 @@ def main(argv: list[str] | None = None) -> None:
             header[0]: lambda i=iccd: int(_drive(_trig_solve, lengths, targets, step, i)),
             header[1]: lambda: batch(workers),
             header[2]: lambda: batch(1),
-            header[3]: two_row,
-            header[4]: loop,
+            header[3]: loop,
         }
         for i in range(args.repeat):  # in turns, so that load on the machine hits all alike
             for name, run in runs.items():
-                if name == header[4] and i >= max(1, args.repeat // 2):
+                if name == header[3] and i >= max(1, args.repeat // 2):
                     continue  # the slow Python loop: fewer timings
                 wall, cpu, cycles[name] = timed(run)
                 if wall < best[name]:
@@ -146,7 +127,7 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"{method:6} {cycles[header[1]]:10d}  "
             + "  ".join(f"{rates[h]:13.2f} Mc/s" for h in header)
-            + f"   {ratio(1, 0):8.2f}  {ratio(2, 0):8.2f}  {ratio(2, 3):11.2f}"
+            + f"   {ratio(1, 0):8.2f}  {ratio(2, 0):8.2f}"
             + f"  {cores_used[header[1]]:5.2f}"
             + (f"  (cycle totals differ by {spread})" if spread else "")
         )

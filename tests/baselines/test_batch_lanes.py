@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from baselines import lane_ir, lanes, solve, solve_batch
-from baselines.kernels import solve_cyclic_rows
+from baselines.kernels import cyclic_work, solve_cyclic
 from baselines.lanes import LANES, lane_work, solve_cyclic_lanes
 from chain_env.task import sample_targets
 
@@ -69,7 +69,7 @@ def test_small_caps_and_fewer_rows_than_lanes(method: str, cap: int) -> None:
 
 
 @pytest.mark.parametrize("iccd", [False, True])
-def test_lanes_equal_the_two_row_kernel_on_every_stride(iccd: bool) -> None:
+def test_lanes_on_every_stride_equal_the_one_row_kernel(iccd: bool) -> None:
     n, rows = 9, 5 * LANES + 3
     rng = np.random.default_rng(3)
     lengths = np.ones(n)
@@ -77,21 +77,22 @@ def test_lanes_equal_the_two_row_kernel_on_every_stride(iccd: bool) -> None:
     q0 = rng.uniform(-3.0, 3.0, (rows, n))
     targets = rng.uniform(-8.0, 8.0, (rows, 2))
     step = math.radians(12.0)
-    outs = []
-    for kernel in (solve_cyclic_rows, solve_cyclic_lanes):
-        zc, zs = np.zeros((rows, n)), np.zeros((rows, n))
-        counts = [np.zeros(rows, np.int64) for _ in range(3)]
-        for first in range(3):
-            args = (
-                lengths, q0, targets, math.cos(step), math.sin(step), True, 1e-6, 700, iccd,
-                zc, zs, *counts, np.int64(first), np.int64(3),
-            )  # fmt: skip
-            if kernel is solve_cyclic_lanes:
-                args = (*args, lane_work(n))
-            kernel(*args)
-        outs.append((zc, zs, *counts))
-    for a, b in zip(*outs, strict=True):
-        assert np.array_equal(a, b)
+    settings = (math.cos(step), math.sin(step), True, 1e-6, 700, iccd)
+    zc, zs = np.zeros((rows, n)), np.zeros((rows, n))
+    counts = [np.zeros(rows, np.int64) for _ in range(3)]
+    for first in range(3):  # three threads' calls: rows first, first + 3, ...
+        solve_cyclic_lanes(
+            lengths, q0, targets, *settings, zc, zs, *counts, np.int64(first), np.int64(3),
+            lane_work(n),
+        )  # fmt: skip
+    for k in range(rows):
+        one_c, one_s = np.empty(n), np.empty(n)
+        expected = solve_cyclic(
+            lengths, q0[k], targets[k, 0], targets[k, 1], *settings, one_c, one_s,
+            np.empty(0, dtype=np.int64), np.empty(2), cyclic_work(n),
+        )  # fmt: skip
+        assert tuple(int(c[k]) for c in counts) == expected, k
+        assert np.array_equal(zc[k], one_c) and np.array_equal(zs[k], one_s), k
 
 
 def test_lanes_cache_key_follows_the_emitted_ir() -> None:
