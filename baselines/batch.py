@@ -51,13 +51,10 @@ from baselines.kernels import end_errors
 from baselines.lanes import lane_work, solve_cyclic_lanes
 from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
 from baselines.solve import (
-    _chain_of,
     _check_method,
-    _finite_rows,
-    _real_rows,
-    _rows_text,
     _solve_sequence,
 )
+from baselines.solve_inputs import chain_of, finite_rows, real_rows, rows_text
 from chain_env.arrays import short_repr
 from chain_env.constants import DEFAULT_ERROR_LIMIT, MAX_ARRAY_BYTES
 from chain_env.kinematics import FloatArray
@@ -259,13 +256,13 @@ class BatchResult:
 
 
 def _check_targets(targets: object) -> FloatArray:
-    points = _real_rows(targets, "targets", "an (N, 2) array of points")
+    points = real_rows(targets, "targets", "an (N, 2) array of points")
     if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 1:
         raise ValueError(
             f"targets must have shape (N, 2) with N >= 1, got shape {points.shape}"
             + (" (one target: use solve, or targets[None])" if points.shape == (2,) else "")
         )
-    _finite_rows(points, "targets")
+    finite_rows(points, "targets")
     return np.ascontiguousarray(points)
 
 
@@ -273,7 +270,7 @@ def _check_starts(q0: object, rows: int, n: int) -> FloatArray:
     """Start angles of every row, shape ``(rows, n)`` (C-contiguous, a fresh array)."""
     if q0 is None:
         return np.zeros((rows, n))
-    starts = _real_rows(q0, "q0", f"({n},) or ({rows}, {n}) angles")
+    starts = real_rows(q0, "q0", f"({n},) or ({rows}, {n}) angles")
     if starts.shape == (n,):
         if not np.isfinite(starts).all():
             raise ValueError(f"q0 must be finite, got {short_repr(starts.tolist())}")
@@ -285,7 +282,7 @@ def _check_starts(q0: object, rows: int, n: int) -> FloatArray:
             f"q0 must have shape ({n},) (one start) or ({rows}, {n}) (one per target), got "
             f"shape {starts.shape}"
         )
-    _finite_rows(starts, "q0", show=False)
+    finite_rows(starts, "q0", show=False)
     return np.ascontiguousarray(starts)
 
 
@@ -309,7 +306,7 @@ def _check_memory(rows: int, n: int, compiled: bool) -> None:
         )
 
 
-def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
+def warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
     # The test of chain_env.task.check_reachable, on every row at once.
     r_min, r_max = reach_limits(lengths)
     radius = np.hypot(points[:, 0], points[:, 1])
@@ -318,7 +315,7 @@ def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
     )
     if outside.size:
         warnings.warn(
-            f"{outside.size} of {points.shape[0]} targets (row(s) {_rows_text(outside)}) are "
+            f"{outside.size} of {points.shape[0]} targets (row(s) {rows_text(outside)}) are "
             f"outside the reachable region {r_min:g} <= |t| <= {r_max:g}; solving anyway: they "
             "are reported as not reached unless the end point gets within error_limit",
             stacklevel=3,
@@ -489,13 +486,13 @@ def solve_batch(
         raise ValueError("n_links and max_step_deg are required")
     name = _check_method(method)
     # The validated chain and kernel constants of solve itself.
-    chain = _chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, None)
+    chain = chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, None)
     lengths = chain.lengths
     points = _check_targets(targets)
     _check_memory(points.shape[0], lengths.shape[0], name in COMPILED_METHODS)
     starts = _check_starts(q0, points.shape[0], lengths.shape[0])
     threads = check_workers(workers)
-    _warn_unreachable(points, lengths)
+    warn_unreachable(points, lengths)
     if name in COMPILED_METHODS:
         return _solve_cyclic(
             name, lengths, chain.kernel_constants, starts, points, chain.error_limit, chain.cap,

@@ -35,10 +35,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
 import numpy.typing as npt
 
+from baselines.learned_forward import LOG_SCALE, forward_rows
 from baselines.learned_settings import (
     FEATURES_VERSION,
     LearnedSettings,
@@ -48,14 +48,6 @@ from baselines.learned_settings import (
 from chain_env.constants import DEFAULT_ERROR_LIMIT, MAX_STEP_DEG_LIMIT, MIN_STEP_DEG
 from chain_env.kinematics import validate_positive
 from chain_env.observation import (
-    COS_BLOCK,
-    END,
-    FINE,
-    OFFSET,
-    SIN_BLOCK,
-    TARGET,
-    TASK_BLOCK,
-    TASK_ROWS,
     ObservationLayout,
 )
 
@@ -84,7 +76,6 @@ SETTINGS_FILE = "cyclic_shared.json"
 """The policy's settings (:class:`LearnedSettings`) and how it was made."""
 N_CYCLIC_FEATURES = 11
 """Inputs of the shared network (:func:`cyclic_joint_features`, without the CCD action)."""
-_LOG_SCALE = 5.0  # natural logs of lengths over the error limit span about -5..10 here
 
 
 def cyclic_joint_features(
@@ -133,7 +124,7 @@ def cyclic_joint_features(
     ccd_action = phi / max_step
     tiny = 1e-12
     eps_over_l = error_limit / n
-    log_error = torch.log(torch.clamp(error / eps_over_l, min=tiny)) / _LOG_SCALE
+    log_error = torch.log(torch.clamp(error / eps_over_l, min=tiny)) / LOG_SCALE
     step_ratio = torch.log(torch.clamp(lever * max_step, min=tiny) / torch.clamp(error, min=tiny))
     place = joint.to(obs.dtype) / max(n - 1, 1)
     features = torch.stack(
@@ -147,106 +138,12 @@ def cyclic_joint_features(
             reach,
             error,
             log_error,
-            torch.clamp(step_ratio / _LOG_SCALE, -2.0, 2.0),
+            torch.clamp(step_ratio / LOG_SCALE, -2.0, 2.0),
             torch.linalg.vector_norm(fine, dim=1) / math.sqrt(2.0),
         ),
         dim=1,
     )
     return ccd_action[:, None], features
-
-
-@numba.njit(cache=True)
-def _forward_rows(
-    obs: npt.NDArray[np.float32],
-    params: npt.NDArray[np.float64],
-    sizes: npt.NDArray[np.int64],
-    relu: bool,
-    max_step: float,
-    error_limit: float,
-    n: int,
-) -> npt.NDArray[np.float64]:
-    """The actor's mean action for each row of ``obs``, in float64 (compiled).
-
-    ``params`` holds every layer's weight (row-major ``(out, in)``, as torch stores it) then its
-    bias; ``sizes`` the layer widths from :data:`N_CYCLIC_FEATURES` to the head's 1; ``n`` the
-    chain's joints (the rows are :mod:`chain_env.observation`'s). The features are
-    :func:`cyclic_joint_features`' (a test ties the two).
-    """
-    batch = obs.shape[0]
-    task = TASK_BLOCK * n
-    hot = task + TASK_ROWS
-    angle = hot + n  # cos, sin of CCD's angle
-    width = 0
-    for k in range(sizes.shape[0]):
-        width = max(width, sizes[k])
-    x = np.empty(width)
-    y = np.empty(width)
-    out = np.empty(batch)
-    for r in range(batch):
-        row = obs[r]
-        joint = 0
-        best = row[hot]
-        for i in range(1, n):
-            if row[hot + i] > best:
-                best = row[hot + i]
-                joint = i
-        # p_j from the observed (cos q_i, sin q_i) as unit complex numbers: their running
-        # product is the links' absolute direction, with no transcendental function.
-        zc, zs = 1.0, 0.0
-        px = 0.0
-        py = 0.0
-        for i in range(joint):
-            c, s = float(row[COS_BLOCK * n + i]), float(row[SIN_BLOCK * n + i])
-            norm = math.sqrt(c * c + s * s)
-            if norm > 0.0:
-                c, s = c / norm, s / norm
-            else:
-                c, s = 1.0, 0.0
-            zc, zs = zc * c - zs * s, zc * s + zs * c
-            px += zc
-            py += zs
-        px /= n
-        py /= n
-        ux, uy = row[task + END] - px, row[task + END + 1] - py
-        wx, wy = row[task + TARGET] - px, row[task + TARGET + 1] - py
-        lever = math.sqrt(ux * ux + uy * uy)
-        reach = math.sqrt(wx * wx + wy * wy)
-        ox, oy = float(row[task + OFFSET]), float(row[task + OFFSET + 1])
-        error = math.sqrt(ox * ox + oy * oy)
-        fx, fy = float(row[task + FINE]), float(row[task + FINE + 1])
-        ccd_cos, ccd_sin = float(row[angle]), float(row[angle + 1])
-        phi = math.atan2(ccd_sin, ccd_cos)
-        ccd = phi / max_step
-        tiny = 1e-12
-        x[0] = min(max(ccd, -1.0), 1.0)
-        x[1] = phi / math.pi
-        x[2] = ccd_cos
-        x[3] = ccd_sin
-        x[4] = joint / max(n - 1, 1)
-        x[5] = lever
-        x[6] = reach
-        x[7] = error
-        x[8] = math.log(max(error / (error_limit / n), tiny)) / _LOG_SCALE
-        ratio = math.log(max(lever * max_step, tiny) / max(error, tiny)) / _LOG_SCALE
-        x[9] = min(max(ratio, -2.0), 2.0)
-        x[10] = math.sqrt(fx * fx + fy * fy) / math.sqrt(2.0)
-        at = 0
-        layers = sizes.shape[0] - 1
-        for k in range(layers):
-            fan_in, fan_out = sizes[k], sizes[k + 1]
-            bias = at + fan_in * fan_out
-            for o in range(fan_out):
-                acc = params[bias + o]
-                for i in range(fan_in):
-                    acc += params[at + o * fan_in + i] * x[i]
-                if k < layers - 1:
-                    acc = max(acc, 0.0) if relu else math.tanh(acc)
-                y[o] = acc
-            at = bias + fan_out
-            for o in range(fan_out):
-                x[o] = y[o]
-        out[r] = ccd * (1.0 + min(max(x[0], -1.0), 1.0))
-    return out
 
 
 def build_mlp(sizes: Sequence[int], activation: str | type) -> Any:
@@ -377,7 +274,7 @@ class LearnedPolicy:
             raise ValueError(f"observation must be 1-D or 2-D, got shape {obs.shape}")
         n = ObservationLayout.from_size(batch.shape[1], cyclic=True).n_links
         self.settings.check(n, self.max_step_deg)
-        mean = _forward_rows(
+        mean = forward_rows(
             batch,
             self._params,
             self._sizes,
