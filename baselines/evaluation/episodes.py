@@ -44,6 +44,8 @@ from baselines.evaluation.episode_loop import (
     StepHook,
     run_groups,
 )
+from baselines.evaluation.episode_split import split_label
+from baselines.evaluation.paired import capped_cycles
 from baselines.evaluation.table import Table
 from chain_env.kinematics import validate_count
 
@@ -92,12 +94,15 @@ class EpisodeRow:
     The runners return rows as dicts of these keys (:data:`EPISODE_COLUMNS`);
     ``EpisodeRow(**row)`` is one for :data:`EPISODES`, the file's table. ``episode_return``
     is ``nan`` where the episode was solved as a batch (``nlink-train``'s CCD and iCCD rows,
-    :mod:`train.evaluate`), which keeps no per-cycle error to sum the rewards of.
+    :mod:`train.evaluate`), which keeps no per-cycle error to sum the rewards of. ``split`` is
+    the split of the run's whole seed range (``validation``, ``test`` or ``custom``,
+    :func:`~baselines.evaluation.episode_split.split_label`).
     """
 
     policy: str
     episode: int
     seed: int
+    split: str
     success: bool
     cycles: int
     joint_updates: int
@@ -210,6 +215,7 @@ def episode_record(
     time_s: float,
     base: Any,
     target: Any = None,
+    split: str = "custom",
 ) -> dict[str, Any]:
     """The row of one finished episode (:data:`EPISODE_COLUMNS`).
 
@@ -224,12 +230,14 @@ def episode_record(
         base: The bare env of its settings (``n_links``, ``config``, ``action_mode``,
             ``schedule``, ``max_cycles``).
         target: The episode's target; default ``base.target`` (the env holding the episode).
+        split: The split of the run's seed range (:func:`split_label`).
     """
     target = base.target if target is None else target
     return {
         "policy": name,
         "episode": episode,
         "seed": seed,
+        "split": split,
         "success": bool(info["is_success"]),
         "cycles": int(info["cycles"]),
         "joint_updates": int(info["joint_updates"]),
@@ -308,12 +316,13 @@ def run_episodes(
         base = env.unwrapped
         rows: list[dict[str, Any]] = []
         emit = rows.append if sink is None else sink
+        split = split_label(seed, episodes)
         for episode in range(episodes):
 
             def on_end(
                 k: int, info: Mapping[str, Any], total: float, elapsed: float, e: int = episode
             ) -> None:
-                emit(episode_record(label, e, seed + e, info, total, elapsed, base))
+                emit(episode_record(label, e, seed + e, info, total, elapsed, base, split=split))
 
             watch = None if observer is None else _watch(observer, [env], episode)
             stepper = EnvStepper(env, agent, seed + episode)
@@ -401,6 +410,7 @@ def run_episodes_lockstep(
     seed = validate_count("seed", seed, minimum=0)
     kwargs = _env_kwargs(env_kwargs, max_cycles)
     envs = [gymnasium.make(ENV_ID, **kwargs) for _ in range(min(episodes, LOCKSTEP_BATCH))]
+    split = split_label(seed, episodes)
     try:
         bases = [env.unwrapped for env in envs]
         rows: list[dict[str, Any]] = []
@@ -417,7 +427,10 @@ def run_episodes_lockstep(
                 order: _InOrder = order,
             ) -> None:
                 e = first + k
-                order.add(e, episode_record(name, e, seed + e, info, total, elapsed, bases[k]))
+                record = episode_record(
+                    name, e, seed + e, info, total, elapsed, bases[k], split=split
+                )
+                order.add(e, record)
 
             watch = None if observer is None else _watch(observer, batch, first)
             stepper = EnvListStepper(batch, policy, seed + first)
@@ -449,15 +462,19 @@ def percentile(values: Sequence[float], q: float) -> float:
 class Tally:
     """One policy's summary (:data:`SUMMARY_COLUMNS`) gathered from its rows one at a time.
 
-    Only three numbers of an episode are kept (its cycles if it succeeded, its joint updates,
-    its final error), in compact arrays: a run's rows can be streamed to disk and summarised
-    without holding them. :func:`summarize` is a tally of a list of rows.
+    Four numbers of an episode are kept (its cycles if it succeeded, its cycles with an
+    unreached episode at the cap, its joint updates, its final error), in compact arrays: a
+    run's rows can be streamed to disk and summarised without holding them. :func:`summarize`
+    is a tally of a list of rows; :attr:`capped` (in the order the rows came) is what
+    :mod:`baselines.evaluation.paired` pairs with CCD's.
     """
 
     def __init__(self) -> None:
         self.first: dict[str, Any] | None = None
         self.episodes = 0
         self._cycles = array("d")
+        self.capped = array("d")
+        """Cycles of every episode so far, an unreached one at its cap, in the rows' order."""
         self._updates = array("d")
         self._errors = array("d")
 
@@ -477,6 +494,7 @@ class Tally:
         self.episodes += 1
         if row["success"]:
             self._cycles.append(float(row["cycles"]))
+        self.capped.append(float(capped_cycles(row["cycles"], row["success"], row["max_cycles"])))
         self._updates.append(float(row["joint_updates"]))
         self._errors.append(float(row["final_error"]))
 
