@@ -26,7 +26,8 @@ study, which without it uses every available core (the paper's solves then run i
 process, as their times are measured one by one).
 
 ``nlink-eval policies`` runs the baseline policies (and, if given, an SB3 PPO model) through
-``gymnasium.make("NLinkChain-v0", ...)`` on the same seeded episodes
+``gymnasium.make("NLinkChain-v0", ...)`` on the same seeded episodes, the test split's unless
+``--split validation`` or ``--seed K`` says otherwise
 (:func:`baselines.evaluation.policy_eval.run_policies`). ``--ppo`` takes a run directory or its
 ``model.zip``; the run's ``config.json`` sets ``--n-links``, ``--max-step-deg``,
 ``--action-mode`` and ``--schedule`` (a flag that differs exits 2 before any episode).
@@ -50,6 +51,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from baselines.evaluation.episode_split import DEFAULT_SPLIT
 from baselines.evaluation.grid import DEFAULT_TARGETS, QUICK_TARGETS
 from baselines.evaluation.lock import refuse_symlink_loop
 from baselines.evaluation.policy_eval import (
@@ -67,6 +69,7 @@ from baselines.evaluation.runner import (
     run_paper,
 )
 from chain_env.constants import MAX_CYCLES_PER_LINK
+from chain_env.splits import SPLIT_NAMES, TEST, VALIDATION
 
 __all__ = ["build_parser", "main"]
 
@@ -325,9 +328,12 @@ def _add_policies_parser(subparsers: Any) -> None:
         description=(
             "Run CCDPolicy, ICCDPolicy (and the comparator policies that fit the action mode) "
             "and optionally an SB3 PPO model and the learned policy through "
-            "gymnasium.make('NLinkChain-v0') on the same episodes (reset(seed=SEED + e), "
-            "random targets), up to the cap. Writes DIR/policies.csv (one row per policy and "
-            "episode) and DIR/policies.md, and with --animate DIR/animations/*.gif. With --ppo, "
+            "gymnasium.make('NLinkChain-v0') on the same episodes, by default the test split's "
+            f"(reset(seed={TEST.first_seed} + e), random targets; --split validation: "
+            f"{VALIDATION.first_seed} + e; --seed K: K + e), up to the cap, and pairs each with "
+            "CCD on the same episodes (median cycle ratio, share of episodes won, bootstrap "
+            "CIs). Writes DIR/policies.csv (one row per policy and episode, its split named) "
+            "and DIR/policies.md, and with --animate DIR/animations/*.gif. With --ppo, "
             "the run's config.json (beside the model) sets --n-links, --max-step-deg, "
             "--action-mode and --schedule: each may be left out, and one that differs from the "
             "run's is refused (exit 2) before any episode; without a config.json they are "
@@ -352,21 +358,35 @@ def _add_policies_parser(subparsers: Any) -> None:
         help=f"largest joint move per step [deg] ({required})",
     )
     parser.add_argument(
+        "--split",
+        choices=SPLIT_NAMES,
+        default=DEFAULT_SPLIT,
+        help=(
+            "the episodes: the held-out test split (what every reported number uses) or the "
+            "validation split (what choosing uses); docs/semantics.md, 'Evaluation protocol'"
+        ),
+    )
+    parser.add_argument(
         "--episodes",
         type=_int_at_least(1, MAX_EPISODES),
-        required=True,
+        default=None,
         metavar="E",
         help=(
-            f"episodes per policy, 1..{MAX_EPISODES} (each row is appended to policies.csv as "
-            "its episode ends; Ctrl-C keeps the finished ones)"
+            f"episodes per policy, 1..{MAX_EPISODES} (default: the split's, "
+            f"{TEST.default_episodes} test, {VALIDATION.default_episodes} validation; each "
+            "row is appended to policies.csv as its episode ends; Ctrl-C keeps the finished "
+            "ones)"
         ),
     )
     parser.add_argument(
         "--seed",
         type=_nonnegative_int,
-        required=True,
+        default=None,
         metavar="K",
-        help="episode e is reset(seed=K + e), the same episodes for every policy",
+        help=(
+            "episode e is reset(seed=K + e) instead of the split's (the same episodes for "
+            "every policy; labelled with the split holding them, else 'custom')"
+        ),
     )
     parser.add_argument(
         "--action-mode",
@@ -474,6 +494,7 @@ def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace)
                 args.max_step_deg,
                 args.episodes,
                 args.seed,
+                split=args.split,
                 action_mode=args.action_mode,
                 ppo=args.ppo,
                 ppo_schedule=args.schedule,
@@ -504,7 +525,9 @@ def _policies_command(parser: argparse.ArgumentParser, args: argparse.Namespace)
             file=sys.stderr,
         )
         return 1
-    print(f"{run.episodes} episodes\nresults: {run.csv_path}\nreport:  {run.md_path}")
+    first = run.summaries[0] if run.summaries else {}
+    where = f" of the {first['split']} split from seed {first['first_seed']}" if first else ""
+    print(f"{run.episodes} episodes{where}\nresults: {run.csv_path}\nreport:  {run.md_path}")
     if run.gifs:
         print(f"GIFs:    {len(run.gifs)} in {run.gifs['side_by_side'].parent}")
     return 0

@@ -34,13 +34,16 @@ import numpy as np
 
 __all__ = [
     "CONFIDENCE",
+    "NOTE",
     "PAIRED_COLUMNS",
+    "PAIRED_HEADERS",
     "PAIRED_RESAMPLES",
     "PAIRED_SEED",
     "REFERENCE",
     "capped_cycles",
     "cycle_ratios",
     "paired_by_policy",
+    "paired_cells",
     "paired_from_rows",
     "paired_stats",
 ]
@@ -65,6 +68,22 @@ PAIRED_COLUMNS: tuple[str, ...] = (
     "cycles_p90_capped",
 )
 """The keys :func:`paired_stats` adds to a policy's summary."""
+
+PAIRED_HEADERS: tuple[str, ...] = (
+    f"median cycle ratio to {REFERENCE} [95 % CI]",
+    f"episodes won vs {REFERENCE} [95 % CI]",
+    "tied",
+    "p90 cycles (all, unreached at the cap)",
+)
+"""The Markdown headers of :func:`paired_cells`."""
+NOTE = (
+    f"Paired with {REFERENCE} on the same episodes (unreached episodes at the cap, both "
+    f"sides): the median over the episodes of cycles / {REFERENCE}'s cycles (0 / 0 = 1), the "
+    f"share of episodes needing strictly fewer cycles than {REFERENCE}, the share needing as "
+    f"many; {100 * CONFIDENCE:.0f} % percentile-bootstrap intervals over the episodes "
+    f"({PAIRED_RESAMPLES} paired resamples, numpy default_rng seed {PAIRED_SEED})."
+)
+"""What the paired columns of a Markdown table mean (``policies.md``, ``eval.md``)."""
 
 # Resampled values held at once (resamples x episodes), so that memory stays bounded.
 _CHUNK_VALUES = 4_000_000
@@ -203,3 +222,28 @@ def paired_from_rows(
                     "the same episodes"
                 )
     return paired_by_policy(capped, reference)
+
+
+def _show(value: float, percent: bool) -> str:
+    if not math.isfinite(value):
+        return "inf" if value == math.inf else "-"
+    return f"{100 * value:.0f} %" if percent else f"{value:.3g}"
+
+
+def paired_cells(row: Mapping[str, Any]) -> tuple[str, str, str, str]:
+    """A summary's paired columns as Markdown cells (:data:`PAIRED_HEADERS`)."""
+
+    def interval(name: str, percent: bool) -> str:
+        point = float(row[name])
+        if math.isnan(point):
+            return "-"
+        low, high = (_show(float(row[f"{name}_ci_{end}"]), percent) for end in ("low", "high"))
+        return f"{_show(point, percent)} [{low}, {high}]"
+
+    p90 = float(row["cycles_p90_capped"])
+    return (
+        interval("median_ratio", False),
+        interval("share_won", True),
+        _show(float(row["share_tied"]), True),
+        "-" if math.isnan(p90) else f"{p90:.0f}",
+    )

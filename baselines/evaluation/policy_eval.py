@@ -30,6 +30,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
 
+from baselines.evaluation.episode_split import resolve_episodes
 from baselines.evaluation.episodes import (
     EPISODES,
     check_env_settings,
@@ -37,6 +38,7 @@ from baselines.evaluation.episodes import (
     run_episodes_lockstep,
 )
 from baselines.evaluation.lock import output_lock, prepare_output_dir, refuse_symlink_loop
+from baselines.evaluation.paired import paired_by_policy
 from baselines.evaluation.paper_outcome import PaperInterrupted
 from baselines.evaluation.policy_output import RowStream, policies_markdown
 from baselines.evaluation.ppo_run import (
@@ -50,7 +52,6 @@ from baselines.evaluation.ppo_run import (
 from baselines.evaluation.table import write_atomic
 from baselines.learned import UnsupportedSettingsError
 from chain_env.constants import DEFAULT_ERROR_LIMIT
-from chain_env.kinematics import validate_count
 
 if TYPE_CHECKING:
     from baselines.learned import LearnedPolicy
@@ -74,6 +75,8 @@ __all__ = [
 ]
 
 DEFAULT_POLICIES_OUT = Path("results/policies")
+CCD_NAME = "CCDPolicy"
+"""The ``policy`` column of CCD's rows: every policy's paired statistics are against them."""
 LEARNED_NAME = "Learned"
 """The ``policy`` column of the learned policy's rows."""
 ANIMATION_DIR = "animations"
@@ -297,7 +300,8 @@ class PoliciesRun(NamedTuple):
     """The episode rows written to ``policies.csv``, every policy's."""
     summaries: list[dict[str, Any]]
     """One summary row per policy, in run order
-    (:data:`~baselines.evaluation.episodes.SUMMARY_COLUMNS`)."""
+    (:data:`~baselines.evaluation.episodes.SUMMARY_COLUMNS`, ``split``, ``first_seed``, then
+    :data:`~baselines.evaluation.paired.PAIRED_COLUMNS`)."""
     gifs: dict[str, Path]
     """The GIFs by policy name and ``"side_by_side"`` (empty without ``animate``)."""
 
@@ -305,9 +309,10 @@ class PoliciesRun(NamedTuple):
 def run_policies(
     n_links: int | None,
     max_step_deg: float | None,
-    episodes: int,
-    seed: int,
+    episodes: int | None = None,
+    seed: int | None = None,
     *,
+    split: str | None = None,
     action_mode: str | None = None,
     ppo: str | Path | None = None,
     ppo_schedule: str | None = None,
@@ -327,9 +332,17 @@ def run_policies(
     settings of every policy. The baselines run one episode at a time, the PPO model and the
     learned policy in lockstep (:func:`~baselines.evaluation.episodes.run_episodes_lockstep`).
 
+    The episodes are those of the ``test`` split by default (:mod:`chain_env.splits`;
+    :func:`~baselines.evaluation.episode_split.resolve_episodes`): ``split`` names the split,
+    ``episodes`` their number (default the split's: 300 test, 100 validation episodes), and a
+    ``seed`` overrides the split's first seed (its range is then labelled by the split that
+    holds it, else ``custom``). Every summary, row and ``policies.md`` names the split and the
+    first seed. Each policy's summary also holds its paired statistics against CCD on the same
+    episodes (:mod:`baselines.evaluation.paired`; ``nan`` in joints mode, which has no CCD).
+
     Every check runs before the first episode, in this order: the output path is not a file
-    (nor a symlink loop); ``episodes`` (at most :data:`MAX_EPISODES`) and ``seed``; the PPO
-    model (:func:`read_ppo_run`); the settings given against its run's ``config.json``
+    (nor a symlink loop); ``split``, ``episodes`` (at most :data:`MAX_EPISODES`) and ``seed``;
+    the PPO model (:func:`read_ppo_run`); the settings given against its run's ``config.json``
     (:func:`resolve_settings`); the learned policy against the settings
     (:func:`load_learned_for`), when they are known before the PPO model is loaded; the model
     is loaded; settings still missing (no ``config.json``); the model's observation and action
@@ -346,8 +359,9 @@ def run_policies(
     Args:
         n_links: Links of the chain; ``None`` takes the PPO run's.
         max_step_deg: Max step [deg]; ``None`` takes the PPO run's.
-        episodes: Episodes per policy, 1..:data:`MAX_EPISODES`.
-        seed: Episode ``e`` resets with ``seed + e``, >= 0.
+        episodes: Episodes per policy, 1..:data:`MAX_EPISODES`; ``None``: the split's default.
+        seed: Episode ``e`` resets with ``seed + e``, >= 0; ``None``: the split's first seed.
+        split: ``"validation"`` or ``"test"``; ``None``: ``"test"``.
         action_mode: ``"cyclic"`` or ``"joints"``; ``None`` takes the PPO run's, or
             ``"cyclic"`` without a PPO model.
         ppo: An ``nlink-train ppo`` run directory or its SB3 PPO ``.zip`` (unpickled: only a
@@ -388,8 +402,8 @@ def run_policies(
     refuse_symlink_loop(out_dir, "out")
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"out {str(out_dir)!r} exists and is not a directory")
-    episodes = validate_count("episodes", episodes, maximum=MAX_EPISODES)
-    seed = validate_count("seed", seed, minimum=0)
+    chosen = resolve_episodes(split, episodes, seed, maximum=MAX_EPISODES)
+    episodes, seed = chosen.episodes, chosen.seed
     if action_mode is not None and action_mode not in ("joints", "cyclic"):
         raise ValueError(f"action_mode must be 'joints' or 'cyclic', got {action_mode!r}")
     if ppo_schedule is not None and ppo_schedule not in ("ccd", "iccd"):
@@ -457,11 +471,17 @@ def run_policies(
                 for name, policy, kwargs, lockstep in blocks:
                     runner = run_episodes_lockstep if lockstep else run_episodes
                     stream.run(name, runner, policy, kwargs, episodes, seed, max_cycles)
-            summaries = [tally.summary() for tally in stream.tallies.values()]
+            capped = {name: tally.capped for name, tally in stream.tallies.items()}
+            paired = paired_by_policy(capped, reference=CCD_NAME)
+            summaries = [
+                {**tally.summary(), "split": chosen.split, "first_seed": seed, **paired[name]}
+                for name, tally in stream.tallies.items()
+            ]
             report_settings = {
                 "n_links": n_links,
                 "max step": f"{max_step_deg:g}°",
                 "action mode": action_mode,
+                "split": chosen.split,
                 "episodes": episodes,
                 "seeds": f"{seed}..{seed + episodes - 1}",
                 "cap": summaries[0]["max_cycles"] if summaries else max_cycles,

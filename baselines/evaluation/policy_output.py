@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.evaluation.episodes import EPISODES, Tally, episode_row
+from baselines.evaluation.paired import NOTE, PAIRED_HEADERS, paired_cells
 from baselines.evaluation.progress import Progress
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 
@@ -89,7 +90,10 @@ class RowStream:
 
 
 def policies_markdown(summaries: Sequence[Mapping[str, Any]], settings: Mapping[str, Any]) -> str:
-    """``policies.md``: the ``settings`` line and a table of the policies' ``summaries``."""
+    """``policies.md``: the ``settings`` line (the split among them) and the summaries' table.
+
+    ``summaries`` hold :data:`~baselines.evaluation.paired.PAIRED_COLUMNS` too.
+    """
     from baselines.evaluation.report import format_count, format_sig, markdown_table
 
     lines = [
@@ -100,7 +104,7 @@ def policies_markdown(summaries: Sequence[Mapping[str, Any]], settings: Mapping[
         f"Success = error under {DEFAULT_ERROR_LIMIT:g} within the cap. Cycles are env steps "
         "(one joint moved in cyclic mode; every joint may move in joints mode); their median "
         "and 90th percentile are over the successful episodes only. Joint updates and final "
-        "error are medians over all episodes.",
+        "error are medians over all episodes. " + NOTE,
         "",
     ]
     body = [
@@ -112,6 +116,7 @@ def policies_markdown(summaries: Sequence[Mapping[str, Any]], settings: Mapping[
             format_sig(row["cycles_p90"]),
             format_count(row["joint_updates_median"]),
             f"{row['final_error_median']:.4g}",
+            *paired_cells(row),
         ]
         for row in summaries
     ]
@@ -123,6 +128,7 @@ def policies_markdown(summaries: Sequence[Mapping[str, Any]], settings: Mapping[
             "p90 cycles (successes)",
             "median joint updates",
             "median final error",
+            *PAIRED_HEADERS,
         ],
         body,
     )

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from baselines.evaluation.cli import main
+from baselines.evaluation.paired import PAIRED_COLUMNS, paired_stats
 from baselines.evaluation.policy_eval import run_policies
+from chain_env.splits import TEST, VALIDATION
 
 
 def test_policies_command_writes_csv_and_markdown(tmp_path, capsys):
@@ -457,3 +459,59 @@ def test_the_progress_bar_counts_lockstep_episodes(tmp_path, capsys, monkeypatch
     run_policies(3, 10.0, 4, 0, learned_dir=policy, out=tmp_path / "out", max_cycles=40,
                  progress=True)  # fmt: skip
     assert "12/12" in capsys.readouterr().err  # CCD, iCCD and Learned: 4 episodes each
+
+
+def _policies_rows(out: Path) -> list[dict[str, str]]:
+    with (out / "policies.csv").open(newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_policies_default_to_the_test_split_and_say_so(tmp_path, capsys):
+    out = tmp_path / "pol"
+    argv = ["policies", "--n-links", "3", "--max-step-deg", "10", "--episodes", "4",
+            "--max-cycles", "300", "--no-progress", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    rows = _policies_rows(out)
+    assert {r["split"] for r in rows} == {"test"}
+    assert sorted({int(r["seed"]) for r in rows}) == TEST.seeds(4)
+    text = (out / "policies.md").read_text(encoding="utf-8")
+    assert f"split = test, episodes = 4, seeds = {TEST.first_seed}..{TEST.first_seed + 3}" in text
+    assert "median cycle ratio to CCD [95 % CI]" in text
+    assert "| CCDPolicy |" not in text or "1 [1, 1]" in text
+    assert f"of the test split from seed {TEST.first_seed}" in capsys.readouterr().out
+
+
+def test_policies_pair_every_policy_with_ccd_on_the_same_episodes(tmp_path):
+    run = run_policies(3, 10.0, 6, split="validation", out=tmp_path / "o", max_cycles=200)
+    rows = _policies_rows(tmp_path / "o")
+    assert {r["split"] for r in rows} == {"validation"}
+    by_name = {s["policy"]: s for s in run.summaries}
+    ccd = by_name["CCDPolicy"]
+    assert (ccd["median_ratio"], ccd["share_won"], ccd["share_tied"]) == (1.0, 0.0, 1.0)
+    assert ccd["split"] == "validation" and ccd["first_seed"] == VALIDATION.first_seed
+
+    def capped(name: str) -> list[float]:
+        mine = [r for r in rows if r["policy"] == name]
+        return [float(r["cycles"]) if r["success"] == "True" else 200.0 for r in mine]
+
+    # ICCDPolicy's numbers are those of the one implementation on its rows and CCD's.
+    want = paired_stats(capped("ICCDPolicy"), capped("CCDPolicy"))
+    got = by_name["ICCDPolicy"]
+    assert {k: got[k] for k in PAIRED_COLUMNS} == want
+
+
+@pytest.mark.parametrize(
+    ("seed", "label"), [(7, "custom"), (None, "test"), (VALIDATION.first_seed + 5, "validation")]
+)
+def test_an_explicit_seed_overrides_the_split_and_is_labelled(tmp_path, seed, label):
+    run = run_policies(2, 10.0, 2, seed, split="test", out=tmp_path / "o", max_cycles=50)
+    first = TEST.first_seed if seed is None else seed
+    assert {(s["split"], s["first_seed"]) for s in run.summaries} == {(label, first)}
+    rows = _policies_rows(tmp_path / "o")
+    assert {r["split"] for r in rows} == {label}
+    assert sorted({int(r["seed"]) for r in rows}) == [first, first + 1]
+
+
+def test_the_default_episode_count_is_the_splits(tmp_path):
+    run = run_policies(2, 10.0, split="validation", out=tmp_path / "o", max_cycles=20)
+    assert {s["episodes"] for s in run.summaries} == {VALIDATION.default_episodes}
