@@ -12,9 +12,10 @@ count and a first seed, and resolves them here, once (:func:`resolve_episodes`):
 
 Every output names the label and the first seed (a ``split`` column, a line of the Markdown).
 
->>> resolve_episodes("test", None, None)
-EpisodeRange(split='test', episodes=300, seed=500000)
->>> resolve_episodes("test", 100, 12345).split
+>>> from chain_env.splits import TEST, VALIDATION
+>>> resolve_episodes("test", None, None) == ("test", TEST.default_episodes, TEST.first_seed)
+True
+>>> resolve_episodes("test", 100, VALIDATION.first_seed).split
 'validation'
 """
 
