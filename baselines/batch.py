@@ -9,6 +9,9 @@ Only ``time_s`` differs (one wall time for the whole batch).
   (:func:`baselines.lanes.solve_cyclic_lanes`), on ``workers`` Python threads (the kernel
   releases the GIL); then numpy's ``arctan2`` of the final joints and every row's final error
   in numpy (:func:`baselines.kernels.end_errors`, ``solve``'s too).
+* ``"learned"`` runs the learned policy's env episodes in the compiled kernel of
+  :func:`baselines.solve.solve` (:mod:`baselines.learned_solve`), one row after another on
+  each of ``workers`` threads.
 * The other methods (``"jt"``, ``"dls"``, ``"fabrik"``, ``"two_joint"``) loop over the solver
   of :func:`baselines.solve.solve` in this thread.
 
@@ -33,7 +36,6 @@ threading layer is involved (the rows' threads are plain Python threads).
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import functools
 import time
@@ -41,14 +43,17 @@ import types
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from baselines.cores import check_workers
+from baselines.cores import check_workers, run_threads
 from baselines.kernels import end_errors
 from baselines.lanes import lane_work, solve_cyclic_lanes
+from baselines.learned import LearnedPolicy
+from baselines.learned_solve import policy_for, solve_learned
 from baselines.result import ShapeMetrics, SolveResult, shape_metrics_batch
 from baselines.solve import (
     _check_method,
@@ -63,7 +68,7 @@ from chain_env.task import REACH_RTOL, reach_limits
 __all__ = ["COMPILED_METHODS", "BatchResult", "solve_batch"]
 
 COMPILED_METHODS: tuple[str, ...] = ("ccd", "iccd")
-"""The methods :func:`solve_batch` runs in one compiled, multi-threaded call."""
+"""The methods :func:`solve_batch` runs in SIMD lanes (``"learned"``: compiled, row by row)."""
 
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
@@ -306,7 +311,7 @@ def _check_memory(rows: int, n: int, compiled: bool) -> None:
         )
 
 
-def warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
+def _warn_unreachable(points: FloatArray, lengths: FloatArray) -> None:
     # The test of chain_env.task.check_reachable, on every row at once.
     r_min, r_max = reach_limits(lengths)
     radius = np.hypot(points[:, 0], points[:, 1])
@@ -360,12 +365,7 @@ def _solve_cyclic(
     # Thread s takes the rows s, s + threads, ... (so that a batch whose hard targets come
     # together, sorted by radius say, still shares the work evenly); the kernel releases the
     # GIL, so plain Python threads run it side by side.
-    if threads == 1:
-        solve_cyclic_lanes(*args[0])
-    else:
-        with concurrent.futures.ThreadPoolExecutor(threads) as pool:
-            for done in [pool.submit(solve_cyclic_lanes, *a) for a in args]:
-                done.result()
+    run_threads(solve_cyclic_lanes, args)
     elapsed = time.perf_counter() - clock
     # As solve: numpy's atan2 (the C library's differs in the last bit), then the wrap and the
     # forward-kinematics error.
@@ -449,6 +449,7 @@ def solve_batch(
     q0: npt.ArrayLike | None = None,
     link_lengths: npt.ArrayLike | None = None,
     workers: int | None = None,
+    policy: LearnedPolicy | str | Path | None = None,
 ) -> BatchResult:
     """Solve every target of ``targets`` with ``method``: row ``k`` is ``solve`` of target k.
 
@@ -471,6 +472,7 @@ def solve_batch(
         link_lengths: ``None`` for unit links, a scalar, or ``n_links`` positive lengths.
         workers: Threads of the compiled call; ``None`` for every available core. More than the
             cores warns and is capped.
+        policy: Method ``"learned"`` only, as in :func:`baselines.solve.solve`.
 
     Safe to call from several threads at once.
 
@@ -484,15 +486,35 @@ def solve_batch(
     """
     if n_links is None or max_step_deg is None:
         raise ValueError("n_links and max_step_deg are required")
-    name = _check_method(method)
+    name = _check_method(method, policy)
     # The validated chain and kernel constants of solve itself.
     chain = chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, None)
     lengths = chain.lengths
     points = _check_targets(targets)
-    _check_memory(points.shape[0], lengths.shape[0], name in COMPILED_METHODS)
+    compiled = name in COMPILED_METHODS or name == "learned"
+    _check_memory(points.shape[0], lengths.shape[0], compiled)
     starts = _check_starts(q0, points.shape[0], lengths.shape[0])
     threads = check_workers(workers)
-    warn_unreachable(points, lengths)
+    n = lengths.shape[0]
+    acting = policy_for(policy, n, chain.max_step_deg) if name == "learned" else None
+    _warn_unreachable(points, lengths)
+    if acting is not None:
+        rows = solve_learned(acting, lengths, starts, points, chain.error_limit, chain.cap, threads)
+        return BatchResult(
+            method=name,
+            reached=rows.final_error < chain.error_limit,
+            cycles=rows.cycles,
+            final_error=rows.final_error,
+            q=rows.q,
+            joint_updates=rows.cycles,
+            position_updates=rows.position_updates,
+            time_s=rows.time_s,
+            targets=points,
+            link_lengths=lengths,
+            error_limit=chain.error_limit,
+            max_cycles=chain.cap,
+            extra={"joint_moves": rows.joint_moves},
+        )
     if name in COMPILED_METHODS:
         return _solve_cyclic(
             name, lengths, chain.kernel_constants, starts, points, chain.error_limit, chain.cap,

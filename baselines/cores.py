@@ -1,18 +1,21 @@
 """The CPU cores this process may use, and a ``workers`` argument checked against them.
 
-One definition for every parallel part of the project: ``solve_batch``'s threads, the worker
-pool of ``nlink-eval paper`` and ``nlink-train sweep``.
+One definition for every parallel part of the project: ``solve_batch``'s threads
+(:func:`run_threads`), the worker pool of ``nlink-eval paper`` and ``nlink-train sweep``.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import os
 import warnings
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
-__all__ = ["available_cores", "check_workers"]
+__all__ = ["available_cores", "check_workers", "run_threads"]
 
 
 def available_cores() -> int:
@@ -59,3 +62,17 @@ def check_workers(workers: object, *, name: str = "workers", stacklevel: int = 3
         )
         return cores
     return int(workers)
+
+
+def run_threads(kernel: Callable[..., Any], calls: Sequence[tuple[Any, ...]]) -> None:
+    """``kernel(*args)`` for every ``args`` of ``calls``, each on its own Python thread.
+
+    For compiled kernels that release the GIL (``nogil``): the threads then run side by side;
+    one call runs in this thread. An exception of a call is raised here once all have ended.
+    """
+    if len(calls) == 1:
+        kernel(*calls[0])
+        return
+    with concurrent.futures.ThreadPoolExecutor(len(calls)) as pool:
+        for done in [pool.submit(kernel, *args) for args in calls]:
+            done.result()

@@ -236,12 +236,17 @@ class LearnedPolicy:
         self._params = np.concatenate(
             [
                 np.concatenate(
-                    (m.weight.detach().double().numpy().ravel(), m.bias.detach().double().numpy())
+                    (m.weight.detach().double().numpy().T.ravel(), m.bias.detach().double().numpy())
                 )
                 for m in linear
             ]
         )
         self._relu = settings.activation == "relu"
+
+    @property
+    def network(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], bool]:
+        """``(params, sizes, relu)``: the flat network of :mod:`baselines.learned_forward`."""
+        return self._params, self._sizes, self._relu
 
     def check(self, n_links: int, max_step_deg: float, action_mode: str = "cyclic") -> None:
         """:meth:`LearnedSettings.check`, and the max step this object was bound to."""

@@ -6,9 +6,10 @@ to it) and the actor's mean action ``c (1 + clip(g, -1, 1))``, in float64. It al
 nothing, so that the learned solver (:mod:`baselines.learned_solve`) calls it once per cycle;
 :func:`forward_rows` is the batched form behind :meth:`baselines.learned.LearnedPolicy.predict`.
 
-The network is flat: ``params`` holds every layer's weight (row-major ``(out, in)``, as torch
-stores it) then its bias, ``sizes`` the layer widths from the features' count to the head's
-1, ``relu`` the hidden activation (else ``tanh``); the last layer is linear.
+The network is flat: ``params`` holds every layer's weight, transposed (row-major
+``(in, out)``: torch stores ``(out, in)``), then its bias, ``sizes`` the layer widths from the
+features' count to the head's 1, ``relu`` the hidden activation (else ``tanh``); the last
+layer is linear.
 """
 
 from __future__ import annotations
@@ -118,13 +119,18 @@ def forward_row(
     for k in range(layers):
         fan_in, fan_out = sizes[k], sizes[k + 1]
         bias = at + fan_in * fan_out
+        # Output o is bias_o + w_o0 x_0 + w_o1 x_1 + ... in this order; the loop over o inside
+        # (the weights stored (in, out)) keeps that order and vectorises over the outputs.
         for o in range(fan_out):
-            acc = params[bias + o]
-            for i in range(fan_in):
-                acc += params[at + o * fan_in + i] * x[i]
-            if k < layers - 1:
-                acc = max(acc, 0.0) if relu else math.tanh(acc)
-            y[o] = acc
+            y[o] = params[bias + o]
+        for i in range(fan_in):
+            xi = x[i]
+            row = at + i * fan_out
+            for o in range(fan_out):
+                y[o] += params[row + o] * xi
+        if k < layers - 1:
+            for o in range(fan_out):
+                y[o] = max(y[o], 0.0) if relu else math.tanh(y[o])
         at = bias + fan_out
         for o in range(fan_out):
             x[o] = y[o]

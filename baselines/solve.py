@@ -9,6 +9,8 @@ Methods (:data:`METHODS`):
 * ``"fabrik"``: unconstrained FABRIK (:mod:`baselines.fabrik`), its pose turned into the
   single-joint moves that reach it under the step limit.
 * ``"two_joint"``: the analytic two-joint plan of :mod:`baselines.two_joint`.
+* ``"learned"``: the learned policy's env episode, compiled (:mod:`baselines.learned_solve`):
+  the shipped policy for the max step, or the one given as ``policy``.
 
 Semantics shared by all methods (``docs/semantics.md``, "A cycle" and "What every solve
 reports"):
@@ -34,12 +36,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 from baselines.kernels import cyclic_work, end_errors, run_cyclic, solve_cyclic
+from baselines.learned import LearnedPolicy
+from baselines.learned_solve import policy_for, solve_learned
 from baselines.result import SolveResult
 from baselines.solve_inputs import (
     Chain,
@@ -57,7 +62,7 @@ from chain_env.kinematics import FloatArray, end_point
 
 __all__ = ["METHODS", "solve", "solve_path"]
 
-METHODS: tuple[str, ...] = ("ccd", "iccd", "jt", "dls", "fabrik", "two_joint")
+METHODS: tuple[str, ...] = ("ccd", "iccd", "jt", "dls", "fabrik", "two_joint", "learned")
 
 # Extra counters that describe a choice rather than count work: a path keeps the last
 # waypoint's value instead of summing them.
@@ -176,33 +181,33 @@ _RUNNERS: dict[str, Runner] = {
 }
 
 
-def _check_method(method: object) -> str:
+def _check_method(method: object, policy: object = None) -> str:
     if not isinstance(method, str) or method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if policy is not None and method != "learned":
+        raise ValueError(f"policy is only used by method 'learned', got method {method!r}")
     return method
 
 
-def _prepare(
-    method: object,
-    n_links: object,
-    max_step_deg: object,
-    error_limit: object,
-    max_cycles: object,
-    q0: object,
-    link_lengths: object,
-    config: object,
-) -> tuple[str, FloatArray, FloatArray, float, float, int]:
-    """The validated ``(method, lengths, q0, max step [rad], error limit, cap)`` of a solve.
+def _learned_runner(chain: Chain, policy: object) -> Runner:
+    """The runner of method ``"learned"``: the policy for ``chain``, checked once."""
+    acting = policy_for(policy, chain.lengths.shape[0], chain.max_step_deg)  # type: ignore[arg-type]
 
-    The chain's settings go through :class:`~chain_env.config.ChainConfig`, the validation
-    every environment uses (:func:`chain_of`); those given as arguments replace the ones of
-    ``config``.
-    """
-    name = _check_method(method)
-    chain = chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, config)
-    n = chain.lengths.shape[0]
-    start = np.zeros(n) if q0 is None else check_start(q0, n)
-    return name, chain.lengths, start, chain.max_step, chain.error_limit, chain.cap
+    def run(
+        lengths: FloatArray,
+        q0: FloatArray,
+        target: FloatArray,
+        max_step: float,
+        error_limit: float,
+        max_cycles: int,
+    ) -> _Outcome:
+        rows = solve_learned(acting, lengths, q0[None], target[None], error_limit, max_cycles)
+        cycles = int(rows.cycles[0])
+        position_updates = int(rows.position_updates[0])
+        extra = {"joint_moves": int(rows.joint_moves[0])}
+        return _Outcome(rows.q[0], cycles, cycles, position_updates, rows.time_s, extra)
+
+    return run
 
 
 def _solve_cyclic(method: str, chain: Chain, start: FloatArray, x: float, y: float) -> SolveResult:
@@ -264,8 +269,9 @@ def _solve_sequence(
     max_step: float,
     error_limit: float,
     max_cycles: int,
+    runner: Runner | None = None,
 ) -> SolveResult:
-    runner = _RUNNERS[method]
+    runner = _RUNNERS[method] if runner is None else runner
     q = q0
     cycles = joint_updates = position_updates = 0
     time_s = 0.0
@@ -318,6 +324,7 @@ def solve(
     q0: npt.ArrayLike | None = None,
     link_lengths: npt.ArrayLike | None = None,
     config: ChainConfig | None = None,
+    policy: LearnedPolicy | str | Path | None = None,
 ) -> SolveResult:
     """Solve one target with ``method``, starting from ``q0`` (straight chain by default).
 
@@ -340,6 +347,9 @@ def solve(
             environment's ``config``); ``n_links`` and ``max_step_deg`` may then be left out,
             and the chain arguments given replace its values. Its env-only fields (target,
             start, action mode, schedule, reward) are not used.
+        policy: Method ``"learned"`` only: ``None`` for the shipped policy of
+            ``max_step_deg``, an exported policy directory or a
+            :class:`~baselines.learned.LearnedPolicy`.
 
     Returns:
         A :class:`~baselines.result.SolveResult` with ``waypoints = 1``.
@@ -348,18 +358,19 @@ def solve(
         ValueError: On an unknown method or a malformed argument (named in the message); the
             arrays are real numbers, as the env's actions (:func:`chain_env.arrays.real_array`).
     """
-    name = _check_method(method)
+    name = _check_method(method, policy)
     chain = chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, config)
     n = chain.lengths.shape[0]
     start = chain.straight if q0 is None else check_start(q0, n)
     if target is None:
         raise ValueError("target is required: a paper point 1, 2 or 3 or an (x, y) pair")
+    runner = _learned_runner(chain, policy) if name == "learned" else None
     x, y = target_of(target, chain)
     if name == "ccd" or name == "iccd":
         return _solve_cyclic(name, chain, start, x, y)
     point = np.array([[x, y]])
     return _solve_sequence(
-        name, chain.lengths, start, point, chain.max_step, chain.error_limit, chain.cap
+        name, chain.lengths, start, point, chain.max_step, chain.error_limit, chain.cap, runner
     )
 
 
@@ -375,6 +386,7 @@ def solve_path(
     link_lengths: npt.ArrayLike | None = None,
     spacing: float = DEFAULT_PATH_SPACING,
     config: ChainConfig | None = None,
+    policy: LearnedPolicy | str | Path | None = None,
 ) -> SolveResult:
     """Solve the waypoints of ``path`` in order, the chain keeping its configuration.
 
@@ -401,6 +413,7 @@ def solve_path(
         link_lengths: ``None`` for unit links, a scalar, or ``n_links`` positive lengths.
         spacing: Waypoint spacing of a paper path [link lengths]; ignored for an array path.
         config: As in :func:`solve`.
+        policy: As in :func:`solve` (method ``"learned"`` only).
 
     Returns:
         A :class:`~baselines.result.SolveResult`.
@@ -408,9 +421,11 @@ def solve_path(
     Raises:
         ValueError: On an unknown method or a malformed argument (named in the message).
     """
-    name, lengths, start, step, limit, cap = _prepare(
-        method, n_links, max_step_deg, error_limit, max_cycles, q0, link_lengths, config
-    )
+    name = _check_method(method, policy)
+    chain = chain_of(n_links, max_step_deg, error_limit, max_cycles, link_lengths, config)
+    lengths = chain.lengths
+    start = np.zeros(lengths.shape[0]) if q0 is None else check_start(q0, lengths.shape[0])
+    runner = _learned_runner(chain, policy) if name == "learned" else None
     if path is None:
         raise ValueError("path is required: a paper path 1, 2 or 3 or (m, 2) waypoints")
     if isinstance(path, (int, np.integer)) and not isinstance(path, bool):
@@ -426,4 +441,6 @@ def solve_path(
             )
         finite_rows(waypoints, "path waypoints")
         warn_unreachable(waypoints, lengths)
-    return _solve_sequence(name, lengths, start, waypoints, step, limit, cap)
+    return _solve_sequence(
+        name, lengths, start, waypoints, chain.max_step, chain.error_limit, chain.cap, runner
+    )

@@ -42,6 +42,7 @@ class Chain(NamedTuple):
 
     lengths: FloatArray
     max_step: float
+    max_step_deg: float
     error_limit: float
     cap: int
     kernel_constants: tuple[float, float, bool, float, int]
@@ -78,6 +79,7 @@ def _new_chain(chain: ChainConfig) -> Chain:
     return Chain(
         lengths=lengths,
         max_step=step,
+        max_step_deg=chain.max_step_deg,
         error_limit=chain.error_limit,
         cap=chain.cycle_cap,
         # cos and sin of the step, whether it clamps at all, the squared limit, the cap

@@ -15,7 +15,7 @@ call has:
   process use them at once instead of running them interpreted while it compiles them in the
   background; then ``NLinkChain-v0`` in joints mode and in cyclic mode (both schedules),
   its native vector env in both autoreset modes, the goal env, each reset and stepped, and the
-  CCD policy and the shipped learned policy acting on them.
+  CCD policy and the shipped learned policy acting on them, and the learned policy's solver.
 
 The cache stays valid until a source file changes.
 
@@ -34,6 +34,7 @@ import chain_env  # noqa: F401  (registers the ids)
 from baselines.evaluation.runner import run_paper
 from baselines.learned import load_learned
 from baselines.policies import CCDPolicy, ICCDPolicy
+from baselines.solve import solve
 from chain_env.envs.vector import NLinkChainVectorEnv
 from chain_env.warmup import warm as warm_env_kernels
 
@@ -84,6 +85,7 @@ def warm_envs() -> None:
     env = gym.make("NLinkChain-v0", n_links=5, action_mode="cyclic")
     _step_env(env, learned)
     learned.predict(np.zeros((2, *env.observation_space.shape), dtype=np.float32))
+    solve("learned", 5, 1, 10.0, policy=learned)  # its compiled episodes (solve_batch's too)
 
 
 def main() -> None:
