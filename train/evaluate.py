@@ -6,18 +6,26 @@ lockstep, and solves CCD and iCCD as one batch each (:func:`solver_episodes`), a
 episodes of ``nlink-eval policies`` (:mod:`baselines.evaluation.episodes`), and writes into the
 run directory
 
-* ``episodes.csv``: one row per policy and episode
-  (:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`; ``episode_return`` is ``nan`` in the
-  CCD and iCCD rows, see :func:`solver_episodes`);
+* ``episodes.csv``: one row per policy and episode of the evaluation
+  (:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`, its ``split`` among them;
+  ``episode_return`` is ``nan`` in the CCD and iCCD rows, see :func:`solver_episodes`);
 * ``eval.csv``: one summary row per chain length and policy (:data:`EVAL_COLUMNS`: the
   run's ``n_links``, then each of ``eval_n_links`` for a size-generalising policy; its typed
-  table is :data:`train.eval_table.EVAL_TABLE`);
-* ``eval.md``: the summary as a Markdown table.
+  table is :data:`train.eval_table.EVAL_TABLE`) on the run's evaluation episodes, by default
+  the held-out ``test`` split's (:attr:`train.config.Args.eval_range`), each policy paired with
+  CCD on the same episodes (:mod:`baselines.evaluation.paired`): what is reported;
+* ``validation.csv``: the same rows on the first ``validation_episodes`` episodes of the
+  ``validation`` split (none when 0): what choosing a run reads (:mod:`train.selection`);
+* ``eval.md``: the summary as a Markdown table, naming the split and its first seed.
 
 ``nlink-train evaluate RUN_DIR [RUN_DIR ...]`` (:func:`main`, also ``python -m
 train.evaluate``) re-evaluates saved runs on their own settings: a run evaluated by an
 nlink-train that ran CCD and iCCD through env episodes gets its baseline rows from
-``solve_batch``, so that a sweep's leaderboard compares it with newer runs.
+``solve_batch``, so that a sweep's leaderboard compares it with newer runs. A run whose
+``config.json`` predates the splits (an ``eval_seed`` and ``eval_episodes`` of its own) is
+evaluated on those seeds, labelled by the split holding them, unless ``--split`` says
+otherwise (``--episodes``, ``--seed`` override the count and the first seed); every run also
+gets its ``validation.csv``.
 
 **Warning:** the model is unpickled on load: evaluate only runs you trust.
 """
@@ -37,6 +45,7 @@ import gymnasium
 import numpy as np
 
 from baselines import solve_batch
+from baselines.evaluation.episode_split import EpisodeRange, resolve_episodes, split_label
 from baselines.evaluation.episodes import (
     ENV_ID,
     episode_record,
@@ -44,11 +53,14 @@ from baselines.evaluation.episodes import (
     summarize_by_policy,
     write_episodes,
 )
+from baselines.evaluation.paired import NOTE, PAIRED_HEADERS, paired_cells, paired_from_rows
 from baselines.evaluation.table import write_atomic
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 from chain_env.kinematics import validate_count
+from chain_env.splits import SPLIT_NAMES, VALIDATION
+from train.bounds import MAX_EVAL_EPISODES
 from train.config import Args, StartName, read_run_args
-from train.eval_table import EVAL_COLUMNS, EVAL_CSV, EVAL_TABLE, eval_row
+from train.eval_table import EVAL_COLUMNS, EVAL_CSV, EVAL_TABLE, VALIDATION_CSV, eval_row
 from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy, load_policy
 from train.shared import LEARNED_SUBDIR
 
@@ -59,8 +71,10 @@ __all__ = [
     "EVAL_MD",
     "SOLVERS",
     "SOLVER_BATCH",
+    "VALIDATION_CSV",
     "evaluate_policies",
     "evaluate_run",
+    "evaluation_range",
     "main",
     "solver_episodes",
 ]
@@ -141,6 +155,7 @@ def solver_episodes(
     if max_cycles is not None:
         kwargs["max_cycles"] = max_cycles
     env = gymnasium.make(ENV_ID, **kwargs)
+    split = split_label(seed, episodes)
     try:
         base = env.unwrapped
         rows: list[dict[str, Any]] = []
@@ -168,9 +183,10 @@ def solver_episodes(
                     "error": result.final_error[k],
                 }
                 e = first + k
-                rows.append(
-                    episode_record(name, e, seed + e, info, math.nan, share, base, targets[k])
+                record = episode_record(
+                    name, e, seed + e, info, math.nan, share, base, targets[k], split=split
                 )
+                rows.append(record)
         return rows
     finally:
         env.close()
@@ -211,18 +227,52 @@ def evaluate_policies(
     return rows
 
 
+def evaluation_range(
+    args: Args,
+    split: str | None = None,
+    episodes: int | None = None,
+    seed: int | None = None,
+) -> EpisodeRange:
+    """The episodes a run's evaluation runs: its ``config.json``'s, unless told otherwise.
+
+    Without ``split``, ``episodes`` and ``seed`` it is :attr:`Args.eval_range` (the run's
+    ``eval_split``, ``eval_episodes`` and ``eval_seed``). A ``split`` given drops the run's
+    count and first seed (they were its own split's) for the split's; ``episodes`` and ``seed``
+    given override the count and the first seed (:func:`resolve_episodes`: a seed is labelled
+    by the split holding its range, else ``"custom"``).
+
+    Raises:
+        ValueError: Naming the split, the episodes (1 to 100000) or the seed.
+    """
+    if split is None:
+        split = args.eval_split
+        episodes = args.eval_episodes if episodes is None else episodes
+        seed = args.eval_seed if seed is None else seed
+    return resolve_episodes(split, episodes, seed, maximum=MAX_EVAL_EPISODES)
+
+
+def _validation_range(args: Args) -> EpisodeRange | None:
+    """The episodes of ``validation.csv``: the validation split's first ``validation_episodes``."""
+    if args.validation_episodes == 0:
+        return None
+    return resolve_episodes(VALIDATION.name, args.validation_episodes, None)
+
+
 def evaluate_run(
     run_dir: str | Path,
     episodes: int | None = None,
     seed: int | None = None,
     start: StartName | None = None,
     max_cycles: int | None = None,
+    split: str | None = None,
 ) -> list[dict[str, Any]]:
     """Evaluate a saved run against CCD and iCCD on the same seeded episodes.
 
-    The run's ``config.json`` supplies the defaults of every argument (``eval_episodes``,
-    ``eval_seed``, ``eval_start`` and the benchmark cap ``10000 n`` or ``eval_max_cycles``).
-    Writes ``episodes.csv``, ``eval.csv`` and ``eval.md`` into ``run_dir`` (module docstring).
+    The run's ``config.json`` supplies the defaults of every argument (``eval_split``,
+    ``eval_episodes``, ``eval_seed``, ``eval_start`` and the benchmark cap ``10000 n`` or
+    ``eval_max_cycles``; :func:`evaluation_range`). Writes ``episodes.csv``, ``eval.csv`` and
+    ``eval.md``, and ``validation.csv`` on the validation split's first ``validation_episodes``
+    episodes (removed when that is 0), into ``run_dir`` (module docstring).
 
     Warning:
         The model is unpickled (see :func:`train.policy.load_policy`): evaluate only runs you
@@ -230,27 +280,54 @@ def evaluate_run(
         normalised (``normalize`` or ``normalize_reward``).
 
     Returns:
-        The summary rows: PPO, CCD, iCCD.
+        The summary rows of ``eval.csv``: PPO, CCD, iCCD at each length.
 
     Raises:
-        ValueError: If ``run_dir`` holds no run.
+        ValueError: If ``run_dir`` holds no run, or on a bad ``split``, ``episodes`` or
+            ``seed`` (before the model is loaded).
     """
     directory = Path(run_dir)
     args = read_run_args(directory)
-    n_episodes = args.eval_episodes if episodes is None else episodes
-    eval_seed = args.eval_seed if seed is None else seed
+    chosen = evaluation_range(args, split, episodes, seed)
+    validation = _validation_range(args)
     eval_start = args.eval_start if start is None else start
+    policy = _load(directory, args)
+    rows, table = _evaluate(policy, args, chosen, eval_start, max_cycles)
+    if validation is None:
+        (directory / VALIDATION_CSV).unlink(missing_ok=True)
+    else:
+        if validation == chosen:  # the same episodes: no second evaluation
+            checked = table
+        else:
+            checked = _evaluate(policy, args, validation, eval_start, max_cycles)[1]
+        EVAL_TABLE.write(directory / VALIDATION_CSV, [eval_row(r["n_links"], r) for r in checked])
+    write_episodes(directory / EPISODES_CSV, rows)
+    EVAL_TABLE.write(directory / EVAL_CSV, [eval_row(row["n_links"], row) for row in table])
+    write_atomic(directory / EVAL_MD, _markdown(table, args, chosen, eval_start))
+    return table
+
+
+def _load(directory: Path, args: Args) -> Any:
+    """The run's policy: the exported actor of a shared cyclic run, else the PPO model."""
     # The run's own statistics, by the path its config names (normalised runs only).
     normalized = args.normalize or args.normalize_reward
-    policy: Any
     policy_path = _policy_path(directory, args)
     if policy_path.name == LEARNED_SUBDIR:
         # The exported actor: the same weights, no unpickling, a compiled forward pass.
         from baselines.learned import load_learned
 
-        policy = load_learned(args.max_step_deg, policy_path)
-    else:
-        policy = load_policy(policy_path, directory / VECNORM_FILE if normalized else None)
+        return load_learned(args.max_step_deg, policy_path)
+    return load_policy(policy_path, directory / VECNORM_FILE if normalized else None)
+
+
+def _evaluate(
+    policy: Any,
+    args: Args,
+    chosen: EpisodeRange,
+    start: StartName,
+    max_cycles: int | None,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The episode rows and the summary rows (paired with CCD) at every evaluated length."""
     rows: list[dict[str, Any]] = []
     table: list[dict[str, Any]] = []
     for n in args.eval_sizes:
@@ -268,11 +345,15 @@ def evaluate_run(
                 action_space=network.action_space,
             )
             acting = PPOPolicy(model)
-        block = evaluate_policies(acting, args, n_episodes, eval_seed, cap, eval_start, n)
+        block = evaluate_policies(acting, args, chosen.episodes, chosen.seed, cap, start, n)
         rows += block
-        table += [{"n_links": n, **summary} for summary in summarize_by_policy(block)]
-    _write_tables(directory, rows, table, args, eval_seed, eval_start)
-    return table
+        paired = paired_from_rows(block)
+        where = {"split": chosen.split, "first_seed": chosen.seed}
+        table += [
+            {"n_links": n, **where, **summary, **paired[summary["policy"]]}
+            for summary in summarize_by_policy(block)
+        ]
+    return rows, table
 
 
 def _policy_path(directory: Path, args: Args) -> Path:
@@ -282,21 +363,8 @@ def _policy_path(directory: Path, args: Args) -> Path:
     return directory / MODEL_FILE
 
 
-def _write_tables(
-    directory: Path,
-    rows: Sequence[dict[str, Any]],
-    table: Sequence[dict[str, Any]],
-    args: Args,
-    seed: int,
-    start: str,
-) -> None:
-    write_episodes(directory / EPISODES_CSV, rows)
-    EVAL_TABLE.write(directory / EVAL_CSV, [eval_row(row["n_links"], row) for row in table])
-    write_atomic(directory / EVAL_MD, _markdown(table, args, seed, start))
-
-
-def _markdown(table: Sequence[dict[str, Any]], args: Args, seed: int, start: str) -> str:
-    episodes = table[0]["episodes"]
+def _markdown(table: Sequence[dict[str, Any]], args: Args, chosen: EpisodeRange, start: str) -> str:
+    episodes, seed = chosen.episodes, chosen.seed
     sizes = sorted({row["n_links"] for row in table}, key=list(args.eval_sizes).index)
     cap_of = {n: next(r["max_cycles"] for r in table if r["n_links"] == n) for n in sizes}
     caps = (
@@ -312,54 +380,84 @@ def _markdown(table: Sequence[dict[str, Any]], args: Args, seed: int, start: str
     )
     header = (
         f"# PPO vs CCD and iCCD on NLinkChain-v0\n\n"
+        f"Split: {chosen.split}, first seed {seed}.\n\n"
         f"n = {', '.join(str(n) for n in sizes)}, max step {args.max_step_deg:g} deg, "
-        f"{episodes} episodes (reset seeds {seed}..{seed + episodes - 1}, random reachable "
-        f"targets, start {start}), success = error < {DEFAULT_ERROR_LIMIT:g} within {caps} "
-        f"cycles. PPO trained in '{args.action_mode}' mode for {args.total_timesteps} timesteps "
-        f"(seed {args.seed}, features '{args.features}').{zero_shot} CCD and iCCD are solved "
+        f"{episodes} episodes of the {chosen.split} split (reset seeds {seed}.."
+        f"{seed + episodes - 1}, random reachable targets, start {start}), success = error < "
+        f"{DEFAULT_ERROR_LIMIT:g} within {caps} cycles. PPO trained in '{args.action_mode}' "
+        f"mode for {args.total_timesteps} timesteps (seed {args.seed}, features "
+        f"'{args.features}').{zero_shot} CCD and iCCD are solved "
         "on the same targets and starts by baselines.solve_batch (their episode_return in "
         "episodes.csv is nan: a batched solve keeps no per-cycle error to sum the rewards "
-        "of). Cycle percentiles are over the successful episodes.\n\n"
+        f"of). Cycle percentiles are over the successful episodes but the last column's. {NOTE}"
+        "\n\n"
     )
+    columns = [
+        "n", "policy", "mode", "success", "median cycles", "p90 cycles", "median joint updates",
+        "median final error", *PAIRED_HEADERS,
+    ]  # fmt: skip
     lines = [
-        "| n | policy | mode | success | median cycles | p90 cycles | median joint updates "
-        "| median final error |",
-        "|---:|---|---|---:|---:|---:|---:|---:|",
+        "| " + " | ".join(columns) + " |",
+        "|" + "|".join("---" if c in ("policy", "mode") else "---:" for c in columns) + "|",
     ]
     for row in table:
         lines.append(
             f"| {row['n_links']} | {row['policy']} | {row['action_mode']} | {row['successes']} / "
             f"{row['episodes']} ({100 * row['success_rate']:.0f} %) "
             f"| {row['cycles_median']:.0f} | {row['cycles_p90']:.0f} "
-            f"| {row['joint_updates_median']:.0f} | {row['final_error_median']:.3g} |"
+            f"| {row['joint_updates_median']:.0f} | {row['final_error_median']:.3g} "
+            f"| {' | '.join(paired_cells(row))} |"
         )
     return header + "\n".join(lines) + "\n"
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "nlink-train evaluate") -> int:
-    """``nlink-train evaluate RUN_DIR [RUN_DIR ...]``: evaluate saved runs again.
+    """``nlink-train evaluate [--split S] [--episodes E] [--seed K] RUN_DIR [RUN_DIR ...]``.
 
-    Every directory is checked to hold a run (its ``config.json`` and model) before the first
-    is evaluated; each is then evaluated on its own ``config.json``'s settings
-    (:func:`evaluate_run`) and its ``eval.md`` printed.
+    Every directory is checked to hold a run (its ``config.json`` and model), and the
+    episodes asked for to be valid for it, before the first is evaluated; each is then
+    evaluated on its own ``config.json``'s settings but for the flags given
+    (:func:`evaluate_run`, :func:`evaluation_range`) and its ``eval.md`` printed.
 
     Returns:
-        The exit status: 0; 2 if a directory holds no run (one line naming it, nothing
-        evaluated); 130 on Ctrl-C (the runs evaluated so far keep their new files).
+        The exit status: 0; 2 if a directory holds no run or a flag is bad (one line naming
+        it, nothing evaluated); 130 on Ctrl-C (the runs evaluated so far keep their new files).
     """
     parser = argparse.ArgumentParser(
         prog=prog,
         description=(
             "Evaluate saved nlink-train runs again against CCD and iCCD on their own "
-            "evaluation settings (rewrites episodes.csv, eval.csv and eval.md). WARNING: the "
-            "model is unpickled, which runs code: evaluate only runs you trained yourself."
+            "evaluation settings (rewrites episodes.csv, eval.csv, validation.csv and "
+            "eval.md). WARNING: the model is unpickled, which runs code: evaluate only runs "
+            "you trained yourself."
         ),
     )
     parser.add_argument("run_dirs", nargs="+", type=Path, metavar="RUN_DIR")
+    parser.add_argument(
+        "--split",
+        choices=SPLIT_NAMES,
+        default=None,
+        help="evaluate on this split's episodes (default: the run's config.json's)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        metavar="E",
+        help="episodes (default: the run's, or with --split the split's default)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        metavar="K",
+        help="episode e is reset(seed=K + e) (default: the run's, or the split's first seed)",
+    )
     args = parser.parse_args(argv)
     for directory in args.run_dirs:
         try:
             run_args = read_run_args(directory)
+            evaluation_range(run_args, args.split, args.episodes, args.seed)
         except ValueError as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
             return 2
@@ -373,7 +471,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train evaluate") 
     try:
         for directory in args.run_dirs:
             started = time.perf_counter()
-            evaluate_run(directory)
+            evaluate_run(directory, args.episodes, args.seed, split=args.split)
             print(f"{directory}: evaluated in {time.perf_counter() - started:.1f} s")
             print((directory / EVAL_MD).read_text(), end="")
     except KeyboardInterrupt:

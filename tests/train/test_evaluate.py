@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+import csv
+import json
 import math
+import shutil
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -17,9 +22,12 @@ from baselines.evaluation.episodes import (
     summarize_by_policy,
     write_episodes,
 )
+from baselines.evaluation.paired import paired_from_rows
+from chain_env.splits import SPLIT_NAMES, TEST, VALIDATION
 from train import evaluate
-from train.config import Args
-from train.evaluate import SOLVERS, evaluate_policies, solver_episodes
+from train.config import Args, SplitName, parse_args
+from train.eval_table import EVAL_TABLE, VALIDATION_CSV
+from train.evaluate import SOLVERS, evaluate_policies, evaluate_run, solver_episodes
 
 FACTORIES = {"ccd": policies.CCDPolicy, "iccd": policies.ICCDPolicy}
 # Settings an env path and the batched solve must agree on, bit for bit.
@@ -147,3 +155,136 @@ def test_solver_episodes_refuse_bad_values() -> None:
         solver_episodes("CCD", "ccd", kwargs, 1, 0, 0)
     with pytest.raises(ValueError, match="max_cycles"):
         solver_episodes("CCD", "ccd", dict(kwargs, max_cycles=5), 1, 0, None)
+
+
+# --- the splits: a shared cyclic run of the shipped weights (no training, nothing unpickled) ----
+
+SHIPPED = Path(__file__).resolve().parents[2] / "baselines" / "data" / "learned"
+
+
+def _shipped_args() -> dict[str, Any]:
+    """The shipped policy's run settings, as its provenance records them (pre-split keys)."""
+    saved = json.loads((SHIPPED / "cyclic_shared.json").read_text(encoding="utf-8"))
+    return dict(saved["provenance"]["args"])
+
+
+def _fake_run(tmp_path: Path, **args: Any) -> Path:
+    """A trained shared cyclic run directory holding the shipped weights as its export."""
+    run = tmp_path / "run"
+    shutil.copytree(SHIPPED, run / "learned")
+    config = {"status": "trained", "timesteps": 1, "args": args}
+    (run / "config.json").write_text(json.dumps(config), encoding="utf-8")
+    return run
+
+
+def _small(**extra: Any) -> dict[str, Any]:
+    args = dict(_shipped_args(), n_links=3, eval_n_links=[], eval_max_cycles=300)
+    for key in ("eval_episodes", "eval_seed"):
+        args.pop(key)
+    return {**args, **extra}
+
+
+def _csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="", encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_a_run_evaluates_on_the_test_split_by_default_and_says_so(tmp_path: Path) -> None:
+    run = _fake_run(tmp_path, **_small(eval_episodes=4, validation_episodes=3))
+    table = evaluate_run(run)
+    assert {(r["split"], r["first_seed"], r["episodes"]) for r in table} == {
+        ("test", TEST.first_seed, 4)
+    }
+    eval_rows = EVAL_TABLE.read(run / "eval.csv")[0]
+    assert {(r.split, r.first_seed) for r in eval_rows} == {("test", TEST.first_seed)}
+    episodes = _csv(run / "episodes.csv")
+    assert {e["split"] for e in episodes} == {"test"}
+    assert sorted({int(e["seed"]) for e in episodes}) == TEST.seeds(4)
+    text = (run / "eval.md").read_text(encoding="utf-8")
+    assert f"Split: test, first seed {TEST.first_seed}." in text
+    assert "median cycle ratio to CCD [95 % CI]" in text
+    # CCD's own row is ratio 1 / share 0; PPO's is the one implementation's on its episodes.
+    ccd = next(r for r in eval_rows if r.policy == "CCD")
+    assert (ccd.median_ratio, ccd.share_won, ccd.share_tied) == (1.0, 0.0, 1.0)
+    ppo = next(r for r in eval_rows if r.policy == "PPO")
+    want = paired_from_rows([{**e, "success": e["success"] == "True"} for e in episodes])
+    assert ppo.median_ratio == want["PPO"]["median_ratio"]
+    assert ppo.share_won_ci_high == want["PPO"]["share_won_ci_high"]
+    # validation.csv: the same columns on the validation split's first episodes.
+    validation = EVAL_TABLE.read(run / VALIDATION_CSV)[0]
+    assert {(r.split, r.first_seed, r.episodes) for r in validation} == {
+        ("validation", VALIDATION.first_seed, 3)
+    }
+    assert [r.policy for r in validation] == ["PPO", "CCD", "iCCD"]
+
+
+def test_the_default_count_is_the_splits(tmp_path: Path) -> None:
+    assert Args().eval_episodes == TEST.default_episodes
+    assert Args(eval_split="validation").eval_episodes == VALIDATION.default_episodes
+    assert Args(eval_episodes=0).eval_episodes == 0  # 0 still skips the evaluation
+    assert Args().eval_range == (TEST.name, TEST.default_episodes, TEST.first_seed)
+    assert Args(eval_seed=9, eval_episodes=2).eval_range == ("custom", 2, 9)
+
+
+def test_an_old_run_with_its_eval_seed_loads_and_re_evaluates(tmp_path: Path) -> None:
+    # The shipped policy's provenance predates the splits: eval_seed 12345, 100 episodes.
+    old = dict(_shipped_args(), n_links=3, eval_n_links=[], eval_max_cycles=200)
+    old.update(eval_episodes=3)
+    run = _fake_run(tmp_path, **old)
+    table = evaluate_run(run)
+    # Its seeds are kept, and labelled by the split that holds them.
+    assert {(r["split"], r["first_seed"]) for r in table} == {("validation", old["eval_seed"])}
+    assert (run / VALIDATION_CSV).is_file()
+    # Asked for the test split, it drops its own seed and count for the split's.
+    again = evaluate_run(run, 5, split="test")
+    assert {(r["split"], r["first_seed"], r["episodes"]) for r in again} == {
+        ("test", TEST.first_seed, 5)
+    }
+
+
+def test_the_validation_evaluation_is_not_run_twice_or_kept_stale(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    run = _fake_run(tmp_path, **_small(eval_split="validation", eval_episodes=3,
+                                       validation_episodes=3))  # fmt: skip
+    calls = []
+    real = evaluate.evaluate_policies
+    monkeypatch.setattr(
+        evaluate, "evaluate_policies", lambda *a, **k: calls.append(a[2:4]) or real(*a, **k)
+    )
+    evaluate_run(run)
+    assert calls == [(3, VALIDATION.first_seed)]
+    assert (run / VALIDATION_CSV).read_bytes() == (run / "eval.csv").read_bytes()
+    # A run that evaluates no validation episodes keeps no validation.csv of an earlier one.
+    config = json.loads((run / "config.json").read_text())
+    config["args"]["validation_episodes"] = 0
+    (run / "config.json").write_text(json.dumps(config))
+    evaluate_run(run)
+    assert not (run / VALIDATION_CSV).exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--split", "train"], "invalid choice"),
+        (["--episodes", "0"], "episodes must be an integer in [1, 100000]"),
+        (["--seed", "-2"], "seed must be an integer >= 0"),
+        (["--split", "test", "--episodes", "100001"], "episodes must be an integer"),
+    ],
+)
+def test_nlink_train_evaluate_refuses_bad_episodes_before_any_work(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+    argv: list[str], message: str,
+) -> None:  # fmt: skip
+    run = _fake_run(tmp_path, **_small(eval_episodes=2))
+    monkeypatch.setattr(evaluate, "evaluate_run", _refuse)
+    with contextlib.suppress(SystemExit):
+        assert evaluate.main([*argv, str(run)]) == 2
+    assert message in capsys.readouterr().err
+    assert not (run / "eval.csv").exists()
+
+
+def test_the_split_flag_names_the_splits() -> None:
+    assert typing.get_args(SplitName) == SPLIT_NAMES
+    args = parse_args(["--split", "validation", "--episodes", "none"])
+    assert args.eval_range == ("validation", VALIDATION.default_episodes, VALIDATION.first_seed)

@@ -18,6 +18,7 @@ import torch
 
 from baselines.evaluation.cli import main as nlink_eval
 from baselines.evaluation.episodes import EPISODE_COLUMNS, SUMMARY_COLUMNS
+from baselines.evaluation.paired import PAIRED_COLUMNS
 from tests.train.test_policy import observations
 from train import cli, ppo
 from train.config import Args
@@ -129,7 +130,8 @@ def test_nlink_train_ppo_end_to_end(
     with (run_dir / "eval.csv").open() as fh:
         reader = csv.DictReader(fh)
         table = list(reader)
-    assert reader.fieldnames == ["n_links", *SUMMARY_COLUMNS]
+    paired = list(PAIRED_COLUMNS)
+    assert reader.fieldnames == ["n_links", "split", "first_seed", *SUMMARY_COLUMNS, *paired]
     assert [r["policy"] for r in table] == ["PPO", "CCD", "iCCD"]
     assert {r["n_links"] for r in table} == {"3"}
     assert all(int(r["episodes"]) == 3 for r in table)
