@@ -20,9 +20,10 @@ from typing import Any
 
 import pytest
 
+from chain_env.splits import TEST, VALIDATION
 from train import cli, sweep
 from train.config import Args, parse_args
-from train.eval_table import EVAL_CSV, EVAL_TABLE, EvalRow
+from train.eval_table import EVAL_CSV, EVAL_TABLE, VALIDATION_CSV, EvalRow
 from train.sweep import backends
 from train.sweep.settings import run_name
 
@@ -75,13 +76,23 @@ def write_finished(run_dir: Path, args: Args, status: str = "trained") -> None:
     }
     (run_dir / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     (run_dir / "model.zip").write_bytes(b"PK\x05\x06" + bytes(18))
-    rows = [
-        EvalRow(n, policy, mode, "forward", args.eval_episodes, 2, 2 / 3, 4.0, 5.0, 30.0, 1e-3, 100)
+    EVAL_TABLE.write(run_dir / EVAL_CSV, eval_rows(args, *args.eval_range))
+    validation = ("validation", args.validation_episodes, VALIDATION.first_seed)
+    EVAL_TABLE.write(run_dir / VALIDATION_CSV, eval_rows(args, *validation))
+    (run_dir / "eval.md").write_text("# eval\n")
+
+
+def eval_rows(
+    args: Args, split: str, episodes: int, seed: int, ratio: float = 0.9
+) -> list[EvalRow]:
+    """``eval.csv`` rows of PPO, CCD and iCCD at every length (PPO at ``ratio`` of CCD)."""
+    return [
+        EvalRow(n, split, seed, policy, mode, "forward", episodes, 2, 2 / 3, 4.0, 5.0, 30.0,
+                1e-3, 100, *((1.0,) * 3 if policy == "CCD" else (ratio, ratio - 0.1, ratio + 0.1)),
+                0.6, 0.5, 0.7, 0.1, 50.0)
         for n in args.eval_sizes
         for policy, mode in (("PPO", args.action_mode), ("CCD", "cyclic"), ("iCCD", "cyclic"))
-    ]
-    EVAL_TABLE.write(run_dir / EVAL_CSV, rows)
-    (run_dir / "eval.md").write_text("# eval\n")
+    ]  # fmt: skip
 
 
 def _trial(out: Path, seed: int = 0) -> sweep.Trial:
@@ -196,6 +207,20 @@ DAMAGE: dict[str, tuple[Callable[[Path], None], str, str]] = {
     "eval.csv cut": (lambda d: _cut(d / EVAL_CSV), EVAL_CSV, "line(s) that do not parse"),
     "eval.csv missing": (lambda d: (d / EVAL_CSV).unlink(), EVAL_CSV, "cannot be read"),
     "eval.csv row dropped": (_drop_iccd, EVAL_CSV, "has no row of iCCD at n_links 3"),
+    "eval.csv of another split": (
+        lambda d: EVAL_TABLE.write(
+            d / EVAL_CSV, eval_rows(_trial(d).args, "validation", 3, VALIDATION.first_seed)
+        ),
+        EVAL_CSV,
+        f"has 3 episodes of the validation split from seed {VALIDATION.first_seed} of PPO at "
+        f"n_links 3, where its config.json says 3 episodes of the test split from seed "
+        f"{TEST.first_seed}",
+    ),
+    "eval.csv of an older nlink-train": (
+        lambda d: (d / EVAL_CSV).write_text("n_links,policy\r\n3,PPO\r\n"),
+        EVAL_CSV,
+        "one of an older nlink-train: `nlink-train evaluate RUN_DIR` writes it again",
+    ),
     "model missing": (lambda d: (d / "model.zip").unlink(), "model.zip", "is missing"),
     "config missing, model there": (
         lambda d: (d / "config.json").unlink(),
@@ -229,6 +254,60 @@ def test_a_damaged_finished_run_is_refused_naming_the_file_and_nothing_is_delete
     assert no_trial == []
     assert _snapshot(tmp_path / sweep.RUNS_DIR) == before  # nothing deleted, nothing written
     assert not (tmp_path / sweep.RUNS_CSV).exists()
+
+
+@pytest.mark.parametrize(
+    ("saved", "argv", "theirs", "mine"),
+    [
+        # a run finished on the test split, resumed on the validation split
+        ({}, ["--split", "validation"], f"of the test split from seed {TEST.first_seed}",
+         f"of the validation split from seed {VALIDATION.first_seed}"),
+        # a run of before the splits (eval_seed 12345), resumed by today's default sweep
+        ({"eval_seed": VALIDATION.first_seed, "eval_split": None}, [],
+         f"of the validation split from seed {VALIDATION.first_seed}",
+         f"of the test split from seed {TEST.first_seed}"),
+    ],
+)  # fmt: skip
+def test_a_finished_run_of_other_episodes_is_refused_not_mixed(
+    saved: dict[str, Any],
+    argv: list[str],
+    theirs: str,
+    mine: str,
+    tmp_path: Path,
+    no_trial: list[sweep.Trial],
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    trial = _trial(tmp_path)
+    run_dir = tmp_path / trial.run
+    write_finished(run_dir, trial.args)
+    config = json.loads((run_dir / "config.json").read_text())
+    config["args"].update(saved)
+    if config["args"].get("eval_split") is None:
+        config["args"].pop("eval_split")  # a config of before the splits has none
+    (run_dir / "config.json").write_text(json.dumps(config))
+    before = _snapshot(tmp_path / sweep.RUNS_DIR)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(_argv(tmp_path, (0,), *argv))
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1, err
+    assert "holds a finished run trained under other settings: evaluation" in err
+    assert f"3 episodes {theirs}" in err and f"(this sweep: '3 episodes {mine}')" in err, err
+    assert no_trial == [] and _snapshot(tmp_path / sweep.RUNS_DIR) == before
+
+
+def test_runs_csv_names_the_split_and_pairs_with_ccd(
+    tmp_path: Path, no_trial: list[sweep.Trial]
+) -> None:
+    trial = _trial(tmp_path)
+    write_finished(tmp_path / trial.run, trial.args)
+    result = sweep.run_sweep(_config(), tmp_path, progress=False, bootstrap_reps=10)
+    (row,) = sweep.read_runs_csv(result.runs_csv)
+    assert (row["split"], row["eval_seed"], row["eval_episodes"]) == ("test", TEST.first_seed, 3)
+    assert (row["median_ratio"], row["share_won"], row["ccd_cycles_p90_capped"]) == (
+        0.9,
+        0.6,
+        50.0,
+    )
 
 
 UNFINISHED: dict[str, Callable[[Path], None]] = {

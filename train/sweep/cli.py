@@ -19,6 +19,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from chain_env.splits import TEST, VALIDATION
 from train.config import ArgsError, add_args_flags, args_from
 from train.dataclass_flags import FlagParser, flag_names
 from train.sweep.driver import SweepResult, run_sweep
@@ -43,9 +44,12 @@ _DESCRIPTION = (
     "max-step-deg x action-mode x seed, on a process pool or a Ray cluster. Writes "
     "DIR/runs/n<N>__<mode>__<step>deg/NLinkChain-v0__ppo__<seed>/ (one standard run "
     "directory per trial), DIR/runs.csv (one row per run and length evaluated: settings "
-    "and evaluation), DIR/leaderboard.csv and .md (IQM and 95 % stratified-bootstrap CIs over "
-    "the seeds, rliable) and DIR/performance_profile.png. Rerunning the same command "
-    "resumes: finished runs are kept, unfinished ones run again."
+    "and evaluation on the --split episodes, by default the held-out test split, paired with "
+    "CCD), DIR/leaderboard.csv and .md (IQM and 95 % stratified-bootstrap CIs over the "
+    "seeds, rliable), DIR/performance_profile.png and DIR/selection.md (the run chosen on "
+    "the runs' validation.csv, never on the reported split). Rerunning the same command "
+    "resumes: finished runs are kept, unfinished ones run again; a run evaluated on other "
+    "episodes is refused."
 )
 _EPILOG = (
     "Exit status: 0; 1 if a trial failed (the others are kept); 2 on bad input, a missing "
@@ -97,8 +101,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         metavar="DEG", help="Largest joint moves per step [deg]. (default: 10)")  # fmt: skip
     add("--total-timesteps", type=_int, required=True, metavar="T",
         help="Training timesteps of every run. (required)")  # fmt: skip
-    add("--episodes", "--eval-episodes", dest="eval_episodes", type=_int, default=100,
-        metavar="E", help="Evaluation episodes of every run, >= 1. (default: 100)")  # fmt: skip
+    add("--episodes", "--eval-episodes", dest="eval_episodes", type=_int, default=None,
+        metavar="E", help="Evaluation episodes of every run, >= 1. (default: the --split's, "
+        f"{TEST.default_episodes} test, {VALIDATION.default_episodes} validation)")  # fmt: skip
     add("--backend", default="local", metavar="{local,ray}",
         help=f"local: a process pool; ray: Ray tasks ({SCALE_INSTALL}). "
         "(default: local)")  # fmt: skip

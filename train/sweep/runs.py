@@ -9,7 +9,10 @@ length it evaluates over the sweep's episodes). Anything else is a damaged run a
 (:class:`~train.sweep.settings.SweepError` naming the file and what is wrong): a
 ``config.json`` that does not parse, is not an object, has another status, args that are not
 an object or hold a key :class:`~train.config.Args` does not know, or a finished run's
-``eval.csv`` cut or incomplete; so is a finished run trained under other settings. A
+``eval.csv`` cut or incomplete, or of other episodes than its ``config.json`` names (another
+split, first seed or count: ``nlink-train evaluate`` rewrote it); so is a finished run trained
+under other settings, its evaluation episodes among them (the effective split, first seed and
+count, :attr:`train.config.Args.eval_range`: a resumed sweep never mixes splits). A
 finished run gives one :class:`RunRow` per chain length (:func:`trial_rows`);
 :data:`RUNS_TABLE` is ``runs.csv``'s typed table (:class:`baselines.evaluation.table.Table`:
 ``repr`` floats, appended row by row, rewritten atomically).
@@ -26,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
+from baselines.evaluation.paired import PAIRED_COLUMNS
 from baselines.evaluation.table import Table, write_atomic
 from chain_env.arrays import short_repr
 from train.config import CONFIG_FILE, Args
@@ -59,9 +63,11 @@ class RunRow:
     size-generalising run trained at ``train_n_links`` has one row per length of its
     ``eval_n_links``, evaluated zero-shot), the settings (``overrides``: the trainer settings
     that differ from ``nlink-train ppo``'s defaults, as JSON), the timesteps trained, PPO's
-    evaluation (:data:`baselines.evaluation.episodes.SUMMARY_COLUMNS`), CCD's and iCCD's
-    success and median cycles on the same episodes, and the wall times (:data:`TIME_COLUMNS`;
-    ``nan`` where a run did not record them).
+    evaluation (:data:`baselines.evaluation.episodes.SUMMARY_COLUMNS`) on the episodes of
+    ``split`` from ``eval_seed``, CCD's and iCCD's success and median cycles on the same
+    episodes, PPO's paired statistics against CCD and both capped 90th percentiles (from
+    ``eval.csv``: :mod:`baselines.evaluation.paired`), and the wall times
+    (:data:`TIME_COLUMNS`; ``nan`` where a run did not record them).
     """
 
     run: str
@@ -76,6 +82,7 @@ class RunRow:
     num_envs: int
     eval_episodes: int
     eval_seed: int
+    split: str
     eval_max_cycles: int
     overrides: str
     timesteps: int
@@ -89,6 +96,15 @@ class RunRow:
     ccd_cycles_median: Measured
     iccd_success_rate: Measured
     iccd_cycles_median: Measured
+    median_ratio: Measured
+    median_ratio_ci_low: Measured
+    median_ratio_ci_high: Measured
+    share_won: Measured
+    share_won_ci_low: Measured
+    share_won_ci_high: Measured
+    share_tied: Measured
+    cycles_p90_capped: Measured
+    ccd_cycles_p90_capped: Measured
     train_wall_s: Measured
     train_fps: Measured
     eval_wall_s: Measured
@@ -106,6 +122,8 @@ TIME_COLUMNS: tuple[str, ...] = ("train_wall_s", "train_fps", "eval_wall_s")
 """The columns of ``runs.csv`` that depend on the machine, not on the run's settings."""
 _UNCOMPARED = frozenset({"out_dir", "overwrite", "progress_bar"})
 """Fields a kept run may differ in (where it lies, how it showed its progress)."""
+_EVAL_FIELDS = frozenset({"eval_split", "eval_episodes", "eval_seed"})
+"""Fields compared by what they mean together: the episodes (:attr:`Args.eval_range`)."""
 
 
 _MODEL = "model.zip"
@@ -187,7 +205,11 @@ def _read_eval(run_dir: Path, args: Args) -> dict[int, dict[str, EvalRow]]:
     except OSError as exc:
         raise _damaged(path, f"cannot be read ({exc.strerror or type(exc).__name__})") from None
     except ValueError as exc:
-        raise _damaged(path, f"is not a run's eval.csv ({exc})") from None
+        raise _damaged(
+            path,
+            f"is not a run's eval.csv ({exc}; one of an older nlink-train: "
+            "`nlink-train evaluate RUN_DIR` writes it again)",
+        ) from None
     if dropped:
         raise _damaged(path, f"has {len(dropped)} line(s) that do not parse ({dropped[0]})")
     tables: dict[int, dict[str, EvalRow]] = {}
@@ -197,24 +219,40 @@ def _read_eval(run_dir: Path, args: Args) -> dict[int, dict[str, EvalRow]]:
         lacking = [name for name in ("PPO", "CCD", "iCCD") if name not in tables.get(n, {})]
         if lacking:
             raise _damaged(path, f"has no row of {', '.join(lacking)} at n_links {n}")
+    wanted = args.eval_range
     for table in tables.values():
         for row in table.values():
-            if row.episodes != args.eval_episodes:
+            if (row.split, row.episodes, row.first_seed) != tuple(wanted):
                 raise _damaged(
                     path,
-                    f"has {row.episodes} episodes of {row.policy} at n_links {row.n_links}, "
-                    f"where its config.json says {args.eval_episodes}",
+                    f"has {_episodes_text((row.split, row.episodes, row.first_seed))} of "
+                    f"{row.policy} at n_links {row.n_links}, where its config.json says "
+                    f"{_episodes_text(wanted)}",
                 )
     return tables
 
 
+def _episodes_text(episodes: tuple[str, int, int]) -> str:
+    split, count, seed = episodes
+    return f"{count} episodes of the {split} split from seed {seed}"
+
+
 def _differences(saved: Mapping[str, Any], args: Args) -> list[tuple[str, Any, Any]]:
+    """The settings a saved run differs in; its evaluation episodes compared as a range."""
     wanted = args.to_json()
-    return [
+    found = [
         (name, saved.get(name), value)
         for name, value in wanted.items()
-        if name not in _UNCOMPARED and saved.get(name) != value
+        if name not in _UNCOMPARED | _EVAL_FIELDS and saved.get(name) != value
     ]
+    try:
+        theirs: Any = _episodes_text(Args.from_json(saved).eval_range)
+    except ValueError:
+        theirs = {name: saved.get(name) for name in sorted(_EVAL_FIELDS)}
+    mine = _episodes_text(args.eval_range)
+    if theirs != mine:
+        found.append(("evaluation", theirs, mine))
+    return found
 
 
 def run_state(run_dir: Path, args: Args) -> str:
@@ -340,7 +378,8 @@ def trial_rows(sweep_dir: str | Path, trial: Trial) -> list[RunRow]:
                 total_timesteps=args.total_timesteps,
                 num_envs=args.num_envs,
                 eval_episodes=args.eval_episodes,
-                eval_seed=args.eval_seed,
+                eval_seed=args.eval_range.seed,
+                split=args.eval_range.split,
                 eval_max_cycles=args.eval_cap(n),
                 overrides=overrides(args),
                 timesteps=int(config.get("timesteps", 0)),
@@ -354,6 +393,8 @@ def trial_rows(sweep_dir: str | Path, trial: Trial) -> list[RunRow]:
                 ccd_cycles_median=ccd.cycles_median,
                 iccd_success_rate=iccd.success_rate,
                 iccd_cycles_median=iccd.cycles_median,
+                **{name: getattr(ppo, name) for name in PAIRED_COLUMNS},
+                ccd_cycles_p90_capped=ccd.cycles_p90_capped,
                 train_wall_s=_number(config.get("train_wall_s")),
                 train_fps=_number(config.get("train_fps")),
                 eval_wall_s=round(eval_wall.get(n, math.nan), 3),

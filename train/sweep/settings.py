@@ -167,7 +167,8 @@ class SweepConfig:
         seeds: Seeds, non-negative integers without duplicates.
         action_modes: ``"joints"`` and / or ``"cyclic"``.
         total_timesteps: Training timesteps of every run, >= 1.
-        eval_episodes: Evaluation episodes of every run, >= 1.
+        eval_episodes: Evaluation episodes of every run, >= 1; ``None``: the split's default
+            (``base.eval_split``'s, :mod:`chain_env.splits`).
         max_step_degs: Largest joint moves [deg], each > 0.
         base: The trainer's other settings (:class:`~train.config.Args`); its
             :data:`SWEEP_FIELDS` are replaced per trial.
@@ -180,7 +181,7 @@ class SweepConfig:
     seeds: tuple[int, ...]
     action_modes: tuple[str, ...]
     total_timesteps: int
-    eval_episodes: int = 100
+    eval_episodes: int | None = None
     max_step_degs: tuple[float, ...] = (10.0,)
     base: Args = field(default_factory=Args)
 
@@ -209,6 +210,8 @@ class SweepConfig:
         steps = _check_values("max_step_degs", self.max_step_degs, _is_step, "finite numbers > 0")
         set_(self, "max_step_degs", tuple(float(s) for s in steps))
         for name in ("total_timesteps", "eval_episodes"):
+            if name == "eval_episodes" and self.eval_episodes is None:
+                continue
             if not is_count(getattr(self, name), 1):
                 raise SweepError(
                     f"{name} must be an integer >= 1, got {getattr(self, name)!r}", name
