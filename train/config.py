@@ -33,10 +33,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from baselines.evaluation.episode_split import EpisodeRange, resolve_episodes
 from chain_env.arrays import short_repr
 from chain_env.constants import MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
-from chain_env.splits import SPLITS, VALIDATION_EPISODES
 from chain_env.task import observation_size
 from train.bounds import (
     FLOAT_BOUNDS,
@@ -69,6 +67,7 @@ from train.dataclass_flags import (
     flag_names,
 )
 from train.dataclass_flags import flag_of as field_flag
+from train.mix_args import check_mix, plain_tuple
 
 __all__ = [
     "CONFIG_FILE",
@@ -121,15 +120,14 @@ NO_PROGRESS = "--no-progress"
 its work is no setting of the run, so ``config.json`` does not record it)."""
 
 # The fields whose None means "the default" (none on the command line).
-_OPTIONAL = frozenset({"train_cycles_per_link", "eval_max_cycles", "target_kl", "eval_seed"})
+_OPTIONAL = frozenset({"train_cycles_per_link", "eval_max_cycles", "target_kl"})
 
 FLAG_ALIASES: dict[str, tuple[str, ...]] = {
     "out_dir": ("--out", "--out-dir"),
     "eval_episodes": ("--episodes", "--eval-episodes"),
-    "eval_split": ("--split", "--eval-split"),
 }
-"""Fields whose flags are not (only) their names: ``--out``, ``--episodes`` and ``--split`` as in
-the other commands, the field's own spelling kept as an alias."""
+"""Fields whose flags are not (only) their names: ``--out`` and ``--episodes`` as in the other
+commands, the field's own spelling kept as an alias."""
 
 EnvId = Literal["NLinkChain-v0"]
 ActionMode = Literal["joints", "cyclic"]
@@ -142,8 +140,6 @@ VecBackend = Literal["native", "dummy"]
 Activation = Literal["tanh", "relu"]
 LrSchedule = Literal["constant", "linear"]
 FeatureName = Literal["raw", "kinematic", "shared"]
-SplitName = Literal["validation", "test"]
-"""The names of :data:`chain_env.splits.SPLITS`."""
 
 
 @dataclass
@@ -178,6 +174,10 @@ class Args:
     """Fraction of total_timesteps, in [0, 1], over which the curriculum radius grows to 2 L."""
     train_cycles_per_link: int | None = None
     """Training horizon, max_cycles = this * n <= 2**31 - 1 cycles (none: 50 joints, 100 cyclic)."""
+    train_n_links: tuple[int, ...] = ()
+    """Train on a mix of these n, up to 16 of 1 to 1000 (shared cyclic only; none: n_links)."""
+    train_max_step_deg: tuple[float, ...] = ()
+    """Train on a mix of these max steps [deg], up to 16 (shared cyclic; none: max_step_deg)."""
     total_timesteps: int = 1_000_000
     """Environment steps to train for (summed over the parallel environments), 1 to 10**12."""
     num_envs: int = 16
@@ -232,14 +232,10 @@ class Args:
     """Parent directory of the run directory <env_id>__ppo__<seed> (checked writable first)."""
     overwrite: bool = False
     """Replace an existing run in the same run directory."""
-    eval_split: SplitName = "test"
-    """Episodes of the evaluation (eval.csv): the held-out 'test' split, or 'validation'."""
-    eval_episodes: int | None = None
-    """Episodes of the final evaluation, 0 to 100000 (0 skips it; none: the split's default)."""
-    eval_seed: int | None = None
-    """First seed of the evaluation episodes, 0 to 2**32 - 1 (none: the split's; K: K + e)."""
-    validation_episodes: int = VALIDATION_EPISODES
-    """Validation-split episodes also evaluated into validation.csv (what choosing reads; 0: no)."""
+    eval_episodes: int = 100
+    """Seeded random episodes of the final evaluation, 0 to 100000 (0 skips it)."""
+    eval_seed: int = 12345
+    """Seed of the evaluation episodes (targets, and random starts), 0 to 2**32 - 1."""
     eval_start: StartName = "straight"
     """Start configuration of the evaluation episodes."""
     eval_max_cycles: int | None = None
@@ -261,8 +257,8 @@ class Args:
             self.net_arch = tuple(plain_number(h) for h in self.net_arch)
         if isinstance(self.eval_n_links, tuple):
             self.eval_n_links = tuple(plain_number(h) for h in self.eval_n_links)
-        if self.eval_episodes is None and self.eval_split in SPLITS:
-            self.eval_episodes = SPLITS[self.eval_split].default_episodes
+        self.train_n_links = plain_tuple(self.train_n_links)
+        self.train_max_step_deg = plain_tuple(self.train_max_step_deg)
         self.validate()
 
     def validate(self) -> None:
@@ -282,7 +278,6 @@ class Args:
             value = getattr(self, name)
             if value is not None or name not in _OPTIONAL:
                 check_int(name, value, low, high)
-        check_int("validation_episodes", self.validation_episodes, 0, MAX_EVAL_EPISODES)
         self._validate_net_arch()
         self._validate_eval_n_links()
         for name, (low, high, low_open) in FLOAT_BOUNDS.items():
@@ -336,16 +331,6 @@ class Args:
         """The chain lengths the evaluation runs at: ``n_links``, then ``eval_n_links``."""
         return tuple(dict.fromkeys((self.n_links, *self.eval_n_links)))
 
-    @property
-    def eval_range(self) -> EpisodeRange:
-        """The evaluation's episodes: ``eval_episodes`` from ``eval_seed`` or the split's first.
-
-        A seed overrides the split; the range's ``split`` is then the split holding it, else
-        ``"custom"`` (:func:`baselines.evaluation.episode_split.resolve_episodes`).
-        """
-        episodes = self.eval_episodes
-        return resolve_episodes(self.eval_split, episodes, self.eval_seed, minimum=0)
-
     def eval_cap(self, n_links: int) -> int:
         """Evaluation cap at ``n_links``: ``eval_max_cycles`` or the benchmark's ``10000 n``."""
         if self.eval_max_cycles is not None:
@@ -367,6 +352,7 @@ class Args:
             )
 
     def _validate_combinations(self) -> None:
+        check_mix(self)
         if self.features in ("kinematic", "shared") and self.normalize:
             raise ArgsError(
                 "normalize",
@@ -470,6 +456,8 @@ class Args:
         out = dataclasses.asdict(self)
         out["net_arch"] = list(self.net_arch)
         out["eval_n_links"] = list(self.eval_n_links)
+        out["train_n_links"] = list(self.train_n_links)
+        out["train_max_step_deg"] = list(self.train_max_step_deg)
         return out
 
     @classmethod

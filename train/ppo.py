@@ -59,6 +59,7 @@ from baselines.evaluation.table import write_atomic
 from train.config import CONFIG_FILE, Args, parse_args, split_progress
 from train.curriculum import TargetCurriculum, radius_fraction_at
 from train.evaluate import EPISODES_CSV, EVAL_CSV, EVAL_MD, evaluate_run
+from train.mixed import export_mixed, is_mixed, make_mixed_env
 from train.policy import MODEL_FILE, VECNORM_FILE, KinematicFeatures, PPOPolicy, load_policy
 from train.sb3_vec import make_sb3_vec_env
 from train.shared import (
@@ -228,7 +229,9 @@ def make_train_env(args: Args) -> VecEnv:
     """
     kwargs = args.env_kwargs(args.train_max_cycles, args.target, args.start)
     curriculum = args.curriculum == "distance"
-    if args.vec_backend == "native":
+    if is_mixed(args):  # a mix of n and max steps: always the native env, features observed
+        venv = make_mixed_env(args)
+    elif args.vec_backend == "native":
         venv = make_sb3_vec_env(
             args.env_id,
             num_envs=args.num_envs,
@@ -245,7 +248,7 @@ def make_train_env(args: Args) -> VecEnv:
             wrapper_class=TargetCurriculum if curriculum else None,
             wrapper_kwargs={"radius_fraction": args.curriculum_start} if curriculum else None,
         )
-    if args.features == "shared" and args.action_mode == "cyclic":
+    if args.features == "shared" and args.action_mode == "cyclic" and not is_mixed(args):
         venv = CCDGainVecEnv(venv, math.radians(args.max_step_deg))
     if args.normalize or args.normalize_reward:
         venv = VecNormalize(
@@ -433,7 +436,9 @@ def train(
         )
         wall = time.perf_counter() - start
         model.save(run_dir / MODEL_FILE)
-        if args.features == "shared" and args.action_mode == "cyclic":
+        if is_mixed(args):
+            export_mixed(model.policy, run_dir / LEARNED_SUBDIR, args, _provenance(args, model))
+        elif args.features == "shared" and args.action_mode == "cyclic":
             export_run(
                 model.policy,
                 run_dir / LEARNED_SUBDIR,
@@ -480,8 +485,18 @@ def _discard_partial_run(run_dir: Path) -> None:
             pass
 
 
+def _provenance(args: Args, model: Any) -> dict[str, Any]:
+    return {
+        "trained_n_links": list(args.train_n_links) or [args.n_links],
+        "trained_max_step_deg": list(args.train_max_step_deg) or [args.max_step_deg],
+        "seed": args.seed,
+        "timesteps": int(model.num_timesteps),
+        "run": run_dir_for(args).name,
+    }
+
+
 def _policy_class(args: Args) -> Any:
-    if args.features != "shared":
+    if args.features != "shared" or is_mixed(args):  # a mix observes the features themselves
         return "MlpPolicy"
     return SharedCyclicPolicy if args.action_mode == "cyclic" else SharedJointsPolicy
 
@@ -492,7 +507,9 @@ def _policy_kwargs(args: Args, arch: list[int], activation: Any) -> dict[str, An
         "activation_fn": activation,
         "log_std_init": args.log_std_init,
     }
-    if args.features == "shared" and args.action_mode == "cyclic":
+    if is_mixed(args):
+        pass  # the plain MLP on the features: its trunk and head are the shipped ones
+    elif args.features == "shared" and args.action_mode == "cyclic":
         kwargs["max_step"] = math.radians(args.max_step_deg)
     elif args.features == "kinematic":
         kwargs["features_extractor_class"] = KinematicFeatures

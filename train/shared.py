@@ -155,15 +155,23 @@ class SharedCyclicPolicy(ActorCriticPolicy):
         return data
 
 
-def export_actor(policy: SharedCyclicPolicy) -> Any:
-    """The policy's actor as a :class:`baselines.learned.CyclicActor` (weights copied)."""
+def export_actor(
+    policy: ActorCriticPolicy, max_step: float | None = None, error_limit: float | None = None
+) -> Any:
+    """The policy's actor as a :class:`baselines.learned.CyclicActor` (weights copied).
+
+    ``max_step`` [rad] and ``error_limit`` default to the policy's features extractor's; a
+    policy fed precomputed features (:mod:`train.mixed`) has none and passes them.
+    """
     from baselines.learned import CyclicActor
 
     extractor = policy.features_extractor
+    max_step = extractor.max_step if max_step is None else max_step
+    error_limit = extractor.error_limit if error_limit is None else error_limit
     pi_net = policy.mlp_extractor.policy_net
     arch = [m.out_features for m in pi_net if isinstance(m, nn.Linear)]
     activation = "relu" if any(isinstance(m, nn.ReLU) for m in pi_net) else "tanh"
-    actor = CyclicActor(arch, activation, extractor.max_step, extractor.error_limit)
+    actor = CyclicActor(arch, activation, max_step, error_limit)
     actor.trunk.load_state_dict(pi_net.state_dict())
     actor.head.load_state_dict(policy.action_net.state_dict())
     return actor.eval()
@@ -176,9 +184,13 @@ def export_run(
     schedule: str,
     max_step_deg: tuple[float, ...],
     provenance: dict[str, Any],
+    error_limit: float | None = None,
 ) -> Path:
-    """Write ``policy``'s actor into ``directory`` as the shipped files (``save_learned``)."""
-    actor = export_actor(policy)
+    """Write ``policy``'s actor into ``directory`` as the shipped files (``save_learned``).
+
+    ``error_limit``: as :func:`export_actor`'s (``None``: the features extractor's).
+    """
+    actor = export_actor(policy, math.radians(max_step_deg[0]), error_limit)
     arch = tuple(m.out_features for m in actor.trunk if isinstance(m, nn.Linear))
     activation = "relu" if any(isinstance(m, nn.ReLU) for m in actor.trunk) else "tanh"
     settings = LearnedSettings(
