@@ -33,8 +33,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from baselines.evaluation.episode_split import EpisodeRange, resolve_episodes
 from chain_env.arrays import short_repr
 from chain_env.constants import MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
+from chain_env.splits import SPLITS, VALIDATION_EPISODES
 from chain_env.task import observation_size
 from train.bounds import (
     FLOAT_BOUNDS,
@@ -120,14 +122,15 @@ NO_PROGRESS = "--no-progress"
 its work is no setting of the run, so ``config.json`` does not record it)."""
 
 # The fields whose None means "the default" (none on the command line).
-_OPTIONAL = frozenset({"train_cycles_per_link", "eval_max_cycles", "target_kl"})
+_OPTIONAL = frozenset({"train_cycles_per_link", "eval_max_cycles", "target_kl", "eval_seed"})
 
 FLAG_ALIASES: dict[str, tuple[str, ...]] = {
     "out_dir": ("--out", "--out-dir"),
     "eval_episodes": ("--episodes", "--eval-episodes"),
+    "eval_split": ("--split", "--eval-split"),
 }
-"""Fields whose flags are not (only) their names: ``--out`` and ``--episodes`` as in the other
-commands, the field's own spelling kept as an alias."""
+"""Fields whose flags are not (only) their names: ``--out``, ``--episodes`` and ``--split`` as in
+the other commands, the field's own spelling kept as an alias."""
 
 EnvId = Literal["NLinkChain-v0"]
 ActionMode = Literal["joints", "cyclic"]
@@ -140,6 +143,8 @@ VecBackend = Literal["native", "dummy"]
 Activation = Literal["tanh", "relu"]
 LrSchedule = Literal["constant", "linear"]
 FeatureName = Literal["raw", "kinematic", "shared"]
+SplitName = Literal["validation", "test"]
+"""The names of :data:`chain_env.splits.SPLITS`."""
 
 
 @dataclass
@@ -232,10 +237,14 @@ class Args:
     """Parent directory of the run directory <env_id>__ppo__<seed> (checked writable first)."""
     overwrite: bool = False
     """Replace an existing run in the same run directory."""
-    eval_episodes: int = 100
-    """Seeded random episodes of the final evaluation, 0 to 100000 (0 skips it)."""
-    eval_seed: int = 12345
-    """Seed of the evaluation episodes (targets, and random starts), 0 to 2**32 - 1."""
+    eval_split: SplitName = "test"
+    """Episodes of the evaluation (eval.csv): the held-out 'test' split, or 'validation'."""
+    eval_episodes: int | None = None
+    """Episodes of the final evaluation, 0 to 100000 (0 skips it; none: the split's default)."""
+    eval_seed: int | None = None
+    """First seed of the evaluation episodes, 0 to 2**32 - 1 (none: the split's; K: K + e)."""
+    validation_episodes: int = VALIDATION_EPISODES
+    """Validation-split episodes also evaluated into validation.csv (what choosing reads; 0: no)."""
     eval_start: StartName = "straight"
     """Start configuration of the evaluation episodes."""
     eval_max_cycles: int | None = None
@@ -259,6 +268,8 @@ class Args:
             self.eval_n_links = tuple(plain_number(h) for h in self.eval_n_links)
         self.train_n_links = plain_tuple(self.train_n_links)
         self.train_max_step_deg = plain_tuple(self.train_max_step_deg)
+        if self.eval_episodes is None and self.eval_split in SPLITS:
+            self.eval_episodes = SPLITS[self.eval_split].default_episodes
         self.validate()
 
     def validate(self) -> None:
@@ -278,6 +289,7 @@ class Args:
             value = getattr(self, name)
             if value is not None or name not in _OPTIONAL:
                 check_int(name, value, low, high)
+        check_int("validation_episodes", self.validation_episodes, 0, MAX_EVAL_EPISODES)
         self._validate_net_arch()
         self._validate_eval_n_links()
         for name, (low, high, low_open) in FLOAT_BOUNDS.items():
@@ -330,6 +342,16 @@ class Args:
     def eval_sizes(self) -> tuple[int, ...]:
         """The chain lengths the evaluation runs at: ``n_links``, then ``eval_n_links``."""
         return tuple(dict.fromkeys((self.n_links, *self.eval_n_links)))
+
+    @property
+    def eval_range(self) -> EpisodeRange:
+        """The evaluation's episodes: ``eval_episodes`` from ``eval_seed`` or the split's first.
+
+        A seed overrides the split; the range's ``split`` is then the split holding it, else
+        ``"custom"`` (:func:`baselines.evaluation.episode_split.resolve_episodes`).
+        """
+        episodes = self.eval_episodes
+        return resolve_episodes(self.eval_split, episodes, self.eval_seed, minimum=0)
 
     def eval_cap(self, n_links: int) -> int:
         """Evaluation cap at ``n_links``: ``eval_max_cycles`` or the benchmark's ``10000 n``."""
