@@ -10,10 +10,14 @@ action_mode)``:
   of ``rliable.metrics.aggregate_iqm``) and its 95 % stratified-bootstrap confidence interval
   (``rliable.library.get_interval_estimates``, percentile method, :data:`BOOTSTRAP_REPS`
   resamples from the fixed :data:`BOOTSTRAP_SEED`). A run without a successful episode has no
-  median cycles: it counts in the success, not in the cycles (``cycles_runs``).
+  median cycles: it counts in the success, not in the cycles (``cycles_runs``). The runs'
+  paired statistics against CCD on the same episodes (``runs.csv``'s ``median_ratio``,
+  ``share_won``, from :mod:`baselines.evaluation.paired`) and their 90th percentile of the
+  cycles with unreached episodes at the cap get the same IQM and interval (``ratio_*``,
+  ``won_*``, ``p90_*``; empty where the runs have none, as joints mode pairs with no CCD).
 * **CCD** and **iCCD** (cyclic mode): exact, from the same evaluation episodes (each run's
   evaluation runs them, :mod:`train.evaluate`; every run of one ``(n_links, max_step_deg)``
-  gives the same numbers), so without seeds or interval.
+  gives the same numbers), so without seeds or interval; CCD's ratio is 1 and its share won 0.
 * **all** (``n_links`` ``"all"``): PPO's success over every ``(n_links, max_step_deg)`` of one
   action mode, the bootstrap stratified by task (runs resampled within each task), when the
   mode has two tasks or more. Cycles are not pooled across chain lengths.
@@ -57,6 +61,7 @@ __all__ = [
     "leaderboard_markdown",
     "leaderboard_rows",
     "require_rliable",
+    "runs_episodes",
     "write_leaderboard",
     "write_profile",
 ]
@@ -86,8 +91,19 @@ LEADERBOARD_COLUMNS: tuple[str, ...] = (
     "cycles_iqm",
     "cycles_ci_low",
     "cycles_ci_high",
+    "ratio_iqm",
+    "ratio_ci_low",
+    "ratio_ci_high",
+    "won_iqm",
+    "won_ci_low",
+    "won_ci_high",
+    "p90_iqm",
+    "p90_ci_low",
+    "p90_ci_high",
 )
 """The columns of ``leaderboard.csv``; the interval and run counts are empty for CCD / iCCD."""
+_PAIRED = (("ratio", "median_ratio"), ("won", "share_won"), ("p90", "cycles_p90_capped"))
+"""The leaderboard's paired metrics and the ``runs.csv`` column each aggregates."""
 
 _BASELINES = (("CCD", "ccd"), ("iCCD", "iccd"))
 _COLORS = {  # Okabe-Ito, distinct for colour-blind readers
@@ -207,6 +223,12 @@ def _ppo_row(
         )
     else:
         row["cycles_iqm"] = row["cycles_ci_low"] = row["cycles_ci_high"] = math.nan
+    for metric, column in _PAIRED:
+        values = [v for v in (_finite(r.get(column)) for r in runs) if v is not None]
+        if values:
+            row[f"{metric}_iqm"], row[f"{metric}_ci_low"], row[f"{metric}_ci_high"] = iqm_interval(
+                values, reps=reps, seed=seed
+            )
     return row
 
 
@@ -230,6 +252,9 @@ def _baseline_rows(
         row = _empty_row(n_links, step, policy, "cyclic")
         row["success_iqm"] = success
         row["cycles_iqm"] = float(cycles)
+        if policy == "CCD":  # paired with itself; its tail from the same episodes
+            p90 = _finite(runs[0].get("ccd_cycles_p90_capped"))
+            row.update(ratio_iqm=1.0, won_iqm=0.0, p90_iqm="" if p90 is None else p90)
         rows.append(row)
     return rows
 
@@ -353,10 +378,42 @@ def _interval(row: Mapping[str, Any], metric: str, show: Any) -> str:
     return f"{show(point)} [{show(low)}, {show(high)}]"
 
 
+def _ratio(value: Any) -> str:
+    return f"{float(value):.3g}"
+
+
+def _episodes_line(episodes: Sequence[tuple[Any, Any, Any]]) -> str:
+    """Which episodes the runs were evaluated on (``runs.csv``'s split, first seed, count)."""
+    if not episodes:
+        return "Episodes: not recorded in these runs."
+    listed = "; ".join(
+        f"{count} episodes of the {split} split from seed {first}"
+        for split, first, count in episodes
+    )
+    return f"Episodes of every number: {listed} (docs/semantics.md, 'Evaluation protocol')."
+
+
+def runs_episodes(runs: Sequence[Mapping[str, Any]]) -> list[tuple[Any, Any, Any]]:
+    """The distinct ``(split, eval_seed, eval_episodes)`` of the runs, in order of appearance."""
+    found = [
+        (r["split"], r["eval_seed"], r["eval_episodes"])
+        for r in runs
+        if all(k in r for k in ("split", "eval_seed", "eval_episodes"))
+    ]
+    return list(dict.fromkeys(found))
+
+
 def leaderboard_markdown(
-    rows: Sequence[Mapping[str, Any]], *, reps: int = BOOTSTRAP_REPS, seed: int = BOOTSTRAP_SEED
+    rows: Sequence[Mapping[str, Any]],
+    *,
+    reps: int = BOOTSTRAP_REPS,
+    seed: int = BOOTSTRAP_SEED,
+    rows_episodes: Sequence[tuple[Any, Any, Any]] = (),
 ) -> str:
-    """``leaderboard.md``: the rows as a Markdown table with what they mean."""
+    """``leaderboard.md``: the rows as a Markdown table with what they mean.
+
+    ``rows_episodes``: the runs' episodes (:func:`runs_episodes`), named in a line.
+    """
     lines = [
         "# NLinkChain sweep: leaderboard",
         "",
@@ -368,11 +425,17 @@ def leaderboard_markdown(
         "'cycle runs'). CCD and iCCD: exact, in cyclic mode on the same evaluation episodes. "
         "Rows 'all': PPO's success over every (n, max step) of the mode, the bootstrap "
         "stratified by task. A joints-mode step moves every joint: compare its joint updates "
-        "(the runs' eval.md), not its cycles, with the cyclic methods.",
+        "(the runs' eval.md), not its cycles, with the cyclic methods. Ratio: a run's median "
+        "over the episodes of its cycles / CCD's on the same episode; won: its share of "
+        "episodes needing strictly fewer cycles than CCD; p90 (all): its 90th percentile of "
+        "the cycles with unreached episodes at the cap (baselines.evaluation.paired).",
+        "",
+        _episodes_line(rows_episodes),
         "",
         "| n | max step | policy | mode | runs | success IQM [95 % CI] | cycle runs "
-        "| median cycles IQM [95 % CI] |",
-        "|---:|---:|---|---|---:|---:|---:|---:|",
+        "| median cycles IQM [95 % CI] | ratio to CCD IQM [95 % CI] | won vs CCD IQM [95 % CI] "
+        "| p90 cycles (all) IQM [95 % CI] |",
+        "|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
         step = row["max_step_deg"]
@@ -382,7 +445,9 @@ def leaderboard_markdown(
             f"| {row['n_links']} | {step_text} | {row['policy']} | {row['action_mode']} "
             f"| {row['runs'] if row['runs'] != '' else '-'} "
             f"| {_interval(row, 'success', _percent)} "
-            f"| {row['cycles_runs'] if row['cycles_runs'] != '' else '-'} | {cycles} |"
+            f"| {row['cycles_runs'] if row['cycles_runs'] != '' else '-'} | {cycles} "
+            f"| {_interval(row, 'ratio', _ratio)} | {_interval(row, 'won', _percent)} "
+            f"| {_interval(row, 'p90', _count)} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -491,7 +556,8 @@ def write_leaderboard(
 
     write_atomic(csv_path, table)
     md_path = directory / LEADERBOARD_MD
-    write_atomic(md_path, leaderboard_markdown(rows, reps=reps, seed=seed))
+    markdown = leaderboard_markdown(rows, reps=reps, seed=seed, rows_episodes=runs_episodes(runs))
+    write_atomic(md_path, markdown)
     figure = directory / PROFILE_PNG
     png = io.BytesIO()
     write_profile(runs, png, reps=reps, seed=seed)

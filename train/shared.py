@@ -208,21 +208,27 @@ def ship_run(run_dir: str | Path, directory: str | Path | None = None) -> Path:
     """Copy a trained cyclic shared run's exported policy as the shipped files.
 
     The weights are copied as they are; the settings get as provenance the run's directory
-    name, its ``Args`` (``config.json``) and its evaluation (``eval.csv``, every length it was
-    evaluated at), so the shipped JSON says how the policy was made and what it reached.
+    name, its ``Args`` (``config.json``), what it was chosen on (``selection``: its
+    ``validation.csv``, the validation split's episodes, :mod:`train.selection`) and its
+    evaluation (``evaluation``: ``eval.csv``, the reported split's, every length it was
+    evaluated at), so the shipped JSON says how the policy was made, chosen and what it reached.
 
     Args:
         run_dir: A run of ``nlink-train ppo --features shared --action-mode cyclic``.
         directory: Where to write; ``None``: the package's ``baselines/data/learned/``.
 
     Raises:
-        ValueError: If ``run_dir`` holds no trained cyclic shared run with its exported policy.
+        ValueError: If ``run_dir`` holds no trained cyclic shared run with its exported policy,
+            or no ``validation.csv`` to record its selection by
+            (:class:`train.selection.SelectionError`, naming the file; nothing written).
     """
     import csv
     import json
     import shutil
 
     from baselines.learned import LEARNED_DIR, SETTINGS_FILE, WEIGHTS_FILE, load_learned
+    from train.eval_table import VALIDATION_CSV
+    from train.selection import read_validation
 
     run = Path(run_dir)
     try:
@@ -234,6 +240,9 @@ def ship_run(run_dir: str | Path, directory: str | Path | None = None) -> Path:
         raise ValueError(f"{str(run)!r} is not a trained run of features 'shared'")
     source = run / LEARNED_SUBDIR
     policy = load_learned(args["max_step_deg"], source)  # refuses malformed files
+    read_validation(run)  # a run is shipped on its validation numbers: refuse one without
+    with (run / VALIDATION_CSV).open(newline="", encoding="utf-8") as handle:
+        chosen_on = list(csv.DictReader(handle))
     evaluation = []
     if (run / "eval.csv").is_file():
         with (run / "eval.csv").open(newline="", encoding="utf-8") as handle:
@@ -243,6 +252,7 @@ def ship_run(run_dir: str | Path, directory: str | Path | None = None) -> Path:
     shutil.copyfile(source / WEIGHTS_FILE, target / WEIGHTS_FILE)
     provenance = dict(policy.settings.provenance)
     provenance.update(run=run.name, args=args, timesteps=config.get("timesteps"))
+    provenance["selection"] = {"file": VALIDATION_CSV, "split": "validation", "rows": chosen_on}
     provenance["evaluation"] = evaluation
     settings = dataclasses.replace(policy.settings, provenance=provenance)
     text = json.dumps(settings.to_json(), indent=2, sort_keys=True) + "\n"

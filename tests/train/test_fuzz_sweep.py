@@ -431,3 +431,24 @@ def test_a_ray_address_where_no_ray_cluster_answers_exits_2_naming_it(
         "this machine at that address); check the address and port ('ray status' on the head)"
     ], err
     assert not (out / sweep.RUNS_DIR).exists()
+
+
+def test_the_sweep_chooses_on_validation_csv_not_on_eval_csv(
+    tmp_path: Path, no_trial: list[sweep.Trial]
+) -> None:
+    validation = ("validation", 100, VALIDATION.first_seed)
+    for seed, test_ratio, valid_ratio in ((0, 0.5, 0.9), (1, 0.95, 0.7)):
+        trial = _trial(tmp_path, seed)
+        run_dir = tmp_path / trial.run
+        write_finished(run_dir, trial.args)
+        EVAL_TABLE.write(run_dir / EVAL_CSV, eval_rows(trial.args, *trial.args.eval_range,
+                                                       ratio=test_ratio))  # fmt: skip
+        EVAL_TABLE.write(run_dir / VALIDATION_CSV, eval_rows(trial.args, *validation,
+                                                             ratio=valid_ratio))  # fmt: skip
+    result = sweep.run_sweep(_config((0, 1)), tmp_path, progress=False, bootstrap_reps=10)
+    assert result.selection == tmp_path / "selection.md"
+    text = result.selection.read_text()
+    assert "## joints mode, max step 10 deg" in text
+    assert "Chosen: `NLinkChain-v0__ppo__1`" in text, text
+    # the reported numbers stay the test split's
+    assert [r["median_ratio"] for r in result.rows] == [0.5, 0.95]

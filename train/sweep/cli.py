@@ -227,6 +227,7 @@ def _report(result: SweepResult, prog: str) -> int:
             f"leaderboard: {result.leaderboard.md_path}\n"
             f"             {result.leaderboard.csv_path}\n"
             f"figure:      {result.leaderboard.figure}\n"
+            f"selection:   {result.selection} (chosen on the validation split)\n"
         )
         print(result.leaderboard.md_path.read_text(encoding="utf-8"), end="")
     if result.outside:

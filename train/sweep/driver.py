@@ -8,7 +8,9 @@ refused before anything is deleted), keeps the finished runs, discards the unfin
 runs the other trials on the backend (:mod:`train.sweep.backends`), appends each finished
 run's rows to ``runs.csv`` as it ends (a trial that died without a word, its ``config.json``
 still ``"training"``, is marked ``"failed"``), then rewrites ``runs.csv`` in grid order and
-writes the leaderboard (:mod:`train.leaderboard`).
+writes the leaderboard (:mod:`train.leaderboard`, on the runs' reported split) and
+``selection.md`` (:mod:`train.selection`: the run chosen per action mode and max step, on the
+runs' ``validation.csv``).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from baselines.cores import available_cores
 from baselines.evaluation.lock import output_lock, prepare_output_dir
 from train.config import CONFIG_FILE
 from train.leaderboard import Leaderboard
+from train.selection import SELECTION_MD, write_selection
 from train.sweep import backends
 from train.sweep.progress import SweepProgress
 from train.sweep.runs import (
@@ -78,6 +81,8 @@ class SweepResult:
         backend: The backend.
         workers: Trials run at once.
         wall_s: Wall time [s].
+        selection: ``selection.md``, the run chosen on the runs' ``validation.csv`` per action
+            mode and max step (:mod:`train.selection`), or ``None`` without a finished run.
     """
 
     out: Path
@@ -92,6 +97,7 @@ class SweepResult:
     backend: str
     workers: int
     wall_s: float
+    selection: Path | None = None
 
 
 def _check_arguments(config: Any, backend: Any, ray_address: Any, bootstrap_reps: Any) -> int:
@@ -175,7 +181,13 @@ def run_sweep(
     try:
         out_dir = prepare_output_dir(
             out,
-            files=(RUNS_CSV, board.LEADERBOARD_CSV, board.LEADERBOARD_MD, board.PROFILE_PNG),
+            files=(
+                RUNS_CSV,
+                board.LEADERBOARD_CSV,
+                board.LEADERBOARD_MD,
+                board.PROFILE_PNG,
+                SELECTION_MD,
+            ),
             directories=(RUNS_DIR,),
         )
     except ValueError as exc:
@@ -283,6 +295,7 @@ def _run_locked(
     RUNS_TABLE.write(runs_csv, rows)
     mappings = [dataclasses.asdict(row) for row in rows]
     result_board = board.write_leaderboard(mappings, out, reps=reps) if rows else None
+    selection = _write_selection(out, [t for t in trials if t.index in done]) if rows else None
     return SweepResult(
         out=out,
         runs_csv=runs_csv,
@@ -292,11 +305,22 @@ def _run_locked(
         discarded=len(stale),
         failed=failed,
         leaderboard=result_board,
+        selection=selection,
         outside=count_outside(out, list(trials)),
         backend=backend,
         workers=used_workers,
         wall_s=time.perf_counter() - start,
     )
+
+
+def _write_selection(out: Path, finished: Sequence[Trial]) -> Path:
+    """``selection.md``: the run chosen on validation per action mode and max step."""
+    groups: dict[tuple[str, float], list[Path]] = {}
+    for trial in finished:
+        key = (trial.args.action_mode, trial.args.max_step_deg)
+        groups.setdefault(key, []).append(out / trial.run)
+    titled = [(f"{mode} mode, max step {step:g} deg", d) for (mode, step), d in groups.items()]
+    return write_selection(out / SELECTION_MD, titled)
 
 
 def _run_backend(
