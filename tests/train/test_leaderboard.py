@@ -205,3 +205,34 @@ def test_without_rliable_the_install_command_is_named(monkeypatch: pytest.Monkey
         monkeypatch.setitem(sys.modules, name, None)
     with pytest.raises(ImportError, match=r'pip install "nlink-chain\[stats\]"'):
         leaderboard.require_rliable()
+
+
+def test_paired_statistics_get_the_iqm_and_ccd_is_exact(tmp_path: Path) -> None:
+    ratios = [0.7, 0.9, 0.8, 1.2, 0.75]
+    runs = [
+        dict(
+            row,
+            median_ratio=ratios[row["seed"]],
+            share_won=0.5,
+            cycles_p90_capped=100.0 + row["seed"],
+            ccd_cycles_p90_capped=120.0,
+            split="test",
+            eval_seed=500000,
+            eval_episodes=300,
+        )
+        for row in _table()
+        if row["action_mode"] == "cyclic" and row["n_links"] == 3
+    ]
+    rows = leaderboard.leaderboard_rows(runs, reps=REPS, seed=0)
+    ppo = next(r for r in rows if r["policy"] == "PPO")
+    want = leaderboard.iqm_interval(ratios, reps=REPS, seed=0)
+    assert (ppo["ratio_iqm"], ppo["ratio_ci_low"], ppo["ratio_ci_high"]) == want
+    assert ppo["won_iqm"] == 0.5 and ppo["p90_iqm"] == pytest.approx(102.0)
+    ccd = next(r for r in rows if r["policy"] == "CCD")
+    assert (ccd["ratio_iqm"], ccd["won_iqm"], ccd["p90_iqm"], ccd["ratio_ci_low"]) == (
+        1.0, 0.0, 120.0, "",
+    )  # fmt: skip
+    board = leaderboard.write_leaderboard(runs, tmp_path, reps=REPS)
+    md = board.md_path.read_text()
+    assert "Episodes of every number: 300 episodes of the test split from seed 500000" in md
+    assert "| ratio to CCD IQM [95 % CI] |" in md and "| 1 (exact) |" in md
