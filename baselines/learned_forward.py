@@ -1,10 +1,23 @@
-"""The learned policy's forward pass, compiled (numba): one observation row to one action.
+"""The learned policy's forward pass, compiled (numba): observation rows to actions.
 
-:func:`forward_row` computes, from one raw cyclic observation of ``NLinkChain-v0``, the named
-joint's features (those of :func:`baselines.learned.cyclic_joint_features`, which a test ties
-to it) and the actor's mean action ``c (1 + clip(g, -1, 1))``, in float64. It allocates
-nothing, so that the learned solver (:mod:`baselines.learned_solve`) calls it once per cycle;
-:func:`forward_rows` is the batched form behind :meth:`baselines.learned.LearnedPolicy.predict`.
+From a raw cyclic observation row of ``NLinkChain-v0`` the pass computes the named joint's
+features (those of :func:`baselines.learned.cyclic_joint_features`, which a test ties to it),
+then the network's gain ``g`` and the actor's mean action ``c (1 + clip(g, -1, 1))``, in
+float64, for several rows at a time ("lanes": row ``l`` of the network's scratch arrays is
+observation row ``l``'s). The pieces are shared by :func:`forward_rows` (behind
+:meth:`baselines.learned.LearnedPolicy.predict`) and the learned solver
+(:mod:`baselines.learned_solve`), so both compute the same bits:
+
+* :func:`link_prefix`: the running product of the observed links' directions ``(cos q_i,
+  sin q_i)`` (normalised, as unit complex numbers: no transcendental function) and the running
+  sum of the positions it gives, entry ``i`` for the links below joint ``i``. Entry ``i + 1``
+  is computed from entry ``i`` alone, so the solver may keep the entries of the joints that
+  did not move from one cycle to the next (the same values as recomputed);
+* :func:`joint_features`: the features of joint ``j`` from its position ``p_j``;
+* :func:`network`: every layer, each output the bias plus the products in the order of the
+  inputs (no reassociation: a row's bits do not depend on the other rows), vectorised over the
+  outputs, with :func:`chain_env._libm.tanh` (branch-free, within 3 ulp of the C library's) so
+  that the activations vectorise too (4x the scalar pass with ``math.tanh``).
 
 The network is flat: ``params`` holds every layer's weight, transposed (row-major
 ``(in, out)``: torch stores ``(out, in)``), then its bias, ``sizes`` the layer widths from the
@@ -20,6 +33,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from chain_env._libm import JIT, tanh
 from chain_env.observation import (
     COS_BLOCK,
     END,
@@ -31,55 +45,38 @@ from chain_env.observation import (
     TASK_ROWS,
 )
 
-__all__ = ["LOG_SCALE", "forward_row", "forward_rows"]
+__all__ = ["CHUNK", "LOG_SCALE", "forward_rows", "joint_features", "link_prefix", "network"]
 
 LOG_SCALE = 5.0
 """Divides the features' natural logs: lengths over the error limit span about -5..10 here."""
+CHUNK = 64
+"""Rows per network call in :func:`forward_rows` (the lanes of its scratch arrays)."""
+_TINY = 1e-12
+
+Floats = npt.NDArray[np.float64]
 
 
-@numba.njit(cache=True, nogil=True)
-def forward_row(
+@numba.njit(**JIT)
+def link_prefix(
     row: npt.NDArray[np.float32],
-    params: npt.NDArray[np.float64],
-    sizes: npt.NDArray[np.int64],
-    relu: bool,
-    max_step: float,
-    error_limit: float,
     n: int,
-    x: npt.NDArray[np.float64],
-    y: npt.NDArray[np.float64],
-) -> float:  # pragma: no cover - compiled
-    """The actor's mean action for one observation ``row`` of a chain of ``n`` joints.
+    start: int,
+    stop: int,
+    prefix: Floats,
+    lane: int,
+) -> None:  # pragma: no cover - compiled
+    """Entries ``start + 1 .. stop`` of the links' running product and position sum.
 
-    Args:
-        row: One cyclic observation ``(3 n + 10,)`` (:mod:`chain_env.observation`'s rows).
-        params: The flat network (the module's docstring).
-        sizes: Layer widths ``(layers + 1,)``.
-        relu: ReLU hidden layers (else tanh).
-        max_step: The env's max step [rad].
-        error_limit: The policy's error limit (absolute length).
-        n: Joints of the chain.
-        x: Scratch ``(max(sizes),)``: the features on entry to the network.
-        y: Scratch ``(max(sizes),)``.
-
-    Returns:
-        ``c (1 + clip(g, -1, 1))``, unclipped, where ``c = phi / max_step`` is CCD's action.
+    ``prefix`` is ``(4, n + 1, lanes)``: rows ``zc``, ``zs`` (the direction of link ``i`` as
+    a unit complex number, entry ``i + 1``) and ``px``, ``py`` (the sum of the directions of
+    links ``0 .. i - 1``: ``n`` times ``p_i`` for unit links); entry 0 must hold ``(1, 0, 0,
+    0)`` and entries ``.. start`` be current.
     """
-    task = TASK_BLOCK * n
-    hot = task + TASK_ROWS
-    angle = hot + n  # cos, sin of CCD's angle
-    joint = 0
-    best = row[hot]
-    for i in range(1, n):
-        if row[hot + i] > best:
-            best = row[hot + i]
-            joint = i
-    # p_j from the observed (cos q_i, sin q_i) as unit complex numbers: their running product
-    # is the links' absolute direction, with no transcendental function.
-    zc, zs = 1.0, 0.0
-    px = 0.0
-    py = 0.0
-    for i in range(joint):
+    zc = prefix[0, start, lane]
+    zs = prefix[1, start, lane]
+    px = prefix[2, start, lane]
+    py = prefix[3, start, lane]
+    for i in range(start, stop):
         c, s = float(row[COS_BLOCK * n + i]), float(row[SIN_BLOCK * n + i])
         norm = math.sqrt(c * c + s * s)
         if norm > 0.0:
@@ -89,8 +86,39 @@ def forward_row(
         zc, zs = zc * c - zs * s, zc * s + zs * c
         px += zc
         py += zs
-    px /= n
-    py /= n
+        prefix[0, i + 1, lane] = zc
+        prefix[1, i + 1, lane] = zs
+        prefix[2, i + 1, lane] = px
+        prefix[3, i + 1, lane] = py
+
+
+@numba.njit(**JIT)
+def joint_features(
+    row: npt.NDArray[np.float32],
+    n: int,
+    joint: int,
+    px: float,
+    py: float,
+    max_step: float,
+    error_limit: float,
+    x: Floats,
+    lane: int,
+) -> float:  # pragma: no cover - compiled
+    """Write joint ``joint``'s features into ``x[lane, :11]``; return CCD's action ``c``.
+
+    Args:
+        row: One cyclic observation ``(3 n + 10,)`` (:mod:`chain_env.observation`'s rows).
+        n: Joints of the chain.
+        joint: The joint the observation names.
+        px: ``p_j`` (x), in units of ``L``: :func:`link_prefix`'s sum over ``n``.
+        py: ``p_j`` (y).
+        max_step: The env's max step [rad].
+        error_limit: The policy's error limit (absolute length).
+        x: The network's input ``(lanes, width)``.
+        lane: The row's lane.
+    """
+    task = TASK_BLOCK * n
+    angle = task + TASK_ROWS + n  # cos, sin of CCD's angle
     ux, uy = row[task + END] - px, row[task + END + 1] - py
     wx, wy = row[task + TARGET] - px, row[task + TARGET + 1] - py
     lever = math.sqrt(ux * ux + uy * uy)
@@ -101,59 +129,100 @@ def forward_row(
     ccd_cos, ccd_sin = float(row[angle]), float(row[angle + 1])
     phi = math.atan2(ccd_sin, ccd_cos)
     ccd = phi / max_step
-    tiny = 1e-12
-    x[0] = min(max(ccd, -1.0), 1.0)
-    x[1] = phi / math.pi
-    x[2] = ccd_cos
-    x[3] = ccd_sin
-    x[4] = joint / max(n - 1, 1)
-    x[5] = lever
-    x[6] = reach
-    x[7] = error
-    x[8] = math.log(max(error / (error_limit / n), tiny)) / LOG_SCALE
-    ratio = math.log(max(lever * max_step, tiny) / max(error, tiny)) / LOG_SCALE
-    x[9] = min(max(ratio, -2.0), 2.0)
-    x[10] = math.sqrt(fx * fx + fy * fy) / math.sqrt(2.0)
+    x[lane, 0] = min(max(ccd, -1.0), 1.0)
+    x[lane, 1] = phi / math.pi
+    x[lane, 2] = ccd_cos
+    x[lane, 3] = ccd_sin
+    x[lane, 4] = joint / max(n - 1, 1)
+    x[lane, 5] = lever
+    x[lane, 6] = reach
+    x[lane, 7] = error
+    x[lane, 8] = math.log(max(error / (error_limit / n), _TINY)) / LOG_SCALE
+    ratio = math.log(max(lever * max_step, _TINY) / max(error, _TINY)) / LOG_SCALE
+    x[lane, 9] = min(max(ratio, -2.0), 2.0)
+    x[lane, 10] = math.sqrt(fx * fx + fy * fy) / math.sqrt(2.0)
+    return ccd
+
+
+@numba.njit(**JIT)
+def network(
+    x: Floats, y: Floats, params: Floats, sizes: npt.NDArray[np.int64], relu: bool, lanes: int
+) -> None:  # pragma: no cover - compiled
+    """Every layer for lanes ``0 .. lanes - 1``: ``x[l, :sizes[0]]`` in, the gain ``x[l, 0]`` out.
+
+    ``x`` and ``y`` are ``(>= lanes, max(sizes))`` scratch. Output ``o`` of a lane is
+    ``bias_o + w_0o x_0 + w_1o x_1 + ...`` in this order (vectorised over the outputs, as the
+    weights are stored ``(in, out)``), whatever the lanes.
+    """
     at = 0
     layers = sizes.shape[0] - 1
     for k in range(layers):
         fan_in, fan_out = sizes[k], sizes[k + 1]
         bias = at + fan_in * fan_out
-        # Output o is bias_o + w_o0 x_0 + w_o1 x_1 + ... in this order; the loop over o inside
-        # (the weights stored (in, out)) keeps that order and vectorises over the outputs.
-        for o in range(fan_out):
-            y[o] = params[bias + o]
-        for i in range(fan_in):
-            xi = x[i]
-            row = at + i * fan_out
+        b = params[bias : bias + fan_out]
+        hidden = k < layers - 1
+        # Slices and loops from 0: numba then indexes without wrapping negative indices
+        # around, and LLVM vectorises the loops over the outputs.
+        for lane in range(lanes):
+            xl = x[lane]
+            yl = y[lane]
             for o in range(fan_out):
-                y[o] += params[row + o] * xi
-        if k < layers - 1:
-            for o in range(fan_out):
-                y[o] = max(y[o], 0.0) if relu else math.tanh(y[o])
+                yl[o] = b[o]
+            for i in range(fan_in):
+                xi = xl[i]
+                w = params[at + i * fan_out : at + (i + 1) * fan_out]
+                for o in range(fan_out):
+                    yl[o] += w[o] * xi
+            if not hidden:
+                for o in range(fan_out):
+                    xl[o] = yl[o]
+            elif relu:
+                for o in range(fan_out):
+                    xl[o] = max(yl[o], 0.0)
+            else:
+                for o in range(fan_out):
+                    xl[o] = tanh(yl[o])
         at = bias + fan_out
-        for o in range(fan_out):
-            x[o] = y[o]
-    return ccd * (1.0 + min(max(x[0], -1.0), 1.0))
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(**JIT)
 def forward_rows(
     obs: npt.NDArray[np.float32],
-    params: npt.NDArray[np.float64],
+    params: Floats,
     sizes: npt.NDArray[np.int64],
     relu: bool,
     max_step: float,
     error_limit: float,
     n: int,
-) -> npt.NDArray[np.float64]:  # pragma: no cover - compiled
-    """:func:`forward_row` of every row of ``obs`` ``(batch, 3 n + 10)``: ``(batch,)``."""
+) -> Floats:  # pragma: no cover - compiled
+    """The mean action ``c (1 + clip(g, -1, 1))`` of every row of ``obs`` ``(batch, 3 n + 10)``."""
     width = 0
     for k in range(sizes.shape[0]):
         width = max(width, sizes[k])
-    x = np.empty(width)
-    y = np.empty(width)
-    out = np.empty(obs.shape[0])
-    for r in range(obs.shape[0]):
-        out[r] = forward_row(obs[r], params, sizes, relu, max_step, error_limit, n, x, y)
+    x = np.empty((CHUNK, width))
+    y = np.empty((CHUNK, width))
+    prefix = np.zeros((4, n + 1, CHUNK))
+    ccd = np.empty(CHUNK)
+    batch = obs.shape[0]
+    out = np.empty(batch)
+    hot = TASK_BLOCK * n + TASK_ROWS
+    for lane in range(CHUNK):
+        prefix[0, 0, lane] = 1.0
+    for first in range(0, batch, CHUNK):
+        lanes = min(CHUNK, batch - first)
+        for lane in range(lanes):
+            row = obs[first + lane]
+            joint = 0
+            best = row[hot]
+            for i in range(1, n):
+                if row[hot + i] > best:
+                    best = row[hot + i]
+                    joint = i
+            link_prefix(row, n, 0, joint, prefix, lane)
+            px = prefix[2, joint, lane] / n
+            py = prefix[3, joint, lane] / n
+            ccd[lane] = joint_features(row, n, joint, px, py, max_step, error_limit, x, lane)
+        network(x, y, params, sizes, relu, lanes)
+        for lane in range(lanes):
+            out[first + lane] = ccd[lane] * (1.0 + min(max(x[lane, 0], -1.0), 1.0))
     return out

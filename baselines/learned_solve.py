@@ -4,12 +4,16 @@ A learned solve is an episode of the policy in ``NLinkChain-v0`` (cyclic mode, t
 schedule), run by one compiled kernel (:func:`solve_learned_rows`) instead of Python: it starts
 the episode with the env's own compiled reset (:func:`chain_env._reset.reset_rows`, from the
 start ``q`` and the target), then each cycle computes the policy's action from the env's
-observation row (:func:`baselines.learned_forward.forward_row`, the forward pass of
+observation row (:mod:`baselines.learned_forward`, the forward pass of
 :meth:`baselines.learned.LearnedPolicy.predict`), rounds it to float32 as ``predict`` returns it,
 and moves the chain with the env's own step (:func:`chain_env._moves.advance`). So each cycle is,
 bit for bit, the step ``env.step(policy.predict(obs)[0])`` of an env given the same start and
 target (``tests/baselines/test_learned_solve.py`` checks it row for row), at a fraction of the
-cost, and :func:`solve_batch` runs the rows on every core.
+cost. A thread runs :data:`LANES` episodes side by side, as a vector env runs its sub-envs, so
+that the network's products vectorise over them; :func:`solve_batch` runs the rows on every
+core. Of the features, the position of the named joint is kept from cycle to cycle for the
+links that did not move (:func:`baselines.learned_forward.link_prefix`: the same bits as
+recomputed), so a cycle costs O(1) in ``n`` but for the pass's rebuild.
 
 The solve's semantics are :func:`baselines.solve.solve`'s (``docs/semantics.md``): the error is
 checked before the first cycle (a start within the limit takes 0 cycles, where an env episode
@@ -38,11 +42,11 @@ import numpy.typing as npt
 from baselines.cores import run_threads
 from baselines.kernels import end_errors
 from baselines.learned import LearnedPolicy, UnsupportedSettingsError, load_learned
-from baselines.learned_forward import forward_row
+from baselines.learned_forward import joint_features, link_prefix, network
 from chain_env import _state
 from chain_env._moves import advance
 from chain_env._reset import reset_rows
-from chain_env._state import ERROR, NEXT, SCRATCH_ACTIONS, TARGET, UPDATES
+from chain_env._state import ERROR, NEXT, SCRATCH_ACTIONS, SKIP, SKIPPED, TARGET, UPDATES
 from chain_env.config import ChainConfig
 from chain_env.kinematics import FloatArray
 from chain_env.task import observation_size
@@ -50,6 +54,7 @@ from chain_env.task import observation_size
 __all__ = [
     "DEPENDENCIES",
     "DEPENDENCIES_SHA256",
+    "LANES",
     "LearnedRows",
     "dependencies_digest",
     "policy_for",
@@ -57,6 +62,9 @@ __all__ = [
 ]
 
 IntArray = npt.NDArray[np.int64]
+
+LANES = 8
+"""Episodes a thread runs side by side (the network's products vectorise over them)."""
 
 # numba keys the cached machine code of solve_learned_rows by this file's text alone, not by
 # the functions it compiles in (the env's stages, the forward pass): the digest of their files
@@ -70,7 +78,30 @@ DEPENDENCIES = (
     "chain_env/observation.py",
     "baselines/learned_forward.py",
 )
-DEPENDENCIES_SHA256 = "56f24b37163f327c"
+DEPENDENCIES_SHA256 = "ab46357de5110f24"
+
+
+@numba.njit(cache=True, nogil=True)
+def _start_lane(
+    lane: int,
+    row: int,
+    starts: FloatArray,
+    targets: FloatArray,
+    params: FloatArray,
+    state: FloatArray,
+    counters: IntArray,
+    scratch: FloatArray,
+    obs: npt.NDArray[np.float32],
+    column: IntArray,
+) -> None:  # pragma: no cover - compiled
+    """Start row ``row``'s episode in chain ``lane`` of the state (the env's reset)."""
+    n = starts.shape[1]
+    for i in range(n):
+        state[i, lane] = starts[row, i]
+    state[7 * n + TARGET, lane] = targets[row, 0]
+    state[7 * n + TARGET + 1, lane] = targets[row, 1]
+    column[0] = lane
+    reset_rows(state, counters, params, scratch, obs, column)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -96,6 +127,10 @@ def solve_learned_rows(
 ) -> None:  # pragma: no cover - compiled
     """The policy's episodes of rows ``first, first + stride, ...`` (one thread's share).
 
+    The rows run side by side, one per chain of the state (its columns: the lanes), each
+    stepped by the env's stages as a vector env steps its sub-envs (a chain's bits do not
+    depend on the others); a lane whose episode ends takes the thread's next row.
+
     Args:
         starts: Start angles ``(N, n)``.
         targets: Targets ``(N, 2)``.
@@ -106,45 +141,102 @@ def solve_learned_rows(
         feature_step: The max step the features are scaled by [rad] (``predict``'s).
         feature_limit: The error limit the features are scaled by (the policy's).
         error_limit: Reached means error ``< error_limit``.
-        cap: Cycle cap per row.
+        cap: Cycle cap per row, >= 1.
         first: This thread's first row.
         stride: The threads' count.
         q: Output ``(N, n)``: the final angles, unwrapped.
         counts: Output ``(3, N)``: cycles, position updates, joint moves.
-        state: The env's state of one chain (:func:`chain_env._state.new_state`), scratch.
-        counters: Its counters, scratch.
+        state: The env's state of ``lanes`` chains (:func:`chain_env._state.new_state`).
+        counters: Its counters.
         scratch: Its scratch.
-        obs: Its observation ``(1, 3 n + 10)``, scratch.
+        obs: Its observations ``(lanes, 3 n + 10)``.
     """
     rows, n = starts.shape
-    column = np.zeros(1, dtype=np.int64)
+    lanes = state.shape[1]
     width = 0
     for k in range(sizes.shape[0]):
         width = max(width, sizes[k])
-    x = np.empty(width)
-    y = np.empty(width)
+    x = np.zeros((lanes, width))
+    y = np.empty((lanes, width))
+    prefix = np.zeros((4, n + 1, lanes))
+    current = np.ones(lanes, dtype=np.int64)  # prefix entries 0 .. current - 1 hold
+    lane_row = np.full(lanes, -1, dtype=np.int64)
+    cycles = np.zeros(lanes, dtype=np.int64)
+    positions = np.zeros(lanes, dtype=np.int64)
+    ccd = np.zeros(lanes)
+    column = np.zeros(1, dtype=np.int64)
     error_row = 7 * n + ERROR
-    for r in range(first, rows, stride):
-        for i in range(n):
-            state[i, 0] = starts[r, i]
-        state[7 * n + TARGET, 0] = targets[r, 0]
-        state[7 * n + TARGET + 1, 0] = targets[r, 1]
-        reset_rows(state, counters, params, scratch, obs, column)
-        cycles = 0
-        positions = 0
-        while not state[error_row, 0] < error_limit and cycles < cap:
-            joint = counters[NEXT, 0]
-            mean = forward_row(obs[0], net, sizes, relu, feature_step, feature_limit, n, x, y)
+    upcoming = first
+    live = 0
+    for lane in range(lanes):
+        prefix[0, 0, lane] = 1.0
+        counters[SKIP, lane] = SKIPPED  # idle until it holds a row
+    for lane in range(lanes):  # each lane takes the next row that needs a cycle
+        while lane_row[lane] < 0 and upcoming < rows:
+            r = upcoming
+            upcoming += stride
+            _start_lane(lane, r, starts, targets, params, state, counters, scratch, obs, column)
+            if state[error_row, lane] < error_limit:  # within the limit: 0 cycles
+                for i in range(n):
+                    q[r, i] = state[i, lane]
+                counts[0, r] = counts[1, r] = counts[2, r] = 0
+                counters[SKIP, lane] = SKIPPED
+            else:
+                lane_row[lane] = r
+                cycles[lane] = positions[lane] = 0
+                current[lane] = 1
+                live += 1
+    while live > 0:
+        for lane in range(lanes):
+            if lane_row[lane] < 0:
+                continue
+            row = obs[lane]
+            joint = counters[NEXT, lane]
+            if current[lane] <= joint:
+                link_prefix(row, n, current[lane] - 1, joint, prefix, lane)
+                current[lane] = joint + 1
+            px = prefix[2, joint, lane] / n
+            py = prefix[3, joint, lane] / n
+            ccd[lane] = joint_features(row, n, joint, px, py, feature_step, feature_limit, x, lane)
+        network(x, y, net, sizes, relu, lanes)
+        for lane in range(lanes):
+            gain = min(max(x[lane, 0], -1.0), 1.0)
             # predict's action: clipped to [-1, 1] in float64, returned as float32.
-            scratch[SCRATCH_ACTIONS, 0] = np.float32(min(max(mean, -1.0), 1.0))
-            advance(state, counters, params, scratch, obs, 1)
-            cycles += 1
-            positions += n - joint
-        for i in range(n):
-            q[r, i] = state[i, 0]
-        counts[0, r] = cycles
-        counts[1, r] = positions
-        counts[2, r] = counters[UPDATES, 0]
+            action = min(max(ccd[lane] * (1.0 + gain), -1.0), 1.0)
+            scratch[SCRATCH_ACTIONS, lane] = np.float32(action)
+            if lane_row[lane] >= 0:
+                joint = counters[NEXT, lane]
+                positions[lane] += n - joint
+                cycles[lane] += 1
+                # The links above the moved joint change: their prefix entries are redone.
+                current[lane] = min(current[lane], joint + 1)
+        advance(state, counters, params, scratch, obs, lanes)
+        for lane in range(lanes):
+            r = lane_row[lane]
+            if r < 0 or (not state[error_row, lane] < error_limit and cycles[lane] < cap):
+                continue
+            for i in range(n):
+                q[r, i] = state[i, lane]
+            counts[0, r] = cycles[lane]
+            counts[1, r] = positions[lane]
+            counts[2, r] = counters[UPDATES, lane]
+            lane_row[lane] = -1
+            counters[SKIP, lane] = SKIPPED
+            live -= 1
+            while lane_row[lane] < 0 and upcoming < rows:
+                r = upcoming
+                upcoming += stride
+                _start_lane(lane, r, starts, targets, params, state, counters, scratch, obs, column)
+                if state[error_row, lane] < error_limit:
+                    for i in range(n):
+                        q[r, i] = state[i, lane]
+                    counts[0, r] = counts[1, r] = counts[2, r] = 0
+                    counters[SKIP, lane] = SKIPPED
+                else:
+                    lane_row[lane] = r
+                    cycles[lane] = positions[lane] = 0
+                    current[lane] = 1
+                    live += 1
 
 
 class LearnedRows(NamedTuple):
@@ -265,8 +357,8 @@ def solve_learned(
     calls = [
         (np.ascontiguousarray(starts), np.ascontiguousarray(targets), params, net, sizes, relu,
          step, policy.settings.error_limit, error_limit, np.int64(cap), np.int64(s),
-         np.int64(threads), q, counts, *_state.new_state(n, 1),
-         np.zeros((1, size), dtype=np.float32))
+         np.int64(threads), q, counts, *_state.new_state(n, LANES),
+         np.zeros((LANES, size), dtype=np.float32))
         for s in range(threads)
     ]  # fmt: skip
     _ensure_compiled()
