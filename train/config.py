@@ -33,10 +33,9 @@ from typing import Any, Literal
 
 import numpy as np
 
-from baselines.evaluation.episode_split import EpisodeRange, resolve_episodes
+from baselines.evaluation.episode_split import SplitName, split_count
 from chain_env.arrays import short_repr
 from chain_env.constants import MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
-from chain_env.splits import SPLITS, VALIDATION_EPISODES
 from chain_env.task import observation_size
 from train.bounds import (
     FLOAT_BOUNDS,
@@ -143,8 +142,6 @@ VecBackend = Literal["native", "dummy"]
 Activation = Literal["tanh", "relu"]
 LrSchedule = Literal["constant", "linear"]
 FeatureName = Literal["raw", "kinematic", "shared"]
-SplitName = Literal["validation", "test"]
-"""The names of :data:`chain_env.splits.SPLITS`."""
 
 
 @dataclass
@@ -243,8 +240,6 @@ class Args:
     """Episodes of the final evaluation, 0 to 100000 (0 skips it; none: the split's default)."""
     eval_seed: int | None = None
     """First seed of the evaluation episodes, 0 to 2**32 - 1 (none: the split's; K: K + e)."""
-    validation_episodes: int = VALIDATION_EPISODES
-    """Validation-split episodes also evaluated into validation.csv (what choosing reads; 0: no)."""
     eval_start: StartName = "straight"
     """Start configuration of the evaluation episodes."""
     eval_max_cycles: int | None = None
@@ -268,8 +263,7 @@ class Args:
             self.eval_n_links = tuple(plain_number(h) for h in self.eval_n_links)
         self.train_n_links = plain_tuple(self.train_n_links)
         self.train_max_step_deg = plain_tuple(self.train_max_step_deg)
-        if self.eval_episodes is None and self.eval_split in SPLITS:
-            self.eval_episodes = SPLITS[self.eval_split].default_episodes
+        self.eval_episodes = split_count(self.eval_split, self.eval_episodes)
         self.validate()
 
     def validate(self) -> None:
@@ -289,7 +283,6 @@ class Args:
             value = getattr(self, name)
             if value is not None or name not in _OPTIONAL:
                 check_int(name, value, low, high)
-        check_int("validation_episodes", self.validation_episodes, 0, MAX_EVAL_EPISODES)
         self._validate_net_arch()
         self._validate_eval_n_links()
         for name, (low, high, low_open) in FLOAT_BOUNDS.items():
@@ -342,16 +335,6 @@ class Args:
     def eval_sizes(self) -> tuple[int, ...]:
         """The chain lengths the evaluation runs at: ``n_links``, then ``eval_n_links``."""
         return tuple(dict.fromkeys((self.n_links, *self.eval_n_links)))
-
-    @property
-    def eval_range(self) -> EpisodeRange:
-        """The evaluation's episodes: ``eval_episodes`` from ``eval_seed`` or the split's first.
-
-        A seed overrides the split; the range's ``split`` is then the split holding it, else
-        ``"custom"`` (:func:`baselines.evaluation.episode_split.resolve_episodes`).
-        """
-        episodes = self.eval_episodes
-        return resolve_episodes(self.eval_split, episodes, self.eval_seed, minimum=0)
 
     def eval_cap(self, n_links: int) -> int:
         """Evaluation cap at ``n_links``: ``eval_max_cycles`` or the benchmark's ``10000 n``."""

@@ -23,9 +23,11 @@ from dataclasses import dataclass
 from typing import Annotated, Any
 
 from baselines.evaluation.csv_fields import NON_NEGATIVE
+from baselines.evaluation.episode_split import EpisodeRange, resolve_episodes
 from baselines.evaluation.episodes import MEASURED, SUMMARY_COLUMNS
 from baselines.evaluation.paired import PAIRED_COLUMNS
 from baselines.evaluation.table import Table
+from train.config import Args
 
 __all__ = [
     "EVAL_COLUMNS",
@@ -34,6 +36,7 @@ __all__ = [
     "MEASURED",
     "VALIDATION_CSV",
     "EvalRow",
+    "eval_range",
     "eval_row",
 ]
 
@@ -111,6 +114,15 @@ EVAL_COLUMNS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(EvalRow
 its paired statistics."""
 
 EVAL_TABLE: Table[EvalRow] = Table(EvalRow, kind="run's eval.csv", writer="nlink-train ppo")
+
+
+def eval_range(args: Args) -> EpisodeRange:
+    """The episodes of a run's ``eval.csv``: ``eval_episodes`` from ``eval_seed`` or the split's.
+
+    A seed overrides ``eval_split``; the range's ``split`` is then the split holding it, else
+    ``"custom"`` (:func:`baselines.evaluation.episode_split.resolve_episodes`).
+    """
+    return resolve_episodes(args.eval_split, args.eval_episodes, args.eval_seed, minimum=0)
 
 
 def eval_row(n_links: int, summary: Mapping[str, Any]) -> EvalRow:

@@ -12,10 +12,11 @@ run directory
 * ``eval.csv``: one summary row per chain length and policy (:data:`EVAL_COLUMNS`: the
   run's ``n_links``, then each of ``eval_n_links`` for a size-generalising policy; its typed
   table is :data:`train.eval_table.EVAL_TABLE`) on the run's evaluation episodes, by default
-  the held-out ``test`` split's (:attr:`train.config.Args.eval_range`), each policy paired with
+  the held-out ``test`` split's (:func:`train.eval_table.eval_range`), each policy paired with
   CCD on the same episodes (:mod:`baselines.evaluation.paired`): what is reported;
-* ``validation.csv``: the same rows on the first ``validation_episodes`` episodes of the
-  ``validation`` split (none when 0): what choosing a run reads (:mod:`train.selection`);
+* ``validation.csv``: the same rows on the validation split's first
+  :data:`~chain_env.splits.VALIDATION_EPISODES` episodes (``validation_episodes``): what
+  choosing a run reads (:mod:`train.selection`);
 * ``eval.md``: the summary as a Markdown table, naming the split and its first seed.
 
 ``nlink-train evaluate RUN_DIR [RUN_DIR ...]`` (:func:`main`, also ``python -m
@@ -57,10 +58,17 @@ from baselines.evaluation.paired import NOTE, PAIRED_HEADERS, paired_cells, pair
 from baselines.evaluation.table import write_atomic
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 from chain_env.kinematics import validate_count
-from chain_env.splits import SPLIT_NAMES, VALIDATION
+from chain_env.splits import SPLIT_NAMES, VALIDATION, VALIDATION_EPISODES
 from train.bounds import MAX_EVAL_EPISODES
 from train.config import Args, StartName, read_run_args
-from train.eval_table import EVAL_COLUMNS, EVAL_CSV, EVAL_TABLE, VALIDATION_CSV, eval_row
+from train.eval_table import (
+    EVAL_COLUMNS,
+    EVAL_CSV,
+    EVAL_TABLE,
+    VALIDATION_CSV,
+    eval_range,
+    eval_row,
+)
 from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy, load_policy
 from train.shared import LEARNED_SUBDIR
 
@@ -235,7 +243,7 @@ def evaluation_range(
 ) -> EpisodeRange:
     """The episodes a run's evaluation runs: its ``config.json``'s, unless told otherwise.
 
-    Without ``split``, ``episodes`` and ``seed`` it is :attr:`Args.eval_range` (the run's
+    Without ``split``, ``episodes`` and ``seed`` it is :func:`eval_range` (the run's
     ``eval_split``, ``eval_episodes`` and ``eval_seed``). A ``split`` given drops the run's
     count and first seed (they were its own split's) for the split's; ``episodes`` and ``seed``
     given override the count and the first seed (:func:`resolve_episodes`: a seed is labelled
@@ -244,6 +252,8 @@ def evaluation_range(
     Raises:
         ValueError: Naming the split, the episodes (1 to 100000) or the seed.
     """
+    if split is None and episodes is None and seed is None:
+        return eval_range(args)
     if split is None:
         split = args.eval_split
         episodes = args.eval_episodes if episodes is None else episodes
@@ -251,11 +261,11 @@ def evaluation_range(
     return resolve_episodes(split, episodes, seed, maximum=MAX_EVAL_EPISODES)
 
 
-def _validation_range(args: Args) -> EpisodeRange | None:
-    """The episodes of ``validation.csv``: the validation split's first ``validation_episodes``."""
-    if args.validation_episodes == 0:
+def _validation_range(episodes: int) -> EpisodeRange | None:
+    """The episodes of ``validation.csv``: the validation split's first ``episodes`` (0: none)."""
+    if episodes == 0:
         return None
-    return resolve_episodes(VALIDATION.name, args.validation_episodes, None)
+    return resolve_episodes(VALIDATION.name, episodes, None, maximum=MAX_EVAL_EPISODES)
 
 
 def evaluate_run(
@@ -265,6 +275,7 @@ def evaluate_run(
     start: StartName | None = None,
     max_cycles: int | None = None,
     split: str | None = None,
+    validation_episodes: int = VALIDATION_EPISODES,
 ) -> list[dict[str, Any]]:
     """Evaluate a saved run against CCD and iCCD on the same seeded episodes.
 
@@ -272,7 +283,8 @@ def evaluate_run(
     ``eval_episodes``, ``eval_seed``, ``eval_start`` and the benchmark cap ``10000 n`` or
     ``eval_max_cycles``; :func:`evaluation_range`). Writes ``episodes.csv``, ``eval.csv`` and
     ``eval.md``, and ``validation.csv`` on the validation split's first ``validation_episodes``
-    episodes (removed when that is 0), into ``run_dir`` (module docstring).
+    episodes (default :data:`~chain_env.splits.VALIDATION_EPISODES`; 0 writes none and removes
+    an earlier one), into ``run_dir`` (module docstring).
 
     Warning:
         The model is unpickled (see :func:`train.policy.load_policy`): evaluate only runs you
@@ -289,7 +301,7 @@ def evaluate_run(
     directory = Path(run_dir)
     args = read_run_args(directory)
     chosen = evaluation_range(args, split, episodes, seed)
-    validation = _validation_range(args)
+    validation = _validation_range(validation_episodes)
     eval_start = args.eval_start if start is None else start
     policy = _load(directory, args)
     rows, table = _evaluate(policy, args, chosen, eval_start, max_cycles)

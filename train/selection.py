@@ -106,10 +106,7 @@ def read_validation(run_dir: str | Path) -> dict[int, dict[str, EvalRow]]:
     """
     directory = Path(run_dir)
     path = directory / VALIDATION_CSV
-    how = (
-        "choosing reads validation-split numbers only; `nlink-train evaluate RUN_DIR` writes "
-        "it (with validation_episodes > 0 in its config.json)"
-    )
+    how = "choosing reads validation-split numbers only; `nlink-train evaluate RUN_DIR` writes it"
     if not path.is_file() or not (directory / _EVAL_MD).is_file():
         what = "is missing" if not path.is_file() else f"has no {_EVAL_MD} beside it"
         raise SelectionError(f"{str(path)!r} {what}: {how}")

@@ -21,15 +21,24 @@ True
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 from chain_env.kinematics import validate_count
 from chain_env.splits import SPLIT_NAMES, SPLITS, split_of
 
-__all__ = ["DEFAULT_SPLIT", "EpisodeRange", "resolve_episodes", "split_label"]
+__all__ = [
+    "DEFAULT_SPLIT",
+    "EpisodeRange",
+    "SplitName",
+    "resolve_episodes",
+    "split_count",
+    "split_label",
+]
 
 DEFAULT_SPLIT = "test"
 """The split every report evaluates on unless told otherwise."""
+SplitName = Literal["validation", "test"]
+"""The names of :data:`chain_env.splits.SPLITS` (a type for settings that name a split)."""
 
 
 class EpisodeRange(NamedTuple):
@@ -46,6 +55,16 @@ def split_label(seed: int, episodes: int) -> str:
     """The split holding every seed ``seed .. seed + episodes - 1``, else ``"custom"``."""
     first = split_of(seed)
     return first if split_of(seed + max(episodes, 1) - 1) == first else "custom"
+
+
+def split_count(split: object, episodes: int | None) -> int | None:
+    """``episodes``, or where ``None`` the default count of the split named ``split``.
+
+    A name that is no split leaves ``None`` (for the caller's own check to name it).
+    """
+    if episodes is None and isinstance(split, str) and split in SPLITS:
+        return SPLITS[split].default_episodes
+    return episodes
 
 
 def resolve_episodes(

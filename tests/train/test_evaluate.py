@@ -26,7 +26,7 @@ from baselines.evaluation.paired import paired_from_rows
 from chain_env.splits import SPLIT_NAMES, TEST, VALIDATION
 from train import evaluate
 from train.config import Args, SplitName, parse_args
-from train.eval_table import EVAL_TABLE, VALIDATION_CSV
+from train.eval_table import EVAL_TABLE, VALIDATION_CSV, eval_range
 from train.evaluate import SOLVERS, evaluate_policies, evaluate_run, solver_episodes
 
 FACTORIES = {"ccd": policies.CCDPolicy, "iccd": policies.ICCDPolicy}
@@ -190,8 +190,8 @@ def _csv(path: Path) -> list[dict[str, str]]:
 
 
 def test_a_run_evaluates_on_the_test_split_by_default_and_says_so(tmp_path: Path) -> None:
-    run = _fake_run(tmp_path, **_small(eval_episodes=4, validation_episodes=3))
-    table = evaluate_run(run)
+    run = _fake_run(tmp_path, **_small(eval_episodes=4))
+    table = evaluate_run(run, validation_episodes=3)
     assert {(r["split"], r["first_seed"], r["episodes"]) for r in table} == {
         ("test", TEST.first_seed, 4)
     }
@@ -222,8 +222,8 @@ def test_the_default_count_is_the_splits(tmp_path: Path) -> None:
     assert Args().eval_episodes == TEST.default_episodes
     assert Args(eval_split="validation").eval_episodes == VALIDATION.default_episodes
     assert Args(eval_episodes=0).eval_episodes == 0  # 0 still skips the evaluation
-    assert Args().eval_range == (TEST.name, TEST.default_episodes, TEST.first_seed)
-    assert Args(eval_seed=9, eval_episodes=2).eval_range == ("custom", 2, 9)
+    assert eval_range(Args()) == (TEST.name, TEST.default_episodes, TEST.first_seed)
+    assert eval_range(Args(eval_seed=9, eval_episodes=2)) == ("custom", 2, 9)
 
 
 def test_an_old_run_with_its_eval_seed_loads_and_re_evaluates(tmp_path: Path) -> None:
@@ -245,21 +245,17 @@ def test_an_old_run_with_its_eval_seed_loads_and_re_evaluates(tmp_path: Path) ->
 def test_the_validation_evaluation_is_not_run_twice_or_kept_stale(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    run = _fake_run(tmp_path, **_small(eval_split="validation", eval_episodes=3,
-                                       validation_episodes=3))  # fmt: skip
+    run = _fake_run(tmp_path, **_small(eval_split="validation", eval_episodes=3))
     calls = []
     real = evaluate.evaluate_policies
     monkeypatch.setattr(
         evaluate, "evaluate_policies", lambda *a, **k: calls.append(a[2:4]) or real(*a, **k)
     )
-    evaluate_run(run)
+    evaluate_run(run, validation_episodes=3)
     assert calls == [(3, VALIDATION.first_seed)]
     assert (run / VALIDATION_CSV).read_bytes() == (run / "eval.csv").read_bytes()
     # A run that evaluates no validation episodes keeps no validation.csv of an earlier one.
-    config = json.loads((run / "config.json").read_text())
-    config["args"]["validation_episodes"] = 0
-    (run / "config.json").write_text(json.dumps(config))
-    evaluate_run(run)
+    evaluate_run(run, validation_episodes=0)
     assert not (run / VALIDATION_CSV).exists()
 
 
@@ -287,4 +283,4 @@ def test_nlink_train_evaluate_refuses_bad_episodes_before_any_work(
 def test_the_split_flag_names_the_splits() -> None:
     assert typing.get_args(SplitName) == SPLIT_NAMES
     args = parse_args(["--split", "validation", "--episodes", "none"])
-    assert args.eval_range == ("validation", VALIDATION.default_episodes, VALIDATION.first_seed)
+    assert eval_range(args) == ("validation", VALIDATION.default_episodes, VALIDATION.first_seed)

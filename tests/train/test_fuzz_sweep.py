@@ -23,7 +23,7 @@ import pytest
 from chain_env.splits import TEST, VALIDATION
 from train import cli, sweep
 from train.config import Args, parse_args
-from train.eval_table import EVAL_CSV, EVAL_TABLE, VALIDATION_CSV, EvalRow
+from train.eval_table import EVAL_CSV, EVAL_TABLE, VALIDATION_CSV, EvalRow, eval_range
 from train.sweep import backends
 from train.sweep.settings import run_name
 
@@ -76,8 +76,8 @@ def write_finished(run_dir: Path, args: Args, status: str = "trained") -> None:
     }
     (run_dir / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     (run_dir / "model.zip").write_bytes(b"PK\x05\x06" + bytes(18))
-    EVAL_TABLE.write(run_dir / EVAL_CSV, eval_rows(args, *args.eval_range))
-    validation = ("validation", args.validation_episodes, VALIDATION.first_seed)
+    EVAL_TABLE.write(run_dir / EVAL_CSV, eval_rows(args, *eval_range(args)))
+    validation = ("validation", VALIDATION.default_episodes, VALIDATION.first_seed)
     EVAL_TABLE.write(run_dir / VALIDATION_CSV, eval_rows(args, *validation))
     (run_dir / "eval.md").write_text("# eval\n")
 
@@ -441,7 +441,7 @@ def test_the_sweep_chooses_on_validation_csv_not_on_eval_csv(
         trial = _trial(tmp_path, seed)
         run_dir = tmp_path / trial.run
         write_finished(run_dir, trial.args)
-        EVAL_TABLE.write(run_dir / EVAL_CSV, eval_rows(trial.args, *trial.args.eval_range,
+        EVAL_TABLE.write(run_dir / EVAL_CSV, eval_rows(trial.args, *eval_range(trial.args),
                                                        ratio=test_ratio))  # fmt: skip
         EVAL_TABLE.write(run_dir / VALIDATION_CSV, eval_rows(trial.args, *validation,
                                                              ratio=valid_ratio))  # fmt: skip

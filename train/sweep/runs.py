@@ -12,7 +12,7 @@ an object or hold a key :class:`~train.config.Args` does not know, or a finished
 ``eval.csv`` cut or incomplete, or of other episodes than its ``config.json`` names (another
 split, first seed or count: ``nlink-train evaluate`` rewrote it); so is a finished run trained
 under other settings, its evaluation episodes among them (the effective split, first seed and
-count, :attr:`train.config.Args.eval_range`: a resumed sweep never mixes splits). A
+count, :func:`train.eval_table.eval_range`: a resumed sweep never mixes splits). A
 finished run gives one :class:`RunRow` per chain length (:func:`trial_rows`);
 :data:`RUNS_TABLE` is ``runs.csv``'s typed table (:class:`baselines.evaluation.table.Table`:
 ``repr`` floats, appended row by row, rewritten atomically).
@@ -33,7 +33,7 @@ from baselines.evaluation.paired import PAIRED_COLUMNS
 from baselines.evaluation.table import Table, write_atomic
 from chain_env.arrays import short_repr
 from train.config import CONFIG_FILE, Args
-from train.eval_table import EVAL_CSV, EVAL_TABLE, MEASURED, EvalRow
+from train.eval_table import EVAL_CSV, EVAL_TABLE, MEASURED, EvalRow, eval_range
 from train.sweep.settings import RUNS_DIR, SweepError, Trial, overrides
 
 __all__ = [
@@ -123,7 +123,7 @@ TIME_COLUMNS: tuple[str, ...] = ("train_wall_s", "train_fps", "eval_wall_s")
 _UNCOMPARED = frozenset({"out_dir", "overwrite", "progress_bar"})
 """Fields a kept run may differ in (where it lies, how it showed its progress)."""
 _EVAL_FIELDS = frozenset({"eval_split", "eval_episodes", "eval_seed"})
-"""Fields compared by what they mean together: the episodes (:attr:`Args.eval_range`)."""
+"""Fields compared by what they mean together: the episodes (:func:`eval_range`)."""
 
 
 _MODEL = "model.zip"
@@ -219,7 +219,7 @@ def _read_eval(run_dir: Path, args: Args) -> dict[int, dict[str, EvalRow]]:
         lacking = [name for name in ("PPO", "CCD", "iCCD") if name not in tables.get(n, {})]
         if lacking:
             raise _damaged(path, f"has no row of {', '.join(lacking)} at n_links {n}")
-    wanted = args.eval_range
+    wanted = eval_range(args)
     for table in tables.values():
         for row in table.values():
             if (row.split, row.episodes, row.first_seed) != tuple(wanted):
@@ -246,10 +246,10 @@ def _differences(saved: Mapping[str, Any], args: Args) -> list[tuple[str, Any, A
         if name not in _UNCOMPARED | _EVAL_FIELDS and saved.get(name) != value
     ]
     try:
-        theirs: Any = _episodes_text(Args.from_json(saved).eval_range)
+        theirs: Any = _episodes_text(eval_range(Args.from_json(saved)))
     except ValueError:
         theirs = {name: saved.get(name) for name in sorted(_EVAL_FIELDS)}
-    mine = _episodes_text(args.eval_range)
+    mine = _episodes_text(eval_range(args))
     if theirs != mine:
         found.append(("evaluation", theirs, mine))
     return found
@@ -378,8 +378,8 @@ def trial_rows(sweep_dir: str | Path, trial: Trial) -> list[RunRow]:
                 total_timesteps=args.total_timesteps,
                 num_envs=args.num_envs,
                 eval_episodes=args.eval_episodes,
-                eval_seed=args.eval_range.seed,
-                split=args.eval_range.split,
+                eval_seed=eval_range(args).seed,
+                split=eval_range(args).split,
                 eval_max_cycles=args.eval_cap(n),
                 overrides=overrides(args),
                 timesteps=int(config.get("timesteps", 0)),
