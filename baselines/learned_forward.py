@@ -146,11 +146,17 @@ def joint_features(
 
 @numba.njit(**JIT)
 def network(
-    x: Floats, y: Floats, params: Floats, sizes: npt.NDArray[np.int64], relu: bool, lanes: int
+    x: Floats,
+    y: Floats,
+    params: Floats,
+    sizes: npt.NDArray[np.int64],
+    relu: bool,
+    first: int,
+    stop: int,
 ) -> None:  # pragma: no cover - compiled
-    """Every layer for lanes ``0 .. lanes - 1``: ``x[l, :sizes[0]]`` in, the gain ``x[l, 0]`` out.
+    """Every layer for lanes ``first .. stop - 1``: ``x[l, :sizes[0]]`` in, the gain ``x[l, 0]``.
 
-    ``x`` and ``y`` are ``(>= lanes, max(sizes))`` scratch. Output ``o`` of a lane is
+    ``x`` and ``y`` are ``(>= stop, max(sizes))`` scratch. Output ``o`` of a lane is
     ``bias_o + w_0o x_0 + w_1o x_1 + ...`` in this order (vectorised over the outputs, as the
     weights are stored ``(in, out)``), whatever the lanes.
     """
@@ -163,7 +169,7 @@ def network(
         hidden = k < layers - 1
         # Slices and loops from 0: numba then indexes without wrapping negative indices
         # around, and LLVM vectorises the loops over the outputs.
-        for lane in range(lanes):
+        for lane in range(first, stop):
             xl = x[lane]
             yl = y[lane]
             for o in range(fan_out):
@@ -222,7 +228,7 @@ def forward_rows(
             px = prefix[2, joint, lane] / n
             py = prefix[3, joint, lane] / n
             ccd[lane] = joint_features(row, n, joint, px, py, max_step, error_limit, x, lane)
-        network(x, y, params, sizes, relu, lanes)
+        network(x, y, params, sizes, relu, 0, lanes)
         for lane in range(lanes):
             out[first + lane] = ccd[lane] * (1.0 + min(max(x[lane, 0], -1.0), 1.0))
     return out

@@ -78,7 +78,7 @@ DEPENDENCIES = (
     "chain_env/observation.py",
     "baselines/learned_forward.py",
 )
-DEPENDENCIES_SHA256 = "ab46357de5110f24"
+DEPENDENCIES_SHA256 = "c3a18b10c50297e9"
 
 
 @numba.njit(cache=True, nogil=True)
@@ -198,7 +198,7 @@ def solve_learned_rows(
             px = prefix[2, joint, lane] / n
             py = prefix[3, joint, lane] / n
             ccd[lane] = joint_features(row, n, joint, px, py, feature_step, feature_limit, x, lane)
-        network(x, y, net, sizes, relu, lanes)
+            network(x, y, net, sizes, relu, lane, lane + 1)  # the live lanes only
         for lane in range(lanes):
             gain = min(max(x[lane, 0], -1.0), 1.0)
             # predict's action: clipped to [-1, 1] in float64, returned as float32.
