@@ -56,6 +56,7 @@ from baselines.evaluation.episodes import (
 )
 from baselines.evaluation.paired import NOTE, PAIRED_HEADERS, paired_cells, paired_from_rows
 from baselines.evaluation.table import write_atomic
+from baselines.learned import LearnedPolicy
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 from chain_env.kinematics import validate_count
 from chain_env.splits import SPLIT_NAMES, VALIDATION, VALIDATION_EPISODES
@@ -103,8 +104,9 @@ def solver_episodes(
     episodes: int,
     seed: int,
     max_cycles: int | None,
+    policy: Any = None,
 ) -> list[dict[str, Any]]:
-    """CCD or iCCD on the seeded episodes of ``run_episodes``, solved by ``solve_batch``.
+    """CCD, iCCD or a learned policy on the seeded episodes of ``run_episodes``, by ``solve_batch``.
 
     The episodes, rows and stop rule of
     :func:`baselines.evaluation.episodes.run_episodes` with ``CCDPolicy`` (``ICCDPolicy``) in
@@ -137,13 +139,17 @@ def solver_episodes(
 
     Args:
         name: The ``policy`` column (``"CCD"``, ``"iCCD"``).
-        method: ``"ccd"`` or ``"iccd"``: the solver and the env's schedule.
+        method: ``"ccd"`` or ``"iccd"``: the solver and the env's schedule; or ``"learned"``
+            with ``policy``, a :class:`~baselines.learned.LearnedPolicy` (its own schedule):
+            ``solve_batch("learned")`` runs its env episodes bit for bit, so its rows are the
+            lockstep runner's but for ``episode_return`` and ``time_s``.
         env_kwargs: Keyword arguments of ``gymnasium.make("NLinkChain-v0", ...)`` (``n_links``,
             ``max_step_deg``, ``start``, ...), without ``max_cycles``, ``action_mode`` and
             ``schedule``.
         episodes: Number of episodes, >= 1.
         seed: Seed of the first episode, >= 0.
         max_cycles: The cap in cycles; ``None`` for the env's default ``10000 n``.
+        policy: Method ``"learned"`` only: the policy.
 
     Returns:
         One row per episode (:data:`baselines.evaluation.episodes.EPISODE_COLUMNS`), in
@@ -153,13 +159,17 @@ def solver_episodes(
         ValueError: On an unknown ``method``, ``episodes < 1``, a bad ``seed``, ``max_cycles``
             in ``env_kwargs`` or the env's own refusal of a setting.
     """
-    if method not in dict(SOLVERS).values():
-        raise ValueError(f"method must be one of {[m for _, m in SOLVERS]}, got {method!r}")
+    known = [m for _, m in SOLVERS]
+    if method not in known and not (method == "learned" and policy is not None):
+        raise ValueError(
+            f"method must be one of {known} or 'learned' with a policy, got {method!r}"
+        )
     episodes = validate_count("episodes", episodes)
     seed = validate_count("seed", seed, minimum=0)
     if "max_cycles" in env_kwargs:
         raise ValueError("pass the cap as max_cycles, not in env_kwargs")
-    kwargs = dict(env_kwargs, action_mode="cyclic", schedule=method)
+    schedule = policy.settings.schedule if method == "learned" else method
+    kwargs = dict(env_kwargs, action_mode="cyclic", schedule=schedule)
     if max_cycles is not None:
         kwargs["max_cycles"] = max_cycles
     env = gymnasium.make(ENV_ID, **kwargs)
@@ -179,7 +189,7 @@ def solver_episodes(
             result = solve_batch(
                 method, base.n_links, targets, base.config.max_step_deg,
                 error_limit=base.error_limit, max_cycles=base.max_cycles, q0=starts,
-                link_lengths=base.link_lengths, workers=1,
+                link_lengths=base.link_lengths, workers=1, policy=policy,
             )  # fmt: skip
             share = (time.perf_counter() - started) / count
             moves = result.extra["joint_moves"]
@@ -213,10 +223,13 @@ def evaluate_policies(
 
     Episode ``e`` is ``reset(seed=seed + e)`` of ``NLinkChain-v0`` with random targets and the
     given start. PPO acts in its training mode through
-    :func:`baselines.evaluation.episodes.run_episodes_lockstep`; CCD and iCCD are solved on the
-    same episodes' targets and starts by :func:`solver_episodes` (``solve_batch``), whose rows
-    are those of ``CCDPolicy`` and ``ICCDPolicy`` run through the env in cyclic mode but for
-    ``episode_return`` (``nan``), ``time_s`` and the last bits of ``final_error``.
+    :func:`baselines.evaluation.episodes.run_episodes_lockstep`, or, the exported actor of a
+    shared cyclic run (a :class:`~baselines.learned.LearnedPolicy`), through
+    ``solve_batch("learned")`` (:func:`solver_episodes`: the same episodes, compiled); CCD and
+    iCCD are solved on the same episodes' targets and starts by :func:`solver_episodes`
+    (``solve_batch``), whose rows are those of ``CCDPolicy`` and ``ICCDPolicy`` run through the
+    env in cyclic mode but for ``episode_return`` (``nan``), ``time_s`` and the last bits of
+    ``final_error``.
 
     ``n_links`` (default the run's) evaluates a size-generalising policy (``features
     "shared"``) zero-shot at another chain length.
@@ -229,7 +242,10 @@ def evaluate_policies(
     ppo_kwargs = dict(
         common, action_mode=args.action_mode, schedule=args.schedule, reward_type=args.reward_type
     )
-    rows = run_episodes_lockstep(policy, ppo_kwargs, episodes, seed, max_cycles, name="PPO")
+    if isinstance(policy, LearnedPolicy):  # the exported actor of a shared cyclic run
+        rows = solver_episodes("PPO", "learned", common, episodes, seed, max_cycles, policy)
+    else:
+        rows = run_episodes_lockstep(policy, ppo_kwargs, episodes, seed, max_cycles, name="PPO")
     for name, method in SOLVERS:
         rows += solver_episodes(name, method, common, episodes, seed, max_cycles)
     return rows

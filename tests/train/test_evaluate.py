@@ -284,3 +284,22 @@ def test_the_split_flag_names_the_splits() -> None:
     assert typing.get_args(SplitName) == SPLIT_NAMES
     args = parse_args(["--split", "validation", "--episodes", "none"])
     assert eval_range(args) == ("validation", VALIDATION.default_episodes, VALIDATION.first_seed)
+
+
+def test_a_learned_policy_is_evaluated_by_its_solver_as_the_lockstep_runner_would() -> None:
+    # A shared cyclic run's exported actor goes through solve_batch("learned"), not the env.
+    from baselines.evaluation.episodes import run_episodes_lockstep
+    from baselines.learned import load_learned
+
+    policy = load_learned(10.0)
+    args = Args(n_links=12, max_step_deg=10.0, action_mode="cyclic", features="shared")
+    rows = evaluate_policies(policy, args, 6, TEST.first_seed, 3000, start="random")
+    solved = [r for r in rows if r["policy"] == "PPO"]
+    kwargs = {"n_links": 12, "max_step_deg": 10.0, "start": "random", "action_mode": "cyclic"}
+    stepped = run_episodes_lockstep(policy, kwargs, 6, TEST.first_seed, 3000, name="PPO")
+    drop = ("time_s", "episode_return", "final_error")
+    assert [{k: v for k, v in r.items() if k not in drop} for r in solved] == [
+        {k: v for k, v in r.items() if k not in drop} for r in stepped
+    ]
+    assert all(math.isnan(r["episode_return"]) for r in solved)
+    assert {r["success"] for r in solved} == {True} or any(r["cycles"] == 3000 for r in solved)
