@@ -53,6 +53,7 @@ from typing import Any
 
 from baselines.evaluation.episode_split import DEFAULT_SPLIT
 from baselines.evaluation.grid import DEFAULT_TARGETS, QUICK_TARGETS
+from baselines.evaluation.learned_study import DEFAULT_LEARNED_TARGETS
 from baselines.evaluation.lock import refuse_symlink_loop
 from baselines.evaluation.policy_eval import (
     DEFAULT_POLICIES_OUT,
@@ -184,11 +185,15 @@ def _add_paper_parser(subparsers: Any) -> None:
         "--learned",
         action="store_true",
         help=(
-            "also evaluate the shipped learned cyclic policy (baselines/data/learned) on the "
-            "paper's points, every n and every max step of the grid it supports (the others "
-            "are listed as not evaluated), into DIR/learned.csv (appended as each episode ends; "
-            "--resume applies), and add its rows and standing to report.md; a policy whose "
-            "files are missing or that fits none of the grid exits 2 before any solve"
+            "also evaluate the shipped learned cyclic policy (baselines/data/learned) with its "
+            "compiled solver on the paper's points and paths, every n and every max step of "
+            "the grid it supports (the others are listed as not evaluated), into "
+            "DIR/learned.csv (appended as each solve ends; --resume applies), and in the "
+            "distribution study (method 'learned' rows of distribution.csv, on the first "
+            "--learned-targets targets of each cell; solved again on every run, as "
+            "distribution.csv names no policy), and add its rows to report.md's tables and "
+            "claims; a policy whose files are missing or that fits none of the grid exits 2 "
+            "before any solve"
         ),
     )
     parser.add_argument(
@@ -197,6 +202,20 @@ def _add_paper_parser(subparsers: Any) -> None:
         default=None,
         metavar="DIR",
         help="evaluate the exported policy in DIR instead of the shipped one (implies --learned)",
+    )
+    parser.add_argument(
+        "--learned-targets",
+        type=_nonnegative_int,
+        default=None,
+        metavar="K",
+        help=(
+            "with --learned: the first K random targets of each distribution cell solved by the "
+            "learned policy (the same targets as CCD's and iCCD's, paired), and the first "
+            "min(K, 100) moved copies of each paper point (default: "
+            f"{DEFAULT_LEARNED_TARGETS}; at most --targets); 0 skips the learned study rows. "
+            "The learned kernel is far slower per cycle than CCD's and a target it misses runs "
+            "to the cap: K bounds its time"
+        ),
     )
     parser.add_argument(
         "--no-progress",
@@ -235,6 +254,7 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
                 study_workers=args.workers,
                 learned=args.learned,
                 learned_dir=args.learned_dir,
+                learned_targets=args.learned_targets,
             )
     except ValueError as exc:  # bad arguments or output paths: nothing was solved
         parser.error(str(exc))
@@ -275,10 +295,10 @@ def _paper_command(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
 
 def _paper_learned_lines(prog: str, run: Any) -> int:
     """Print what ``--learned`` did; 1 if rows it wrote went missing, else 0."""
-    _print_dropped("learned.csv", "the policy's episodes", run.learned_dropped_lines)
+    _print_dropped("learned.csv", "the policy's solves", run.learned_dropped_lines)
     skipped = "; ".join(run.learned_not_evaluated)
     print(
-        f"learned: {run.learned_computed} episodes run, {run.learned_resumed} resumed "
+        f"learned: {run.learned_computed} solves run, {run.learned_resumed} resumed "
         f"({len(run.learned_rows)} rows, policy {run.learned_identity})"
         + (f"; not evaluated: {skipped}" if skipped else "")
         + f"\nlearned: {run.learned}"

@@ -24,10 +24,10 @@ One unit of work is one size ``n`` (:meth:`baselines.evaluation.grid.Grid.distri
 them as ``(step, n)`` cells; a unit is every step and method at one ``n``): one batch per method and
 step, each of ``K + |indices| (1 + D)`` targets. Its rows (:class:`DistributionRow`: one
 ``"targets"`` row per method and step, one ``"sensitivity"`` row per paper point besides) are
-appended to ``distribution.csv`` and flushed when the unit is done, so an interrupted run loses
-at most the unit in progress. :func:`prepare_distribution` applies ``results.csv``'s resume
-rules: with ``resume``, the rows that parse, are possible and ran under the grid's settings are
-kept, and a unit any of whose rows is missing or stale is run again whole.
+appended to ``distribution.csv`` and flushed when the unit is done (an interrupted run loses
+at most the unit in progress). :func:`prepare_distribution` applies ``results.csv``'s resume
+rules; a unit any of whose rows is missing or stale is run again whole. The learned policy's
+rows (:mod:`baselines.evaluation.learned_study`) are built by the same :func:`cell_rows`.
 """
 
 from __future__ import annotations
@@ -61,6 +61,9 @@ __all__ = [
     "STUDIES",
     "DistKey",
     "DistributionRow",
+    "Sample",
+    "batch_targets",
+    "cell_rows",
     "cell_targets",
     "expected_keys",
     "moved_points",
@@ -311,7 +314,7 @@ def stale_reason(row: DistributionRow, grid: Grid) -> str | None:
 
 
 def prepare_distribution(
-    path: str | Path, resume: bool, grid: Grid
+    path: str | Path, resume: bool, grid: Grid, redo: str | None = None
 ) -> tuple[dict[DistKey, DistributionRow], list[str]]:
     """Start ``distribution.csv``: fresh (replacing any old file) or resumed.
 
@@ -319,7 +322,8 @@ def prepare_distribution(
     (the first of duplicate keys), and a unit (a size ``n`` of the grid's study) is kept only
     when every row it writes is there and ran under the grid's settings (:func:`stale_reason`):
     the rows of any other unit of the grid are dropped, so that it runs again whole. Rows
-    outside the grid's study are kept. The file is rewritten with the kept rows.
+    outside the grid's study are kept, but those of method ``redo`` or ``"<method>@<redo>"``
+    (run again). The file is rewritten with the kept rows.
 
     Returns:
         The kept rows by key, and one note per line dropped (``"line 7: ..."``).
@@ -351,6 +355,8 @@ def prepare_distribution(
                     if why is not None
                     else f"its unit (n = {n}) is run again: a row of it is missing or stale",
                 )
+        for key in [k for k in kept if redo is not None and k[0].split("@")[-1] == redo]:
+            resumed.drop(key, f"a {redo} row: run again (distribution.csv names no policy)")
 
     resumed = DISTRIBUTION.resume(path, resume, refine=drop_partial_units)
     resumed.sort_notes()
@@ -413,16 +419,23 @@ def _total_bend(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
 
 
 @dataclass(frozen=True)
-class _Sample:
-    """The per-sample outcomes of one slice of a batch."""
+class Sample:
+    """The per-sample outcomes of one batch (or a slice of it)."""
 
     reached: npt.NDArray[np.bool_]
     cycles: npt.NDArray[np.int64]
     updates: npt.NDArray[np.int64]
     q: npt.NDArray[np.float64]
 
-    def take(self, start: int, stop: int) -> _Sample:
-        return _Sample(
+    @classmethod
+    def of(cls, batch: Any) -> Sample:
+        """The outcomes of a :class:`baselines.batch.BatchResult`."""
+        names = ("reached", "cycles", "position_updates", "q")
+        return cls(*(np.asarray(getattr(batch, name)) for name in names))
+
+    def take(self, start: int, stop: int) -> Sample:
+        """Samples ``start`` to ``stop`` (excluded)."""
+        return Sample(
             self.reached[start:stop],
             self.cycles[start:stop],
             self.updates[start:stop],
@@ -430,7 +443,7 @@ class _Sample:
         )
 
 
-def _summary(sample: _Sample) -> dict[str, Any]:
+def _summary(sample: Sample) -> dict[str, Any]:
     cycles = sample.cycles.astype(np.float64)
     p25, median, p75, p90 = np.percentile(cycles, [25, 50, 75, 90])
     reached = int(np.count_nonzero(sample.reached))
@@ -450,7 +463,7 @@ def _summary(sample: _Sample) -> dict[str, Any]:
     }
 
 
-def _costs(sample: _Sample, measure: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+def _costs(sample: Sample, measure: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
     return np.where(sample.reached, measure.astype(np.float64), np.inf)
 
 
@@ -475,9 +488,8 @@ def run_unit(
 ) -> list[DistributionRow]:
     """Solve one unit of the study (every step and method at ``n_links``) into its rows.
 
-    One :func:`baselines.batch.solve_batch` call per method and step, each on the cell's
-    random targets (:func:`cell_targets`), then per paper point of the grid the point and its
-    moved copies (:func:`moved_points`), under the grid's error limit and cap.
+    One :func:`baselines.batch.solve_batch` call per method and step on the unit's
+    :func:`batch_targets`, under the grid's error limit and cap.
 
     Args:
         grid: The grid (its methods, steps, indices and study settings).
@@ -493,61 +505,94 @@ def run_unit(
 
         solver = solve_batch
     n = int(n_links)
-    targets = cell_targets(grid, n)
-    points = [
-        (index, np.vstack((paper_point(index, np.ones(n))[None, :], moved_points(grid, n, index))))
-        for index in grid.indices
-    ]
-    batch_targets = np.vstack((targets, *(block for _, block in points)))
     k, d = grid.targets, grid.sensitivity_directions
+    targets = batch_targets(grid, n, k, d)
     settings = {"error_limit": grid.error_limit, "max_cycles": grid.cap(n)}
-    common = {"seed": grid.seed, **settings}
-    outcomes: dict[tuple[str, float], _Sample] = {}
+    outcomes: dict[tuple[str, float], Sample] = {}
     for step in grid.steps:
         for method in grid.methods:
-            batch = solver(method, n, batch_targets, step, workers=workers, **settings)
-            outcomes[(method, float(step))] = _Sample(
-                np.asarray(batch.reached),
-                np.asarray(batch.cycles),
-                np.asarray(batch.position_updates),
-                np.asarray(batch.q),
-            )
+            batch = solver(method, n, targets, step, workers=workers, **settings)
+            outcomes[(method, float(step))] = Sample.of(batch)
     smallest = float(min(grid.steps))
     rows: list[DistributionRow] = []
     for step in map(float, grid.steps):
         for method in grid.methods:
-            whole = outcomes[(method, step)]
-            sample = whole.take(0, k)
             others = [outcomes[(m, step)].take(0, k) for m in grid.methods if m != method]
-            extra: dict[str, Any] = {}
-            if step != smallest:
-                extra["shape_shift"] = _shape_shift(sample.q, outcomes[(method, smallest)].q[:k])
-            if others:
-                for name, measure in (("wins_cycles", "cycles"), ("wins_updates", "updates")):
-                    mine = _costs(sample, getattr(sample, measure))
-                    extra[name] = _wins(mine, [_costs(o, getattr(o, measure)) for o in others])
-            cell = {"method": method, "max_step_deg": step, "n_links": n, **common}
-            rows.append(
-                DistributionRow(
-                    study="targets", index=0, radius=0.0, **cell, **_summary(sample), **extra
-                )
-            )
-            for j, (index, _) in enumerate(points):
-                start = k + j * (1 + d)
-                point, moved = whole.take(start, start + 1), whole.take(start + 1, start + 1 + d)
-                point_cycles = int(point.cycles[0])
-                rows.append(
-                    DistributionRow(
-                        study="sensitivity",
-                        index=index,
-                        radius=grid.sensitivity_radius,
-                        **cell,
-                        **_summary(moved),
-                        point_cycles=point_cycles,
-                        point_reached=bool(point.reached[0]),
-                        point_percentile=percentile_of(point_cycles, sample.cycles),
-                        differ=int(np.count_nonzero(moved.cycles != point_cycles)),
-                    )
-                )
+            reference = None if step == smallest else outcomes[(method, smallest)].take(0, k)
+            whole = outcomes[(method, step)]
+            rows += cell_rows(grid, n, method, step, whole, others, reference, k, d)
     order = {key: i for i, key in enumerate(expected_keys(grid, n))}
     return sorted(rows, key=lambda row: order[row.key])
+
+
+def batch_targets(grid: Grid, n_links: int, k: int, d: int) -> npt.NDArray[np.float64]:
+    """A unit's batch: the first ``k`` random targets, then each point and ``d`` moved copies."""
+    n = int(n_links)
+    blocks = [cell_targets(grid, n)[:k]]
+    for index in grid.indices:
+        blocks += [paper_point(index, np.ones(n))[None, :], moved_points(grid, n, index)[:d]]
+    return np.vstack(blocks)
+
+
+def cell_rows(
+    grid: Grid,
+    n_links: int,
+    method: str,
+    step: float,
+    whole: Sample,
+    others: Sequence[Sample],
+    reference: Sample | None,
+    k: int,
+    d: int,
+) -> list[DistributionRow]:
+    """The rows of one cell (method, step, n): its targets row, then a sensitivity row per point.
+
+    Args:
+        grid: The grid (its indices and study settings).
+        n_links: The size.
+        method: The method.
+        step: The max step [deg].
+        whole: The cell's batch, laid out as :func:`batch_targets` lays it out (``k``
+            targets, ``d`` directions); one of the ``k`` targets alone gives the targets row
+            alone.
+        others: The other methods' outcomes on the same ``k`` targets (for the wins; none
+            leaves the wins empty).
+        reference: The method's outcomes on the same ``k`` targets at the smallest step it is
+            run at (for ``shape_shift``); ``None`` at that step.
+        k: The random targets of the batch (the samples of the targets row).
+        d: The directions per point (the samples of each sensitivity row).
+    """
+    n = int(n_links)
+    sample = whole.take(0, k)
+    extra: dict[str, Any] = {}
+    if reference is not None:
+        extra["shape_shift"] = _shape_shift(sample.q, reference.q)
+    if others:
+        for name, measure in (("wins_cycles", "cycles"), ("wins_updates", "updates")):
+            mine = _costs(sample, getattr(sample, measure))
+            extra[name] = _wins(mine, [_costs(o, getattr(o, measure)) for o in others])
+    cell = {
+        "method": method, "max_step_deg": float(step), "n_links": n, "seed": grid.seed,
+        "error_limit": grid.error_limit, "max_cycles": grid.cap(n),
+    }  # fmt: skip
+    rows = [
+        DistributionRow(study="targets", index=0, radius=0.0, **cell, **_summary(sample), **extra)
+    ]
+    for j, index in enumerate(grid.indices if len(whole.cycles) > k else ()):
+        start = k + j * (1 + d)
+        point, moved = whole.take(start, start + 1), whole.take(start + 1, start + 1 + d)
+        point_cycles = int(point.cycles[0])
+        rows.append(
+            DistributionRow(
+                study="sensitivity",
+                index=index,
+                radius=grid.sensitivity_radius,
+                **cell,
+                **_summary(moved),
+                point_cycles=point_cycles,
+                point_reached=bool(point.reached[0]),
+                point_percentile=percentile_of(point_cycles, sample.cycles),
+                differ=int(np.count_nonzero(moved.cycles != point_cycles)),
+            )
+        )
+    return rows

@@ -1,46 +1,46 @@
-"""The learned policy on the paper's points: ``nlink-eval paper --learned`` and ``learned.csv``.
+"""The learned policy on the paper's points and paths: ``nlink-eval paper --learned``.
 
 The shipped size-generalising policy (:func:`baselines.learned.load_learned`), or another
-exported policy directory, is evaluated where the paper evaluates CCD and iCCD on its points:
-every size ``n`` of the grid and every max step of the grid that the policy supports, paper
-points 1-3, from the straight chain, under the grid's error limit and cap (``10000 n`` cycles;
-a cycle is one env step in cyclic mode, as for CCD). A step or size the policy does not support
-is not evaluated and is listed as such (:class:`LearnedSuite`); a policy that fits no cell of
-the grid, or whose files are missing or malformed, is refused before any work
-(:func:`load_suite`).
+exported policy directory, is evaluated where the paper evaluates CCD and iCCD: every size ``n``
+of the grid and every max step of the grid that the policy supports, paper points 1-3 and paper
+paths 1-3, from the straight chain, under the grid's error limit, cap (``10000 n`` cycles per
+solve or waypoint; a cycle is one env step in cyclic mode, as for CCD) and waypoint spacing. A
+step or size the policy does not support is not evaluated and is listed as such
+(:class:`LearnedSuite`); a policy that fits no cell of the grid, or whose files are missing or
+malformed, is refused before any work (:func:`load_suite`).
 
-**Lockstep.** One unit of work is one size ``n`` (:func:`evaluate_unit`): its episodes (every
-point and every supported step) run side by side in one ``NLinkChain-v0`` vector env per step
-(:class:`chain_env.envs.vector.NLinkChainVectorEnv`, autoreset off; sub-env ``k`` is, bit for
-bit, a single env given the same actions), with one batched ``predict`` per step and env step
-over the unfinished episodes (the one episode loop,
-:func:`baselines.evaluation.episode_loop.run_groups`, a group per step). An episode that fails
-runs to the cap (``10^6`` cycles at ``n = 100``), so the others of its ``n`` share those steps
-instead of waiting for it. A row's ``time_s`` is its share of the lockstep wall time (predict
-and env step), as in :func:`baselines.evaluation.episodes.run_episodes_lockstep`.
+**The solver.** Each row is one :func:`baselines.solve.solve` (a point) or
+:func:`baselines.solve.solve_path` (a path) of method ``"learned"`` (the policy's env episodes
+in one compiled kernel, :mod:`baselines.learned_solve`, bit for bit the env's), so its counts
+follow the solve's semantics (``docs/semantics.md``) and its ``time_s`` is the solve's own wall
+time, comparable with CCD's in ``results.csv``. :func:`run_learned` runs the rows on
+``threads`` threads (the kernel releases the GIL), the costliest first (paths before points,
+larger ``n`` first), so that a long path does not start last.
 
-**learned.csv.** One :class:`LearnedRow` per ``(policy, n, step, point)``, appended and flushed
-as each episode ends, so an interrupted run loses only the episodes in progress. The policy's
-identity is :func:`policy_identity`, a digest of its two files (so a row of other weights is
-never taken for this policy's); its JSON ``provenance`` is copied into every row (at most
-:data:`baselines.learned_settings.MAX_PROVENANCE_BYTES`, as the loader refuses a larger one).
-:func:`prepare_learned` applies ``results.csv``'s resume rules: with ``resume`` every row that
-parses, is possible and ran under the grid's settings and with the policy's provenance is kept,
-and only the missing episodes run; rows of other policies or outside the grid are kept as they
-are.
+**learned.csv.** One :class:`LearnedRow` per ``(policy, task, index, step, n)``, in the
+conventions of ``results.csv`` (:class:`baselines.evaluation.results_csv.ResultRow`: ``task``,
+``index``, ``waypoints``, ``joint_updates`` = cycles, the joints that moved in ``extra``),
+appended and flushed as each solve ends, so an interrupted run loses only the solves in
+progress. The policy's identity is :func:`policy_identity`, a digest of its two files (so a row
+of other weights is never taken for this policy's); its JSON ``provenance`` is copied into every
+row (at most :data:`baselines.learned_settings.MAX_PROVENANCE_BYTES`, as the loader refuses a
+larger one). :func:`prepare_learned` applies ``results.csv``'s resume rules: with ``resume``
+every row that parses, is possible and ran under the grid's settings and with the policy's
+provenance is kept, and only the missing solves run; rows of other policies or outside the grid
+are kept as they are. A ``learned.csv`` of the format before the paths (a ``point`` column, rows
+of lockstep episodes) is replaced, its rows run again, with a note.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import hashlib
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
-
-import numpy as np
 
 from baselines.evaluation.csv_fields import (
     NON_NEGATIVE,
@@ -49,7 +49,6 @@ from baselines.evaluation.csv_fields import (
     Bounds,
     Choice,
 )
-from baselines.evaluation.episode_loop import EndHook, Group, VectorStepper, run_groups
 from baselines.evaluation.grid import Grid
 from baselines.evaluation.lock import refuse_symlink_loop
 from baselines.evaluation.table import Table
@@ -60,39 +59,40 @@ __all__ = [
     "LEARNED_METHOD",
     "LEARNED_NAME",
     "LEARNED_RULES",
-    "PATHS_NOTE",
+    "LEARNED_TASKS",
+    "OLD_LEARNED_COLUMNS",
     "LearnedKey",
     "LearnedRow",
     "LearnedSuite",
-    "evaluate_unit",
     "load_suite",
     "policy_identity",
     "prepare_learned",
     "read_learned",
+    "run_learned",
     "scan_learned",
+    "solve_learned_key",
     "stale_reason",
+    "warm_up",
     "write_learned",
 ]
 
 LEARNED_NAME = "learned.csv"
 LEARNED_METHOD = "learned"
 """The ``method`` column of every row (the report's label of the policy)."""
+LEARNED_TASKS: tuple[str, ...] = ("point", "path")
 
-PATHS_NOTE = (
-    "The paper's paths are not evaluated for the learned policy: a CCD-like policy needs about "
-    "2 million env steps on paths 1-3 at 10° over n = 10..100 (CCD's cycles there; 586 000 on "
-    "path 3 at n = 100 alone), about 40 s of Python lockstep at some 20 µs a step, against "
-    "well under a second for the points, and a waypoint it fails runs to the cap (10^6 cycles "
-    "at n = 100)."
-)
-"""Why ``--learned`` covers the points only (the report says so)."""
+LearnedKey = tuple[str, str, int, float, int]
+"""``(policy, task, index, max_step_deg, n_links)``: one row of ``learned.csv``."""
 
-LearnedKey = tuple[str, int, float, int]
-"""``(policy, n_links, max_step_deg, point)``: one row of ``learned.csv``."""
+OLD_LEARNED_COLUMNS: tuple[str, ...] = (
+    "method", "policy", "n_links", "max_step_deg", "point", "reached", "cycles", "final_error",
+    "time_s", "joint_updates", "schedule", "error_limit", "max_cycles", "provenance",
+)  # fmt: skip
+"""The header of ``learned.csv`` before the paths (points in lockstep): replaced, not resumed."""
 
 
-def _key(policy: str, n_links: int, step: float, point: int) -> LearnedKey:
-    return (str(policy), int(n_links), float(step), int(point))
+def _key(policy: str, task: str, index: int, step: float, n_links: int) -> LearnedKey:
+    return (str(policy), str(task), int(index), float(step), int(n_links))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -102,51 +102,63 @@ def _key(policy: str, n_links: int, step: float, point: int) -> LearnedKey:
 
 @dataclass(frozen=True)
 class LearnedRow:
-    """One episode of the learned policy on a paper point, as ``learned.csv`` holds it.
+    """One solve of the learned policy on a paper point or path, as ``learned.csv`` holds it.
+
+    The counts are those of :class:`baselines.result.SolveResult`, as in ``results.csv``.
 
     Attributes:
         method: :data:`LEARNED_METHOD`.
         policy: The policy's identity (:func:`policy_identity`).
-        n_links: Number of unit links.
+        task: ``"point"`` or ``"path"``.
+        index: The paper point or path, 1-3.
         max_step_deg: The max step [deg].
-        point: The paper point, 1-3.
-        reached: The episode ended with error < ``error_limit`` within the cap.
-        cycles: Env steps (cycles: one joint update each, in cyclic mode).
+        n_links: Number of unit links.
+        reached: The solve reached its target (every waypoint of a path) within the cap.
+        cycles: Env steps (cycles: one joint update each, in cyclic mode), summed over waypoints.
         final_error: ``|p_n - t|`` at the end.
-        time_s: The episode's share of the lockstep wall time [s].
-        joint_updates: The env's ``joint_updates`` (cycles that moved the joint).
+        time_s: Wall time of the compiled solve [s] (comparable with ``results.csv``'s).
+        joint_updates: The solve's ``joint_updates``: its cycles (as CCD's).
+        position_updates: The paper's cost model, ``sum (n - i)`` over the updated joints ``i``.
+        waypoints: Targets solved in sequence (1 for a point).
+        waypoints_reached: How many of them were reached.
         schedule: The cyclic schedule the policy acted in (its settings').
-        error_limit: The error limit of the episode.
-        max_cycles: The cap of the episode.
+        error_limit: The error limit of the solve.
+        max_cycles: The cap per solve (per waypoint).
+        extra: ``{"joint_moves": cycles whose joint moved}`` (the env's ``joint_updates``).
         provenance: The policy's JSON ``provenance`` (how it was made).
     """
 
     method: Annotated[str, Choice((LEARNED_METHOD,))]
     policy: str
-    n_links: Annotated[int, Bounds(1)]
+    task: Annotated[str, Choice(LEARNED_TASKS)]
+    index: Annotated[int, Bounds(1, 3)]
     max_step_deg: Annotated[float, STEP, POSITIVE]
-    point: Annotated[int, Bounds(1, 3)]
+    n_links: Annotated[int, Bounds(1)]
     reached: bool
     cycles: Annotated[int, NON_NEGATIVE]
     final_error: Annotated[float, NON_NEGATIVE]
     time_s: Annotated[float, NON_NEGATIVE]
     joint_updates: Annotated[int, NON_NEGATIVE]
+    position_updates: Annotated[int, NON_NEGATIVE]
+    waypoints: Annotated[int, Bounds(1)]
+    waypoints_reached: Annotated[int, NON_NEGATIVE]
     schedule: Annotated[str, Choice(("ccd", "iccd"))]
     error_limit: Annotated[float, POSITIVE]
     max_cycles: Annotated[int, NON_NEGATIVE]
+    extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     provenance: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
     def key(self) -> LearnedKey:
-        """``(policy, n_links, max_step_deg, point)``."""
-        return _key(self.policy, self.n_links, self.max_step_deg, self.point)
+        """``(policy, task, index, max_step_deg, n_links)``."""
+        return _key(self.policy, self.task, self.index, self.max_step_deg, self.n_links)
 
     def to_csv(self) -> dict[str, str]:
         """The row as CSV strings keyed by :data:`LEARNED_COLUMNS`."""
         return LEARNED.to_csv(self)
 
     def violations(self) -> list[str]:
-        """The schema's rules this row breaks (none for a row an episode gave).
+        """The schema's rules this row breaks (none for a row a solve gave).
 
         Each field's type rule and :class:`~baselines.evaluation.csv_fields.Bounds` first, then
         every rule of :data:`LEARNED_RULES` that fails, by its description.
@@ -164,16 +176,41 @@ class LearnedRow:
         return LEARNED.from_csv(record, validate)  # type: ignore[arg-type]
 
 
+def _solved_waypoints(row: LearnedRow) -> int:
+    # A path stops at its first waypoint not reached: that one was solved too.
+    return row.waypoints if row.reached else min(row.waypoints, row.waypoints_reached + 1)
+
+
+def _moves_fit(row: LearnedRow) -> bool:
+    moves = row.extra.get("joint_moves", 0)
+    return isinstance(moves, int) and not isinstance(moves, bool) and 0 <= moves <= row.cycles
+
+
 LEARNED_RULES: tuple[tuple[str, Callable[[LearnedRow], bool]], ...] = (
     (
         "reached must be final_error < error_limit",
         lambda r: r.reached == (r.final_error < r.error_limit),
     ),
-    ("cycles must be <= max_cycles", lambda r: r.cycles <= r.max_cycles),
-    ("a row not reached must have run its cap", lambda r: r.reached or r.cycles == r.max_cycles),
-    ("joint_updates must be <= cycles", lambda r: r.joint_updates <= r.cycles),
+    ("waypoints_reached must be <= waypoints", lambda r: r.waypoints_reached <= r.waypoints),
+    (
+        "reached must be waypoints_reached == waypoints",
+        lambda r: r.reached == (r.waypoints_reached == r.waypoints),
+    ),
+    ("a point row must have 1 waypoint", lambda r: r.task == "path" or r.waypoints == 1),
+    ("joint_updates must equal cycles", lambda r: r.joint_updates == r.cycles),
+    (
+        "position_updates must lie in [cycles, n_links cycles]",
+        lambda r: r.cycles <= r.position_updates <= r.n_links * r.cycles,
+    ),
+    (
+        "cycles must be <= max_cycles per waypoint solved",
+        lambda r: r.cycles <= r.max_cycles * _solved_waypoints(r),
+    ),
+    ("a row not reached must have run its cap", lambda r: r.reached or r.cycles >= r.max_cycles),
+    ("extra's joint_moves must be an integer in [0, cycles]", _moves_fit),
 )
-"""The rules between fields of :class:`LearnedRow`: ``(description, holds(row))``."""
+"""The rules between fields of :class:`LearnedRow`: ``(description, holds(row))`` (those of
+``results.csv``'s CCD rows, :data:`baselines.evaluation.results_csv.ROW_RULES`)."""
 
 LEARNED: Table[LearnedRow] = Table(LearnedRow, kind="learned-policy file", rules=LEARNED_RULES)
 """The table of the file (:class:`baselines.evaluation.table.Table`)."""
@@ -255,15 +292,13 @@ class LearnedSuite:
         return dict(self.settings.provenance)
 
     def keys(self) -> list[LearnedKey]:
-        """Every episode of the evaluation, in order: by size, then step, then point."""
-        return [key for n in self.n_values for key in self.unit_keys(n)]
-
-    def unit_keys(self, n_links: int) -> list[LearnedKey]:
-        """The episodes of one unit (size ``n_links``), in order."""
+        """Every solve of the evaluation, in order: by task, index, step, then size (the grid's)."""
         return [
-            _key(self.identity, n_links, step, point)
+            _key(self.identity, task, index, step, n)
+            for task in LEARNED_TASKS
+            for index in self.indices
             for step in self.steps
-            for point in self.indices
+            for n in self.n_values
         ]
 
     def not_evaluated(self) -> list[str]:
@@ -365,7 +400,7 @@ def load_suite(grid: Grid, directory: str | Path | None = None) -> LearnedSuite:
 
 
 def stale_reason(row: LearnedRow, grid: Grid, suite: LearnedSuite) -> str | None:
-    """Why a row of one of ``suite``'s episodes did not run under the settings, if it did not.
+    """Why a row of one of ``suite``'s solves did not run under the settings, if it did not.
 
     Its error limit and cap must be the grid's, its schedule and provenance the policy's.
     """
@@ -390,7 +425,7 @@ def prepare_learned(
     """Start ``learned.csv``: fresh (replacing any old file) or resumed.
 
     With ``resume`` the rows of an existing file are kept when they parse and are possible
-    (the first of duplicate keys) and, for one of ``suite``'s episodes, ran under the grid's
+    (the first of duplicate keys) and, for one of ``suite``'s solves, ran under the grid's
     settings (:func:`stale_reason`); every other line is dropped, so that its episode runs
     again. Rows of other policies or cells are kept. The file is rewritten with the kept rows.
 
@@ -406,129 +441,135 @@ def prepare_learned(
     def stale(row: LearnedRow) -> str | None:
         return stale_reason(row, grid, suite) if row.key in ours else None
 
-    resumed = LEARNED.resume(path, resume, stale=stale)
+    older = resume and _older_format(Path(path))
+    resumed = LEARNED.resume(path, resume and not older, stale=stale)
     resumed.sort_notes()
-    return resumed.rows, resumed.notes  # type: ignore[return-value]
+    notes = list(resumed.notes)
+    if older:
+        notes.insert(
+            0,
+            "line 1: a learned.csv of the format before the paths (lockstep episodes of the "
+            "points): replaced, every solve run again",
+        )
+    return resumed.rows, notes  # type: ignore[return-value]
 
 
-# ---------------------------------------------------------------------------------------------
-# One unit: every supported step and point at one n, in lockstep
-# ---------------------------------------------------------------------------------------------
+def _older_format(path: Path) -> bool:
+    """Whether ``path`` is a ``learned.csv`` with :data:`OLD_LEARNED_COLUMNS`' header."""
+    import csv
 
-
-def _vector_env(
-    suite: LearnedSuite, grid: Grid, n: int, step: float, points: Sequence[int]
-) -> VectorStepper:
-    """The episodes of one max step at one size: one vector env, one policy."""
-    import gymnasium
-
-    import chain_env  # noqa: F401  (registers NLinkChain-v0)
-    from chain_env.task import paper_point
-
-    env = gymnasium.make_vec(
-        "NLinkChain-v0",
-        num_envs=len(points),
-        n_links=n,
-        max_step_deg=step,
-        error_limit=grid.error_limit,
-        max_cycles=grid.cap(n),
-        action_mode="cyclic",
-        schedule=suite.settings.schedule,
-        start="straight",
-        autoreset_mode="Disabled",
-    )
-    targets = np.stack([paper_point(p, np.ones(n)) for p in points])
-    return VectorStepper(
-        env, suite.policies[float(step)], {"seed": 0, "options": {"target": targets}}
-    )
-
-
-_warm = False
-
-
-def _warm_up(suite: LearnedSuite, grid: Grid) -> None:
-    # The first predict and vector-env step of a process compile (or load) their numba code;
-    # a throwaway episode step keeps that out of the first timed rows.
-    global _warm
-    if _warm:
-        return
-    stepper = _vector_env(suite, grid, suite.n_values[0], suite.steps[0], suite.indices[:1])
     try:
-        stepper.start()
-        stepper.advance(np.arange(stepper.size))
-    finally:
-        stepper.close()
-    _warm = True
+        with path.open(newline="", encoding="utf-8") as handle:
+            header = next(csv.reader(handle), None)
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return False
+    return header is not None and tuple(header) == OLD_LEARNED_COLUMNS
 
 
-def evaluate_unit(
-    suite: LearnedSuite,
-    grid: Grid,
-    n_links: int,
-    todo: Mapping[float, Sequence[int]],
-    sink: Callable[[LearnedRow], None],
-) -> None:
-    """Run the episodes ``todo`` (step -> points) of size ``n_links`` in lockstep.
+# ---------------------------------------------------------------------------------------------
+# The solves: each a compiled learned solve, on threads
+# ---------------------------------------------------------------------------------------------
 
-    Every step's episodes run in one vector env, all steps in one loop
-    (:func:`baselines.evaluation.episode_loop.run_groups`, a group per step); each loop turn
-    makes one batched ``predict`` and one env step per step with episodes left, over those
-    episodes (the others get action 0 and are ignored). ``sink`` receives each episode's row
-    as it ends (reached, or the cap); a start already within the error limit ends at once, with
-    0 cycles.
 
-    Args:
-        suite: The loaded policy (:func:`load_suite`).
-        grid: The grid (error limit, cap).
-        n_links: The size.
-        todo: The points to run at each max step (of ``suite.steps``).
-        sink: Called with each finished :class:`LearnedRow`.
+def solve_learned_key(suite: LearnedSuite, grid: Grid, key: LearnedKey) -> LearnedRow:
+    """The solve that ``key = (policy, task, index, step, n)`` names, as its row.
+
+    A point is :func:`baselines.solve.solve`, a path :func:`baselines.solve.solve_path`, both
+    of method ``"learned"`` with the suite's policy for the step, under ``grid``'s error limit,
+    cap and waypoint spacing.
 
     Raises:
-        ValueError: If a step of ``todo`` is not one the suite evaluates.
+        ValueError: If the key is not one of the suite's (its policy, step, size or task).
     """
-    n = int(n_links)
-    unknown = [s for s in todo if float(s) not in suite.policies]
-    if unknown:
-        raise ValueError(f"max steps {unknown} are not evaluated by the suite ({suite.steps})")
-    provenance = suite.provenance
-    schedule = str(suite.settings.schedule)
-    cap = grid.cap(n)
+    policy, task, index, step, n = key
+    if policy != suite.identity or step not in suite.policies or n not in suite.n_values:
+        raise ValueError(f"{key} is not a solve of the suite ({suite.identity})")
+    # Imported here: the report and the CLI code do not depend on the solvers.
+    from baselines.solve import solve, solve_path
 
-    def emitter(step: float, points: tuple[int, ...]) -> EndHook:
-        def emit(k: int, info: Mapping[str, Any], _return: float, time_s: float) -> None:
-            sink(
-                LearnedRow(
-                    method=LEARNED_METHOD,
-                    policy=suite.identity,
-                    n_links=n,
-                    max_step_deg=step,
-                    point=points[k],
-                    reached=bool(info["is_success"]),
-                    cycles=int(info["cycles"]),
-                    final_error=float(info["error"]),
-                    time_s=time_s,
-                    joint_updates=int(info["joint_updates"]),
-                    schedule=schedule,
-                    error_limit=grid.error_limit,
-                    max_cycles=cap,
-                    provenance=provenance,
-                )
-            )
+    settings = {
+        "error_limit": grid.error_limit,
+        "max_cycles": grid.cap(n),
+        "policy": suite.policies[step],
+    }
+    if task == "path":
+        result = solve_path("learned", n, index, step, spacing=grid.path_spacing, **settings)
+    elif task == "point":
+        result = solve("learned", n, index, step, **settings)
+    else:
+        raise ValueError(f"task must be 'point' or 'path', got {task!r}")
+    values = {
+        name: LEARNED.coerce(name, getattr(result, name))
+        for name in (
+            "reached", "cycles", "final_error", "time_s", "joint_updates", "position_updates",
+            "waypoints", "waypoints_reached", "error_limit", "max_cycles", "extra",
+        )
+    }  # fmt: skip
+    return LearnedRow(
+        method=LEARNED_METHOD,
+        policy=suite.identity,
+        task=task,
+        index=index,
+        max_step_deg=step,
+        n_links=n,
+        schedule=str(suite.settings.schedule),
+        provenance=suite.provenance,
+        **values,
+    )
 
-        return emit
 
-    _warm_up(suite, grid)
-    steppers: list[VectorStepper] = []
-    groups: list[Group] = []
+def _cost_order(key: LearnedKey) -> tuple[int, int, int]:
+    # The costliest first: paths (hundreds of waypoints at n = 100) before points, larger n
+    # first, path 3 (the longest) first, so that the threads end together.
+    _, task, index, _, n = key
+    return (task != "path", -n, -index)
+
+
+def run_learned(
+    suite: LearnedSuite,
+    grid: Grid,
+    keys: Iterable[LearnedKey],
+    sink: Callable[[LearnedRow], None],
+    threads: int = 1,
+) -> None:
+    """Solve ``keys`` on ``threads`` threads, handing each row to ``sink`` as it ends.
+
+    ``sink`` runs in this thread, in the order the solves end. The compiled kernel releases the
+    GIL, so the threads solve side by side; the policy's compiled code is loaded once, here,
+    before the threads start (:func:`warm_up`).
+
+    Raises:
+        Whatever a solve or ``sink`` raised (the solves not started are cancelled, those
+        running end first), and ``KeyboardInterrupt`` likewise.
+    """
+    todo = sorted(keys, key=_cost_order)
+    if not todo:
+        return
+    warm_up(suite, grid)
+    if threads <= 1 or len(todo) == 1:
+        for key in todo:
+            sink(solve_learned_key(suite, grid, key))
+        return
+    pool = concurrent.futures.ThreadPoolExecutor(
+        min(threads, len(todo)), thread_name_prefix="nlink-learned"
+    )
     try:
-        for step, points in todo.items():
-            if not points:
-                continue
-            steppers.append(_vector_env(suite, grid, n, float(step), points))
-            emit = emitter(float(step), tuple(int(p) for p in points))
-            groups.append(Group(steppers[-1], emit, label=f"at n = {n}, {float(step):g}°"))
-        run_groups(groups, cap)
+        futures = [pool.submit(solve_learned_key, suite, grid, key) for key in todo]
+        for done in concurrent.futures.as_completed(futures):
+            sink(done.result())
     finally:
-        for stepper in steppers:
-            stepper.close()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+_warm: set[str] = set()
+
+
+def warm_up(suite: LearnedSuite, grid: Grid) -> None:
+    """Load (or compile) the learned kernel once per process, outside the timed solves."""
+    if suite.identity in _warm:
+        return
+    from baselines.solve import solve
+
+    step = suite.steps[0]
+    solve("learned", suite.n_values[0], 1, step, max_cycles=1, policy=suite.policies[step])
+    _warm.add(suite.identity)

@@ -19,11 +19,13 @@ flushed when the unit is done. ``resume`` applies to it too
 they are all there and ran under the grid's settings; any other unit runs again whole). With
 ``learned`` (``nlink-eval paper --learned``) the learned policy is loaded before anything else
 (:func:`baselines.evaluation.learned_paper.load_suite`: a missing or unsupported policy is refused
-before any solve), and, after the study and under the same lock, evaluated on the paper's points one
-size ``n`` at a time in lockstep (:func:`baselines.evaluation.learned_paper.evaluate_unit`), each
-row appended to ``learned.csv`` and flushed as its episode ends, with ``results.csv``'s resume
-rules (:func:`baselines.evaluation.learned_paper.prepare_learned`). Without it ``learned.csv`` is
-not touched. Last it writes ``report.md`` and the figures
+before any solve), and, after the study and under the same lock, its part runs
+(:func:`baselines.evaluation.learned_run.run_learned_part`): its rows of the distribution study on
+the first ``learned_targets`` targets of each cell, then its compiled solves of the paper's points
+and paths on the study's threads, each row appended to ``learned.csv`` and flushed as its solve
+ends, with ``results.csv``'s resume rules
+(:func:`baselines.evaluation.learned_paper.prepare_learned`). Without it ``learned.csv`` is not
+touched. Last it writes ``report.md`` and the figures
 (:func:`baselines.evaluation.report.write_report`) from the rows of these files.
 
 Ctrl-C (``SIGINT``) raises :class:`PaperInterrupted` (a :class:`KeyboardInterrupt`) carrying
@@ -59,16 +61,16 @@ from baselines.evaluation.distribution import (
 )
 from baselines.evaluation.grid import PAPER_GRID, QUICK_GRID, Grid
 from baselines.evaluation.learned_paper import (
-    LEARNED,
+    LEARNED_METHOD,
     LEARNED_NAME,
     LearnedKey,
     LearnedRow,
     LearnedSuite,
-    evaluate_unit,
     load_suite,
     prepare_learned,
-    read_learned,
 )
+from baselines.evaluation.learned_run import LearnedOutcome, run_learned_part
+from baselines.evaluation.learned_study import DEFAULT_LEARNED_TARGETS
 from baselines.evaluation.lock import LOCK_NAME, OutputBusyError, output_lock, prepare_output_dir
 from baselines.evaluation.paper_outcome import PaperInterrupted, PaperRun, SolveError
 from baselines.evaluation.paper_solves import prepare_results, solve_key, start_results
@@ -83,6 +85,7 @@ from baselines.evaluation.results_csv import (
     ResultRow,
     read_results,
 )
+from chain_env.kinematics import validate_count
 
 __all__ = [
     "DEFAULT_PAPER_OUT",
@@ -172,6 +175,7 @@ def run_paper(
     study_workers: int | None = None,
     learned: bool = False,
     learned_dir: str | Path | None = None,
+    learned_targets: int | None = None,
 ) -> PaperRun:
     """Run the paper's evaluation into ``out`` (what ``nlink-eval paper`` does).
 
@@ -192,10 +196,14 @@ def run_paper(
             ``None`` for the grid's (1000, or 100 with ``quick``).
         study_workers: Threads of the study's compiled batches; ``None`` for every available
             core. More than :func:`available_cores` warns and uses that many.
-        learned: Also evaluate the shipped learned policy on the paper's points (every n and
-            every max step of the grid it supports) into ``learned.csv``, and report it.
+        learned: Also evaluate the shipped learned policy on the paper's points and paths
+            (every n and every max step of the grid it supports) into ``learned.csv``, and in
+            the distribution study on the first ``learned_targets`` targets of each cell it
+            supports (``distribution.csv``'s ``"learned"`` rows), and report it.
         learned_dir: Evaluate the exported policy in this directory instead (implies
             ``learned``).
+        learned_targets: ``K`` of the learned study rows, >= 0 (0 skips them); ``None`` for
+            :data:`~baselines.evaluation.learned_study.DEFAULT_LEARNED_TARGETS`.
 
     Returns:
         A :class:`PaperRun`.
@@ -220,13 +228,20 @@ def run_paper(
     chosen = grid if grid is not None else (QUICK_GRID if quick else PAPER_GRID)
     if targets is not None:
         chosen = dataclasses.replace(chosen, targets=targets)  # validated by Grid
+    learned_k = validate_count(
+        "learned_targets",
+        DEFAULT_LEARNED_TARGETS if learned_targets is None else learned_targets,
+        0,
+    )
     suite = load_suite(chosen, learned_dir) if learned or learned_dir is not None else None
     files = (RESULTS_NAME, DISTRIBUTION_NAME, REPORT_NAME)
     if suite is not None:
         files += (LEARNED_NAME,)
     out_dir = prepare_output_dir(out, files=files, directories=("figures",))
     with output_lock(out_dir):
-        return _run_locked(out_dir, chosen, workers, resume, progress, study_workers, suite)
+        return _run_locked(
+            out_dir, chosen, workers, resume, progress, study_workers, suite, learned_k
+        )
 
 
 def _run_study(
@@ -261,81 +276,6 @@ def _run_study(
         bar.close()
 
 
-def _learned_todo(
-    suite: LearnedSuite, kept: Mapping[LearnedKey, LearnedRow]
-) -> dict[int, dict[float, list[int]]]:
-    """The episodes left to run: size -> step -> points (sizes with none left omitted)."""
-    todo: dict[int, dict[float, list[int]]] = {}
-    for key in suite.keys():
-        if key not in kept:
-            _, n, step, point = key
-            todo.setdefault(n, {}).setdefault(step, []).append(point)
-    return todo
-
-
-def _run_learned(
-    path: Path,
-    grid: Grid,
-    suite: LearnedSuite,
-    todo: Mapping[int, Mapping[float, Sequence[int]]],
-    progress: bool,
-    ours: dict[LearnedKey, LearnedRow],
-) -> None:
-    """Run the learned policy's episodes ``todo``, one size at a time, appending to ``path``.
-
-    Each row is appended, and flushed, as its episode ends, and recorded in ``ours``.
-    """
-    total = len(suite.n_values)
-    bar = Progress(
-        "nlink-eval learned", total, unit="n", initial=total - len(todo), enabled=progress
-    )
-    try:
-        with LEARNED.appender(path) as appender:
-
-            def sink(row: LearnedRow) -> None:
-                appender.write(row)
-                ours[row.key] = row
-
-            for n, unit in todo.items():
-                try:
-                    evaluate_unit(suite, grid, n, unit, sink)
-                except Exception as exc:
-                    raise SolveError(f"learned policy unit n = {n} failed: {exc!r}") from exc
-                bar.update(1)
-    finally:
-        bar.close()
-
-
-def _learned_written(
-    path: Path, ours: Mapping[LearnedKey, LearnedRow]
-) -> tuple[dict[LearnedKey, LearnedRow], int]:
-    """The rows of ``learned.csv`` by key, and how many of ``ours`` are in it as written."""
-    try:
-        rows, _ = read_learned(path)
-    except (OSError, ValueError):
-        return {}, 0
-    in_file: dict[LearnedKey, LearnedRow] = {}
-    for row in rows:
-        in_file.setdefault(row.key, row)
-    return in_file, sum(in_file.get(key) == row for key, row in ours.items())
-
-
-def _learned_info(
-    suite: LearnedSuite, computed: int, resumed: int, wall_s: float, rows: Sequence[LearnedRow]
-) -> str:
-    reached = sum(row.reached for row in rows)
-    text = (
-        f"policy {suite.identity} from {str(suite.directory)!r}: {computed} of "
-        f"{len(suite.keys())} point episodes computed, {resumed} taken from an earlier run "
-        f"(--resume), {reached} of {len(rows)} reached, in {wall_s:.1f} s of wall time "
-        "(lockstep, this process)"
-    )
-    skipped = suite.not_evaluated()
-    if skipped:
-        text += "; not evaluated: " + "; ".join(skipped)
-    return text
-
-
 def _run_locked(
     out_dir: Path,
     grid: Grid,
@@ -344,6 +284,7 @@ def _run_locked(
     progress: bool,
     study_workers: int | None = None,
     suite: LearnedSuite | None = None,
+    learned_targets: int = DEFAULT_LEARNED_TARGETS,
 ) -> PaperRun:
     start = time.perf_counter()
     results = out_dir / RESULTS_NAME
@@ -352,12 +293,12 @@ def _run_locked(
     ours: dict[Key, ResultRow] = {}
     kept: dict[Key, ResultRow] = {}
     study_ours: dict[DistKey, DistributionRow] = {}
-    learned_ours: dict[LearnedKey, LearnedRow] = {}
     learned_kept: dict[LearnedKey, LearnedRow] = {}
     learned_notes: list[str] = []
     try:
         kept, notes = start_results(results, resume, grid)
-        study_kept, study_notes = prepare_distribution(distribution, resume, grid)
+        redo = LEARNED_METHOD if suite is not None else None
+        study_kept, study_notes = prepare_distribution(distribution, resume, grid, redo)
         if suite is not None:
             learned_kept, learned_notes = prepare_learned(learned_path, resume, grid, suite)
         keys = grid.keys()
@@ -412,23 +353,21 @@ def _run_locked(
             all(study_in_file.get(key) == study_ours.get(key) for key in expected_keys(grid, n))
             for n in study_todo
         )
-        learned_rows: tuple[LearnedRow, ...] = ()
+        outcome: LearnedOutcome | None = None
         learned_report: LearnedReport | None = None
-        learned_written = learned_resumed = 0
-        learned_text = ""
         if suite is not None:
-            learned_start = time.perf_counter()
-            learned_todo = _learned_todo(suite, learned_kept)
-            _run_learned(learned_path, grid, suite, learned_todo, progress, learned_ours)
-            learned_wall = time.perf_counter() - learned_start
-            learned_in_file, learned_written = _learned_written(learned_path, learned_ours)
-            learned_rows = tuple(
-                learned_in_file[key] for key in suite.keys() if key in learned_in_file
+            outcome = run_learned_part(
+                learned_path,
+                distribution,
+                grid,
+                suite,
+                learned_kept,
+                learned_targets,
+                available_cores() if study_workers is None else study_workers,
+                progress,
             )
-            learned_resumed = sum(key in learned_kept for key in suite.keys())
-            learned_report = LearnedReport.from_suite(suite, learned_rows)
-            learned_text = _learned_info(
-                suite, learned_written, learned_resumed, learned_wall, learned_rows
+            learned_report = LearnedReport.from_suite(
+                suite, outcome.rows, outcome.study_rows, learned_targets
             )
         cores = os.cpu_count() or 1
         run_info = {
@@ -440,7 +379,7 @@ def _run_locked(
             "distribution study": _study_info(
                 grid, units_computed, len(sizes) - len(study_todo), study_wall, threads
             ),
-            **({"learned policy": learned_text} if suite is not None else {}),
+            **({"learned policy": outcome.text} if outcome is not None else {}),
             "machine": (
                 f"{platform.machine()}, {cores} cores, Python {platform.python_version()}, "
                 f"numpy {np.__version__}"
@@ -482,11 +421,11 @@ def _run_locked(
         study_workers=threads,
         learned=learned_path if suite is not None else None,
         learned_identity=suite.identity if suite is not None else None,
-        learned_rows=learned_rows,
-        learned_computed=learned_written,
-        learned_resumed=learned_resumed,
+        learned_rows=outcome.rows if outcome is not None else (),
+        learned_computed=outcome.computed if outcome is not None else 0,
+        learned_resumed=outcome.resumed if outcome is not None else 0,
         learned_dropped_lines=tuple(learned_notes),
-        learned_lost=len(learned_ours) - learned_written,
+        learned_lost=outcome.lost + outcome.study_lost if outcome is not None else 0,
         learned_not_evaluated=tuple(suite.not_evaluated()) if suite is not None else (),
     )
 

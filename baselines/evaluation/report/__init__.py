@@ -14,7 +14,9 @@ comparators;
 verdicts;
 * :mod:`~baselines.evaluation.report.distribution`: the distribution study over random targets
   (tables, figure, and its word on each claim);
-* :mod:`~baselines.evaluation.report.learned`: the learned policy on the points (``--learned``);
+* :mod:`~baselines.evaluation.report.learned`: the learned policy on the points, paths and random
+  targets (``--learned``), and its rows in Tables 1-4;
+* :mod:`~baselines.evaluation.report.learned_claims`: where it stands against CCD and iCCD;
 * :mod:`~baselines.evaluation.report.figures`: the paper's Fig. 2-8 and a comparator figure;
 * :mod:`~baselines.evaluation.report.build`: :func:`build_report` (the Markdown text) and
   :func:`write_report` (``report.md`` and the figures).

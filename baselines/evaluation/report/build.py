@@ -3,7 +3,8 @@
 The sections: the run, Tables 1-4 and the agreement (:mod:`baselines.evaluation.report.tables`), the
 shape study (:mod:`baselines.evaluation.report.claims`), the distribution over random targets
 (:mod:`baselines.evaluation.report.distribution`), with ``--learned`` the learned policy on the
-points (:mod:`baselines.evaluation.report.learned`), the claims
+points, paths and random targets (:mod:`baselines.evaluation.report.learned`; its rows are also in
+Tables 1-4), the claims
 (:mod:`baselines.evaluation.report.claims`), the comparators, the figures
 (:mod:`baselines.evaluation.report.figures`).
 """
@@ -20,7 +21,11 @@ from baselines.evaluation.report.claims import claims_section, shape_section
 from baselines.evaluation.report.data import ReportData
 from baselines.evaluation.report.distribution import distribution_section
 from baselines.evaluation.report.figures import make_figures, study_figure
-from baselines.evaluation.report.learned import LearnedReport, learned_section
+from baselines.evaluation.report.learned import (
+    LearnedReport,
+    learned_section,
+    learned_study_section,
+)
 from baselines.evaluation.report.markdown import format_step, method_label
 from baselines.evaluation.report.paper_data import PAPER_TABLES, PaperTime, load_paper_times
 from baselines.evaluation.report.tables import agreement_section, comparators_section, paper_table
@@ -87,8 +92,9 @@ def build_report(
         run_info: ``name -> value`` facts about the run, listed at the top.
         distribution: The distribution study's rows (``distribution.csv``); rows outside the
             grid's study are ignored.
-        learned: The learned policy's evaluation (``nlink-eval paper --learned``): its section
-            after the distribution's and its word in the claims; ``None`` leaves both out.
+        learned: The learned policy's evaluation (``nlink-eval paper --learned``): its rows in
+            Tables 1-4, its section after the distribution's and its word in the claims;
+            ``None`` leaves them out.
 
     Returns:
         The report.
@@ -130,7 +136,7 @@ def build_report(
     ]
     for number, method, task, title in PAPER_TABLES:
         if method in grid.methods:
-            lines += paper_table(data, number, method, task, title)
+            lines += paper_table(data, number, method, task, title, learned)
             lines.append("")
     lines += ["## Agreement with the paper on reached / not reached", ""]
     agreement_lines, _ = agreement_section(data)
@@ -143,7 +149,9 @@ def build_report(
     lines += ["## Distribution over random targets", ""]
     lines += distribution_section(data)
     if learned is not None:
-        lines += ["## The learned policy on the paper's points", ""]
+        lines += learned_study_section(data, learned)
+    if learned is not None:
+        lines += ["## The learned policy on the paper's points and paths", ""]
         lines += learned_section(data, learned)
     lines += ["## The paper's claims against our numbers", ""]
     lines += claims_section(data, shape_facts, learned=learned)

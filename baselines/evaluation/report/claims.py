@@ -17,8 +17,9 @@ the other does, and is **undecided** on a tie. Claims 3 and 4 are judged on the 
 Where the report has the distribution study's rows, each claim also says what the distribution
 over random targets finds, and whether the claim holds on it as well as on the three points (or
 the shape study): :func:`baselines.evaluation.report.distribution.claim_lines`. With ``--learned`` a
-last subsection says where the learned policy stands against CCD and iCCD on the points
-(:func:`baselines.evaluation.report.learned.learned_claim_lines`).
+last subsection says where the learned policy stands against CCD and iCCD per step and n, on
+the points, the paths and the random targets
+(:func:`baselines.evaluation.report.learned_claims.learned_claim_lines`).
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ from baselines.evaluation.report.claim_reasons import (
 )
 from baselines.evaluation.report.data import ReportData, Tally, chain, cost, paper_cost
 from baselines.evaluation.report.distribution import claim_lines
-from baselines.evaluation.report.learned import LearnedReport, learned_claim_lines
+from baselines.evaluation.report.learned import LearnedReport
+from baselines.evaluation.report.learned_claims import learned_claim_lines
 from baselines.evaluation.report.markdown import (
     MISSING,
     NOT_REACHED,

@@ -1,34 +1,38 @@
-"""The learned policy in ``report.md``: its point tables beside CCD and iCCD, and where it stands.
+"""The learned policy in ``report.md``: its points and paths beside CCD and iCCD, its study rows.
 
-``nlink-eval paper --learned`` evaluates a learned cyclic policy on the paper's points
-(:mod:`baselines.evaluation.learned_paper`, ``learned.csv``). This module lays out its rows
-(:class:`LearnedReport`, built by :meth:`LearnedReport.from_suite`):
+``nlink-eval paper --learned`` runs a learned cyclic policy's compiled solver on the paper's
+points and paths (:mod:`baselines.evaluation.learned_paper`, ``learned.csv``) and in the
+distribution study (:mod:`baselines.evaluation.learned_study`, the ``"learned"`` rows of
+``distribution.csv``). This module lays out its rows (:class:`LearnedReport`, built by
+:meth:`LearnedReport.from_suite`):
 
 * :func:`learned_section`: the policy (identity, provenance, what is not evaluated), then per
-  evaluated max step one table in the layout of the paper's Tables 1 and 3: per point and n,
-  the learned policy's cycles beside CCD's and iCCD's (from ``results.csv``);
-* :func:`learned_claim_lines`: the claims section's word on it, per max step: in how many of
-  the point cells it needs fewer cycles than CCD (and than iCCD), whether it reaches every cell
-  and, for the steps it does not support, that they were not evaluated.
+  evaluated max step one table in the layout of the paper's Tables 1-4: per point or path and
+  n, the learned policy's cycles and times beside CCD's and iCCD's (from ``results.csv``);
+* :func:`learned_study_section`: in the distribution section, its rows of the study per step
+  and n beside CCD's and iCCD's on the same targets;
+* :func:`learned_table_rows`: the learned rows the paper's Tables 1-4 gain
+  (:func:`baselines.evaluation.report.tables.paper_table`).
 
-A cell goes to the policy that reached at the lower cost, a not-reached solve costing infinity,
-as in the claims (:mod:`baselines.evaluation.report.claims`).
+Where it stands against CCD and iCCD (the paper's claims judged with it) is
+:mod:`baselines.evaluation.report.learned_claims`. A cell goes to the one that reached at the
+lower cost, a not-reached solve costing infinity, as in the claims
+(:mod:`baselines.evaluation.report.claims`).
 """
 
 from __future__ import annotations
 
 import json
 import math
-import statistics
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from baselines.evaluation.report.data import ReportData, Tally
+from baselines.evaluation.report.data import ReportData
 from baselines.evaluation.report.markdown import (
     MISSING,
-    NOT_REACHED,
     cycles_cell,
+    format_count,
     format_sig,
     format_step,
     markdown_table,
@@ -37,13 +41,22 @@ from baselines.evaluation.report.markdown import (
 )
 
 if TYPE_CHECKING:
+    from baselines.evaluation.distribution import DistributionRow
     from baselines.evaluation.learned_paper import LearnedRow, LearnedSuite
 
-__all__ = ["LEARNED_LABEL", "LearnedReport", "learned_claim_lines", "learned_section"]
+__all__ = [
+    "LEARNED_LABEL",
+    "LearnedReport",
+    "cost",
+    "learned_section",
+    "learned_study_section",
+    "learned_table_rows",
+]
 
 LEARNED_LABEL = "learned"
 """The policy's label in the report's tables."""
 _PROVENANCE_CHARS = 2000
+_TASKS = ("point", "path")
 
 
 @dataclass(frozen=True)
@@ -62,7 +75,9 @@ class LearnedReport:
         not_evaluated: What of the grid is not evaluated, one phrase each.
         provenance: Its JSON ``provenance``.
         rows: Its rows of the evaluated cells (``learned.csv``).
-        paths_note: Why the paths are not evaluated (empty: nothing said).
+        study: Its rows of the distribution study (``distribution.csv``, method
+            ``"learned"``).
+        learned_targets: ``K``: the first of each cell's random targets it solved there.
     """
 
     identity: str
@@ -76,12 +91,20 @@ class LearnedReport:
     not_evaluated: tuple[str, ...] = ()
     provenance: Mapping[str, Any] = field(default_factory=dict)
     rows: tuple[LearnedRow, ...] = ()
-    paths_note: str = ""
+    study: tuple[DistributionRow, ...] = ()
+    learned_targets: int = 0
 
     @classmethod
-    def from_suite(cls, suite: LearnedSuite, rows: Iterable[LearnedRow]) -> LearnedReport:
-        """The report of ``suite``'s evaluation from ``rows`` (those of other policies ignored)."""
-        from baselines.evaluation.learned_paper import PATHS_NOTE
+    def from_suite(
+        cls,
+        suite: LearnedSuite,
+        rows: Iterable[LearnedRow],
+        study: Iterable[DistributionRow] = (),
+        learned_targets: int = 0,
+    ) -> LearnedReport:
+        """The report of ``suite``'s evaluation from ``rows`` and ``study`` (its rows only)."""
+        from baselines.evaluation.learned_paper import LEARNED_METHOD
+        from baselines.evaluation.learned_study import PAIRED_SUFFIX
 
         settings = suite.settings
         wanted = set(suite.keys())
@@ -97,24 +120,39 @@ class LearnedReport:
             not_evaluated=tuple(suite.not_evaluated()),
             provenance=suite.provenance,
             rows=tuple(row for row in rows if row.key in wanted),
-            paths_note=PATHS_NOTE,
+            study=tuple(
+                row
+                for row in study
+                if row.method == LEARNED_METHOD or row.method.endswith(PAIRED_SUFFIX)
+            ),
+            learned_targets=int(learned_targets),
         )
 
-    def row(self, index: int, step: float, n: int) -> LearnedRow | None:
-        """The episode of point ``index`` at ``step`` and ``n``, if there is one."""
+    def row(self, task: str, index: int, step: float, n: int) -> LearnedRow | None:
+        """The solve of point or path ``index`` at ``step`` and ``n``, if there is one."""
         for row in self.rows:
-            if (row.point, row.max_step_deg, row.n_links) == (int(index), float(step), int(n)):
+            if (row.task, row.index, row.max_step_deg, row.n_links) == (
+                task, int(index), float(step), int(n),
+            ):  # fmt: skip
                 return row
         return None
 
+    def targets_row(self, step: float, n: int, method: str = "learned") -> DistributionRow | None:
+        """Its random-targets row of ``(step, n)``, or ``method``'s on the same targets."""
+        name = "learned" if method == "learned" else f"{method}@learned"
+        for row in self.study:
+            if (row.method, row.study, row.max_step_deg, row.n_links) == (
+                name, "targets", float(step), int(n),
+            ):  # fmt: skip
+                return row
+        return None
 
-def _learned_cell(row: LearnedRow | None) -> str:
-    if row is None:
-        return MISSING
-    return str(row.cycles) if row.reached else f"{NOT_REACHED} ({row.cycles})"
+    def has(self, task: str, step: float) -> bool:
+        """Whether it has any row of ``task`` at ``step``."""
+        return any(r.task == task and r.max_step_deg == float(step) for r in self.rows)
 
 
-def _cost(row: Any) -> float | None:
+def cost(row: Any) -> float | None:
     """Cycles when reached, infinity when not, ``None`` when missing."""
     if row is None:
         return None
@@ -130,57 +168,116 @@ def _provenance_text(provenance: Mapping[str, Any]) -> list[str]:
     return ["Provenance (the policy's settings file):", "", "```json", text, "```", ""]
 
 
+def _time_cell(row: Any) -> str:
+    return MISSING if row is None else format_sig(1e6 * row.time_s)
+
+
+def learned_table_rows(
+    data: ReportData, learned: LearnedReport | None, task: str, index: int, step: float
+) -> list[list[str]]:
+    """The rows a block of the paper's Tables 1-4 gains: the learned policy's cycles and time.
+
+    None where the policy has no row of ``task`` at ``step`` (or without ``learned``).
+    """
+    if learned is None or not learned.has(task, step):
+        return []
+    rows = [learned.row(task, index, step, n) for n in data.grid.n_values]
+    return [
+        ["", f"{LEARNED_LABEL} cycles", *(cycles_cell(r) for r in rows)],  # type: ignore[arg-type]
+        ["", f"{LEARNED_LABEL} time [µs]", *(_time_cell(r) for r in rows)],
+    ]
+
+
 def _step_table(data: ReportData, learned: LearnedReport, step: float) -> list[str]:
     header = [f"{format_step(step)}°", "", *(str(n) for n in learned.n_values)]
     body: list[list[str]] = []
     baselines = [m for m in ("ccd", "iccd") if m in data.grid.methods]
-    for index in data.grid.indices:
-        rows = [learned.row(index, step, n) for n in learned.n_values]
-        body.append(
-            [
-                row_label("point", index, step),
-                f"{LEARNED_LABEL} cycles",
-                *(_learned_cell(r) for r in rows),
-            ]
-        )
-        for method in baselines:
+    for task in _TASKS:
+        for index in data.grid.indices:
+            rows = [learned.row(task, index, step, n) for n in learned.n_values]
             body.append(
                 [
-                    "",
-                    f"{method_label(method)} cycles",
-                    *(
-                        cycles_cell(data.row(method, "point", index, step, n))
-                        for n in learned.n_values
-                    ),
+                    row_label(task, index, step),
+                    f"{LEARNED_LABEL} cycles",
+                    *(cycles_cell(r) for r in rows),  # type: ignore[arg-type]
                 ]
             )
-        body.append(
-            [
-                "",
-                f"{LEARNED_LABEL} time [ms]",
-                *(MISSING if r is None else format_sig(1e3 * r.time_s) for r in rows),
-            ]
-        )
+            for method in baselines:
+                found = [data.row(method, task, index, step, n) for n in learned.n_values]
+                body.append(["", f"{method_label(method)} cycles", *map(cycles_cell, found)])
+            body.append(["", f"{LEARNED_LABEL} time [µs]", *map(_time_cell, rows)])
+            for method in baselines:
+                found = [data.row(method, task, index, step, n) for n in learned.n_values]
+                body.append(["", f"{method_label(method)} time [µs]", *map(_time_cell, found)])
     return markdown_table(header, body)
 
 
+def _rate(rate: float) -> str:
+    percent = 100.0 * rate
+    return f"{percent:.0f} %" if float(percent).is_integer() else f"{percent:.1f} %"
+
+
+def _study_table(data: ReportData, learned: LearnedReport, step: float) -> list[str]:
+    header = ["", *(str(n) for n in learned.n_values)]
+    mine = [learned.targets_row(step, n) for n in learned.n_values]
+    body: list[list[str]] = []
+    methods = [m for m in ("ccd", "iccd") if m in data.grid.methods]
+    for label, text in (
+        ("success", lambda r: _rate(r.success_rate)),
+        ("median", lambda r: format_count(r.cycles_median)),
+        ("p90", lambda r: f"{r.cycles_p90:.0f}"),
+    ):
+        cells = [(LEARNED_LABEL, mine)] + [
+            (method_label(m), [learned.targets_row(step, n, m) for n in learned.n_values])
+            for m in methods
+        ]
+        for name, found in cells:
+            body.append([f"{name} {label}", *(MISSING if r is None else text(r) for r in found)])
+    body.append(
+        [
+            f"{LEARNED_LABEL} fewest cycles of all",
+            *(
+                MISSING if r is None or r.wins_cycles is None else _rate(r.wins_cycles / r.samples)
+                for r in mine
+            ),
+        ]
+    )
+    return markdown_table(header, body)
+
+
+def _study_text(data: ReportData, learned: LearnedReport) -> str:
+    samples = {r.samples for r in learned.study if r.study == "targets"}
+    shown = ", ".join(str(k) for k in sorted(samples)) or str(learned.learned_targets)
+    return (
+        f"Its distribution rows (method `learned` in `distribution.csv`): the first {shown} of "
+        f"the {data.grid.targets} random targets of each cell, the ones CCD and iCCD solve "
+        "there; CCD's and iCCD's rows below are theirs on the same targets (methods "
+        "`ccd@learned`, `iccd@learned` in `distribution.csv`), so the rows pair target by "
+        'target. "Fewest cycles of all" is the share of those targets on which it reached in '
+        "fewer cycles than every method of the grid (a target not reached costing infinity). "
+        "Its sensitivity rows (each paper point moved in the first directions) are in "
+        "`distribution.csv`."
+    )
+
+
 def learned_section(data: ReportData, learned: LearnedReport) -> list[str]:
-    """The section on the learned policy: what it is, then its point tables per max step.
+    """The section on the learned policy: what it is, then its tables per max step.
 
     Args:
-        data: The report's rows (CCD's and iCCD's points come from it).
+        data: The report's rows (CCD's and iCCD's points, paths and study rows come from it).
         learned: The policy's evaluation.
     """
     supported = ", ".join(f"{format_step(s)}°" for s in learned.supported_steps)
     lines = [
         f"Policy `{learned.identity}` (a digest of its two files) from `{learned.source}`: "
         f"cyclic mode, schedule {method_label(learned.schedule)}, made for max step "
-        f"{supported} and n = {learned.min_links}..{learned.max_links}. It was run through "
-        "`NLinkChain-v0` in cyclic mode on the paper's points from the straight chain, one "
-        "env step per cycle as for CCD, under the grid's error limit and cap, the episodes "
-        "of one n in lockstep (one batched forward pass per step); rows in `learned.csv`. Its "
-        "time is the episode's share of the lockstep's wall time (Python env steps and the "
-        "forward pass), not comparable with the compiled solvers' times.",
+        f"{supported} and n = {learned.min_links}..{learned.max_links}. It was run by its "
+        'compiled solver (`solve("learned")`, `solve_path("learned")`: the policy\'s '
+        "`NLinkChain-v0` episodes, bit for bit, one env step per cycle as for CCD) on the "
+        "paper's points and paths from the straight chain, under the grid's error limit, cap "
+        "and waypoint spacing; rows in `learned.csv`. Its time is the compiled solve's wall "
+        "time, measured as CCD's is, so the two compare (the policy's forward pass makes a "
+        "cycle dearer than CCD's).",
         "",
     ]
     lines += _provenance_text(learned.provenance)
@@ -191,113 +288,24 @@ def learned_section(data: ReportData, learned: LearnedReport) -> list[str]:
             + ".",
             "",
         ]
-    if learned.paths_note:
-        lines += [learned.paths_note, ""]
     for step in learned.steps:
-        lines += [f"### The learned policy at {format_step(step)}°, points", ""]
+        lines += [f"### The learned policy at {format_step(step)}°, points and paths", ""]
         lines += _step_table(data, learned, step)
         lines.append("")
     return lines
 
 
-def _versus(
-    data: ReportData, learned: LearnedReport, method: str, step: float
-) -> tuple[Tally, list[float]]:
-    """Cells won by the learned policy against ``method`` at ``step``, and its cycle ratios."""
-    tally = Tally()
-    ratios: list[float] = []
-    for index in data.grid.indices:
-        for n in learned.n_values:
-            mine = _cost(learned.row(index, step, n))
-            theirs = _cost(data.row(method, "point", index, step, n))
-            tally.add(mine, theirs)
-            if mine is not None and theirs is not None and math.isfinite(mine + theirs):
-                if theirs > 0:
-                    ratios.append(mine / theirs)
-    return tally, ratios
-
-
-def _standing(tally: Tally) -> str:
-    if tally.total == 0:
-        return "no data"
-    if tally.first > tally.second:
-        return "ahead of"
-    if tally.second > tally.first:
-        return "behind"
-    return "level with"
-
-
-def _step_sentence(data: ReportData, learned: LearnedReport, step: float) -> str:
-    cells = [(i, n) for i in data.grid.indices for n in learned.n_values]
-    rows = [learned.row(i, step, n) for i, n in cells]
-    present = [r for r in rows if r is not None]
-    reached = [r for r in present if r.reached]
-    missed = [
-        f"{row_label('point', i, step)} n = {n}"
-        for (i, n), r in zip(cells, rows, strict=True)
-        if r is not None and not r.reached
-    ]
-    text = (
-        f"At {format_step(step)}°, on {len(cells)} point cells (points "
-        f"{', '.join(str(i) for i in data.grid.indices)}, n = "
-        f"{', '.join(str(n) for n in learned.n_values)}): the learned policy reached "
-        f"{len(reached)} of {len(present)}"
-    )
-    others = []
-    for method in ("ccd", "iccd"):
-        found = [data.row(method, "point", i, step, n) for i, n in cells]
-        if method in data.grid.methods and any(r is not None for r in found):
-            done = sum(r is not None and r.reached for r in found)
-            others.append(f"{method_label(method)} {done}")
-    if others:
-        text += f" ({', '.join(others)})"
-    if not present:
-        text += "; no rows"
-    elif missed:
-        text += f"; not reached: {', '.join(missed)}"
-    else:
-        text += "; it reaches every cell"
-    parts = []
-    for method in ("ccd", "iccd"):
-        if method not in data.grid.methods:
-            continue
-        tally, ratios = _versus(data, learned, method, step)
-        if tally.total == 0:
-            continue
-        ratio = format_sig(statistics.median(ratios)) if ratios else MISSING
-        parts.append(
-            f"against {method_label(method)} it needs fewer cycles in **{tally.first}** of "
-            f"{tally.total} cells, more in {tally.second}, as many in {tally.tie} (median "
-            f"learned / {method_label(method)} cycles {ratio} over the cells both reached): "
-            f"**{_standing(tally)} {method_label(method)}**"
-        )
-    if parts:
-        text += "; " + "; ".join(parts)
-    return text + "."
-
-
-def learned_claim_lines(data: ReportData, learned: LearnedReport) -> list[str]:
-    """The claims section's subsection on the learned policy (per max step, then the rest).
-
-    Args:
-        data: The report's rows (CCD's and iCCD's points).
-        learned: The policy's evaluation.
-    """
-    lines = [
-        "### Where the learned policy stands",
-        "",
-        "Claim 1 compares CCD and iCCD on the points; the learned policy (`--learned`, "
-        f"`{learned.identity}`) is set beside them on the same cells, in cycles (a cell goes "
-        "to the one that reached in fewer; a not-reached solve costs infinity).",
-        "",
-    ]
-    lines += [f"- {_step_sentence(data, learned, step)}" for step in learned.steps]
-    if learned.not_evaluated:
-        lines.append(
-            "- Not evaluated, as the policy does not support them: "
-            + "; ".join(learned.not_evaluated)
-            + "."
-        )
-    lines.append("- Paths: not evaluated (see the learned policy's section).")
-    lines.append("")
+def learned_study_section(data: ReportData, learned: LearnedReport) -> list[str]:
+    """The learned rows of the distribution study, per step a table per n (ends blank)."""
+    if not learned.study:
+        return []
+    lines = [_study_text(data, learned), ""]
+    for step in learned.steps:
+        if any(learned.targets_row(step, n) for n in learned.n_values):
+            lines += [
+                f"### The learned policy at {format_step(step)}°: cycles over random targets",
+                "",
+            ]
+            lines += _study_table(data, learned, step)
+            lines.append("")
     return lines

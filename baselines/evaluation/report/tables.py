@@ -10,6 +10,7 @@ from __future__ import annotations
 import statistics
 
 from baselines.evaluation.report.data import ReportData, Tally, cost
+from baselines.evaluation.report.learned import LearnedReport, learned_table_rows
 from baselines.evaluation.report.markdown import (
     MISSING,
     NOT_REACHED,
@@ -26,8 +27,19 @@ from baselines.evaluation.report.paper_data import PAPER_TABLES
 __all__ = ["agreement_section", "comparators_section", "paper_table"]
 
 
-def paper_table(data: ReportData, number: int, method: str, task: str, title: str) -> list[str]:
-    """Table ``number`` of the paper, laid out as the paper does, with our numbers in it."""
+def paper_table(
+    data: ReportData,
+    number: int,
+    method: str,
+    task: str,
+    title: str,
+    learned: LearnedReport | None = None,
+) -> list[str]:
+    """Table ``number`` of the paper, laid out as the paper does, with our numbers in it.
+
+    With ``learned`` (``--learned``), each block of a step the policy was run at gains its
+    cycles and time (:func:`~baselines.evaluation.report.learned.learned_table_rows`).
+    """
     grid = data.grid
     header = [f"Table {number}", "", *(str(n) for n in grid.n_values)]
     body: list[list[str]] = []
@@ -66,6 +78,7 @@ def paper_table(data: ReportData, number: int, method: str, task: str, title: st
                     ),
                 ]
             )
+            body += learned_table_rows(data, learned, task, index, step)
     lines = [f"### Table {number}: {method_label(method)}, {task}s", "", f'Paper: "{title}."', ""]
     lines += markdown_table(header, body)
     return lines
