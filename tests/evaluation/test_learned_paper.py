@@ -374,3 +374,22 @@ def test_a_learned_directory_in_a_symlink_loop_is_named_as_one(tmp_path: Path) -
     loop_b.symlink_to(loop_a)
     with pytest.raises(ValueError, match=r"learned policy directory '.*loop_a' is a symlink loop"):
         load_suite(QUICK_GRID, loop_a)
+
+
+def test_rows_of_another_policy_are_kept_apart_on_resume(
+    learned_run, zero_policy, tmp_path, capsys, no_report
+):
+    out = tmp_path / "other"
+    shutil.copytree(learned_run, out)
+    path = out / LEARNED_NAME
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    foreign = dataclasses.replace(_parse(lines[1]), policy="sha256:0123456789abcdef")
+    lines[1] = _line(foreign)
+    path.write_text("".join(lines), encoding="utf-8")
+    argv = ["paper", "--quick", "--no-progress", "--resume", "--learned-dir", str(zero_policy),
+            "--learned-targets", "0", "--out", str(out)]  # fmt: skip
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert "learned: 1 solves run, 11 resumed (12 rows" in capsys.readouterr().out
+    rows = _learned_rows(path)
+    assert foreign in rows and len(rows) == 13  # kept as it was, beside this policy's 12
