@@ -7,9 +7,10 @@ table row: each one's success, the median of the per-episode cycle ratio learned
 cycles on, and both 90th percentiles of cycles (unreached counted at the cap). The targets of
 issue 20 (item 3): success >= CCD's, median ratio <= 0.8, p90 <= CCD's, in every row.
 
-The learned episodes run through ``solve_batch("learned", ...)`` where the package has it,
-else through the env in lockstep (``run_episodes_lockstep``, one batched ``predict`` a step);
-CCD's through ``train.evaluate.solver_episodes`` (``solve_batch`` on the env's targets).
+The learned episodes run through ``solve_batch("learned", ...)`` on the env's targets (row for
+row the env's episodes), or with ``--engine env`` through the env in lockstep
+(``run_episodes_lockstep``, one batched ``predict`` a step); CCD's through
+``train.evaluate.solver_episodes`` (``solve_batch`` on the env's targets).
 CCD's rows are cached per cell (``--cache``), as every candidate meets the same episodes.
 
     .venv/bin/python benchmarks/eval_learned_validation.py --policy baselines/data/learned \\
@@ -32,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines import solve_batch
 from baselines.evaluation.episodes import run_episodes_lockstep
 from baselines.learned import SETTINGS_FILE, load_learned
 from chain_env.splits import split_seeds
@@ -58,10 +60,22 @@ def _policy_dir(path: Path) -> Path:
 
 
 def _learned_rows(
-    directory: Path, n: int, step: float, episodes: int, seed: int, cap: int
+    directory: Path, n: int, step: float, ccd: Sequence[dict[str, Any]], cap: int, engine: str
 ) -> list[dict[str, Any]]:
     policy = load_learned(step, directory)
-    return run_episodes_lockstep(policy, _env_kwargs(n, step), episodes, seed, cap, name="learned")
+    if engine == "env":
+        kwargs = _env_kwargs(n, step)
+        return run_episodes_lockstep(policy, kwargs, len(ccd), ccd[0]["seed"], cap, name="learned")
+    targets = np.array([(r["target_x"], r["target_y"]) for r in ccd])
+    result = solve_batch("learned", n, targets, step, policy=policy, max_cycles=cap, workers=1)
+    return [
+        {
+            **{k: r[k] for k in ("seed", "target_x", "target_y")},
+            "success": bool(ok),
+            "cycles": int(c),
+        }
+        for r, ok, c in zip(ccd, result.reached, result.cycles, strict=True)
+    ]
 
 
 def _ccd_rows(
@@ -127,6 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--cap-per-link", type=int, default=10000)
     parser.add_argument("--cache", type=Path, default=None, help="folder of CCD's cached rows")
     parser.add_argument("--csv", type=Path, default=None)
+    parser.add_argument("--engine", choices=("solver", "env"), default="solver")
     args = parser.parse_args(argv)
     directory = _policy_dir(args.policy)
     seeds = split_seeds("validation", args.episodes)
@@ -138,10 +153,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for n in args.n_links:
         for step in args.max_step_deg:
             cap = args.cap_per_link * n
-            start = time.perf_counter()
-            learned = _learned_rows(directory, n, step, args.episodes, seeds[0], cap)
-            took = time.perf_counter() - start
             ccd = _ccd_rows(n, step, args.episodes, seeds[0], cap, args.cache)
+            start = time.perf_counter()
+            learned = _learned_rows(directory, n, step, ccd, cap, args.engine)
+            took = time.perf_counter() - start
             row = {"n": n, "max_step_deg": step, "episodes": args.episodes, "cap": cap}
             row.update(paired_row(learned, ccd, cap), learned_s=round(took, 1))
             rows.append(row)

@@ -27,7 +27,7 @@ import gymnasium
 import numpy as np
 import numpy.typing as npt
 import torch
-from stable_baselines3.common.vec_env import VecEnv, VecMonitor
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
 from baselines.learned import N_CYCLIC_FEATURES, cyclic_joint_features
@@ -271,7 +271,10 @@ def make_mixed_env(args: Args) -> VecEnv:
     One native vector env per (n, max step) of :func:`mixed_groups` over ``train_n_links``
     (else ``n_links``) and :func:`train_steps`; each has the run's training horizon per link
     (``max_cycles = per link * its n``), targets and starts. Group sub-env ``i`` of the whole
-    is seeded ``seed + i``.
+    is seeded ``seed + i``. With ``normalize_reward`` each group's rewards are scaled by its
+    own running return statistics (a ``VecNormalize`` per group, observations untouched): the
+    groups' returns differ by orders of magnitude (1 deg against 100 deg, n = 10 against 100),
+    and one scale for all would let the longest episodes' advantages drown the others'.
     """
     sizes = tuple(args.train_n_links) or (args.n_links,)
     per_link = args.train_cycles_per_link or DEFAULT_TRAIN_CYCLES_PER_LINK[args.action_mode]
@@ -281,15 +284,16 @@ def make_mixed_env(args: Args) -> VecEnv:
     for group in mixed_groups(sizes, train_steps(args), args.num_envs):
         kwargs = args.env_kwargs(per_link * group.n_links, args.target, args.start)
         kwargs.update(n_links=group.n_links, max_step_deg=group.max_step_deg)
-        venvs.append(
-            make_sb3_vec_env(
-                args.env_id,
-                num_envs=group.num_envs,
-                seed=args.seed + offset,
-                monitor=False,
-                **kwargs,
-            )
+        venv = make_sb3_vec_env(
+            args.env_id,
+            num_envs=group.num_envs,
+            seed=args.seed + offset,
+            monitor=False,
+            **kwargs,
         )
+        if args.normalize_reward:
+            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=args.gamma)
+        venvs.append(venv)
         max_steps.append(math.radians(group.max_step_deg))
         offset += group.num_envs
     return VecMonitor(MixedCyclicVecEnv(venvs, max_steps), info_keywords=("is_success",))

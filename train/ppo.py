@@ -250,7 +250,7 @@ def make_train_env(args: Args) -> VecEnv:
         )
     if args.features == "shared" and args.action_mode == "cyclic" and not is_mixed(args):
         venv = CCDGainVecEnv(venv, math.radians(args.max_step_deg))
-    if args.normalize or args.normalize_reward:
+    if (args.normalize or args.normalize_reward) and not is_mixed(args):  # a mix: per group
         venv = VecNormalize(
             venv,
             norm_obs=args.normalize,
@@ -451,7 +451,7 @@ def train(
                     "run": run_dir.name,
                 },
             )
-        if args.normalize or args.normalize_reward:
+        if (args.normalize or args.normalize_reward) and not is_mixed(args):
             venv.save(str(run_dir / VECNORM_FILE))
         vecnormalize = venv if isinstance(venv, VecNormalize) else None
         venv.close()

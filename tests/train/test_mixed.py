@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecNormalize
 
 from baselines.learned import N_CYCLIC_FEATURES, cyclic_joint_features, load_learned
 from train import ppo
@@ -88,6 +89,25 @@ def test_mixed_env_observes_features_and_sends_the_gain_on_ccd() -> None:
     assert ended >= 5  # every sub-env ran past its 6-cycle horizon
     assert mixed.get_attr("n_links") == [3, 3, 5, 5, 5]
     mixed.close()
+
+
+def test_mixed_reward_normalisation_is_per_group() -> None:
+    """Pins ``normalize_reward`` in a mix: each group is scaled by its own running return
+    statistics (a ``VecNormalize`` per group, observations untouched), so a group of short
+    1-degree steps is not scaled by the returns of another."""
+    args = Args(**MIX, n_links=3, train_n_links=(3, 12), train_max_step_deg=(1.0, 10.0),
+                normalize_reward=True, num_envs=4, n_steps=32, batch_size=64)  # fmt: skip
+    venv = make_mixed_env(args)
+    mixed = venv.venv
+    assert isinstance(mixed, MixedCyclicVecEnv)
+    assert all(isinstance(g, VecNormalize) and not g.norm_obs for g in mixed.groups)
+    venv.reset()
+    for _ in range(20):
+        venv.step(np.zeros((4, 1), dtype=np.float32))
+    variances = [float(g.ret_rms.var) for g in mixed.groups]
+    assert all(g.ret_rms.count > 20 for g in mixed.groups)
+    assert len(set(variances)) == 4, variances  # four statistics, one per group
+    venv.close()
 
 
 def test_exported_mixed_actor_acts_as_the_training_policy(tmp_path: Path) -> None:
