@@ -62,8 +62,10 @@ def valid(name: str) -> st.SearchStrategy[Any]:
         return st.booleans()
     if name == "net_arch":
         return st.lists(st.integers(1, 4096), min_size=1, max_size=16)
-    if name == "eval_n_links":
+    if name in ("eval_n_links", "train_n_links"):
         return st.lists(st.integers(1, 1000), max_size=16).map(tuple)
+    if name == "train_max_step_deg":
+        return st.lists(st.floats(0.01, 360.0), max_size=16).map(tuple)
     assert name == "out_dir", name
     return st.text(min_size=1).filter(lambda t: "\0" not in t)
 
