@@ -1,9 +1,9 @@
 """The one episode loop: groups of episodes stepped side by side, each group by its adapter.
 
 Every policy evaluation of the harness runs its episodes through :func:`run_groups`:
-``nlink-eval policies`` and ``nlink-train``'s evaluation (one by one and in lockstep, through
-:mod:`baselines.evaluation.episodes`) and ``nlink-eval paper --learned`` (every step of one size
-in lockstep, :func:`baselines.evaluation.learned_paper.evaluate_unit`).
+``nlink-eval policies`` and ``nlink-train``'s evaluation of a PPO model (one by one and in
+lockstep, through :mod:`baselines.evaluation.episodes`). (A learned policy of the shipped
+format runs as a solver instead: :mod:`baselines.learned_solve`.)
 
 A :class:`Group` is episodes that one policy acts on together; its :class:`Stepper` (the
 adapter) says how their envs are reset and stepped, so that each path steps exactly as it did on
@@ -13,8 +13,6 @@ its own:
   policy's state and ``episode_start`` (the baseline policies read the env's exact state);
 * :class:`EnvListStepper`: one wrapped env per episode, reset through the wrappers and stepped
   as the bare env, one batched ``predict`` over the unfinished episodes;
-* :class:`VectorStepper`: one vector env (autoreset off), one batched ``predict`` over the
-  unfinished episodes, action 0 for the others (ignored).
 
 The loop: each group is reset in turn, and an episode already within the error limit ends at
 once (0 cycles, reached, as :func:`baselines.solve` counts it); then each loop turn is one env
@@ -27,7 +25,7 @@ env step and observer), and its end is handed to its group's ``on_end`` as it ha
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -39,7 +37,6 @@ __all__ = [
     "EnvStepper",
     "Group",
     "Stepper",
-    "VectorStepper",
     "run_groups",
 ]
 
@@ -248,73 +245,3 @@ class EnvListStepper:
         """Compact the batch to the episodes kept."""
         self._obs = self._obs[keep]
         self._steppers = [self._steppers[j] for j in keep]
-
-
-class _InfoRow(Mapping[str, Any]):
-    """Episode ``k``'s view of a vector env's info (its entry of each array)."""
-
-    def __init__(self, info: Mapping[str, Any], k: int) -> None:
-        self._info = info
-        self._k = k
-
-    def __getitem__(self, name: str) -> Any:
-        return self._info[name][self._k]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._info)
-
-    def __len__(self) -> int:
-        return len(self._info)
-
-
-class _InfoRows(Sequence[Mapping[str, Any]]):
-    """The views (:class:`_InfoRow`) of the episodes ``live`` of a vector env's info."""
-
-    def __init__(self, info: Mapping[str, Any], live: Sequence[int]) -> None:
-        self._info = info
-        self._live = live
-
-    def __getitem__(self, j: Any) -> Any:
-        return _InfoRow(self._info, int(self._live[j]))
-
-    def __len__(self) -> int:
-        return len(self._live)
-
-
-class VectorStepper:
-    """The episodes of one vector env (autoreset off), reset as one.
-
-    ``env.reset(**reset_kwargs)`` starts them; each step gives ``policy.predict`` the batch of
-    the unfinished episodes' observations and steps the whole vector env, the finished
-    episodes with action 0 (their sub-envs move on, ignored).
-    """
-
-    def __init__(self, env: Any, policy: Any, reset_kwargs: Mapping[str, Any]) -> None:
-        self.env = env
-        self.policy = policy
-        self.reset_kwargs = dict(reset_kwargs)
-        self.size = int(env.num_envs)
-        self._action_shape = (self.size, *env.single_action_space.shape)
-        self._obs: npt.NDArray[Any] = np.empty((0, 0))
-
-    def start(self) -> Sequence[Mapping[str, Any]]:
-        """Reset the vector env."""
-        self._obs, info = self.env.reset(**self.reset_kwargs)
-        return _InfoRows(info, range(self.size))
-
-    def advance(
-        self, live: Live
-    ) -> tuple[Sequence[float] | None, npt.NDArray[np.bool_], Sequence[Mapping[str, Any]]]:
-        """One batched ``predict`` over ``live``, one step of the vector env."""
-        predicted, _ = self.policy.predict(self._obs[live], deterministic=True)
-        actions = np.zeros(self._action_shape, dtype=np.float32)
-        actions[live] = predicted
-        self._obs, _, terminated, truncated, info = self.env.step(actions)
-        return None, (terminated | truncated)[live], _InfoRows(info, live)
-
-    def retire(self, keep: Live) -> None:
-        """Nothing to compact: the observations are indexed by the live episodes."""
-
-    def close(self) -> None:
-        """Close the vector env."""
-        self.env.close()
