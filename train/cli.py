@@ -1,4 +1,4 @@
-"""``nlink-train``: the training command line (``ppo``, ``sweep``, ``evaluate``).
+"""``nlink-train``: the training command line (``ppo``, ``sweep``, ``evaluate``, ``learned-table``).
 
 Each subcommand hands its remaining arguments to the ``main(argv)`` of its module, so
 ``nlink-train ppo --help`` and ``python -m train.ppo --help`` show the same flags (and
@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, str] = {
     "ppo": "train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD",
     "evaluate": "evaluate saved runs again against CCD and iCCD (their own settings)",
     "sweep": "a grid of ppo runs (n, mode, seeds) on a process pool or Ray, and its leaderboard",
+    "learned-table": "a learned policy against CCD at every n and max step, on a split",
 }
 
 
@@ -52,6 +53,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from train import sweep
 
         return sweep.main(argv[1:], prog="nlink-train sweep")
+    if algo == "learned-table":
+        from train import learned_table
+
+        return learned_table.main(argv[1:], prog="nlink-train learned-table")
     parser.error(f"unknown algorithm {algo!r}")  # pragma: no cover - choices catch it first
     return 2  # pragma: no cover
 

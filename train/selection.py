@@ -40,6 +40,8 @@ __all__ = [
     "Selection",
     "SelectionError",
     "choose_run",
+    "goals_met",
+    "goals_met",
     "read_validation",
     "selection_markdown",
     "write_selection",
@@ -131,13 +133,23 @@ def read_validation(run_dir: str | Path) -> dict[int, dict[str, EvalRow]]:
     return tables
 
 
+def goals_met(
+    success: float, ccd_success: float, median_ratio: float, p90: float, ccd_p90: float
+) -> tuple[bool, ...]:
+    """Each of :data:`GOALS` at one chain length, from a policy's and CCD's paired numbers."""
+    return (
+        success >= ccd_success,
+        median_ratio <= GOAL_RATIO,  # nan (no pairing) meets nothing
+        p90 <= ccd_p90,
+    )
+
+
 def _goals(table: dict[str, EvalRow]) -> tuple[bool, ...]:
     ppo, ccd = table["PPO"], table["CCD"]
-    return (
-        ppo.success_rate >= ccd.success_rate,
-        ppo.median_ratio <= GOAL_RATIO,  # nan (no pairing) meets nothing
-        ppo.cycles_p90_capped <= ccd.cycles_p90_capped,
-    )
+    return goals_met(
+        ppo.success_rate, ccd.success_rate, ppo.median_ratio,
+        ppo.cycles_p90_capped, ccd.cycles_p90_capped,
+    )  # fmt: skip
 
 
 def choose_run(run_dirs: Sequence[str | Path]) -> Selection:
