@@ -41,7 +41,6 @@ __all__ = [
     "SelectionError",
     "choose_run",
     "goals_met",
-    "goals_met",
     "read_validation",
     "selection_markdown",
     "write_selection",
