@@ -127,11 +127,13 @@ def test_solve_path_and_solve_batch_are_solve_row_for_row(tmp_path) -> None:
 def test_the_shipped_policy_known_answers() -> None:
     # Pinned: a change of the policy, its forward pass or the env's step shows here.
     point = solve("learned", 10, 1, 10.0)
-    assert (point.reached, point.cycles, point.joint_updates) == (True, 33, 33)
-    assert point.extra == {"joint_moves": 33} and point.position_updates == 171
+    assert (point.reached, point.cycles, point.joint_updates) == (True, 42, 42)
+    assert point.extra == {"joint_moves": 42} and point.position_updates == 223
     assert point.final_error < 0.01 and point.time_s > 0.0
     path = solve_path("learned", 10, 1, 10.0)
-    assert (path.reached, path.waypoints_reached, path.cycles) == (True, 15, 488)
+    assert (path.reached, path.waypoints_reached, path.cycles) == (True, 15, 486)
+    # One set of weights at each of its max steps.
+    assert [solve("learned", 10, 1, step).cycles for step in (1.0, 100.0)] == [212, 32]
 
 
 def test_a_start_within_the_limit_takes_no_cycle_and_the_cap_is_honest() -> None:
@@ -148,7 +150,7 @@ def test_a_start_within_the_limit_takes_no_cycle_and_the_cap_is_honest() -> None
 @pytest.mark.parametrize(
     ("kwargs", "words"),
     [
-        ({"max_step_deg": 1.0}, "supports max_step_deg 10, got 1.0"),
+        ({"max_step_deg": 5.0}, "supports max_step_deg 1, 10, 100, got 5.0"),
         ({"link_lengths": 2.0}, "unit links"),
         ({"error_limit": 0.05}, "error_limit 0.01"),
         ({"n_links": 1001}, "n_links"),

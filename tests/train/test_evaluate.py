@@ -227,9 +227,10 @@ def test_the_default_count_is_the_splits(tmp_path: Path) -> None:
 
 
 def test_an_old_run_with_its_eval_seed_loads_and_re_evaluates(tmp_path: Path) -> None:
-    # The shipped policy's provenance predates the splits: eval_seed 12345, 100 episodes.
+    # A run from before the splits: eval_seed 12345 and no eval_split in its config.json.
     old = dict(_shipped_args(), n_links=3, eval_n_links=[], eval_max_cycles=200)
-    old.update(eval_episodes=3)
+    old.update(eval_episodes=3, eval_seed=VALIDATION.first_seed)
+    old.pop("eval_split", None)
     run = _fake_run(tmp_path, **old)
     table = evaluate_run(run)
     # Its seeds are kept, and labelled by the split that holds them.

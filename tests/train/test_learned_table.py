@@ -29,7 +29,7 @@ def _targets(n: int, seeds: list[int]) -> np.ndarray:
 
 
 def test_a_row_is_the_policy_and_ccd_on_the_splits_targets() -> None:
-    rows = learned_table.learned_table(LEARNED_DIR, [8], None, "validation", 12)
+    rows = learned_table.learned_table(LEARNED_DIR, [8], [10.0], "validation", 12)
     (row,) = rows
     assert list(row) == list(learned_table.COLUMNS)
     assert (row["n_links"], row["max_step_deg"], row["split"]) == (8, 10.0, "validation")
@@ -57,11 +57,16 @@ def test_the_command_writes_the_csv_and_refuses_an_unsupported_step(tmp_path, ca
     out = tmp_path / "table.csv"
     assert cli.main(["learned-table", "--n-links", "6", "--episodes", "4", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "| 6 | 10° | 4 |" in printed and "cells meet the goals (test split)" in printed
+    assert (
+        "| 6 | 1° | 4 |" in printed
+        and "| 6 | 100° | 4 |" in printed
+        and "cells meet the goals (test split)" in printed
+    )
     with out.open(newline="") as handle:
-        (row,) = list(csv.DictReader(handle))
-    assert row["split"] == "test" and row["episodes"] == "4"
+        rows = list(csv.DictReader(handle))
+    assert [row["max_step_deg"] for row in rows] == ["1", "10", "100"]  # every step it supports
+    assert all(row["split"] == "test" and row["episodes"] == "4" for row in rows)
     with pytest.raises(SystemExit) as exit_info:
-        cli.main(["learned-table", "--n-links", "6", "--max-step-deg", "1", "--episodes", "4"])
+        cli.main(["learned-table", "--n-links", "6", "--max-step-deg", "5", "--episodes", "4"])
     assert exit_info.value.code == 2
-    assert "supports max_step_deg 10, got 1.0" in capsys.readouterr().err
+    assert "supports max_step_deg 1, 10, 100, got 5.0" in capsys.readouterr().err
