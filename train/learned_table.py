@@ -13,8 +13,11 @@ meets the benchmark's three goals (success at least CCD's, median ratio at most 
 p90 at most CCD's: :func:`train.selection.goals_met`).
 
 ``--policy`` is a directory of the shipped files (``baselines/data/learned`` by default) or a
-run directory holding ``learned/``. The rows go to ``--out`` (CSV) and, as Markdown, to the
-standard output.
+run directory holding ``learned/``; several (the training seeds of one setting) give a table
+each and then :func:`seeds_table`: per cell, the IQM over the seeds of the median ratio, the
+share won, the success and the capped p90 with their 95 % stratified-bootstrap CIs
+(:func:`train.leaderboard.iqm_interval`, rliable), CCD's values beside (the same episodes for
+every seed). The rows go to ``--out`` (CSV) and, as Markdown, to the standard output.
 
     nlink-train learned-table --policy baselines/data/learned --out learned_test.csv
 """
@@ -30,6 +33,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from baselines.evaluation.episode_split import resolve_episodes
 from baselines.evaluation.episodes import summarize_by_policy
 from baselines.evaluation.paired import paired_cells, paired_from_rows
@@ -39,10 +44,10 @@ from chain_env.splits import SPLIT_NAMES
 from train.evaluate import solver_episodes
 from train.selection import goals_met
 
-__all__ = ["COLUMNS", "learned_table", "main", "meets_goals"]
+__all__ = ["COLUMNS", "SEED_METRICS", "learned_table", "main", "meets_goals", "seeds_table"]
 
 COLUMNS = (
-    "n_links", "max_step_deg", "split", "first_seed", "episodes", "max_cycles",
+    "policy", "n_links", "max_step_deg", "split", "first_seed", "episodes", "max_cycles",
     "learned_success", "ccd_success", "learned_median", "ccd_median",
     "median_ratio", "median_ratio_ci_low", "median_ratio_ci_high",
     "share_won", "share_won_ci_low", "share_won_ci_high", "share_tied",
@@ -109,7 +114,7 @@ def learned_table(
             paired = paired_from_rows(block)
             mine, ccd = paired["Learned"], paired["CCD"]
             row = {
-                "n_links": n, "max_step_deg": step, "split": chosen.split,
+                "policy": str(policy), "n_links": n, "max_step_deg": step, "split": chosen.split,
                 "first_seed": chosen.seed, "episodes": chosen.episodes,
                 "max_cycles": block[0]["max_cycles"],
                 "learned_success": summary["Learned"]["success_rate"],
@@ -124,6 +129,60 @@ def learned_table(
             row["meets"] = meets_goals(row)
             rows.append({k: row[k] for k in COLUMNS})
     return rows
+
+
+SEED_METRICS = ("median_ratio", "share_won", "learned_success", "learned_p90_capped")
+"""The per-seed statistics :func:`seeds_table` aggregates."""
+
+
+def seeds_table(tables: Sequence[Sequence[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Per cell, the IQM [95 % CI] over the seeds' rows of :data:`SEED_METRICS`, and CCD's.
+
+    Raises:
+        ValueError: If the tables are not of the same cells and episodes.
+    """
+    from train.leaderboard import iqm_interval
+
+    cells = [(r["n_links"], r["max_step_deg"], r["first_seed"], r["episodes"]) for r in tables[0]]
+    for table in tables[1:]:
+        if [
+            (r["n_links"], r["max_step_deg"], r["first_seed"], r["episodes"]) for r in table
+        ] != cells:
+            raise ValueError("the seeds' tables are not of the same cells and episodes")
+    out = []
+    for k, (n, step, _, episodes) in enumerate(cells):
+        row: dict[str, Any] = {"n_links": n, "max_step_deg": step, "seeds": len(tables),
+                               "episodes": episodes}  # fmt: skip
+        for metric in SEED_METRICS:
+            row[metric] = iqm_interval(np.array([[table[k][metric]] for table in tables]))
+        row["ccd_success"] = tables[0][k]["ccd_success"]
+        row["ccd_p90_capped"] = tables[0][k]["ccd_p90_capped"]
+        row["seeds_meeting"] = sum(bool(table[k]["meets"]) for table in tables)
+        out.append(row)
+    return out
+
+
+def seeds_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """:func:`seeds_table` as a Markdown table."""
+
+    def cell(value: tuple[float, float, float], percent: bool = False) -> str:
+        shown = [f"{100 * v:.0f} %" if percent else f"{v:.3g}" for v in value]
+        return f"{shown[0]} [{shown[1]}, {shown[2]}]"
+
+    lines = [
+        "| n | max step | seeds | median ratio IQM [95 % CI] | won IQM | success IQM | CCD success"
+        " | p90 IQM | CCD p90 | seeds meeting the goals |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for row in rows:
+        lines.append(
+            f"| {row['n_links']} | {row['max_step_deg']:g}° | {row['seeds']} "
+            f"| {cell(row['median_ratio'])} | {cell(row['share_won'], True)} "
+            f"| {cell(row['learned_success'], True)} | {100 * row['ccd_success']:.0f} % "
+            f"| {cell(row['learned_p90_capped'])} | {row['ccd_p90_capped']:.0f} "
+            f"| {row['seeds_meeting']} of {row['seeds']} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def markdown(rows: Sequence[dict[str, Any]]) -> str:
@@ -149,7 +208,10 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
 def main(argv: Sequence[str] | None = None, prog: str = "nlink-train learned-table") -> int:
     """Parse the command line, run the table, write it; exit 2 on a bad argument."""
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
-    parser.add_argument("--policy", default=str(LEARNED_DIR), help="policy or run directory")
+    parser.add_argument(
+        "--policy", nargs="+", default=[str(LEARNED_DIR)],
+        help="policy or run directories (several: the seeds of one setting, then their IQM)",
+    )  # fmt: skip
     parser.add_argument("--n-links", type=int, nargs="+", default=[10, 20, 50, 100])
     parser.add_argument(
         "--max-step-deg", type=float, nargs="+", default=None,
@@ -161,11 +223,19 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train learned-tab
     parser.add_argument("--out", type=Path, default=None, help="CSV file to write the rows to")
     args = parser.parse_args(argv)
     try:
-        rows = learned_table(
-            args.policy, args.n_links, args.max_step_deg, args.split, args.episodes, args.seed
-        )
+        for policy in args.policy:  # every policy's files checked before any episode
+            folder = _policy_dir(policy)
+            for step in args.max_step_deg or read_settings(folder / SETTINGS_FILE).max_step_deg:
+                for n in args.n_links:
+                    load_learned(step, folder).check(n, step)
+        tables = [
+            learned_table(policy, args.n_links, args.max_step_deg, args.split, args.episodes,
+                          args.seed)
+            for policy in args.policy
+        ]  # fmt: skip
     except (UnsupportedSettingsError, ValueError) as exc:
         parser.exit(2, f"{prog}: error: {exc}\n")
+    rows = [row for table in tables for row in table]
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         with args.out.open("w", newline="", encoding="utf-8") as handle:
@@ -176,9 +246,16 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train learned-tab
                  for k, v in row.items()}
                 for row in rows
             )  # fmt: skip
-    sys.stdout.write(markdown(rows))
-    met = sum(row["meets"] for row in rows)
-    sys.stdout.write(f"\n{met} of {len(rows)} cells meet the goals ({rows[0]['split']} split)\n")
+    for policy, table in zip(args.policy, tables, strict=True):
+        met = sum(row["meets"] for row in table)
+        sys.stdout.write(f"{policy}\n\n{markdown(table)}\n")
+        sys.stdout.write(
+            f"{met} of {len(table)} cells meet the goals ({table[0]['split']} split)\n\n"
+        )
+    if len(tables) > 1:
+        sys.stdout.write(
+            f"IQM over the {len(tables)} policies\n\n{seeds_markdown(seeds_table(tables))}"
+        )
     return 0
 
 
