@@ -452,3 +452,17 @@ def test_the_sweep_chooses_on_validation_csv_not_on_eval_csv(
     assert "Chosen: `NLinkChain-v0__ppo__1`" in text, text
     # the reported numbers stay the test split's
     assert [r["median_ratio"] for r in result.rows] == [0.5, 0.95]
+
+
+def test_a_saved_run_without_a_newer_field_is_compared_as_its_default() -> None:
+    # A config.json written before train_n_links / train_max_step_deg existed trained without
+    # a mix: it is the same run, not one of other settings.
+    from train.config import Args
+    from train.sweep.runs import _differences
+
+    args = Args(n_links=4, total_timesteps=64)
+    saved = args.to_json()
+    for name in ("train_n_links", "train_max_step_deg"):
+        saved.pop(name)
+    assert _differences(saved, args) == []
+    assert [d[0] for d in _differences(saved, Args(n_links=5, total_timesteps=64))] == ["n_links"]

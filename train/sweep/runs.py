@@ -238,12 +238,17 @@ def _episodes_text(episodes: tuple[str, int, int]) -> str:
 
 
 def _differences(saved: Mapping[str, Any], args: Args) -> list[tuple[str, Any, Any]]:
-    """The settings a saved run differs in; its evaluation episodes compared as a range."""
+    """The settings a saved run differs in; its evaluation episodes compared as a range.
+
+    A setting the saved run lacks (its nlink-train predates the field) is compared as the
+    field's default, the value that run trained with.
+    """
     wanted = args.to_json()
+    defaults = Args().to_json()
     found = [
         (name, saved.get(name), value)
         for name, value in wanted.items()
-        if name not in _UNCOMPARED | _EVAL_FIELDS and saved.get(name) != value
+        if name not in _UNCOMPARED | _EVAL_FIELDS and saved.get(name, defaults.get(name)) != value
     ]
     try:
         theirs: Any = _episodes_text(eval_range(Args.from_json(saved)))
