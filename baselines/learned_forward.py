@@ -45,7 +45,15 @@ from chain_env.observation import (
     TASK_ROWS,
 )
 
-__all__ = ["CHUNK", "LOG_SCALE", "forward_rows", "joint_features", "link_prefix", "network"]
+__all__ = [
+    "CHUNK",
+    "LOG_SCALE",
+    "forward_rows",
+    "joint_features",
+    "link_prefix",
+    "network",
+    "network_scratch",
+]
 
 LOG_SCALE = 5.0
 """Divides the features' natural logs: lengths over the error limit span about -5..10 here."""
@@ -192,6 +200,15 @@ def network(
 
 
 @numba.njit(**JIT)
+def network_scratch(sizes: npt.NDArray[np.int64], lanes: int) -> tuple[Floats, Floats]:
+    """Zeroed ``x`` and ``y`` of :func:`network` for ``lanes`` rows: ``(lanes, max(sizes))``."""
+    width = 0
+    for k in range(sizes.shape[0]):
+        width = max(width, sizes[k])
+    return np.zeros((lanes, width)), np.zeros((lanes, width))
+
+
+@numba.njit(**JIT)
 def forward_rows(
     obs: npt.NDArray[np.float32],
     params: Floats,
@@ -202,11 +219,7 @@ def forward_rows(
     n: int,
 ) -> Floats:  # pragma: no cover - compiled
     """The mean action ``c (1 + clip(g, -1, 1))`` of every row of ``obs`` ``(batch, 3 n + 10)``."""
-    width = 0
-    for k in range(sizes.shape[0]):
-        width = max(width, sizes[k])
-    x = np.empty((CHUNK, width))
-    y = np.empty((CHUNK, width))
+    x, y = network_scratch(sizes, CHUNK)
     prefix = np.zeros((4, n + 1, CHUNK))
     ccd = np.empty(CHUNK)
     batch = obs.shape[0]

@@ -42,7 +42,7 @@ import numpy.typing as npt
 from baselines.cores import run_threads
 from baselines.kernels import end_errors
 from baselines.learned import LearnedPolicy, UnsupportedSettingsError, load_learned
-from baselines.learned_forward import joint_features, link_prefix, network
+from baselines.learned_forward import joint_features, link_prefix, network, network_scratch
 from chain_env import _state
 from chain_env._moves import advance
 from chain_env._reset import reset_rows
@@ -78,7 +78,7 @@ DEPENDENCIES = (
     "chain_env/observation.py",
     "baselines/learned_forward.py",
 )
-DEPENDENCIES_SHA256 = "c3a18b10c50297e9"
+DEPENDENCIES_SHA256 = "6c7bc35e3ab278c0"
 
 
 @numba.njit(cache=True, nogil=True)
@@ -102,6 +102,46 @@ def _start_lane(
     state[7 * n + TARGET + 1, lane] = targets[row, 1]
     column[0] = lane
     reset_rows(state, counters, params, scratch, obs, column)
+
+
+@numba.njit(cache=True, nogil=True)
+def _take_row(
+    lane: int,
+    upcoming: int,
+    stride: int,
+    starts: FloatArray,
+    targets: FloatArray,
+    params: FloatArray,
+    error_limit: float,
+    q: FloatArray,
+    counts: IntArray,
+    state: FloatArray,
+    counters: IntArray,
+    scratch: FloatArray,
+    obs: npt.NDArray[np.float32],
+    column: IntArray,
+    lane_row: IntArray,
+) -> int:  # pragma: no cover - compiled
+    """Start rows from ``upcoming`` on in ``lane`` until one needs a cycle; the next row.
+
+    A row whose start is within the limit is stored at once (0 cycles); ``lane_row[lane]``
+    ends as the row started, or -1 (and the lane idle) when the thread's rows are done.
+    """
+    rows, n = starts.shape
+    lane_row[lane] = -1
+    counters[SKIP, lane] = SKIPPED
+    while upcoming < rows:
+        r = upcoming
+        upcoming += stride
+        _start_lane(lane, r, starts, targets, params, state, counters, scratch, obs, column)
+        if not state[7 * n + ERROR, lane] < error_limit:
+            lane_row[lane] = r
+            break
+        for i in range(n):
+            q[r, i] = state[i, lane]
+        counts[0, r] = counts[1, r] = counts[2, r] = 0
+        counters[SKIP, lane] = SKIPPED
+    return upcoming
 
 
 @numba.njit(cache=True, nogil=True)
@@ -151,13 +191,9 @@ def solve_learned_rows(
         scratch: Its scratch.
         obs: Its observations ``(lanes, 3 n + 10)``.
     """
-    rows, n = starts.shape
+    n = starts.shape[1]
     lanes = state.shape[1]
-    width = 0
-    for k in range(sizes.shape[0]):
-        width = max(width, sizes[k])
-    x = np.zeros((lanes, width))
-    y = np.empty((lanes, width))
+    x, y = network_scratch(sizes, lanes)
     prefix = np.zeros((4, n + 1, lanes))
     current = np.ones(lanes, dtype=np.int64)  # prefix entries 0 .. current - 1 hold
     lane_row = np.full(lanes, -1, dtype=np.int64)
@@ -168,24 +204,11 @@ def solve_learned_rows(
     error_row = 7 * n + ERROR
     upcoming = first
     live = 0
-    for lane in range(lanes):
-        prefix[0, 0, lane] = 1.0
-        counters[SKIP, lane] = SKIPPED  # idle until it holds a row
     for lane in range(lanes):  # each lane takes the next row that needs a cycle
-        while lane_row[lane] < 0 and upcoming < rows:
-            r = upcoming
-            upcoming += stride
-            _start_lane(lane, r, starts, targets, params, state, counters, scratch, obs, column)
-            if state[error_row, lane] < error_limit:  # within the limit: 0 cycles
-                for i in range(n):
-                    q[r, i] = state[i, lane]
-                counts[0, r] = counts[1, r] = counts[2, r] = 0
-                counters[SKIP, lane] = SKIPPED
-            else:
-                lane_row[lane] = r
-                cycles[lane] = positions[lane] = 0
-                current[lane] = 1
-                live += 1
+        prefix[0, 0, lane] = 1.0
+        upcoming = _take_row(lane, upcoming, stride, starts, targets, params, error_limit, q,
+                             counts, state, counters, scratch, obs, column, lane_row)  # fmt: skip
+        live += lane_row[lane] >= 0
     while live > 0:
         for lane in range(lanes):
             if lane_row[lane] < 0:
@@ -220,23 +243,14 @@ def solve_learned_rows(
             counts[0, r] = cycles[lane]
             counts[1, r] = positions[lane]
             counts[2, r] = counters[UPDATES, lane]
-            lane_row[lane] = -1
-            counters[SKIP, lane] = SKIPPED
-            live -= 1
-            while lane_row[lane] < 0 and upcoming < rows:
-                r = upcoming
-                upcoming += stride
-                _start_lane(lane, r, starts, targets, params, state, counters, scratch, obs, column)
-                if state[error_row, lane] < error_limit:
-                    for i in range(n):
-                        q[r, i] = state[i, lane]
-                    counts[0, r] = counts[1, r] = counts[2, r] = 0
-                    counters[SKIP, lane] = SKIPPED
-                else:
-                    lane_row[lane] = r
-                    cycles[lane] = positions[lane] = 0
-                    current[lane] = 1
-                    live += 1
+            upcoming = _take_row(
+                lane, upcoming, stride, starts, targets, params, error_limit, q, counts, state,
+                counters, scratch, obs, column, lane_row,
+            )  # fmt: skip
+            if lane_row[lane] < 0:
+                live -= 1
+            cycles[lane] = positions[lane] = 0
+            current[lane] = 1
 
 
 class LearnedRows(NamedTuple):

@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from baselines.evaluation.distribution import DISTRIBUTION, DistKey, DistributionRow
+from baselines.evaluation.distribution import DistKey, DistributionRow
 from baselines.evaluation.distribution import read_distribution as _read_distribution
 from baselines.evaluation.grid import Grid
 from baselines.evaluation.learned_paper import (
@@ -34,7 +34,7 @@ from baselines.evaluation.learned_study import (
     learned_study_sizes,
     run_learned_unit,
 )
-from baselines.evaluation.paper_outcome import SolveError
+from baselines.evaluation.paper_outcome import SolveError, append_units
 from baselines.evaluation.progress import Progress
 
 __all__ = ["LearnedOutcome", "run_learned_part"]
@@ -78,19 +78,11 @@ def _study(
     if not sizes:
         return ours
     bar = Progress("nlink-eval learned study", len(sizes), unit="n", enabled=progress)
-    try:
-        with DISTRIBUTION.appender(path) as appender:
-            for n in sizes:
-                try:
-                    rows = run_learned_unit(grid, suite, n, learned_targets, workers=threads)
-                except Exception as exc:
-                    raise SolveError(f"learned distribution unit n = {n} failed: {exc!r}") from exc
-                for row in rows:
-                    appender.write(row)
-                    ours[row.key] = row
-                bar.update(1)
-    finally:
-        bar.close()
+
+    def solve(n: int) -> Sequence[DistributionRow]:
+        return run_learned_unit(grid, suite, n, learned_targets, workers=threads)
+
+    append_units(path, sizes, solve, "learned distribution unit", bar, ours)
     return ours
 
 

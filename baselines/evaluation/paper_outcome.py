@@ -6,12 +6,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from baselines.evaluation.distribution import DistributionRow
+from baselines.evaluation.distribution import DISTRIBUTION, DistKey, DistributionRow
 from baselines.evaluation.learned_paper import LearnedRow
+from baselines.evaluation.progress import Progress
 from baselines.evaluation.results_csv import ResultRow
 
 __all__ = ["PaperInterrupted", "PaperRun", "SolveError"]
@@ -111,3 +112,32 @@ class PaperRun:
     learned_dropped_lines: tuple[str, ...] = ()
     learned_lost: int = 0
     learned_not_evaluated: tuple[str, ...] = ()
+
+
+def append_units(
+    path: Path,
+    sizes: Sequence[int],
+    solve_unit: Callable[[int], Sequence[DistributionRow]],
+    what: str,
+    bar: Progress,
+    ours: dict[DistKey, DistributionRow],
+) -> None:
+    """Solve the study's unit of each size and append its rows to ``distribution.csv``.
+
+    A unit's rows are appended, each flushed, once the whole unit is solved, and recorded in
+    ``ours``; ``bar`` counts the units (closed at the end). A unit that raises is reported as
+    a :class:`SolveError` naming ``what`` and its size.
+    """
+    try:
+        with DISTRIBUTION.appender(path) as appender:
+            for n in sizes:
+                try:
+                    rows = solve_unit(n)
+                except Exception as exc:
+                    raise SolveError(f"{what} n = {n} failed: {exc!r}") from exc
+                for row in rows:
+                    appender.write(row)
+                    ours[row.key] = row
+                bar.update(1)
+    finally:
+        bar.close()

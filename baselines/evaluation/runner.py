@@ -36,6 +36,7 @@ that nothing else is printed. A worker whose runner died (``SIGKILL``) exits by 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
 import platform
 import time
@@ -49,7 +50,6 @@ import numpy as np
 
 from baselines.cores import available_cores, check_workers
 from baselines.evaluation.distribution import (
-    DISTRIBUTION,
     DISTRIBUTION_NAME,
     DistKey,
     DistributionRow,
@@ -72,7 +72,7 @@ from baselines.evaluation.learned_paper import (
 from baselines.evaluation.learned_run import LearnedOutcome, run_learned_part
 from baselines.evaluation.learned_study import DEFAULT_LEARNED_TARGETS
 from baselines.evaluation.lock import LOCK_NAME, OutputBusyError, output_lock, prepare_output_dir
-from baselines.evaluation.paper_outcome import PaperInterrupted, PaperRun, SolveError
+from baselines.evaluation.paper_outcome import PaperInterrupted, PaperRun, SolveError, append_units
 from baselines.evaluation.paper_solves import prepare_results, solve_key, start_results
 from baselines.evaluation.pool import run_pool
 from baselines.evaluation.progress import Progress
@@ -261,19 +261,8 @@ def _run_study(
     bar = Progress(
         "nlink-eval distribution", total, unit="n", initial=total - len(todo), enabled=progress
     )
-    try:
-        with DISTRIBUTION.appender(path) as appender:
-            for n in todo:
-                try:
-                    rows = run_unit(grid, n, workers=threads)
-                except Exception as exc:
-                    raise SolveError(f"distribution unit n = {n} failed: {exc!r}") from exc
-                for row in rows:
-                    appender.write(row)
-                    ours[row.key] = row
-                bar.update(1)
-    finally:
-        bar.close()
+    append_units(path, todo, functools.partial(run_unit, grid, workers=threads),
+                 "distribution unit", bar, ours)  # fmt: skip
 
 
 def _run_locked(
