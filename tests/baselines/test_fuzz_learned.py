@@ -112,7 +112,7 @@ MUTATIONS: list[tuple[str, Any, str]] = [
     ("error_limit", True, "True"),
     ("error_limit", [0.01], "[0.01]"),
     ("error_limit", 1e-20, "1e-20"),
-    ("error_limit", 5.0, "5.0"),  # not below the shortest chain (min_links 2)
+    ("error_limit", 5.0, "5.0"),  # not below the shortest chain (min_links 1: L = 1)
     ("error_limit", None, "None"),
     ("max_step_deg", "10", "'10'"),
     ("max_step_deg", 10.0, "got 10.0"),
@@ -131,7 +131,6 @@ MUTATIONS: list[tuple[str, Any, str]] = [
     ("max_links", 10**30, str(10**30)),
     ("max_links", MAX_LINKS + 1, str(MAX_LINKS + 1)),
     ("max_links", 0, "got 0"),
-    ("max_links", 1, "max_links 1"),  # below min_links 2
     ("schedule", "bogus", "'bogus'"),
     ("schedule", "CCD", "'CCD'"),
     ("schedule", 1, "got 1"),
@@ -282,7 +281,8 @@ def test_the_shipped_files_load_as_before() -> None:
     # Every field of the shipped file is inside the bounds, and reads back as written.
     policy = load_learned(10.0)
     assert policy.settings.to_json() == SHIPPED
-    assert policy.settings.net_arch == (64, 64) and policy.settings.max_step_deg == (10.0,)
+    assert policy.settings.net_arch == (64, 64)
+    assert policy.settings.max_step_deg == (1.0, 10.0, 100.0)
     assert (LEARNED_DIR / SETTINGS_FILE).stat().st_size < MAX_SETTINGS_BYTES
     with pytest.raises(ValueError, match="max_step_deg"):
         load_learned("10", LEARNED_DIR)  # type: ignore[arg-type]
