@@ -460,9 +460,9 @@ def test_a_saved_run_without_a_newer_field_is_compared_as_its_default() -> None:
     from train.config import Args
     from train.sweep.runs import _differences
 
-    args = Args(n_links=4, total_timesteps=64)
+    args = Args(n_links=4)
     saved = args.to_json()
     for name in ("train_n_links", "train_max_step_deg"):
         saved.pop(name)
     assert _differences(saved, args) == []
-    assert [d[0] for d in _differences(saved, Args(n_links=5, total_timesteps=64))] == ["n_links"]
+    assert [d[0] for d in _differences(saved, Args(n_links=5))] == ["n_links"]

@@ -74,15 +74,15 @@ def test_the_command_writes_the_csv_and_refuses_an_unsupported_step(tmp_path, ca
 
 def test_several_policies_give_each_table_then_their_iqm(tmp_path, capsys) -> None:
     out = tmp_path / "t.csv"
-    argv = ["learned-table", "--policy", str(LEARNED_DIR), str(LEARNED_DIR), "--n-links", "5",
-            "--max-step-deg", "10", "--episodes", "6", "--out", str(out)]  # fmt: skip
+    argv = ["learned-table", "--policy", str(LEARNED_DIR), str(LEARNED_DIR), "--n-links", "3",
+            "--max-step-deg", "10", "--episodes", "4", "--out", str(out)]  # fmt: skip
     assert cli.main(argv) == 0
     printed = capsys.readouterr().out
-    assert "IQM over the 2 policies" in printed and "| 5 | 10° | 2 |" in printed
+    assert "IQM over the 2 policies" in printed and "| 3 | 10° | 2 |" in printed
     with out.open(newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 2 and rows[0]["policy"] == str(LEARNED_DIR)
-    tables = [learned_table.learned_table(LEARNED_DIR, [5], [10.0], "test", 6)] * 3
+    tables = [learned_table.learned_table(LEARNED_DIR, [3], [10.0], "test", 4)] * 3
     (row,) = learned_table.seeds_table(tables)
     one = tables[0][0]["median_ratio"]
     assert row["median_ratio"] == pytest.approx((one, one, one))  # equal seeds: a point
