@@ -94,9 +94,10 @@ def test_the_shipped_policy_is_its_env_episodes_on_test_split_targets() -> None:
 
     policy = load_learned(10.0)
     _, targets, cycles, moves, q, terminated = _env_episodes(
-        policy, 20, 10.0, split_seeds("test", 8), "straight", 200_000
+        policy, 20, 10.0, split_seeds("test", 8), "straight", 4000
     )
-    batch = solve_batch("learned", 20, targets, 10.0)
+    batch = solve_batch("learned", 20, targets, 10.0, max_cycles=4000)
+    assert any(terminated) and not all(terminated)  # both ends of an episode are compared
     assert batch.cycles.tolist() == cycles and batch.extra["joint_moves"].tolist() == moves
     np.testing.assert_array_equal(batch.q, q)
     assert batch.reached.tolist() == terminated
