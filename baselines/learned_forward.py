@@ -219,14 +219,17 @@ def forward_rows(
     n: int,
 ) -> Floats:  # pragma: no cover - compiled
     """The mean action ``c (1 + clip(g, -1, 1))`` of every row of ``obs`` ``(batch, 3 n + 10)``."""
-    x, y = network_scratch(sizes, CHUNK)
-    prefix = np.zeros((4, n + 1, CHUNK))
-    ccd = np.empty(CHUNK)
     batch = obs.shape[0]
+    # Scratch for the rows of one chunk only, and only entry 0 of the prefix set (link_prefix
+    # writes the others before they are read): a call of one row (the env loop's) stays small.
+    width = max(1, min(CHUNK, batch))
+    x, y = network_scratch(sizes, width)
+    prefix = np.empty((4, n + 1, width))
+    prefix[:, 0, :] = 0.0
+    prefix[0, 0, :] = 1.0
+    ccd = np.empty(width)
     out = np.empty(batch)
     hot = TASK_BLOCK * n + TASK_ROWS
-    for lane in range(CHUNK):
-        prefix[0, 0, lane] = 1.0
     for first in range(0, batch, CHUNK):
         lanes = min(CHUNK, batch - first)
         for lane in range(lanes):

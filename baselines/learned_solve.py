@@ -78,7 +78,7 @@ DEPENDENCIES = (
     "chain_env/observation.py",
     "baselines/learned_forward.py",
 )
-DEPENDENCIES_SHA256 = "6c7bc35e3ab278c0"
+DEPENDENCIES_SHA256 = "1da63a347b0f7636"
 
 
 @numba.njit(cache=True, nogil=True)

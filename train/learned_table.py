@@ -226,8 +226,9 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train learned-tab
         for policy in args.policy:  # every policy's files checked before any episode
             folder = _policy_dir(policy)
             for step in args.max_step_deg or read_settings(folder / SETTINGS_FILE).max_step_deg:
+                policy_at_step = load_learned(step, folder)
                 for n in args.n_links:
-                    load_learned(step, folder).check(n, step)
+                    policy_at_step.check(n, step)
         tables = [
             learned_table(policy, args.n_links, args.max_step_deg, args.split, args.episodes,
                           args.seed)
