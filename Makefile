@@ -19,7 +19,7 @@ $(BIN)/python:
 # or compiles. After a plain `pip install`: `python -m chain_env.warmup`.
 $(VENV)/.installed: $(BIN)/python pyproject.toml requirements/constraints.txt
 	$(PIP_INSTALL) "torch==2.13.0"
-	$(PIP_INSTALL) -e ".[train,test,bench,scale,stats]"
+	$(PIP_INSTALL) -e ".[train,test,bench,scale,stats,zoo]"
 	OPENBLAS_NUM_THREADS=1 NLINKCHAIN_COMPILE=foreground $(BIN)/python -m baselines.evaluation.precompile
 	touch $@
 
