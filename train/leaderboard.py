@@ -1,44 +1,42 @@
-"""The leaderboard of a sweep: PPO over seeds with rliable's IQM and stratified-bootstrap CIs.
+"""The leaderboard of a sweep: each algorithm over seeds with rliable's IQM and bootstrap CIs.
 
-:func:`leaderboard_rows` turns the rows of a sweep's ``runs.csv`` (one per PPO run,
-:data:`train.sweep.RUN_COLUMNS`) into one row per ``(n_links, max_step_deg, policy,
-action_mode)``:
+:func:`leaderboard_rows` turns the rows of a sweep's ``runs.csv`` (one per run,
+:data:`train.sweep.RUN_COLUMNS`) into one row per task ``(env_id, n_links, max_step_deg)``,
+policy and action mode:
 
-* **PPO** (one row per action mode): the runs' ``success_rate`` (fraction of the evaluation
+* **each algorithm** (``PPO``, ``A2C``, ``SAC``, ``TD3``: :func:`policy_name` of the runs'
+  ``algo``; one row per action mode): the runs' ``success_rate`` (fraction of the evaluation
   episodes reached) and ``cycles_median`` (each run's median cycles over its successful
-  episodes), aggregated over the seeds with the interquartile mean (IQM, the 25 % trimmed mean
-  of ``rliable.metrics.aggregate_iqm``) and its 95 % stratified-bootstrap confidence interval
-  (``rliable.library.get_interval_estimates``, percentile method, :data:`BOOTSTRAP_REPS`
-  resamples from the fixed :data:`BOOTSTRAP_SEED`). A run without a successful episode has no
-  median cycles: it counts in the success, not in the cycles (``cycles_runs``). The runs'
-  paired statistics against CCD on the same episodes (``runs.csv``'s ``median_ratio``,
-  ``share_won``, from :mod:`baselines.evaluation.paired`) and their 90th percentile of the
-  cycles with unreached episodes at the cap get the same IQM and interval (``ratio_*``,
-  ``won_*``, ``p90_*``; empty where the runs have none, as joints mode pairs with no CCD).
+  episodes), aggregated over the seeds with the interquartile mean and its 95 %
+  stratified-bootstrap confidence interval (:func:`train.iqm.iqm_interval`, rliable). A run
+  without a successful episode has no median cycles: it counts in the success, not in the
+  cycles (``cycles_runs``). The runs' paired statistics against CCD on the same episodes
+  (``runs.csv``'s ``median_ratio``, ``share_won``, from :mod:`baselines.evaluation.paired`)
+  and their 90th percentile of the cycles with unreached episodes at the cap get the same IQM
+  and interval (``ratio_*``, ``won_*``, ``p90_*``; empty where the runs have none, as joints
+  mode pairs with no CCD).
 * **CCD** and **iCCD** (cyclic mode): exact, from the same evaluation episodes (each run's
-  evaluation runs them, :mod:`train.evaluate`; every run of one ``(n_links, max_step_deg)``
-  gives the same numbers), so without seeds or interval; CCD's ratio is 1 and its share won 0.
-* **all** (``n_links`` ``"all"``): PPO's success over every ``(n_links, max_step_deg)`` of one
+  evaluation runs them, :mod:`train.evaluate`; every run of one task, whatever its
+  algorithm, gives the same numbers), so without seeds or interval; CCD's ratio is 1 and its
+  share won 0.
+* **all** (``env_id``, ``n_links`` ``"all"``): an algorithm's success over every task of one
   action mode, the bootstrap stratified by task (runs resampled within each task), when the
   mode has two tasks or more. Cycles are not pooled across chain lengths.
 
-:func:`write_leaderboard` writes ``leaderboard.csv`` (:data:`LEADERBOARD_COLUMNS`),
-``leaderboard.md`` and ``performance_profile.png``: rliable's performance profile of the runs'
-success rates (the fraction of runs whose success exceeds each threshold, with 95 % bootstrap
-bands), drawn on a bare matplotlib ``Figure`` (the Agg canvas, no display).
-
-rliable (and its ``arch`` bootstrap) is the optional ``stats`` extra:
-``pip install "nlink-chain[stats]"``. Its stratified bootstrap draws from numpy's global RNG;
-each estimate here seeds it with :data:`BOOTSTRAP_SEED` and puts the caller's state back.
+A sweep over ``NLinkChain-v0`` has one task per ``(n_links, max_step_deg)``; a sweep over suite
+ids one per id. :func:`write_leaderboard` writes ``leaderboard.csv``
+(:data:`LEADERBOARD_COLUMNS`), ``leaderboard.md`` and ``performance_profile.png``: rliable's
+performance profile of the runs' success rates (the fraction of runs whose success exceeds
+each threshold, with 95 % bootstrap bands), drawn on a bare matplotlib ``Figure`` (the Agg
+canvas, no display). rliable is the optional ``stats`` extra (:mod:`train.iqm`).
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -46,21 +44,24 @@ from typing import IO, Any
 import numpy as np
 
 from baselines.evaluation.table import write_atomic
+from train.iqm import (
+    BOOTSTRAP_REPS,
+    BOOTSTRAP_SEED,
+    CONFIDENCE,
+    global_rng,
+    iqm_interval,
+    require_rliable,
+)
 
 __all__ = [
-    "BOOTSTRAP_REPS",
-    "BOOTSTRAP_SEED",
-    "CONFIDENCE",
     "LEADERBOARD_COLUMNS",
     "LEADERBOARD_CSV",
     "LEADERBOARD_MD",
     "PROFILE_PNG",
-    "STATS_INSTALL",
     "Leaderboard",
-    "iqm_interval",
     "leaderboard_markdown",
     "leaderboard_rows",
-    "require_rliable",
+    "policy_name",
     "runs_episodes",
     "write_leaderboard",
     "write_profile",
@@ -69,16 +70,9 @@ __all__ = [
 LEADERBOARD_CSV = "leaderboard.csv"
 LEADERBOARD_MD = "leaderboard.md"
 PROFILE_PNG = "performance_profile.png"
-BOOTSTRAP_REPS = 2000
-"""Bootstrap resamples of every interval (rliable's own default for profiles)."""
-BOOTSTRAP_SEED = 0
-"""Seed of numpy's global RNG for each bootstrap: the intervals are reproducible."""
-CONFIDENCE = 0.95
-"""Coverage of the intervals."""
-STATS_INSTALL = 'pip install "nlink-chain[stats]"'
-"""How to install rliable (in a checkout: ``pip install -e ".[stats]"``)."""
 
 LEADERBOARD_COLUMNS: tuple[str, ...] = (
+    "env_id",
     "n_links",
     "max_step_deg",
     "policy",
@@ -106,90 +100,14 @@ _PAIRED = (("ratio", "median_ratio"), ("won", "share_won"), ("p90", "cycles_p90_
 """The leaderboard's paired metrics and the ``runs.csv`` column each aggregates."""
 
 _BASELINES = (("CCD", "ccd"), ("iCCD", "iccd"))
-_COLORS = {  # Okabe-Ito, distinct for colour-blind readers
-    "PPO (joints)": "#0072B2",
-    "PPO (cyclic)": "#E69F00",
-    "CCD": "#009E73",
-    "iCCD": "#CC79A7",
-}
+_PALETTE = ("#0072B2", "#E69F00", "#56B4E9", "#D55E00", "#F0E442", "#000000", "#999999")
+"""Okabe-Ito, distinct for colour-blind readers: the learned curves' colours in turn."""
+_BASELINE_COLORS = {"CCD": "#009E73", "iCCD": "#CC79A7"}
 _MODES = ("joints", "cyclic")
+_DEFAULT_ENV_ID = "NLinkChain-v0"
 
-
-def require_rliable() -> None:
-    """Check that rliable imports.
-
-    Raises:
-        ImportError: Naming the install command, if it does not.
-    """
-    try:
-        import rliable.library
-        import rliable.metrics  # noqa: F401
-    except ImportError as exc:
-        raise ImportError(
-            f"the leaderboard needs rliable, which is not installed ({exc}): {STATS_INSTALL} "
-            '(in a checkout: pip install -e ".[stats]")'
-        ) from exc
-
-
-@contextlib.contextmanager
-def _global_rng(seed: int) -> Iterator[None]:
-    """Seed numpy's global RNG (rliable's bootstrap draws from it), then restore it."""
-    state = np.random.get_state()
-    np.random.seed(seed)
-    try:
-        yield
-    finally:
-        np.random.set_state(state)
-
-
-def _iqm(scores: np.ndarray) -> np.ndarray:
-    from rliable import metrics
-
-    return np.array([metrics.aggregate_iqm(scores)])
-
-
-def iqm_interval(
-    scores: Any,
-    *,
-    reps: int = BOOTSTRAP_REPS,
-    seed: int = BOOTSTRAP_SEED,
-    confidence: float = CONFIDENCE,
-) -> tuple[float, float, float]:
-    """The IQM of ``scores`` and its stratified-bootstrap confidence interval (rliable).
-
-    Args:
-        scores: A ``(runs, tasks)`` array (a 1-D array is one task); runs are resampled within
-            each task.
-        reps: Bootstrap resamples, >= 1.
-        seed: Seed of numpy's global RNG for the bootstrap (restored afterwards).
-        confidence: Coverage of the interval, in (0, 1).
-
-    Returns:
-        ``(iqm, low, high)``.
-
-    Raises:
-        ValueError: On an empty or non-finite ``scores``, or bad ``reps`` / ``confidence``.
-    """
-    from rliable import library
-
-    matrix = np.asarray(scores, dtype=float)
-    if matrix.ndim == 1:
-        matrix = matrix[:, None]
-    if matrix.ndim != 2 or matrix.size == 0 or not np.all(np.isfinite(matrix)):
-        raise ValueError(f"scores must be a non-empty finite (runs, tasks) array, got {matrix!r}")
-    if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
-        raise ValueError(f"reps must be an integer >= 1, got {reps!r}")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
-    with _global_rng(seed):
-        point, interval = library.get_interval_estimates(
-            {"scores": matrix}, _iqm, reps=reps, confidence_interval_size=confidence
-        )
-    return (
-        float(point["scores"][0]),
-        float(interval["scores"][0, 0]),
-        float(interval["scores"][1, 0]),
-    )
+Task = tuple[str, int, float]
+"""``(env_id, n_links, max_step_deg)``: the runs of one task share their episodes."""
 
 
 def _finite(value: Any) -> float | None:
@@ -200,16 +118,22 @@ def _finite(value: Any) -> float | None:
     return number if math.isfinite(number) else None
 
 
-def _empty_row(n_links: Any, step: Any, policy: str, mode: str) -> dict[str, Any]:
+def policy_name(algo: str) -> str:
+    """How the leaderboard names a learned policy: its algorithm in capitals (``"SAC"``)."""
+    return algo.upper()
+
+
+def _empty_row(task: Task | tuple[str, str, str], policy: str, mode: str) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(LEADERBOARD_COLUMNS, "")
-    row.update(n_links=n_links, max_step_deg=step, policy=policy, action_mode=mode)
+    env_id, n_links, step = task
+    row.update(env_id=env_id, n_links=n_links, max_step_deg=step, policy=policy, action_mode=mode)
     return row
 
 
-def _ppo_row(
-    n_links: Any, step: Any, mode: str, runs: Sequence[Mapping[str, Any]], reps: int, seed: int
+def _learned_row(
+    task: Task, algo: str, mode: str, runs: Sequence[Mapping[str, Any]], reps: int, seed: int
 ) -> dict[str, Any]:
-    row = _empty_row(n_links, step, "PPO", mode)
+    row = _empty_row(task, policy_name(algo), mode)
     success = [float(r["success_rate"]) for r in runs]
     row["runs"] = len(success)
     row["success_iqm"], row["success_ci_low"], row["success_ci_high"] = iqm_interval(
@@ -232,10 +156,9 @@ def _ppo_row(
     return row
 
 
-def _baseline_rows(
-    n_links: Any, step: Any, runs: Sequence[Mapping[str, Any]]
-) -> list[dict[str, Any]]:
+def _baseline_rows(task: Task, runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     rows = []
+    env_id, n_links, step = task
     for policy, prefix in _BASELINES:
         values = {
             (float(r[f"{prefix}_success_rate"]), repr(float(r[f"{prefix}_cycles_median"])))
@@ -244,12 +167,12 @@ def _baseline_rows(
         if len(values) != 1:
             raise ValueError(
                 f"the {policy} results of the runs of n_links={n_links}, max_step_deg={step} "
-                f"differ ({sorted(values)}): their evaluation settings differ, or some were "
-                "evaluated by an nlink-train that ran CCD and iCCD through env episodes "
-                "(`nlink-train evaluate RUN_DIR ...` evaluates them again)"
+                f"({env_id}) differ ({sorted(values)}): their evaluation settings "
+                "differ, or some were evaluated by an nlink-train that ran CCD and iCCD "
+                "through env episodes (`nlink-train evaluate RUN_DIR ...` evaluates them again)"
             )
         success, cycles = next(iter(values))
-        row = _empty_row(n_links, step, policy, "cyclic")
+        row = _empty_row(task, policy, "cyclic")
         row["success_iqm"] = success
         row["cycles_iqm"] = float(cycles)
         if policy == "CCD":  # paired with itself; its tail from the same episodes
@@ -259,15 +182,46 @@ def _baseline_rows(
     return rows
 
 
+def _task_of(run: Mapping[str, Any]) -> Task:
+    return (run["env_id"], run["n_links"], run["max_step_deg"])
+
+
 def _task_matrix(
-    runs: Sequence[Mapping[str, Any]], tasks: Sequence[tuple[Any, Any]], column: str
+    runs: Sequence[Mapping[str, Any]], tasks: Sequence[Task], column: str
 ) -> np.ndarray:
     """``(seeds, tasks)`` of ``column``, over the seeds that every task has."""
-    by_task: dict[tuple[Any, Any], dict[Any, float]] = {task: {} for task in tasks}
+    by_task: dict[Task, dict[Any, float]] = {task: {} for task in tasks}
     for r in runs:
-        by_task[(r["n_links"], r["max_step_deg"])][r["seed"]] = float(r[column])
+        by_task[_task_of(r)][r["seed"]] = float(r[column])
     seeds = sorted(set.intersection(*(set(v) for v in by_task.values())))
     return np.array([[by_task[task][s] for task in tasks] for s in seeds], dtype=float)
+
+
+def _typed(runs: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The runs with numbers as numbers, each with its ``env_id`` and ``algo``.
+
+    A run that lacks them (a ``runs.csv`` from before) is of ``NLinkChain-v0`` and PPO.
+    """
+    typed = [
+        dict(
+            r,
+            env_id=str(r.get("env_id") or _DEFAULT_ENV_ID),
+            algo=str(r.get("algo") or "ppo"),
+            n_links=int(r["n_links"]),
+            max_step_deg=float(r["max_step_deg"]),
+            seed=int(r["seed"]),
+        )
+        for r in runs
+    ]
+    for r in typed:
+        if r["action_mode"] not in _MODES:
+            raise ValueError(f"action_mode must be one of {_MODES}, got {r['action_mode']!r}")
+    return typed
+
+
+def _tasks(runs: Sequence[Mapping[str, Any]]) -> list[Task]:
+    """The runs' tasks by chain length, max step, then env id."""
+    return sorted({_task_of(r) for r in runs}, key=lambda t: (t[1], t[2], t[0]))
 
 
 def leaderboard_rows(
@@ -282,55 +236,48 @@ def leaderboard_rows(
         runs: Rows of ``runs.csv`` with at least ``n_links``, ``max_step_deg``,
             ``action_mode``, ``seed``, ``success_rate``, ``cycles_median`` and
             ``ccd_success_rate``, ``ccd_cycles_median``, ``iccd_success_rate``,
-            ``iccd_cycles_median`` (numbers or their text).
+            ``iccd_cycles_median`` (numbers or their text); ``env_id`` and ``algo`` where
+            given (else ``NLinkChain-v0`` and PPO).
         reps: Bootstrap resamples of every interval.
         seed: Seed of each bootstrap.
 
     Returns:
-        One row per ``(n_links, max_step_deg)``: PPO per action mode (joints, then cyclic),
+        One group per task ``(env_id, n_links, max_step_deg)`` (by chain length, max step,
+        env id): each algorithm (in the runs' order) per action mode (joints, then cyclic),
         CCD, iCCD; then the ``"all"`` rows. Columns :data:`LEADERBOARD_COLUMNS`.
 
     Raises:
         ValueError: On no runs, an unknown action mode, or CCD / iCCD numbers that differ
-            between the runs of one ``(n_links, max_step_deg)``.
+            between the runs of one task.
     """
     if not runs:
         raise ValueError("the leaderboard needs at least one run")
-    typed = [
-        dict(
-            r,
-            n_links=int(r["n_links"]),
-            max_step_deg=float(r["max_step_deg"]),
-            seed=int(r["seed"]),
-        )
-        for r in runs
-    ]
-    for r in typed:
-        if r["action_mode"] not in _MODES:
-            raise ValueError(f"action_mode must be one of {_MODES}, got {r['action_mode']!r}")
-    tasks = sorted({(r["n_links"], r["max_step_deg"]) for r in typed})
+    typed = _typed(runs)
+    algos = list(dict.fromkeys(r["algo"] for r in typed))
     rows: list[dict[str, Any]] = []
-    for n_links, step in tasks:
-        here = [r for r in typed if (r["n_links"], r["max_step_deg"]) == (n_links, step)]
+    for task in _tasks(typed):
+        here = [r for r in typed if _task_of(r) == task]
+        for algo in algos:
+            for mode in _MODES:
+                of_mode = [r for r in here if (r["algo"], r["action_mode"]) == (algo, mode)]
+                if of_mode:
+                    rows.append(_learned_row(task, algo, mode, of_mode, reps, seed))
+        rows += _baseline_rows(task, here)
+    for algo in algos:
         for mode in _MODES:
-            of_mode = [r for r in here if r["action_mode"] == mode]
-            if of_mode:
-                rows.append(_ppo_row(n_links, step, mode, of_mode, reps, seed))
-        rows += _baseline_rows(n_links, step, here)
-    for mode in _MODES:
-        of_mode = [r for r in typed if r["action_mode"] == mode]
-        mode_tasks = sorted({(r["n_links"], r["max_step_deg"]) for r in of_mode})
-        if len(mode_tasks) < 2:
-            continue
-        matrix = _task_matrix(of_mode, mode_tasks, "success_rate")
-        if matrix.size == 0:
-            continue
-        row = _empty_row("all", "all", "PPO", mode)
-        row["runs"] = matrix.size
-        row["success_iqm"], row["success_ci_low"], row["success_ci_high"] = iqm_interval(
-            matrix, reps=reps, seed=seed
-        )
-        rows.append(row)
+            of_mode = [r for r in typed if (r["algo"], r["action_mode"]) == (algo, mode)]
+            mode_tasks = _tasks(of_mode)
+            if len(mode_tasks) < 2:
+                continue
+            matrix = _task_matrix(of_mode, mode_tasks, "success_rate")
+            if matrix.size == 0:
+                continue
+            row = _empty_row(("all", "all", "all"), policy_name(algo), mode)
+            row["runs"] = matrix.size
+            row["success_iqm"], row["success_ci_low"], row["success_ci_high"] = iqm_interval(
+                matrix, reps=reps, seed=seed
+            )
+            rows.append(row)
     return rows
 
 
@@ -417,33 +364,33 @@ def leaderboard_markdown(
     lines = [
         "# NLinkChain sweep: leaderboard",
         "",
-        "PPO: interquartile mean (IQM) over the runs (seeds) with its "
-        f"{100 * CONFIDENCE:.0f} % stratified-bootstrap confidence interval (rliable, "
-        f"{reps} resamples, bootstrap seed {seed}). Success: the fraction of a run's "
-        "evaluation episodes reached (error < 0.01 within the cap); cycles: a run's median "
-        "cycles over its successful episodes (runs without one are left out of the cycles: "
-        "'cycle runs'). CCD and iCCD: exact, in cyclic mode on the same evaluation episodes. "
-        "Rows 'all': PPO's success over every (n, max step) of the mode, the bootstrap "
-        "stratified by task. A joints-mode step moves every joint: compare its joint updates "
-        "(the runs' eval.md), not its cycles, with the cyclic methods. Ratio: a run's median "
-        "over the episodes of its cycles / CCD's on the same episode; won: its share of "
+        "Each algorithm (PPO, A2C, SAC, TD3: the runs' own): interquartile mean (IQM) over "
+        f"the runs (seeds) with its {100 * CONFIDENCE:.0f} % stratified-bootstrap confidence "
+        f"interval (rliable, {reps} resamples, bootstrap seed {seed}). Success: the fraction of "
+        "a run's evaluation episodes reached (error < 0.01 within the cap); cycles: a run's "
+        "median cycles over its successful episodes (runs without one are left out of the "
+        "cycles: 'cycle runs'). CCD and iCCD: exact, in cyclic mode on the same evaluation "
+        "episodes. Rows 'all': an algorithm's success over every task of the mode, the "
+        "bootstrap stratified by task. A joints-mode step moves every joint: compare its joint "
+        "updates (the runs' eval.md), not its cycles, with the cyclic methods. Ratio: a run's "
+        "median over the episodes of its cycles / CCD's on the same episode; won: its share of "
         "episodes needing strictly fewer cycles than CCD; p90 (all): its 90th percentile of "
         "the cycles with unreached episodes at the cap (baselines.evaluation.paired).",
         "",
         _episodes_line(rows_episodes),
         "",
-        "| n | max step | policy | mode | runs | success IQM [95 % CI] | cycle runs "
+        "| env | n | max step | policy | mode | runs | success IQM [95 % CI] | cycle runs "
         "| median cycles IQM [95 % CI] | ratio to CCD IQM [95 % CI] | won vs CCD IQM [95 % CI] "
         "| p90 cycles (all) IQM [95 % CI] |",
-        "|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
         step = row["max_step_deg"]
         step_text = f"{step:g}°" if isinstance(step, float) else str(step)
         cycles = "-" if row["n_links"] == "all" else _interval(row, "cycles", _count)
         lines.append(
-            f"| {row['n_links']} | {step_text} | {row['policy']} | {row['action_mode']} "
-            f"| {row['runs'] if row['runs'] != '' else '-'} "
+            f"| {row['env_id']} | {row['n_links']} | {step_text} | {row['policy']} "
+            f"| {row['action_mode']} | {row['runs'] if row['runs'] != '' else '-'} "
             f"| {_interval(row, 'success', _percent)} "
             f"| {row['cycles_runs'] if row['cycles_runs'] != '' else '-'} | {cycles} "
             f"| {_interval(row, 'ratio', _ratio)} | {_interval(row, 'won', _percent)} "
@@ -453,26 +400,24 @@ def leaderboard_markdown(
 
 
 def _profile_scores(runs: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
-    """The profile's score dict for rliable: ``(runs, tasks)`` success rates per policy."""
-    typed = [
-        dict(
-            r, n_links=int(r["n_links"]), max_step_deg=float(r["max_step_deg"]), seed=int(r["seed"])
-        )
-        for r in runs
-    ]
+    """The profile's score dict for rliable: ``(runs, tasks)`` success rates per policy.
+
+    A learned policy is an algorithm in one action mode (``"PPO (joints)"``).
+    """
+    typed = _typed(runs)
     scores: dict[str, np.ndarray] = {}
-    for mode in _MODES:
-        of_mode = [r for r in typed if r["action_mode"] == mode]
-        if of_mode:
-            tasks = sorted({(r["n_links"], r["max_step_deg"]) for r in of_mode})
-            matrix = _task_matrix(of_mode, tasks, "success_rate")
-            if matrix.size:
-                scores[f"PPO ({mode})"] = matrix
-    tasks = sorted({(r["n_links"], r["max_step_deg"]) for r in typed})
+    for algo in dict.fromkeys(r["algo"] for r in typed):
+        for mode in _MODES:
+            of_mode = [r for r in typed if (r["algo"], r["action_mode"]) == (algo, mode)]
+            if of_mode:
+                matrix = _task_matrix(of_mode, _tasks(of_mode), "success_rate")
+                if matrix.size:
+                    scores[f"{policy_name(algo)} ({mode})"] = matrix
+    tasks = _tasks(typed)
     for policy, prefix in _BASELINES:
-        first = {}
+        first: dict[Task, float] = {}
         for r in typed:
-            first.setdefault((r["n_links"], r["max_step_deg"]), float(r[f"{prefix}_success_rate"]))
+            first.setdefault(_task_of(r), float(r[f"{prefix}_success_rate"]))
         scores[policy] = np.array([[first[task] for task in tasks]], dtype=float)
     return scores
 
@@ -481,6 +426,13 @@ def _score_distribution(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
     """The run-score distribution of rliable, vectorised: the fraction of scores above each tau."""
     flat = np.asarray(scores, dtype=float).reshape(-1)
     return np.mean(flat[None, :] > np.asarray(taus, dtype=float)[:, None], axis=1)
+
+
+def _profile_colors(keys: Sequence[str]) -> dict[str, str]:
+    """A colour per policy: CCD's and iCCD's fixed, the learned ones in turn."""
+    learned = [key for key in keys if key not in _BASELINE_COLORS]
+    colors = {key: _PALETTE[i % len(_PALETTE)] for i, key in enumerate(learned)}
+    return {**colors, **{k: v for k, v in _BASELINE_COLORS.items() if k in keys}}
 
 
 def write_profile(
@@ -500,7 +452,7 @@ def write_profile(
 
     scores = _profile_scores(runs)
     taus = np.linspace(0.0, 1.0, 101)
-    with _global_rng(seed):
+    with global_rng(seed):
         profiles, intervals = library.create_performance_profile(
             scores, taus, custom_profile_func=_score_distribution, reps=reps
         )
@@ -511,8 +463,8 @@ def write_profile(
         taus,
         performance_profile_cis=intervals,
         ax=ax,
-        colors={key: _COLORS[key] for key in profiles},
-        linestyles={key: "solid" if key.startswith("PPO") else "dashed" for key in profiles},
+        colors=_profile_colors(profiles),
+        linestyles={key: "dashed" if key in _BASELINE_COLORS else "solid" for key in profiles},
         xlabel=r"success rate $\tau$",
         ylabel=r"fraction of runs with success $> \tau$",
         labelsize="medium",

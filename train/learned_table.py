@@ -16,7 +16,7 @@ p90 at most CCD's: :func:`train.selection.goals_met`).
 run directory holding ``learned/``; several (the training seeds of one setting) give a table
 each and then :func:`seeds_table`: per cell, the IQM over the seeds of the median ratio, the
 share won, the success and the capped p90 with their 95 % stratified-bootstrap CIs
-(:func:`train.leaderboard.iqm_interval`, rliable), CCD's values beside (the same episodes for
+(:func:`train.iqm.iqm_interval`, rliable), CCD's values beside (the same episodes for
 every seed). The rows go to ``--out`` (CSV) and, as Markdown, to the standard output.
 
     nlink-train learned-table --policy baselines/data/learned --out learned_test.csv
@@ -141,7 +141,7 @@ def seeds_table(tables: Sequence[Sequence[dict[str, Any]]]) -> list[dict[str, An
     Raises:
         ValueError: If the tables are not of the same cells and episodes.
     """
-    from train.leaderboard import iqm_interval
+    from train.iqm import iqm_interval
 
     cells = [(r["n_links"], r["max_step_deg"], r["first_seed"], r["episodes"]) for r in tables[0]]
     for table in tables[1:]:
