@@ -44,6 +44,7 @@ from typing import IO, Any
 import numpy as np
 
 from baselines.evaluation.table import write_atomic
+from train.algos import policy_label
 from train.iqm import (
     BOOTSTRAP_REPS,
     BOOTSTRAP_SEED,
@@ -61,7 +62,6 @@ __all__ = [
     "Leaderboard",
     "leaderboard_markdown",
     "leaderboard_rows",
-    "policy_name",
     "runs_episodes",
     "write_leaderboard",
     "write_profile",
@@ -118,11 +118,6 @@ def _finite(value: Any) -> float | None:
     return number if math.isfinite(number) else None
 
 
-def policy_name(algo: str) -> str:
-    """How the leaderboard names a learned policy: its algorithm in capitals (``"SAC"``)."""
-    return algo.upper()
-
-
 def _empty_row(task: Task | tuple[str, str, str], policy: str, mode: str) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(LEADERBOARD_COLUMNS, "")
     env_id, n_links, step = task
@@ -133,7 +128,7 @@ def _empty_row(task: Task | tuple[str, str, str], policy: str, mode: str) -> dic
 def _learned_row(
     task: Task, algo: str, mode: str, runs: Sequence[Mapping[str, Any]], reps: int, seed: int
 ) -> dict[str, Any]:
-    row = _empty_row(task, policy_name(algo), mode)
+    row = _empty_row(task, policy_label(algo), mode)
     success = [float(r["success_rate"]) for r in runs]
     row["runs"] = len(success)
     row["success_iqm"], row["success_ci_low"], row["success_ci_high"] = iqm_interval(
@@ -272,7 +267,7 @@ def leaderboard_rows(
             matrix = _task_matrix(of_mode, mode_tasks, "success_rate")
             if matrix.size == 0:
                 continue
-            row = _empty_row(("all", "all", "all"), policy_name(algo), mode)
+            row = _empty_row(("all", "all", "all"), policy_label(algo), mode)
             row["runs"] = matrix.size
             row["success_iqm"], row["success_ci_low"], row["success_ci_high"] = iqm_interval(
                 matrix, reps=reps, seed=seed
@@ -412,7 +407,7 @@ def _profile_scores(runs: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
             if of_mode:
                 matrix = _task_matrix(of_mode, _tasks(of_mode), "success_rate")
                 if matrix.size:
-                    scores[f"{policy_name(algo)} ({mode})"] = matrix
+                    scores[f"{policy_label(algo)} ({mode})"] = matrix
     tasks = _tasks(typed)
     for policy, prefix in _BASELINES:
         first: dict[Task, float] = {}

@@ -9,7 +9,8 @@ A worker reports its trial's timesteps through a queue (``(index, steps)``; ``0`
 that the driver drains into the sweep's progress. A Ray worker that does not see the sweep
 directory (another node, no shared file system: its token file is not there) trains in a
 temporary directory and returns the run's files (:func:`pack`), which the driver writes into
-the sweep directory (:func:`unpack`).
+the sweep directory (:func:`unpack`). A Ray trial's ``config.json`` names the node that ran it
+(:data:`NODE_KEY`: Ray's node id and the host name).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from train.sweep.settings import (
 )
 
 __all__ = [
+    "NODE_KEY",
     "TOKEN_FILE",
     "Sink",
     "execute_trial",
@@ -50,6 +52,7 @@ __all__ = [
     "pack",
     "ray_session",
     "ray_trial",
+    "record_node",
     "run_local",
     "run_ray",
     "unpack",
@@ -57,6 +60,9 @@ __all__ = [
 
 TOKEN_FILE = ".nlink-train-sweep.token"
 """A file of the sweep directory whose content tells a Ray worker that it sees the directory."""
+NODE_KEY = "node"
+"""The key of a Ray trial's ``config.json`` that names its node: ``{"backend": "ray",
+"node_id": ..., "hostname": ...}``."""
 _PROBE_TIMEOUT_S = 5.0
 
 Sink = Callable[[Trial, "Mapping[str, bytes] | None", "str | None"], None]
@@ -76,7 +82,7 @@ def execute_trial(args_json: Mapping[str, Any], report: Report | None) -> None:
     torch and stable-baselines3 are imported here, in the worker, not by the driver.
     """
     from train.evaluate import evaluate_run
-    from train.ppo import run_dir_for, train
+    from train.run import run_dir_for, train
 
     args = Args.from_json(args_json)
     shutil.rmtree(run_dir_for(args), ignore_errors=True)
@@ -137,14 +143,30 @@ def ray_trial(
         with contextlib.suppress(Exception):  # progress is best effort
             queue.put_nowait((index, steps))
 
+    args = Args.from_json(args_json)
     if sees_sweep_dir(sweep_dir, token):
         execute_trial(args_json, report)
+        record_node(Path(args.out_dir) / run_name(args))
         return None
-    args = Args.from_json(args_json)
     with tempfile.TemporaryDirectory(prefix="nlink-sweep-") as tmp:
         local = dataclasses.replace(args, out_dir=str(Path(tmp) / "run"))
         execute_trial(local.to_json(), report)
+        record_node(Path(local.out_dir) / run_name(local))
         return pack(Path(local.out_dir) / run_name(local))
+
+
+def record_node(run_dir: Path) -> None:
+    """Name the Ray node running this task in the run's ``config.json`` (:data:`NODE_KEY`)."""
+    import ray
+
+    path = run_dir / CONFIG_FILE
+    config = json.loads(path.read_text(encoding="utf-8"))
+    config[NODE_KEY] = {
+        "backend": "ray",
+        "node_id": ray.get_runtime_context().get_node_id(),
+        "hostname": socket.gethostname(),
+    }
+    write_atomic(path, json.dumps(config, indent=2) + "\n")
 
 
 _QUEUE: Any = None

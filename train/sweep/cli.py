@@ -1,10 +1,12 @@
 """``nlink-train sweep``'s command line: the grid's flags, the trainer's flags, and ``main``.
 
-The sweep's own flags (``--n-links``, ``--seed``, ``--action-mode``, ``--max-step-deg``,
-``--total-timesteps``, ``--episodes``, ``--backend``, ``--workers``, ``--ray-address``,
+The sweep's own flags (``--env-id`` or ``--n-links``, ``--action-mode``,
+``--max-step-deg``; ``--algo``, ``--seed``, ``--total-timesteps``, ``--episodes``,
+``--backend``, ``--workers``, ``--ray-address``,
 ``--out``, ``--no-progress``) and every flag of ``nlink-train ppo`` but those the sweep sets
-itself (:data:`train.sweep.settings.SWEEP_FIELDS`), built from the same
-:class:`train.config.Args` fields (:func:`train.config.add_args_flags`): one parser, one
+itself (:data:`train.sweep.settings.SWEEP_FIELDS`; a flag given goes to the algorithms that
+read it, :meth:`train.sweep.settings.SweepConfig.settings_of`), built from the same
+:class:`train.config.Args` fields (:func:`train.config_cli.add_args_flags`): one parser, one
 ``--help`` that lists them all with their defaults, and one-line errors that name the flag
 (exit status 2).
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import sys
 import warnings
 from collections.abc import Iterator, Sequence
@@ -20,8 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from chain_env.splits import TEST, VALIDATION
-from train.config import ArgsError, add_args_flags, args_from
-from train.dataclass_flags import FlagParser, flag_names
+from train.algos import ALGOS
+from train.config import Args, ArgsError
+from train.config_cli import add_args_flags
+from train.dataclass_flags import FlagParser, field_values, flag_names
 from train.sweep.driver import SweepResult, run_sweep
 from train.sweep.settings import (
     BACKENDS,
@@ -40,14 +45,18 @@ from train.sweep.settings import (
 __all__ = ["build_parser", "main"]
 
 _DESCRIPTION = (
-    "Train and evaluate one nlink-train ppo run per trial of the grid n-links x "
-    "max-step-deg x action-mode x seed, on a process pool or a Ray cluster. Writes "
-    "DIR/runs/n<N>__<mode>__<step>deg/NLinkChain-v0__ppo__<seed>/ (one standard run "
+    "Train and evaluate one nlink-train run per trial of the grid env-id x algo x seed on "
+    "suite ids, or n-links x max-step-deg x action-mode x algo x seed on NLinkChain-v0, on a "
+    "process pool or a Ray cluster. Writes DIR/runs/<env_id>/<env_id>__<algo>__<seed>/ or "
+    "DIR/runs/n<N>__<mode>__<step>deg/NLinkChain-v0__<algo>__<seed>/ (one standard run "
     "directory per trial), DIR/runs.csv (one row per run and length evaluated: settings "
     "and evaluation on the --split episodes, by default the held-out test split, paired with "
     "CCD), DIR/leaderboard.csv and .md (IQM and 95 % stratified-bootstrap CIs over the "
-    "seeds, rliable), DIR/performance_profile.png and DIR/selection.md (the run chosen on "
-    "the runs' validation.csv, never on the reported split). Rerunning the same command "
+    "seeds per algorithm, rliable), DIR/performance_profile.png, DIR/selection.md (the run "
+    "chosen on the runs' validation.csv, never on the reported split), DIR/curves.csv and "
+    "DIR/figures/curve__<task>.png (the runs' learning curves over the seeds, CCD beside; "
+    "python -m train.curves DIR draws them again). A trainer flag of only some algorithms "
+    "(--buffer-size, --n-epochs) goes to those. Rerunning the same command "
     "resumes: finished runs are kept, unfinished ones run again; a run evaluated on other "
     "episodes is refused."
 )
@@ -59,6 +68,8 @@ _EPILOG = (
 
 # The parser's dest of each field a SweepConfig, run_sweep or trial error names.
 _DESTS = {
+    "algo": "algos",
+    "env_id": "env_ids",
     "seed": "seeds",
     "action_mode": "action_modes",
     "max_step_deg": "max_step_degs",
@@ -91,14 +102,24 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser = FlagParser(prog=prog, description=_DESCRIPTION, epilog=_EPILOG)
     grid = parser.add_argument_group("the grid and the sweep")
     add = grid.add_argument
-    add("--n-links", dest="n_links", type=_int, nargs="+", required=True, metavar="N",
-        help="Chain lengths, each 1 to 1000. (required)")  # fmt: skip
+    add("--env-id", dest="env_ids", nargs="+", default=None, metavar="ID",
+        help="Suite ids (NLinkChain-n{10,20,50,100}-{joints,cyclic}-v0, "
+        "NLinkChainGoal-n{10,20,50,100}-joints-v0): the grid env-id x algo x seed, each id "
+        "fixing the chain, its moves and horizon. (default: none: the --n-links grid on "
+        "NLinkChain-v0)")  # fmt: skip
+    add("--algo", dest="algos", nargs="+", default=["ppo"], metavar="A",
+        help=f"Algorithms, of {', '.join(ALGOS)}. (default: ppo)")  # fmt: skip
+    add("--n-links", dest="n_links", type=_int, nargs="+", default=None, metavar="N",
+        help="Chain lengths on NLinkChain-v0, each 1 to 1000. (default: none; required "
+        "without --env-id)")  # fmt: skip
     add("--seed", "--seeds", dest="seeds", type=_int, nargs="+", required=True, metavar="S",
         help="Seeds of the runs, each 0 to 2**32 - 1, no repeats. (required)")  # fmt: skip
-    add("--action-mode", dest="action_modes", nargs="+", required=True, metavar="M",
-        help="Action modes: joints and / or cyclic. (required)")  # fmt: skip
-    add("--max-step-deg", dest="max_step_degs", type=_float, nargs="+", default=[10.0],
-        metavar="DEG", help="Largest joint moves per step [deg]. (default: 10)")  # fmt: skip
+    add("--action-mode", dest="action_modes", nargs="+", default=None, metavar="M",
+        help="Action modes on NLinkChain-v0: joints and / or cyclic. (default: none; required "
+        "without --env-id)")  # fmt: skip
+    add("--max-step-deg", dest="max_step_degs", type=_float, nargs="+", default=None,
+        metavar="DEG", help="Largest joint moves per step [deg] on NLinkChain-v0. (default: "
+        "10)")  # fmt: skip
     add("--total-timesteps", type=_int, required=True, metavar="T",
         help="Training timesteps of every run. (required)")  # fmt: skip
     add("--episodes", "--eval-episodes", dest="eval_episodes", type=_int, default=None,
@@ -158,6 +179,41 @@ def _warnings_as_lines(prog: str) -> Iterator[None]:
         yield
 
 
+def _check_grid(parser: argparse.ArgumentParser, options: argparse.Namespace) -> None:
+    """Refuse a grid of both kinds, or of neither (one line naming the flags, exit 2)."""
+    suite_fixed = {"--n-links": options.n_links, "--action-mode": options.action_modes,
+                   "--max-step-deg": options.max_step_degs}  # fmt: skip
+    if options.env_ids is not None:
+        for flag, value in suite_fixed.items():
+            if value is not None:
+                parser.error(
+                    f"argument {flag}: not allowed with argument --env-id (a suite id fixes "
+                    "the chain length, the max step and the action mode)"
+                )
+        return
+    lacking = [flag for flag in ("--n-links", "--action-mode") if suite_fixed[flag] is None]
+    if lacking:
+        parser.error(
+            f"the following arguments are required: {', '.join(lacking)} (or --env-id ID ...)"
+        )
+
+
+def _given(options: argparse.Namespace) -> dict[str, Any]:
+    """The trainer flags given: the parsed fields that differ from their defaults.
+
+    Not a whole ``Args``: a field left at its default takes each algorithm's own value (a
+    ``None`` hyperparameter, :mod:`train.algos`), and one only some algorithms read
+    (``--buffer-size``) must not reach the others.
+    """
+    values = field_values(options, Args, SWEEP_FIELDS)
+    defaults = {
+        f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        for f in dataclasses.fields(Args)
+        if f.name in values
+    }
+    return {name: value for name, value in values.items() if value != defaults[name]}
+
+
 def main(argv: Sequence[str] | None = None, prog: str = PROG) -> int:
     """Command-line entry of ``nlink-train sweep``.
 
@@ -176,17 +232,19 @@ def main(argv: Sequence[str] | None = None, prog: str = PROG) -> int:
         parser.error(f"argument --backend: must be one of {BACKENDS}, got {options.backend!r}")
     if options.ray_address is not None and options.backend != "ray":
         parser.error(f"argument --ray-address: needs --backend ray (got {options.backend!r})")
+    _check_grid(parser, options)
     try:
         with _warnings_as_lines(prog):
-            base = args_from(parser, options, exclude=SWEEP_FIELDS)  # exits 2 naming a flag
             config = SweepConfig(
-                n_links=tuple(options.n_links),
+                env_ids=tuple(options.env_ids or ()),
+                algos=tuple(options.algos),
+                n_links=tuple(options.n_links or ()),
                 seeds=tuple(options.seeds),
-                action_modes=tuple(options.action_modes),
+                action_modes=tuple(options.action_modes or ()),
                 total_timesteps=options.total_timesteps,
                 eval_episodes=options.eval_episodes,
-                max_step_degs=tuple(options.max_step_degs),
-                base=base,
+                max_step_degs=tuple(options.max_step_degs or ()),
+                trainer=_given(options),
             )
             result = run_sweep(
                 config,
@@ -230,6 +288,12 @@ def _report(result: SweepResult, prog: str) -> int:
             f"selection:   {result.selection} (chosen on the validation split)\n"
         )
         print(result.leaderboard.md_path.read_text(encoding="utf-8"), end="")
+    if result.curves is not None:
+        for note in result.curves.notes:
+            print(f"note: curves: {note}")
+        print(f"curves:      {result.curves.csv_path}")
+        for figure in result.curves.figures:
+            print(f"             {figure}")
     if result.outside:
         print(
             f"note: {result.outside} run director{'ies' if result.outside != 1 else 'y'} under "

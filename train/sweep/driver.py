@@ -8,9 +8,10 @@ refused before anything is deleted), keeps the finished runs, discards the unfin
 runs the other trials on the backend (:mod:`train.sweep.backends`), appends each finished
 run's rows to ``runs.csv`` as it ends (a trial that died without a word, its ``config.json``
 still ``"training"``, is marked ``"failed"``), then rewrites ``runs.csv`` in grid order and
-writes the leaderboard (:mod:`train.leaderboard`, on the runs' reported split) and
-``selection.md`` (:mod:`train.selection`: the run chosen per action mode and max step, on the
-runs' ``validation.csv``).
+writes the leaderboard (:mod:`train.leaderboard`, on the runs' reported split),
+``selection.md`` (:mod:`train.selection`: the run chosen per task or action mode and max
+step, and algorithm, on the runs' ``validation.csv``) and the learning curves over the seeds
+(:mod:`train.curves`: ``curves.csv``, ``figures/curve__<task>.png``).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from typing import Any
 from baselines.cores import available_cores
 from baselines.evaluation.lock import output_lock, prepare_output_dir
 from train.config import CONFIG_FILE
+from train.curves import CURVES_CSV, FIGURES_DIR, Curves, write_curves
 from train.leaderboard import Leaderboard
 from train.selection import SELECTION_MD, write_selection
 from train.sweep import backends
@@ -44,6 +46,7 @@ from train.sweep.runs import (
 )
 from train.sweep.settings import (
     BACKENDS,
+    LEGACY_ENV_ID,
     PROG,
     RUNS_DIR,
     BackendUnavailableError,
@@ -81,8 +84,10 @@ class SweepResult:
         backend: The backend.
         workers: Trials run at once.
         wall_s: Wall time [s].
-        selection: ``selection.md``, the run chosen on the runs' ``validation.csv`` per action
-            mode and max step (:mod:`train.selection`), or ``None`` without a finished run.
+        selection: ``selection.md``, the run chosen on the runs' ``validation.csv`` per task
+            and algorithm (:mod:`train.selection`), or ``None`` without a finished run.
+        curves: ``curves.csv`` and the figures (:func:`train.curves.write_curves`), or
+            ``None`` without a finished run.
     """
 
     out: Path
@@ -98,6 +103,7 @@ class SweepResult:
     workers: int
     wall_s: float
     selection: Path | None = None
+    curves: Curves | None = None
 
 
 def _check_arguments(config: Any, backend: Any, ray_address: Any, bootstrap_reps: Any) -> int:
@@ -187,8 +193,9 @@ def run_sweep(
                 board.LEADERBOARD_MD,
                 board.PROFILE_PNG,
                 SELECTION_MD,
+                CURVES_CSV,
             ),
-            directories=(RUNS_DIR,),
+            directories=(RUNS_DIR, FIGURES_DIR),
         )
     except ValueError as exc:
         raise SweepError(str(exc), "out") from None
@@ -295,7 +302,9 @@ def _run_locked(
     RUNS_TABLE.write(runs_csv, rows)
     mappings = [dataclasses.asdict(row) for row in rows]
     result_board = board.write_leaderboard(mappings, out, reps=reps) if rows else None
-    selection = _write_selection(out, [t for t in trials if t.index in done]) if rows else None
+    finished = [t for t in trials if t.index in done]
+    selection = _write_selection(out, finished) if rows else None
+    curves = write_curves(out, [out / t.run for t in finished]) if rows else None
     return SweepResult(
         out=out,
         runs_csv=runs_csv,
@@ -306,6 +315,7 @@ def _run_locked(
         failed=failed,
         leaderboard=result_board,
         selection=selection,
+        curves=curves,
         outside=count_outside(out, list(trials)),
         backend=backend,
         workers=used_workers,
@@ -314,13 +324,22 @@ def _run_locked(
 
 
 def _write_selection(out: Path, finished: Sequence[Trial]) -> Path:
-    """``selection.md``: the run chosen on validation per action mode and max step."""
-    groups: dict[tuple[str, float], list[Path]] = {}
+    """``selection.md``: the run chosen on validation per task and algorithm.
+
+    A task is an env id, or on ``NLinkChain-v0`` an action mode and max step (its chain
+    lengths together, as before algorithms were a grid axis: PPO's titles are unchanged).
+    """
+    groups: dict[str, list[Path]] = {}
     for trial in finished:
-        key = (trial.args.action_mode, trial.args.max_step_deg)
-        groups.setdefault(key, []).append(out / trial.run)
-    titled = [(f"{mode} mode, max step {step:g} deg", d) for (mode, step), d in groups.items()]
-    return write_selection(out / SELECTION_MD, titled)
+        a = trial.args
+        algo = a.algo
+        if a.env_id == LEGACY_ENV_ID:
+            title = f"{a.action_mode} mode, max step {a.max_step_deg:g} deg"
+            title += "" if algo == "ppo" else f", {algo.upper()}"
+        else:
+            title = f"{a.env_id}, {algo.upper()}"
+        groups.setdefault(title, []).append(out / trial.run)
+    return write_selection(out / SELECTION_MD, list(groups.items()))
 
 
 def _run_backend(

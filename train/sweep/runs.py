@@ -4,9 +4,9 @@
 ``"unfinished"`` only where that is certain (``config.json`` says ``"training"``, ``"failed"``
 or ``"interrupted"``, or ``"trained"`` without ``eval.md``, which the evaluation writes last;
 or no ``config.json`` and no model: a trial cut short before its first write); ``"finished"``
-(``"trained"``, the model, ``eval.md`` and an ``eval.csv`` of PPO, CCD and iCCD at every chain
-length it evaluates over the sweep's episodes). Anything else is a damaged run and refused
-(:class:`~train.sweep.settings.SweepError` naming the file and what is wrong): a
+(``"trained"``, the model, ``eval.md`` and an ``eval.csv`` of the learned policy, CCD and iCCD
+at every chain length it evaluates over the sweep's episodes). Anything else is a damaged run
+and refused (:class:`~train.sweep.settings.SweepError` naming the file and what is wrong): a
 ``config.json`` that does not parse, is not an object, has another status, args that are not
 an object or hold a key :class:`~train.config.Args` does not know, or a finished run's
 ``eval.csv`` cut or incomplete, or of other episodes than its ``config.json`` names (another
@@ -59,19 +59,21 @@ Measured = Annotated[float, MEASURED]
 class RunRow:
     """One row of ``runs.csv``: a finished run evaluated at one chain length.
 
-    The run directory (relative to the sweep's), the chain length evaluated (``n_links``; a
-    size-generalising run trained at ``train_n_links`` has one row per length of its
-    ``eval_n_links``, evaluated zero-shot), the settings (``overrides``: the trainer settings
-    that differ from ``nlink-train ppo``'s defaults, as JSON), the timesteps trained, PPO's
-    evaluation (:data:`baselines.evaluation.episodes.SUMMARY_COLUMNS`) on the episodes of
-    ``split`` from ``eval_seed``, CCD's and iCCD's success and median cycles on the same
-    episodes, PPO's paired statistics against CCD and both capped 90th percentiles (from
-    ``eval.csv``: :mod:`baselines.evaluation.paired`), and the wall times
+    The run directory (relative to the sweep's), its env id and algorithm, the chain length
+    evaluated (``n_links``; a size-generalising run trained at ``train_n_links`` has one row
+    per length of its ``eval_n_links``, evaluated zero-shot), the settings (``overrides``: the
+    trainer settings that differ from its algorithm's defaults, as JSON), the timesteps
+    trained, the learned policy's evaluation (``SUMMARY_COLUMNS`` of
+    :mod:`baselines.evaluation.episodes`) on the episodes of ``split`` from ``eval_seed``,
+    CCD's and iCCD's success and median cycles on the same episodes, the learned policy's
+    paired statistics against CCD and both capped 90th percentiles (from ``eval.csv``:
+    :mod:`baselines.evaluation.paired`), and the wall times
     (:data:`TIME_COLUMNS`; ``nan`` where a run did not record them).
     """
 
     run: str
     env_id: str
+    algo: str
     n_links: int
     train_n_links: int
     max_step_deg: float
@@ -126,6 +128,8 @@ _EVAL_FIELDS = frozenset({"eval_split", "eval_episodes", "eval_seed"})
 """Fields compared by what they mean together: the episodes (:func:`eval_range`)."""
 
 
+_SOLVERS = ("CCD", "iCCD")
+"""The eval.csv rows beside the learned policy's (named by its algorithm)."""
 _MODEL = "model.zip"
 _EVAL_MD = "eval.md"  # written last by the evaluation (train.evaluate imports torch)
 _UNFINISHED = ("training", "failed", "interrupted")
@@ -196,8 +200,9 @@ def _read_eval(run_dir: Path, args: Args) -> dict[int, dict[str, EvalRow]]:
     """A finished run's ``eval.csv`` by chain length and policy.
 
     Raises:
-        SweepError: Naming the file: missing, cut, not of this table, or without PPO, CCD and
-            iCCD over the sweep's episodes at every chain length the run evaluates.
+        SweepError: Naming the file: missing, cut, not of this table, or without the learned
+            policy, CCD and iCCD over the sweep's episodes at every chain length the run
+            evaluates.
     """
     path = run_dir / EVAL_CSV
     try:
@@ -216,7 +221,10 @@ def _read_eval(run_dir: Path, args: Args) -> dict[int, dict[str, EvalRow]]:
     for _, row in rows:
         tables.setdefault(row.n_links, {})[row.policy] = row
     for n in args.eval_sizes:
-        lacking = [name for name in ("PPO", "CCD", "iCCD") if name not in tables.get(n, {})]
+        table = tables.get(n, {})
+        lacking = [name for name in _SOLVERS if name not in table]
+        if len(set(table) - set(_SOLVERS)) != 1:
+            lacking.insert(0, "the learned policy")
         if lacking:
             raise _damaged(path, f"has no row of {', '.join(lacking)} at n_links {n}")
     wanted = eval_range(args)
@@ -369,11 +377,13 @@ def trial_rows(sweep_dir: str | Path, trial: Trial) -> list[RunRow]:
     rows = []
     for n in args.eval_sizes:
         table = tables[n]
-        ppo, ccd, iccd = table["PPO"], table["CCD"], table["iCCD"]
+        ppo = next(row for name, row in table.items() if name not in _SOLVERS)
+        ccd, iccd = (table[name] for name in _SOLVERS)
         rows.append(
             RunRow(
                 run=trial.run,
                 env_id=args.env_id,
+                algo=args.algo,
                 n_links=n,
                 train_n_links=args.n_links,
                 max_step_deg=args.max_step_deg,
