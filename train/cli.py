@@ -1,4 +1,4 @@
-"""``nlink-train``: the training command line (``ppo``, ``sweep``, ``evaluate``, ``learned-table``).
+"""``nlink-train``: the training command line (``run``, ``ppo``, ``sweep``, ``evaluate``, ...).
 
 Each subcommand hands its remaining arguments to the ``main(argv)`` of its module, so
 ``nlink-train ppo --help`` and ``python -m train.ppo --help`` show the same flags (and
@@ -14,10 +14,12 @@ from collections.abc import Sequence
 __all__ = ["main"]
 
 SUBCOMMANDS: dict[str, str] = {
-    "ppo": "train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD",
+    "run": "train an SB3 algorithm (--algo ppo, a2c, sac, td3) on an NLinkChain id, evaluate it",
+    "ppo": "train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD (run --algo ppo)",
     "evaluate": "evaluate saved runs again against CCD and iCCD (their own settings)",
     "sweep": "a grid of ppo runs (n, mode, seeds) on a process pool or Ray, and its leaderboard",
     "learned-table": "a learned policy against CCD at every n and max step, on a split",
+    "tune": "search an algorithm's hyperparameters on Ray Tune (Optuna, ASHA): best as Zoo yaml",
 }
 
 
@@ -41,6 +43,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         parser.parse_args(argv)  # prints help (exit 0) or the missing-argument error (exit 2)
     algo = parser.parse_args(argv[:1]).algo
+    if algo == "run":
+        from train import run
+
+        return run.main(argv[1:], prog="nlink-train run")
     if algo == "ppo":
         from train import ppo
 
@@ -57,6 +63,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from train import learned_table
 
         return learned_table.main(argv[1:], prog="nlink-train learned-table")
+    if algo == "tune":
+        from train import tune
+
+        return tune.main(argv[1:], prog="nlink-train tune")
     parser.error(f"unknown algorithm {algo!r}")  # pragma: no cover - choices catch it first
     return 2  # pragma: no cover
 
