@@ -10,7 +10,10 @@ that the driver drains into the sweep's progress. A Ray worker that does not see
 directory (another node, no shared file system: its token file is not there) trains in a
 temporary directory and returns the run's files (:func:`pack`), which the driver writes into
 the sweep directory (:func:`unpack`). A Ray trial's ``config.json`` names the node that ran it
-(:data:`NODE_KEY`: Ray's node id and the host name).
+(:data:`NODE_KEY`: Ray's node id and the host name). A node started with
+:data:`SEND_FILES_ENV` set to ``1`` in its environment sends the files even where it sees the
+sweep directory (a node whose file at that path is not the driver's; and the two-node test
+cluster on one machine, whose second node so takes the path of a machine of its own).
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ from train.sweep.settings import (
 
 __all__ = [
     "NODE_KEY",
+    "SEND_FILES_ENV",
     "TOKEN_FILE",
     "Sink",
     "execute_trial",
@@ -63,6 +67,8 @@ TOKEN_FILE = ".nlink-train-sweep.token"
 NODE_KEY = "node"
 """The key of a Ray trial's ``config.json`` that names its node: ``{"backend": "ray",
 "node_id": ..., "hostname": ...}``."""
+SEND_FILES_ENV = "NLINK_SWEEP_SEND_FILES"
+"""A Ray worker whose environment sets this to ``1`` sends its run's files to the driver."""
 _PROBE_TIMEOUT_S = 5.0
 
 Sink = Callable[[Trial, "Mapping[str, bytes] | None", "str | None"], None]
@@ -144,7 +150,7 @@ def ray_trial(
             queue.put_nowait((index, steps))
 
     args = Args.from_json(args_json)
-    if sees_sweep_dir(sweep_dir, token):
+    if os.environ.get(SEND_FILES_ENV) != "1" and sees_sweep_dir(sweep_dir, token):
         execute_trial(args_json, report)
         record_node(Path(args.out_dir) / run_name(args))
         return None
