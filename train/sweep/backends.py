@@ -66,7 +66,7 @@ TOKEN_FILE = ".nlink-train-sweep.token"
 """A file of the sweep directory whose content tells a Ray worker that it sees the directory."""
 NODE_KEY = "node"
 """The key of a Ray trial's ``config.json`` that names its node: ``{"backend": "ray",
-"node_id": ..., "hostname": ...}``."""
+"node_id": ..., "hostname": ..., "files": "sent" or "written"}``."""
 SEND_FILES_ENV = "NLINK_SWEEP_SEND_FILES"
 """A Ray worker whose environment sets this to ``1`` sends its run's files to the driver."""
 _PROBE_TIMEOUT_S = 5.0
@@ -152,17 +152,21 @@ def ray_trial(
     args = Args.from_json(args_json)
     if os.environ.get(SEND_FILES_ENV) != "1" and sees_sweep_dir(sweep_dir, token):
         execute_trial(args_json, report)
-        record_node(Path(args.out_dir) / run_name(args))
+        record_node(Path(args.out_dir) / run_name(args), sent=False)
         return None
     with tempfile.TemporaryDirectory(prefix="nlink-sweep-") as tmp:
         local = dataclasses.replace(args, out_dir=str(Path(tmp) / "run"))
         execute_trial(local.to_json(), report)
-        record_node(Path(local.out_dir) / run_name(local))
+        record_node(Path(local.out_dir) / run_name(local), sent=True)
         return pack(Path(local.out_dir) / run_name(local))
 
 
-def record_node(run_dir: Path) -> None:
-    """Name the Ray node running this task in the run's ``config.json`` (:data:`NODE_KEY`)."""
+def record_node(run_dir: Path, sent: bool) -> None:
+    """Name the Ray node running this task in the run's ``config.json`` (:data:`NODE_KEY`).
+
+    ``sent``: whether the worker sends the run's files to the driver (``"files": "sent"``) or
+    wrote them into the sweep directory (``"written"``).
+    """
     import ray
 
     path = run_dir / CONFIG_FILE
@@ -171,6 +175,7 @@ def record_node(run_dir: Path) -> None:
         "backend": "ray",
         "node_id": ray.get_runtime_context().get_node_id(),
         "hostname": socket.gethostname(),
+        "files": "sent" if sent else "written",
     }
     write_atomic(path, json.dumps(config, indent=2) + "\n")
 
