@@ -19,10 +19,11 @@ step, the RL Zoo's convention).
 Under ``--out DIR``: ``trials/<trial id>/`` holds each trial's run directory (on the node that
 ran it: a cluster without a shared file system keeps them there), ``ray/`` Tune's experiment
 (a rerun with the same settings resumes it: finished trials are kept), ``tune.json`` the
-settings, ``trials.csv`` one row per trial (its sampled values, its last success rate, median
-cycles, timesteps, score and status) and ``best.yml`` the best trial as an RL Zoo entry
-(:func:`train.zoo.write_zoo_yaml`, at the full budget): among the trials that trained the whole
-budget (if any did), the highest last score.
+settings, ``trials.csv`` one row per trial (the values it trained with, its last success rate,
+median cycles, timesteps, score, status, and ``defaults``: whether it is :func:`default_point`,
+the command line's own values, tried first where they lie in the space) and ``best.yml`` the
+best trial as an RL Zoo entry (:func:`train.zoo.write_zoo_yaml`, at the full budget): among the
+trials that trained the whole budget (if any did), the highest last score.
 """
 
 from __future__ import annotations
@@ -51,7 +52,9 @@ __all__ = [
     "SEARCH_SPACES",
     "TRIALS_CSV",
     "TUNE_JSON",
+    "default_point",
     "main",
+    "scheduler",
     "score",
     "search_space",
     "trial_args",
@@ -127,6 +130,27 @@ def search_space(algo: str) -> dict[str, Any]:
     for name, (kind, *values) in SEARCH_SPACES[algo].items():
         space[name] = tune.loguniform(*values) if kind == "log" else tune.choice(values)
     return space
+
+
+def default_point(base: Args) -> dict[str, Any] | None:
+    """``base``'s own values of its algorithm's space, or ``None`` if one lies outside it.
+
+    The search evaluates this point first, so that ``trials.csv`` holds the defaults (the
+    command line's values) at the same budget as the trials, beside them.
+    """
+    point: dict[str, Any] = {}
+    for name, (kind, *values) in SEARCH_SPACES[base.algo].items():
+        if name == "net_width":
+            if len(set(base.net_arch)) != 1 or len(base.net_arch) != 2:
+                return None
+            value: Any = base.net_arch[0]
+        else:
+            value = getattr(base, name)
+        inside = values[0] <= value <= values[1] if kind == "log" else value in values
+        if value is None or not inside:
+            return None
+        point[name] = value
+    return point
 
 
 def trial_args(base: Args, sampled: Mapping[str, Any], out_dir: str | Path) -> Args:
@@ -223,7 +247,6 @@ def tune(
             directory holding a search of other settings (named).
     """
     from ray import tune as ray_tune
-    from ray.tune.schedulers import ASHAScheduler
     from ray.tune.search import ConcurrencyLimiter
     from ray.tune.search.optuna import OptunaSearch
 
@@ -259,7 +282,10 @@ def tune(
                 str(experiment), trainable=trainable, resume_errored=True
             )
         else:
-            searcher = OptunaSearch(seed=search_seed)
+            first = default_point(base)
+            searcher = OptunaSearch(
+                seed=search_seed, points_to_evaluate=None if first is None else [first]
+            )
             tuner = ray_tune.Tuner(
                 trainable,
                 param_space=search_space(base.algo),
@@ -268,13 +294,7 @@ def tune(
                     mode="max",
                     num_samples=num_samples,
                     search_alg=ConcurrencyLimiter(searcher, max_concurrent=max_concurrent),
-                    scheduler=ASHAScheduler(
-                        time_attr="timesteps",
-                        max_t=base.total_timesteps,
-                        grace_period=min(base.total_timesteps, grace_points * every),
-                        reduction_factor=3,
-                        stop_last_trials=False,  # a trial at the full budget saves its model
-                    ),
+                    scheduler=scheduler(base, grace_points),
                 ),
                 run_config=ray_tune.RunConfig(
                     name=experiment.name,
@@ -284,7 +304,8 @@ def tune(
                 ),
             )
         results = tuner.fit()
-        rows = [_trial_row(base, result) for result in results]
+        first = default_point(base)
+        rows = [_trial_row(base, result, first) for result in results]
     _write_trials(out / TRIALS_CSV, base.algo, rows)
     best = _best(rows, base.total_timesteps)
     if best is not None:
@@ -296,6 +317,30 @@ def tune(
         )
         write_zoo_yaml(out / BEST_YML, {base.env_id: best_args}, header=header)
     return rows
+
+
+def scheduler(base: Args, grace_points: int) -> Any:
+    """ASHA on the curve's timesteps, its rungs below the full budget; ``None`` if none fits.
+
+    ASHA (reduction factor 3) may stop a trial at ``grace_points`` curve points, 3 times that,
+    9 times, ... while that is below ``total_timesteps``: a trial at the full budget is never
+    stopped (``stop_last_trials`` off, ``max_t`` one below the budget), so it saves its model.
+    A grace period at or past the budget leaves no rung: every trial trains it all.
+    """
+    from ray.tune.schedulers import ASHAScheduler
+
+    from train.curve import curve_every
+
+    grace = grace_points * curve_every(base)
+    if grace >= base.total_timesteps:
+        return None
+    return ASHAScheduler(
+        time_attr="timesteps",
+        max_t=base.total_timesteps - 1,
+        grace_period=grace,
+        reduction_factor=3,
+        stop_last_trials=False,
+    )
 
 
 def _check_settings(path: Path, settings: Mapping[str, Any]) -> None:
@@ -313,7 +358,7 @@ def _check_settings(path: Path, settings: Mapping[str, Any]) -> None:
         )
 
 
-def _trial_row(base: Args, result: Any) -> dict[str, Any]:
+def _trial_row(base: Args, result: Any, first: Mapping[str, Any] | None) -> dict[str, Any]:
     metrics = result.metrics or {}
     sampled = {name: result.config[name] for name in SEARCH_SPACES[base.algo]}
     used = trial_args(base, sampled, base.out_dir)
@@ -336,12 +381,14 @@ def _trial_row(base: Args, result: Any) -> dict[str, Any]:
         "timesteps": done,
         METRIC: metrics.get(METRIC, math.nan),
         "status": status,
+        "defaults": first is not None and sampled == dict(first),
     }
 
 
 def _write_trials(path: Path, algo: str, rows: Sequence[Mapping[str, Any]]) -> None:
     names = list(SEARCH_SPACES[algo])
-    columns = ["trial_id", *names, "success_rate", "median_cycles", "timesteps", METRIC, "status"]
+    columns = ["trial_id", *names, "success_rate", "median_cycles", "timesteps", METRIC]
+    columns += ["status", "defaults"]
 
     def write(handle: Any) -> None:
         writer = csv.writer(handle, lineterminator="\n")

@@ -17,7 +17,9 @@ from train.tune import (
     SEARCH_SPACES,
     TRIALS_CSV,
     TUNE_JSON,
+    default_point,
     main,
+    scheduler,
     score,
     search_space,
     trial_args,
@@ -54,6 +56,29 @@ def test_trial_args_caps_ppo_batches_and_pairs_off_policy_gradient_steps(tmp_pat
     assert (sac.train_freq, sac.gradient_steps) == (4, 4)
     with pytest.raises(ValueError, match="n_epochs"):
         trial_args(Args(algo="sac", env_id=ENV), {"n_epochs": 3}, tmp_path)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_each_algorithms_defaults_lie_in_its_space(algo: str) -> None:
+    base = Args(algo=algo, env_id=ENV)
+    point = default_point(base)
+    assert point is not None and sorted(point) == sorted(SEARCH_SPACES[algo])
+    assert trial_args(base, point, base.out_dir) == Args(
+        algo=algo, env_id=ENV, torch_threads=1, overwrite=True
+    )
+    assert default_point(Args(algo=algo, env_id=ENV, learning_rate=0.5)) is None
+    assert default_point(Args(algo=algo, env_id=ENV, net_arch=(128, 64))) is None
+
+
+def test_asha_stops_only_below_the_budget() -> None:
+    from ray.tune.schedulers import ASHAScheduler
+
+    base = Args(env_id=ENV, total_timesteps=1_000_000, curve_every=100_000)
+    asha = scheduler(base, 2)
+    assert isinstance(asha, ASHAScheduler)
+    assert (asha._time_attr, asha._max_t, asha._stop_last_trials) == ("timesteps", 999_999, False)
+    assert [milestone for milestone, _ in asha._brackets[0]._rungs] == [600_000, 200_000]
+    assert scheduler(base, 10) is None
 
 
 def test_score_ranks_success_first_then_fewer_median_cycles() -> None:
@@ -120,8 +145,8 @@ def test_a_tiny_search_writes_trials_and_the_best_as_a_zoo_entry(
         env_id=ENV,
         total_timesteps=256,
         num_envs=2,
-        n_steps=64,
-        batch_size=64,
+        n_steps=128,
+        batch_size=256,
         n_epochs=1,
         curve_every=128,
         curve_episodes=4,
@@ -151,6 +176,16 @@ def test_a_tiny_search_writes_trials_and_the_best_as_a_zoo_entry(
         got = best.net_arch[0] if name == "net_width" else getattr(best, name)
         assert got == value, name
     assert json.loads((out / TUNE_JSON).read_text())["num_samples"] == 2
+    defaults = [row for row in table if row["defaults"] == "True"]
+    assert len(defaults) == 1  # the command line's values, tried first
+    assert {name: float(defaults[0][name]) for name in SEARCH_SPACES["ppo"]} == {
+        "learning_rate": 3e-4,
+        "gamma": 0.8,
+        "n_steps": 128,
+        "batch_size": 256,
+        "ent_coef": 0.0,
+        "net_width": 128,
+    }
 
     # A rerun resumes the finished search (no trial again); other settings are refused.
     again = tune(base, out, num_samples=2, max_concurrent=2)
