@@ -21,6 +21,7 @@ from chain_env.arrays import short_repr
 __all__ = [
     "FLOAT_BOUNDS",
     "INT_BOUNDS",
+    "MAX_BUFFER_SIZE",
     "MAX_COEFFICIENT",
     "MAX_EPISODE_CYCLES",
     "MAX_EVAL_EPISODES",
@@ -28,6 +29,7 @@ __all__ = [
     "MAX_EVAL_SIZES",
     "MAX_HIDDEN_LAYERS",
     "MAX_HIDDEN_SIZE",
+    "MAX_NOISE",
     "MAX_NUM_ENVS",
     "MAX_N_EPOCHS",
     "MAX_N_LINKS",
@@ -71,6 +73,10 @@ MAX_COEFFICIENT = 1000.0
 """Largest clip range, loss coefficient, gradient-norm clip and target KL (float32 stays finite)."""
 MIN_STEP_DEG = 1e-6
 """Smallest ``max_step_deg`` [deg]."""
+MAX_BUFFER_SIZE = 10**8
+"""Most replay-buffer transitions (SB3 allocates the whole buffer up front)."""
+MAX_NOISE = 10.0
+"""Largest exploration or target-smoothing noise, in action units (actions lie in [-1, 1])."""
 
 INT_BOUNDS: dict[str, tuple[int, int]] = {
     "n_links": (1, MAX_N_LINKS),
@@ -86,6 +92,15 @@ INT_BOUNDS: dict[str, tuple[int, int]] = {
     "eval_seed": (0, MAX_SEED),
     "eval_max_cycles": (1, MAX_EPISODE_CYCLES),
     "verbose": (0, 2),
+    "buffer_size": (1, MAX_BUFFER_SIZE),
+    "learning_starts": (0, MAX_TOTAL_TIMESTEPS),
+    "train_freq": (1, MAX_N_STEPS),
+    "gradient_steps": (1, MAX_N_STEPS),
+    "policy_delay": (1, MAX_N_EPOCHS),
+    "n_sampled_goal": (1, MAX_N_EPOCHS),
+    "curve_every": (0, MAX_TOTAL_TIMESTEPS),
+    "curve_episodes": (1, MAX_EVAL_EPISODES),
+    "curve_max_cycles": (1, MAX_EPISODE_CYCLES),
 }
 """``[low, high]`` of every integer field (``batch_size`` is also at most one rollout)."""
 
@@ -102,6 +117,10 @@ FLOAT_BOUNDS: dict[str, tuple[float, float, bool]] = {
     "max_grad_norm": (0.0, MAX_COEFFICIENT, True),
     "target_kl": (0.0, MAX_COEFFICIENT, True),
     "log_std_init": (-20.0, 5.0, False),
+    "tau": (0.0, 1.0, True),
+    "action_noise_std": (0.0, MAX_NOISE, False),
+    "target_policy_noise": (0.0, MAX_NOISE, False),
+    "target_noise_clip": (0.0, MAX_NOISE, False),
 }
 """``(low, high, low_open)`` of every float field: finite, in ``[low, high]`` or ``(low, high]``."""
 

@@ -1,42 +1,43 @@
-"""Configuration of one ``nlink-train ppo`` run: :class:`Args` and its command line.
+"""Configuration of one ``nlink-train run``: :class:`Args`, a dataclass of documented fields.
 
-:class:`Args` is a dataclass whose fields are the flags (``--n-links`` for ``n_links``), each
-documented by the string literal under it; constructing one validates every field (a bad value
-raises ``ValueError`` naming it, within the bounds of :mod:`train.bounds`) and its properties
-give the derived settings (training and evaluation cycle caps, the env's constructor
-arguments). :func:`build_parser` builds the argparse command line from it
-(:mod:`train.dataclass_flags`: the field docstrings are the ``--help`` text; without the
-sources, as in a zip import, the flags still work, only the help text is missing).
+:class:`Args` holds the run's every setting (``--n-links`` for ``n_links``), each documented by
+the string literal under it; constructing one resolves the fields left at ``None`` (the env
+id's settings, :func:`train.algos.suite_settings`; the algorithm's hyperparameters,
+:data:`train.algos.ALGO_DEFAULTS`) and validates every field (a bad value raises
+``ValueError`` naming it, within the bounds of :mod:`train.bounds`); its properties give the
+derived settings (training and evaluation cycle caps, the env's constructor arguments). Its
+command line is :mod:`train.config_cli`.
 
-Flag spellings: booleans ``--normalize`` / ``--no-normalize``; choices by value
-(``--action-mode cyclic``); ``--net-arch 64 64``; optional numbers take a number or ``none``
-(any case, ``--target-kl none``); ``--out`` (or ``--out-dir``) for ``out_dir`` and
-``--episodes`` (or ``--eval-episodes``) for ``eval_episodes``, the spellings ``nlink-eval``
-and ``nlink-train sweep`` use; ``--no-progress`` hides the progress (no setting of the run).
-
-The run's ``config.json`` holds :meth:`Args.to_json`; :func:`read_run_args` reads it back.
+The run's ``config.json`` holds :meth:`Args.to_json` (resolved values), which
+:func:`train.config_cli.read_run_args` reads back.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import os
 import sys
 import typing
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from baselines.evaluation.episode_split import SplitName, split_count
 from chain_env.arrays import short_repr
-from chain_env.constants import MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
+from chain_env.constants import GOAL_EPISODE_STEPS, MAX_CYCLES_PER_LINK, TRAINING_CYCLES_PER_LINK
 from chain_env.task import observation_size
+from train.algo_checks import check_algo_fields, resolve_fields
+from train.algos import (
+    OFF_POLICY,
+    TRAIN_ENV_IDS,
+    AlgoName,
+    is_goal_id,
+    nullable_fields,
+    suite_settings,
+)
 from train.bounds import (
     FLOAT_BOUNDS,
     INT_BOUNDS,
@@ -61,21 +62,12 @@ from train.bounds import (
     check_int,
     plain_number,
 )
-from train.dataclass_flags import (
-    FlagParser,
-    add_field_flags,
-    field_values,
-    flag_names,
-)
-from train.dataclass_flags import flag_of as field_flag
 from train.mix_args import check_mix, plain_tuple
 
 __all__ = [
     "CONFIG_FILE",
     "DEFAULT_TRAIN_CYCLES_PER_LINK",
-    "DESCRIPTION",
     "ENV_IDS",
-    "FLAG_ALIASES",
     "FLOAT_BOUNDS",
     "INT_BOUNDS",
     "MAX_COEFFICIENT",
@@ -92,46 +84,25 @@ __all__ = [
     "MAX_TORCH_THREADS",
     "MAX_TOTAL_TIMESTEPS",
     "MIN_STEP_DEG",
-    "NO_PROGRESS",
     "Args",
     "ArgsError",
-    "add_args_flags",
-    "args_from",
-    "build_parser",
-    "flag_of",
-    "parse_args",
-    "read_run_args",
-    "split_progress",
 ]
 
-# The only environments this script trains on: an id from this tuple, never a free-form entry
-# point (an entry point string would import and run arbitrary code).
-ENV_IDS: tuple[str, ...] = ("NLinkChain-v0",)
+ENV_IDS: tuple[str, ...] = TRAIN_ENV_IDS
+"""The only environments a run trains on: an id from this tuple, never a free-form entry point
+(an entry point string would import and run arbitrary code)."""
 CONFIG_FILE = "config.json"
 """The run directory's record of the arguments (:meth:`Args.to_json`) and of the run."""
 DEFAULT_TRAIN_CYCLES_PER_LINK = TRAINING_CYCLES_PER_LINK
 """Training horizons per link by action mode (the suite's, ``chain_env.constants``)."""
-DESCRIPTION = (
-    "Train SB3 PPO on NLinkChain-v0 and evaluate it against CCD and iCCD. Progress shows on "
-    "stderr: a bar when stderr is a terminal, else a line per tenth of the training and one "
-    "per evaluation; --no-progress hides it."
+
+# The fields whose None means "the default", or "none", after construction too.
+_OPTIONAL = frozenset(
+    {"train_cycles_per_link", "eval_max_cycles", "target_kl", "eval_seed", "curve_every"}
+    | {"curve_max_cycles"}
 )
-NO_PROGRESS = "--no-progress"
-"""The flag that hides a command's progress (not an :class:`Args` field: how a command shows
-its work is no setting of the run, so ``config.json`` does not record it)."""
 
-# The fields whose None means "the default" (none on the command line).
-_OPTIONAL = frozenset({"train_cycles_per_link", "eval_max_cycles", "target_kl", "eval_seed"})
-
-FLAG_ALIASES: dict[str, tuple[str, ...]] = {
-    "out_dir": ("--out", "--out-dir"),
-    "eval_episodes": ("--episodes", "--eval-episodes"),
-    "eval_split": ("--split", "--eval-split"),
-}
-"""Fields whose flags are not (only) their names: ``--out``, ``--episodes`` and ``--split`` as in
-the other commands, the field's own spelling kept as an alias."""
-
-EnvId = Literal["NLinkChain-v0"]
+EnvId = Literal[TRAIN_ENV_IDS]  # type: ignore[valid-type]
 ActionMode = Literal["joints", "cyclic"]
 ScheduleName = Literal["ccd", "iccd"]
 RewardName = Literal["log", "dense", "sparse"]
@@ -142,32 +113,38 @@ VecBackend = Literal["native", "dummy"]
 Activation = Literal["tanh", "relu"]
 LrSchedule = Literal["constant", "linear"]
 FeatureName = Literal["raw", "kinematic", "shared"]
+GoalStrategy = Literal["future", "final", "episode"]
 
 
 @dataclass
 class Args:
-    """Configuration of one PPO run; the command line is these fields (see :func:`parse_args`).
+    """Configuration of one run; the command line is these fields (:mod:`train.config_cli`).
 
-    Every field is documented by the string literal under it: :func:`build_parser` reads these
-    as the help text of the flags. Construction validates every field (:meth:`validate`).
+    Every field is documented by the string literal under it: the command line reads these as
+    the help text of the flags. A field left at ``None`` (``()`` for ``net_arch``) is resolved on
+    construction: to the env id's setting, or the algorithm's default
+    (:data:`train.algos.ALGO_DEFAULTS`); a field the algorithm does not have stays ``None``.
+    Construction then validates every field (:meth:`validate`).
     """
 
+    algo: AlgoName = "ppo"
+    """The SB3 algorithm: 'ppo', 'a2c' (on-policy), 'sac', 'td3' (off-policy; HER on goal ids)."""
     env_id: EnvId = "NLinkChain-v0"
-    """Registered environment id (a fixed choice, never an entry point)."""
-    n_links: int = 5
-    """Number of links (and joints) of the chain, 1 to 1000."""
-    max_step_deg: float = 10.0
-    """Largest joint move per cycle [deg], 1e-6 to 180; an action of +-1 moves a joint by this."""
-    action_mode: ActionMode = "joints"
-    """'joints': every step moves all joints; 'cyclic': a step moves the schedule's joint."""
+    """Env id: NLinkChain(Goal)-v0 (settings below) or a suite id (its settings; others refused)."""
+    n_links: int | None = None
+    """Number of links (and joints) of the chain, 1 to 1000 (none: 5, or the suite id's)."""
+    max_step_deg: float | None = None
+    """Largest joint move per cycle [deg], 1e-6 to 180; an action of +-1 moves it (none: 10)."""
+    action_mode: ActionMode | None = None
+    """'joints': a step moves all joints; 'cyclic': the schedule's (none: joints, or the id's)."""
     schedule: ScheduleName = "ccd"
     """Joint order of the cyclic action mode (docs/semantics.md, 'Joint schedules')."""
-    reward_type: RewardName = "log"
-    """Step reward of the environment (see chain_env.task.compute_reward)."""
+    reward_type: RewardName | None = None
+    """Step reward (chain_env.task.compute_reward; none: 'log', 'sparse' on a goal id)."""
     target: TargetName = "random"
     """Training target distribution: uniform over the reachable annulus, or one paper point."""
-    start: StartName = "random"
-    """Training start configuration: q = 0 ('straight') or uniform angles ('random')."""
+    start: StartName | None = None
+    """Training start: q = 0 ('straight') or uniform angles (none: random; a suite id: straight)."""
     curriculum: CurriculumName = "none"
     """Target curriculum: 'distance' draws targets within a radius of the start end point."""
     curriculum_start: float = 0.1
@@ -175,51 +152,73 @@ class Args:
     curriculum_fraction: float = 0.5
     """Fraction of total_timesteps, in [0, 1], over which the curriculum radius grows to 2 L."""
     train_cycles_per_link: int | None = None
-    """Training horizon, max_cycles = this * n <= 2**31 - 1 cycles (none: 50 joints, 100 cyclic)."""
+    """Training horizon, this * n <= 2**31 - 1 cycles (none: 50 n joints, 100 n cyclic; an id's)."""
     train_n_links: tuple[int, ...] = ()
     """Train on a mix of these n, up to 16 of 1 to 1000 (shared cyclic only; none: n_links)."""
     train_max_step_deg: tuple[float, ...] = ()
     """Train on a mix of these max steps [deg], up to 16 (shared cyclic; none: max_step_deg)."""
     total_timesteps: int = 1_000_000
     """Environment steps to train for (summed over the parallel environments), 1 to 10**12."""
-    num_envs: int = 16
-    """Parallel training environments, 1 to 65536 (2**16)."""
-    vec_backend: VecBackend = "native"
-    """Training vector env: the batched native env ('native') or SB3's DummyVecEnv ('dummy')."""
+    num_envs: int | None = None
+    """Parallel training environments, 1 to 65536 (none: 16 on-policy, 1 off-policy)."""
+    vec_backend: VecBackend | None = None
+    """Training vector env: the batched 'native' env or SB3's 'dummy' (none: native; goal: dummy)"""
     seed: int = 0
-    """Seed of the run (python, numpy, torch, the environments and PPO), 0 to 2**32 - 1."""
-    learning_rate: float = 3e-4
-    """Adam learning rate in (0, 1] (initial value when lr_schedule is 'linear')."""
+    """Seed of the run (python, numpy, torch, the environments, the algorithm), 0 to 2**32 - 1."""
+    learning_rate: float | None = None
+    """Adam learning rate in (0, 1], initial with lr_schedule linear (none: the algorithm's)."""
     lr_schedule: LrSchedule = "constant"
     """Learning-rate schedule: 'constant' or 'linear' decay to 0 at the end of training."""
-    n_steps: int = 256
-    """Rollout length per env between updates, 1 to 2**20 (a rollout: at most 2**30 float32s)."""
-    batch_size: int = 1024
-    """Minibatch size of the PPO update, 2 to n_steps * num_envs."""
-    n_epochs: int = 10
-    """Passes over each rollout buffer per update, 1 to 1000."""
-    gamma: float = 0.8
-    """Discount factor in [0, 1] (short: the greedy error decrease is near-optimal; docs/ppo.md)."""
-    gae_lambda: float = 0.95
-    """GAE lambda in [0, 1]."""
-    clip_range: float = 0.2
-    """PPO clipping parameter in (0, 1000]."""
-    ent_coef: float = 0.0
-    """Entropy bonus coefficient in [0, 1000]."""
-    vf_coef: float = 0.5
-    """Value-loss coefficient in [0, 1000]."""
-    max_grad_norm: float = 0.5
-    """Gradient-norm clip in (0, 1000]."""
+    n_steps: int | None = None
+    """On-policy rollout per env, 1 to 2**20 (a rollout: <= 2**30 float32s; none: 256, A2C 5)."""
+    batch_size: int | None = None
+    """Minibatch size, PPO: 2 to n_steps * num_envs (none: 1024); SAC, TD3: 2 up (none: 256)."""
+    n_epochs: int | None = None
+    """PPO: passes over each rollout buffer per update, 1 to 1000 (none: 10)."""
+    gamma: float | None = None
+    """Discount factor in [0, 1] (none: 0.8, short: the greedy error decrease is near-optimal)."""
+    gae_lambda: float | None = None
+    """PPO, A2C: GAE lambda in [0, 1] (none: 0.95 PPO, 1.0 A2C)."""
+    clip_range: float | None = None
+    """PPO clipping parameter in (0, 1000] (none: 0.2)."""
+    ent_coef: float | None = None
+    """Entropy coefficient in [0, 1000] (none: 0 PPO, A2C; SAC: learned, 'auto')."""
+    vf_coef: float | None = None
+    """PPO, A2C: value-loss coefficient in [0, 1000] (none: 0.5)."""
+    max_grad_norm: float | None = None
+    """PPO, A2C: gradient-norm clip in (0, 1000] (none: 0.5)."""
     target_kl: float | None = None
-    """Stop an update's epochs early beyond this approximate KL, in (0, 1000] (none: never)."""
-    features: FeatureName = "kinematic"
-    """Policy: MLP on the observation ('raw'), + joint geometry ('kinematic'), any n ('shared')."""
-    net_arch: tuple[int, ...] = (128, 128)
-    """Hidden layer sizes of the (separate) policy and value networks: 1 to 16, each 1 to 4096."""
-    activation: Activation = "tanh"
-    """Hidden activation of the networks."""
-    log_std_init: float = -1.0
-    """Initial log standard deviation of the Gaussian policy (in action units), -20 to 5."""
+    """PPO: stop an update's epochs early beyond this approximate KL, in (0, 1000] (none: never)."""
+    buffer_size: int | None = None
+    """SAC, TD3: replay buffer transitions, 1 to 10**8 (none: 10**6)."""
+    learning_starts: int | None = None
+    """SAC, TD3: env steps before the first update, 0 to 10**12 (none: 100)."""
+    tau: float | None = None
+    """SAC, TD3: soft target update coefficient in (0, 1] (none: 0.005)."""
+    train_freq: int | None = None
+    """SAC, TD3: env steps (per env) between updates, 1 to 2**20 (none: 1)."""
+    gradient_steps: int | None = None
+    """SAC, TD3: gradient steps per update, 1 to 2**20 (none: 1)."""
+    action_noise_std: float | None = None
+    """TD3: std of the Gaussian exploration noise in action units, 0 to 10 (none: 0.1)."""
+    policy_delay: int | None = None
+    """TD3: critic updates per actor update, 1 to 1000 (none: 2)."""
+    target_policy_noise: float | None = None
+    """TD3: std of the target policy smoothing noise, 0 to 10 (none: 0.2)."""
+    target_noise_clip: float | None = None
+    """TD3: clip of the target policy smoothing noise, 0 to 10 (none: 0.5)."""
+    n_sampled_goal: int | None = None
+    """SAC, TD3 on a goal id: HER goals relabelled per transition, 1 to 1000 (none: 4)."""
+    goal_selection_strategy: GoalStrategy | None = None
+    """SAC, TD3 on a goal id: HER's goal selection strategy (none: 'future')."""
+    features: FeatureName | None = None
+    """Policy input: observation ('raw'), + joint geometry ('kinematic'; none), any n ('shared')."""
+    net_arch: tuple[int, ...] = ()
+    """Hidden layer sizes of the policy and value networks: 1 to 16 of 1 to 4096 (none: 128 128)."""
+    activation: Activation | None = None
+    """Hidden activation of the networks (none: tanh PPO, A2C; relu SAC, TD3)."""
+    log_std_init: float | None = None
+    """Initial log std of the Gaussian policy, -20 to 5 (none: -1 PPO, A2C; -3 SAC; TD3: none)."""
     normalize: bool = False
     """Normalise observations with VecNormalize (saved as vecnormalize.pkl; raw features only)."""
     normalize_reward: bool = False
@@ -231,9 +230,15 @@ class Args:
     progress_bar: bool = False
     """Draw the progress bar even when stderr is not a terminal (--no-progress still hides it)."""
     out_dir: str = "runs"
-    """Parent directory of the run directory <env_id>__ppo__<seed> (checked writable first)."""
+    """Parent directory of the run directory <env_id>__<algo>__<seed> (checked writable first)."""
     overwrite: bool = False
     """Replace an existing run in the same run directory."""
+    curve_every: int | None = None
+    """Timesteps between curve.csv's points, 0 to 10**12 (0: no curve; none: a tenth of training)"""
+    curve_episodes: int = 20
+    """Validation episodes of each curve point, 1 to 100000 (the validation split's first)."""
+    curve_max_cycles: int | None = None
+    """Cycle cap of the curve's episodes, 1 to 2**31 - 1 (none: the training horizon)."""
     eval_split: SplitName = "test"
     """Episodes of the evaluation (eval.csv): the held-out 'test' split, or 'validation'."""
     eval_episodes: int | None = None
@@ -264,6 +269,7 @@ class Args:
         self.train_n_links = plain_tuple(self.train_n_links)
         self.train_max_step_deg = plain_tuple(self.train_max_step_deg)
         self.eval_episodes = split_count(self.eval_split, self.eval_episodes)
+        resolve_fields(self)
         self.validate()
 
     def validate(self) -> None:
@@ -274,20 +280,21 @@ class Args:
                 a cross-field error names every field involved.
         """
         hints = typing.get_type_hints(type(self))
+        for name in ("algo", "env_id"):  # what every other check depends on
+            _check_choice(name, getattr(self, name), hints[name], may_be_none=False)
+        may_be_none = _OPTIONAL | set(nullable_fields(self.algo))
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            choices = _literal_choices(hints[f.name])
-            if choices is not None and not (isinstance(value, str) and value in choices):
-                raise ArgsError(f.name, f"{f.name} must be one of {choices}, got {value!r}")
+            _check_choice(f.name, getattr(self, f.name), hints[f.name], f.name in may_be_none)
         for name, (low, high) in INT_BOUNDS.items():
             value = getattr(self, name)
-            if value is not None or name not in _OPTIONAL:
+            if value is not None or name not in may_be_none:
                 check_int(name, value, low, high)
-        self._validate_net_arch()
+        if self.net_arch != () or "net_arch" not in may_be_none:
+            self._validate_net_arch()
         self._validate_eval_n_links()
         for name, (low, high, low_open) in FLOAT_BOUNDS.items():
             value = getattr(self, name)
-            if value is not None or name not in _OPTIONAL:
+            if value is not None or name not in may_be_none:
                 check_float(name, value, low, high, low_open)
         self._validate_out_dir()
         for name in ("normalize", "normalize_reward", "tensorboard", "progress_bar", "overwrite"):
@@ -383,6 +390,9 @@ class Args:
                 f"train_cycles_per_link * n_links = {self.train_max_cycles} exceeds "
                 f"{MAX_EPISODE_CYCLES} cycles",
             )
+        check_algo_fields(self)
+        if self.algo in OFF_POLICY:
+            return
         rollout = self.n_steps * self.num_envs
         values = rollout * self.rollout_values_per_step
         if values > MAX_ROLLOUT_VALUES:
@@ -393,6 +403,8 @@ class Args:
                 f"action_mode={self.action_mode!r}), would hold {values} values, over "
                 f"{MAX_ROLLOUT_VALUES} (4 GiB): lower n_steps or num_envs",
             )
+        if self.algo == "a2c":
+            return  # A2C updates on the whole rollout: no minibatches
         if self.batch_size > rollout:
             raise ArgsError(
                 "batch_size",
@@ -408,7 +420,7 @@ class Args:
         if self.total_timesteps < rollout:
             warnings.warn(
                 f"total_timesteps {self.total_timesteps} is below one rollout "
-                f"(n_steps * num_envs = {rollout}); PPO still collects one full rollout",
+                f"(n_steps * num_envs = {rollout}); {self.algo.upper()} still collects one rollout",
                 stacklevel=_caller_level(),
             )
 
@@ -419,20 +431,37 @@ class Args:
         The observation, the action and six scalars (reward, return, value, log-probability,
         advantage, episode start).
         """
+        return self.transition_values + 6
+
+    @property
+    def transition_values(self) -> int:
+        """float32 values of one observation and one action (a replay buffer holds both)."""
         cyclic = self.action_mode == "cyclic"
-        return observation_size(self.n_links, cyclic) + (1 if cyclic else self.n_links) + 6
+        return observation_size(self.n_links, cyclic) + (1 if cyclic else self.n_links)
 
     @property
     def train_max_cycles(self) -> int:
         """Training episode cap in cycles (short: the benchmark cap is for evaluation).
 
         The default horizon per link is 50 cycles in joints mode and 100 in cyclic mode, where
-        CCD itself needs a few hundred cycles on the slowest targets (docs/ppo.md).
+        CCD itself needs a few hundred cycles on the slowest targets (docs/ppo.md); a suite id's
+        is its ``max_episode_steps`` (the same, and 50 steps for a goal id), and
+        ``NLinkChainGoal-v0``'s is 50 steps (``chain_env.constants.GOAL_EPISODE_STEPS``).
         """
         per_link = self.train_cycles_per_link
-        if per_link is None:
-            per_link = DEFAULT_TRAIN_CYCLES_PER_LINK[self.action_mode]
-        return per_link * self.n_links
+        if per_link is not None:
+            return per_link * self.n_links
+        suite = suite_settings(self.env_id)
+        if suite is not None:
+            return suite["train_max_cycles"]
+        if self.is_goal:
+            return GOAL_EPISODE_STEPS
+        return DEFAULT_TRAIN_CYCLES_PER_LINK[self.action_mode] * self.n_links
+
+    @property
+    def is_goal(self) -> bool:
+        """Whether the env id has dict observations (``NLinkChainGoal``; HER for SAC and TD3)."""
+        return is_goal_id(self.env_id)
 
     @property
     def benchmark_max_cycles(self) -> int:
@@ -498,101 +527,19 @@ def _caller_level() -> int:
 
 
 def _literal_choices(hint: Any) -> tuple[Any, ...] | None:
+    """The choices of a ``Literal`` hint, or of the ``Literal`` in ``Literal[...] | None``."""
     if typing.get_origin(hint) is Literal:
         return typing.get_args(hint)
+    for part in typing.get_args(hint) if typing.get_origin(hint) is not None else ():
+        if typing.get_origin(part) is Literal:
+            return typing.get_args(part)
     return None
 
 
-def flag_of(field: str) -> str:
-    """The command-line flag of an :class:`Args` field: ``n_links`` -> ``--n-links``.
-
-    A field of :data:`FLAG_ALIASES` has the first of its flags (``out_dir`` -> ``--out``).
-    """
-    return FLAG_ALIASES.get(field, (field_flag(field),))[0]
-
-
-def split_progress(argv: Sequence[str] | None = None) -> tuple[list[str], bool]:
-    """``argv`` (default ``sys.argv[1:]``) without :data:`NO_PROGRESS`, and whether it was absent.
-
-    Returns:
-        The other arguments, for :func:`parse_args`, and ``True`` unless ``--no-progress``
-        was given (progress shown).
-    """
-    tokens = list(sys.argv[1:] if argv is None else argv)
-    rest = [token for token in tokens if token != NO_PROGRESS]
-    return rest, len(rest) == len(tokens)
-
-
-def add_args_flags(
-    parser: argparse.ArgumentParser | argparse._ArgumentGroup, exclude: Sequence[str] = ()
-) -> None:
-    """Add the flags of the :class:`Args` fields but ``exclude`` to ``parser`` (or a group)."""
-    add_field_flags(
-        parser, Args, aliases=FLAG_ALIASES, metavars={"out_dir": "DIR"}, exclude=exclude
-    )
-
-
-def build_parser(prog: str = "nlink-train ppo") -> argparse.ArgumentParser:
-    """The command line of ``nlink-train ppo``: a flag per :class:`Args` field, ``--no-progress``.
-
-    ``--help`` lists every flag with its field's docstring and its default.
-    """
-    parser = FlagParser(prog=prog, description=DESCRIPTION)
-    add_args_flags(parser)
-    parser.add_argument(
-        NO_PROGRESS,
-        action="store_true",
-        help="Hide the progress on stderr. (default: shown: a bar on a terminal, else lines)",
-    )
-    return parser
-
-
-def args_from(
-    parser: argparse.ArgumentParser,
-    namespace: argparse.Namespace,
-    exclude: Sequence[str] = (),
-    **fixed: Any,
-) -> Args:
-    """The :class:`Args` of parsed flags (``fixed`` sets the ``exclude`` fields), validated.
-
-    A value :meth:`Args.validate` refuses exits with status 2 and one line on stderr,
-    ``prog: error: argument --flag: ...``, naming the flag of the field at fault.
-    """
-    values = {**field_values(namespace, Args, exclude), **fixed}
-    try:
-        return Args(**values)
-    except ArgsError as exc:
-        flag = flag_names(parser, exc.field) or flag_of(exc.field)
-        parser.error(f"argument {flag}: {exc}")
-
-
-def parse_args(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> Args:
-    """Parse ``argv`` (default ``sys.argv[1:]``) into :class:`Args` (:func:`build_parser`).
-
-    ``--no-progress`` is accepted and left out (:func:`split_progress` tells whether it was
-    given). A bad flag or value exits with status 2 and one line on stderr naming its flag:
-    ``prog: error: argument --n-links: expected an integer, got 'two'``, or, where
-    :meth:`Args.validate` refuses the parsed value, ``prog: error: argument --num-envs:
-    num_envs must be an integer in [1, 65536], got 0``.
-    """
-    parser = build_parser(prog)
-    namespace = parser.parse_args(None if argv is None else list(argv))
-    return args_from(parser, namespace)
-
-
-def read_run_args(run_dir: str | Path) -> Args:
-    """The :class:`Args` of a saved run, from its ``config.json``.
-
-    Raises:
-        ValueError: If ``run_dir`` holds no ``config.json`` or it does not hold valid args.
-    """
-    path = Path(run_dir) / CONFIG_FILE
-    if not path.is_file():
-        raise ValueError(f"no {CONFIG_FILE} in {str(run_dir)!r}: not a run directory")
-    try:
-        saved = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"cannot read {str(path)!r}: {exc}") from exc
-    if not isinstance(saved, dict) or not isinstance(saved.get("args"), dict):
-        raise ValueError(f"{str(path)!r} holds no 'args' object: not a run's config")
-    return Args.from_json(saved["args"])
+def _check_choice(name: str, value: Any, hint: Any, may_be_none: bool) -> None:
+    """Refuse a value of a ``Literal`` field outside its choices (``None`` where allowed)."""
+    choices = _literal_choices(hint)
+    if choices is None or (value is None and may_be_none):
+        return
+    if not (isinstance(value, str) and value in choices):
+        raise ArgsError(name, f"{name} must be one of {choices}, got {short_repr(value)}")

@@ -165,10 +165,31 @@ def _optional_number(hint: Any) -> Any:
     return None
 
 
+def _optional_choices(hint: Any) -> tuple[Any, ...] | None:
+    """The choices where ``hint`` is ``Literal[...] | None``, else ``None``."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        rest = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(rest) == 1 and typing.get_origin(rest[0]) is Literal:
+            return typing.get_args(rest[0])
+    return None
+
+
+def _choice_or_none(text: str) -> str | None:
+    """A flag's reader of an optional choice: the text, or ``None`` for ``none`` in any case."""
+    return None if text.strip().lower() == "none" else text
+
+
 def _flag_settings(hint: Any, default: Any) -> dict[str, Any]:
     """The ``add_argument`` settings of a field of type ``hint``."""
     if typing.get_origin(hint) is Literal:
         return {"choices": typing.get_args(hint)}
+    choices = _optional_choices(hint)
+    if choices is not None:
+        return {
+            "type": _choice_or_none,
+            "choices": (*choices, None),
+            "metavar": "{" + ",".join((*choices, "none")) + "}",
+        }
     if hint is bool:
         return {"action": argparse.BooleanOptionalAction}
     if hint in (int, float):

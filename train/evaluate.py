@@ -1,4 +1,4 @@
-"""The evaluation of a PPO run: its policy, CCD and iCCD on the same seeded episodes.
+"""The evaluation of a run (PPO, A2C, SAC, TD3): its policy, CCD and iCCD on the same episodes.
 
 :func:`evaluate_run` is the last step of ``nlink-train ppo`` (and re-evaluates a saved run):
 it loads the run's policy (:func:`train.policy.load_policy`), runs it in its training mode in
@@ -60,8 +60,10 @@ from baselines.learned import LearnedPolicy
 from chain_env.constants import DEFAULT_ERROR_LIMIT
 from chain_env.kinematics import validate_count
 from chain_env.splits import SPLIT_NAMES, VALIDATION, VALIDATION_EPISODES
+from train.algos import policy_label
 from train.bounds import MAX_EVAL_EPISODES
-from train.config import Args, StartName, read_run_args
+from train.config import Args, StartName
+from train.config_cli import read_run_args
 from train.eval_table import (
     EVAL_COLUMNS,
     EVAL_CSV,
@@ -245,7 +247,8 @@ def evaluate_policies(
     if isinstance(policy, LearnedPolicy):  # the exported actor of a shared cyclic run
         rows = solver_episodes("PPO", "learned", common, episodes, seed, max_cycles, policy)
     else:
-        rows = run_episodes_lockstep(policy, ppo_kwargs, episodes, seed, max_cycles, name="PPO")
+        label = policy_label(args.algo)
+        rows = run_episodes_lockstep(policy, ppo_kwargs, episodes, seed, max_cycles, name=label)
     for name, method in SOLVERS:
         rows += solver_episodes(name, method, common, episodes, seed, max_cycles)
     return rows
@@ -406,15 +409,16 @@ def _markdown(table: Sequence[dict[str, Any]], args: Args, chosen: EpisodeRange,
         if len(sizes) > 1
         else ""
     )
+    label = policy_label(args.algo)
     header = (
-        f"# PPO vs CCD and iCCD on NLinkChain-v0\n\n"
+        f"# {label} vs CCD and iCCD on NLinkChain-v0\n\n"
         f"Split: {chosen.split}, first seed {seed}.\n\n"
         f"n = {', '.join(str(n) for n in sizes)}, max step {args.max_step_deg:g} deg, "
         f"{episodes} episodes of the {chosen.split} split (reset seeds {seed}.."
         f"{seed + episodes - 1}, random reachable targets, start {start}), success = error < "
-        f"{DEFAULT_ERROR_LIMIT:g} within {caps} cycles. PPO trained in '{args.action_mode}' "
-        f"mode for {args.total_timesteps} timesteps (seed {args.seed}, features "
-        f"'{args.features}').{zero_shot} CCD and iCCD are solved "
+        f"{DEFAULT_ERROR_LIMIT:g} within {caps} cycles. {label} trained on {args.env_id} in "
+        f"'{args.action_mode}' mode for {args.total_timesteps} timesteps (seed {args.seed}, "
+        f"features '{args.features}').{zero_shot} CCD and iCCD are solved "
         "on the same targets and starts by baselines.solve_batch (their episode_return in "
         "episodes.csv is nan: a batched solve keeps no per-cycle error to sum the rewards "
         f"of). Cycle percentiles are over the successful episodes but the last column's. {NOTE}"

@@ -36,7 +36,8 @@ from baselines.evaluation.ppo_run import (
 )
 from chain_env import task
 from chain_env.observation import ObservationLayout
-from train.config import CONFIG_FILE, read_run_args
+from train.config import CONFIG_FILE
+from train.config_cli import read_run_args
 
 __all__ = [  # PPOPolicy, load_vecnormalize and the file names: from baselines.evaluation.ppo_run
     "ENV_SETTINGS",
@@ -210,7 +211,8 @@ def load_policy(
             "if you trust the file"
         )
     statistics = None if vecnormalize is None else load_vecnormalize(vecnormalize)
-    model = load_model(model_path)
-    if "n_links" in env_kwargs and "action_mode" in env_kwargs:
+    model = load_model(model_path, "ppo" if args is None else args.algo)
+    goal = args is not None and args.is_goal
+    if "n_links" in env_kwargs and "action_mode" in env_kwargs and not goal:
         check_model_spaces(model, model_path, env_kwargs["n_links"], env_kwargs["action_mode"])
     return PPOPolicy(model, statistics, args=args, env_kwargs=env_kwargs)

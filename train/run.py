@@ -1,32 +1,34 @@
-"""PPO comparator for ``NLinkChain-v0``: one CleanRL-style training script on stable-baselines3.
+"""One training run on an NLinkChain id: CleanRL-style, on stable-baselines3 (PPO, A2C, SAC, TD3).
 
-Run it as ``nlink-train ppo --n-links 5 ...`` or ``python -m train.ppo --n-links 5 ...``; every
-flag is a field of :class:`train.config.Args` and its ``--help`` text is that field's docstring.
+Run it as ``nlink-train run --algo sac --env-id NLinkChain-n10-joints-v0 ...`` (``nlink-train
+ppo ...`` and ``python -m train.ppo ...`` are the same with ``--algo ppo``); every flag is a
+field of :class:`train.config.Args` and its ``--help`` text is that field's docstring.
 
 What a run does, top to bottom (each step's home in brackets):
 
 1. parse and validate the :class:`~train.config.Args` (a bad value exits with status 2 and
-   names its flag) [:mod:`train.config`], and check that the run directory can be written
-   (status 2 and the path otherwise) before anything is built [here];
+   names its flag) [:mod:`train.config`, :mod:`train.config_cli`], and check that the run
+   directory can be written (status 2 and the path otherwise) before anything is built [here];
 2. seed ``random``, numpy and torch in one place and pin ``torch_threads`` (1 by default: the
    shared 2-core machines collapse under torch's OpenMP spinning otherwise) [here];
-3. build the training vector env (the native batched env through :mod:`train.sb3_vec` or SB3's
-   ``DummyVecEnv`` of single envs), with the short training horizon, the optional target
-   curriculum [:mod:`train.curriculum`] and, if asked, ``VecNormalize`` of the observations
-   [here];
-4. train SB3 ``PPO`` (by default on :class:`~train.policy.KinematicFeatures` of the
-   observation, inside the policy [:mod:`train.policy`]) and write ``DIR/model.zip``,
-   ``DIR/config.json`` and, with ``--normalize``, ``DIR/vecnormalize.pkl`` into the run
-   directory ``DIR = out_dir/<env_id>__ppo__<seed>`` [here]; ``config.json``'s ``status`` is
-   ``"training"`` meanwhile, then ``"trained"``, or ``"failed"`` (exit status 1) /
-   ``"interrupted"`` (Ctrl-C, exit status 130) with the error;
-5. evaluate the policy, CCD and iCCD on the same seeded random episodes (those of
-   ``nlink-eval policies``) under the benchmark's cycle cap (``10000 n``,
-   ``docs/semantics.md``) and write ``DIR/episodes.csv``, ``DIR/eval.csv`` and ``DIR/eval.md``
+3. build the training vector env (the native batched env through :mod:`train.sb3_vec`, SB3's
+   ``DummyVecEnv`` of single envs, which a goal id always uses), with the short training
+   horizon (a suite id's own), the optional target curriculum [:mod:`train.curriculum`] and, if
+   asked, ``VecNormalize`` [here];
+4. build the algorithm's model [:mod:`train.algo_models`], train it, evaluating it on
+   validation episodes every ``curve_every`` timesteps into ``curve.csv``
+   [:mod:`train.curve`], and write ``DIR/model.zip``, ``DIR/config.json`` and, with
+   ``--normalize``, ``DIR/vecnormalize.pkl`` into the run directory ``DIR =
+   out_dir/<env_id>__<algo>__<seed>`` [here]; ``config.json``'s ``status`` is ``"training"``
+   meanwhile, then ``"trained"``, or ``"failed"`` (exit status 1) / ``"interrupted"``
+   (Ctrl-C, exit status 130) with the error;
+5. evaluate the policy, CCD and iCCD on the same seeded episodes (the test split by default)
+   under the benchmark's cycle cap (``10000 n``, ``docs/semantics.md``) and write
+   ``DIR/episodes.csv``, ``DIR/eval.csv``, ``DIR/validation.csv`` and ``DIR/eval.md``
    [:mod:`train.evaluate`, on :mod:`baselines.evaluation.episodes`].
 
-The defaults are the configuration that learns (``docs/ppo.md``): gamma 0.8, kinematic
-features, a training horizon of 50 n cycles (joints mode) or 100 n (cyclic mode).
+PPO's defaults are the configuration that learns (``docs/ppo.md``); the other algorithms'
+are in :data:`train.algos.ALGO_DEFAULTS`.
 """
 
 from __future__ import annotations
@@ -46,42 +48,33 @@ import gymnasium
 import numpy as np
 import stable_baselines3
 import torch
-from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.logger import configure as configure_logger
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from baselines.evaluation.lock import prepare_output_dir
 from baselines.evaluation.progress import Mode, Progress
 from baselines.evaluation.progress import progress_mode as shown_as
 from baselines.evaluation.table import write_atomic
-from train.config import CONFIG_FILE, Args, parse_args, split_progress
+from train.algo_models import build_model
+from train.algos import policy_label
+from train.config import CONFIG_FILE, Args
+from train.config_cli import parse_args, split_progress
 from train.curriculum import TargetCurriculum, radius_fraction_at
-from train.evaluate import EPISODES_CSV, EVAL_CSV, EVAL_MD, evaluate_run
+from train.curve import CURVE_CSV, CurveCallback
+from train.evaluate import EPISODES_CSV, EVAL_CSV, EVAL_MD, VALIDATION_CSV, evaluate_run
 from train.mixed import export_mixed, is_mixed, make_mixed_env
-from train.policy import MODEL_FILE, VECNORM_FILE, KinematicFeatures, PPOPolicy, load_policy
+from train.policy import MODEL_FILE, VECNORM_FILE, PPOPolicy
 from train.sb3_vec import make_sb3_vec_env
-from train.shared import (
-    LEARNED_SUBDIR,
-    CCDGainVecEnv,
-    SharedCyclicPolicy,
-    SharedJointsPolicy,
-    export_run,
-)
+from train.shared import LEARNED_SUBDIR, CCDGainVecEnv, export_run
 
-# Args, evaluate_run and load_policy are defined in train.config, train.evaluate and
-# train.policy; they are re-exported here, where README.md and docs/ppo.md name them.
 __all__ = [
     "EXIT_INTERRUPTED",
     "EXIT_TRAINING_FAILED",
-    "Args",
     "ProgressCallback",
     "ProgressMode",
     "RunDirError",
     "TrainedRun",
-    "evaluate_run",
-    "load_policy",
     "main",
     "make_train_env",
     "prepare_run_dir",
@@ -91,11 +84,10 @@ __all__ = [
     "train",
 ]
 
-ALGO = "ppo"
 EXIT_TRAINING_FAILED = 1
-"""``nlink-train ppo``'s status when training raised (the run is marked ``"failed"``)."""
+"""``nlink-train run``'s status when training raised (the run is marked ``"failed"``)."""
 EXIT_INTERRUPTED = 130
-"""``nlink-train ppo``'s status on Ctrl-C (128 + SIGINT; the run is marked ``"interrupted"``)."""
+"""``nlink-train run``'s status on Ctrl-C (128 + SIGINT; the run is marked ``"interrupted"``)."""
 
 
 class RunDirError(ValueError):
@@ -103,8 +95,8 @@ class RunDirError(ValueError):
 
 
 def run_dir_for(args: Args) -> Path:
-    """Run directory ``out_dir/<env_id>__ppo__<seed>`` (CleanRL's naming without a time stamp)."""
-    return Path(args.out_dir) / f"{args.env_id}__{ALGO}__{args.seed}"
+    """Run directory ``out_dir/<env_id>__<algo>__<seed>`` (CleanRL's naming, no time stamp)."""
+    return Path(args.out_dir) / f"{args.env_id}__{args.algo}__{args.seed}"
 
 
 def seed_everything(seed: int, torch_threads: int = 1) -> None:
@@ -152,7 +144,7 @@ def progress_mode(args: Args, progress: bool | None = None) -> ProgressMode | No
 
     Args:
         args: The run (its ``progress_bar``).
-        progress: ``True`` (``nlink-train ppo`` without ``--no-progress``): a tqdm bar when
+        progress: ``True`` (``nlink-train run`` without ``--no-progress``): a tqdm bar when
             stderr is a terminal or ``args.progress_bar`` is on, else one line per tenth of
             the timesteps (a log file or a pipe gets no carriage-return redraws). ``False``
             (``--no-progress``): nothing. ``None`` (:func:`train`'s default from Python):
@@ -176,7 +168,7 @@ class ProgressCallback(BaseCallback):
         total_timesteps: int,
         mode: ProgressMode | None,
         on_progress: Callable[[int], None] | None = None,
-        label: str = "nlink-train ppo",
+        label: str = "nlink-train run",
     ) -> None:
         super().__init__()
         self.total_timesteps = total_timesteps
@@ -208,15 +200,20 @@ class ProgressCallback(BaseCallback):
 
 def _callbacks(
     args: Args,
+    run_dir: Path,
     progress: bool | None = None,
     on_progress: Callable[[int], None] | None = None,
 ) -> list[BaseCallback]:
     callbacks: list[BaseCallback] = []
     if args.curriculum == "distance":
         callbacks.append(CurriculumCallback(args))
+    if args.curve_every != 0:
+        callbacks.append(CurveCallback(args, run_dir))
     mode = progress_mode(args, progress)
     if mode is not None or on_progress is not None:
-        callbacks.append(ProgressCallback(args.total_timesteps, mode, on_progress))
+        # PPO's lines keep the name of its own command; the others name the algorithm.
+        label = "nlink-train ppo" if args.algo == "ppo" else f"nlink-train run --algo {args.algo}"
+        callbacks.append(ProgressCallback(args.total_timesteps, mode, on_progress, label))
     return callbacks
 
 
@@ -225,7 +222,9 @@ def make_train_env(args: Args) -> VecEnv:
 
     ``vec_backend="native"`` steps all sub-envs in one batched computation through the SB3
     adapter ``train.sb3_vec``; ``"dummy"`` is SB3's ``DummyVecEnv`` of ``Monitor``-wrapped
-    single envs (the reference the adapter is checked against).
+    single envs (the reference the adapter is checked against, and a goal id's env: its dict
+    observations and ``compute_reward`` are the single env's). A suite id is made by its id,
+    so that its settings and horizon are the registration's.
     """
     kwargs = args.env_kwargs(args.train_max_cycles, args.target, args.start)
     curriculum = args.curriculum == "distance"
@@ -240,6 +239,8 @@ def make_train_env(args: Args) -> VecEnv:
             **kwargs,
         )
     else:
+        if args.is_goal:
+            kwargs["max_episode_steps"] = kwargs["max_cycles"]  # the id's TimeLimit, or longer
         venv = make_vec_env(
             f"chain_env:{args.env_id}",
             n_envs=args.num_envs,
@@ -290,7 +291,15 @@ def prepare_run_dir(args: Args) -> Path:
         if (run_dir / MODEL_FILE).exists() and not args.overwrite:
             raise RunDirError(f"run directory {run_dir} already holds a model; pass --overwrite")
         prepare_output_dir(run_dir)
-        for stale in (MODEL_FILE, VECNORM_FILE, EVAL_CSV, EVAL_MD, EPISODES_CSV):
+        for stale in (
+            MODEL_FILE,
+            VECNORM_FILE,
+            EVAL_CSV,
+            EVAL_MD,
+            EPISODES_CSV,
+            VALIDATION_CSV,
+            CURVE_CSV,
+        ):
             (run_dir / stale).unlink(missing_ok=True)
     except (OSError, ValueError) as exc:
         if isinstance(exc, RunDirError):
@@ -306,7 +315,7 @@ def _write_config(run_dir: Path, args: Args, extra: dict[str, Any]) -> None:
     config = {
         "args": args.to_json(),
         "run_dir": str(run_dir),
-        "algo": ALGO,
+        "algo": args.algo,
         "train_max_cycles": args.train_max_cycles,
         "eval_max_cycles": args.benchmark_max_cycles,
         "versions": _versions(),
@@ -351,7 +360,7 @@ class TrainedRun:
 
     Attributes:
         run_dir: The run directory (``model.zip``, ``config.json``, ...).
-        model: The trained SB3 ``PPO`` model, still in memory.
+        model: The trained SB3 model (``PPO``, ``A2C``, ``SAC``, ``TD3``), still in memory.
         policy: ``model`` with its frozen observation statistics, as
             :func:`train.policy.load_policy` gives.
     """
@@ -366,20 +375,23 @@ def train(
     *,
     progress: bool | None = None,
     on_progress: Callable[[int], None] | None = None,
+    callbacks: Sequence[BaseCallback] = (),
 ) -> TrainedRun:
-    """Train PPO as configured and save the run.
+    """Train ``args.algo`` as configured and save the run.
 
     Checks the run directory first (:func:`prepare_run_dir`), then writes ``config.json`` with
-    ``"status": "training"``, builds the envs and trains. On success it writes ``model.zip``,
-    ``vecnormalize.pkl`` (when ``normalize`` or ``normalize_reward``) and ``config.json`` with
-    ``"status": "trained"`` (the arguments, derived caps, library versions, training time). If
-    training raises, ``config.json`` says ``"status": "failed"`` (``"interrupted"`` on
-    ``KeyboardInterrupt``) with the error's type, message and traceback under ``"error"``, and
-    the exception propagates; no model is saved.
+    ``"status": "training"``, builds the envs and trains, writing the learning curve
+    (``curve.csv``, :class:`train.curve.CurveCallback`) unless ``curve_every`` is 0. On success
+    it writes ``model.zip``, ``vecnormalize.pkl`` (when ``normalize`` or ``normalize_reward``)
+    and ``config.json`` with ``"status": "trained"`` (the arguments, derived caps, library
+    versions, training time). If training raises, ``config.json`` says ``"status": "failed"``
+    (``"interrupted"`` on ``KeyboardInterrupt``) with the error's type, message and traceback
+    under ``"error"``, and the exception propagates; no model is saved.
 
     Progress shows on stderr as :func:`progress_mode` says for ``progress`` (from Python, by
     default only with ``args.progress_bar``); ``on_progress`` is called with the timesteps done
-    at the end of every rollout.
+    at the end of every rollout; ``callbacks`` are more SB3 callbacks, called after the run's
+    own.
 
     Raises:
         RunDirError: A ``ValueError``: the run directory holds a model and ``overwrite`` is
@@ -398,40 +410,11 @@ def train(
     start = None
     try:
         venv = make_train_env(args)
-        activation = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[args.activation]
-        arch = list(args.net_arch)
-        lr: float | Callable[[float], float] = args.learning_rate
-        if args.lr_schedule == "linear":
-            lr = _linear_schedule(args.learning_rate)
-        model = PPO(
-            _policy_class(args),
-            venv,
-            learning_rate=lr,
-            n_steps=args.n_steps,
-            batch_size=args.batch_size,
-            n_epochs=args.n_epochs,
-            gamma=args.gamma,
-            gae_lambda=args.gae_lambda,
-            clip_range=args.clip_range,
-            ent_coef=args.ent_coef,
-            vf_coef=args.vf_coef,
-            max_grad_norm=args.max_grad_norm,
-            target_kl=args.target_kl,
-            policy_kwargs=_policy_kwargs(args, arch, activation),
-            tensorboard_log=str(run_dir) if args.tensorboard else None,
-            seed=args.seed,
-            device="cpu",
-            verbose=args.verbose,
-        )
-        if not args.tensorboard:
-            # SB3's default logger makes an empty folder in the temp directory (SB3-<date>) on
-            # every learn() without a log directory; this one writes no file (stdout only when
-            # verbose), so it needs no folder of its own: the run's.
-            model.set_logger(configure_logger(str(run_dir), ["stdout"] if args.verbose else []))
+        model = build_model(args, venv, run_dir)
         start = time.perf_counter()
         model.learn(
             total_timesteps=args.total_timesteps,
-            callback=_callbacks(args, progress, on_progress),
+            callback=[*_callbacks(args, run_dir, progress, on_progress), *callbacks],
             tb_log_name="tensorboard",
         )
         wall = time.perf_counter() - start
@@ -473,7 +456,12 @@ def train(
         _discard_partial_run(run_dir)
         _mark_ended(run_dir, args, "failed", exc, model, start)
         raise
-    return TrainedRun(run_dir, model, PPOPolicy(model, vecnormalize))
+    return TrainedRun(run_dir, model, PPOPolicy(model, vecnormalize, env_kwargs=_acting(args)))
+
+
+def _acting(args: Args) -> dict[str, Any]:
+    """The env settings a trained model acts in (a goal model needs them to cut its dict)."""
+    return {"n_links": args.n_links, "action_mode": args.action_mode}
 
 
 def _discard_partial_run(run_dir: Path) -> None:
@@ -495,49 +483,23 @@ def _provenance(args: Args, model: Any) -> dict[str, Any]:
     }
 
 
-def _policy_class(args: Args) -> Any:
-    if args.features != "shared" or is_mixed(args):  # a mix observes the features themselves
-        return "MlpPolicy"
-    return SharedCyclicPolicy if args.action_mode == "cyclic" else SharedJointsPolicy
-
-
-def _policy_kwargs(args: Args, arch: list[int], activation: Any) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {
-        "net_arch": {"pi": arch, "vf": arch},
-        "activation_fn": activation,
-        "log_std_init": args.log_std_init,
-    }
-    if is_mixed(args):
-        pass  # the plain MLP on the features: its trunk and head are the shipped ones
-    elif args.features == "shared" and args.action_mode == "cyclic":
-        kwargs["max_step"] = math.radians(args.max_step_deg)
-    elif args.features == "kinematic":
-        kwargs["features_extractor_class"] = KinematicFeatures
-        kwargs["features_extractor_kwargs"] = {"n_links": args.n_links}
-    return kwargs
-
-
-def _linear_schedule(initial: float) -> Callable[[float], float]:
-    def schedule(progress_remaining: float) -> float:
-        return initial * progress_remaining
-
-    return schedule
-
-
-def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> int:
+def main(
+    argv: Sequence[str] | None = None, prog: str = "nlink-train run", algo: str | None = None
+) -> int:
     """Command-line entry: train, save, evaluate; prints the evaluation table.
 
     Progress shows on stderr (:func:`progress_mode`) unless ``argv`` holds ``--no-progress``.
+    ``algo`` given (``nlink-train ppo``), the command has no ``--algo`` flag.
 
     Returns:
         The exit status: 0; 2 if the run directory refuses the run (it holds a model, or
         ``--out`` cannot be written: checked before anything is built);
         :data:`EXIT_TRAINING_FAILED` (1) if training raised (one line on stderr, the run
         marked ``"failed"`` with the traceback in ``config.json``); :data:`EXIT_INTERRUPTED`
-        (130) on Ctrl-C. Bad arguments exit with status 2 (:func:`train.config.parse_args`).
+        (130) on Ctrl-C. Bad arguments exit with status 2 (:func:`train.config_cli.parse_args`).
     """
     rest, progress = split_progress(argv)
-    args = parse_args(rest, prog)
+    args = parse_args(rest, prog, algo)
     run_dir = run_dir_for(args)
     try:
         try:
@@ -560,7 +522,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> in
             shown = progress_mode(args, progress) is not None
             if shown:
                 print(
-                    f"{prog}: evaluating PPO, CCD and iCCD on {args.eval_episodes} episodes "
+                    f"{prog}: evaluating {policy_label(args.algo)}, CCD and iCCD on "
+                    f"{args.eval_episodes} episodes "
                     f"(cap {args.benchmark_max_cycles} cycles)",
                     file=sys.stderr,
                     flush=True,
@@ -581,4 +544,4 @@ def main(argv: Sequence[str] | None = None, prog: str = "nlink-train ppo") -> in
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(prog="python -m train.ppo"))
+    raise SystemExit(main(prog="python -m train.run"))

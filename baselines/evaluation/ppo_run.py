@@ -34,6 +34,7 @@ from baselines.evaluation.lock import refuse_symlink_loop
 from chain_env import task
 
 __all__ = [
+    "ALGORITHMS",
     "MODEL_FILE",
     "RUN_CONFIG_FILE",
     "RUN_SETTINGS",
@@ -55,6 +56,8 @@ MODEL_FILE = "model.zip"
 VECNORM_FILE = "vecnormalize.pkl"
 """The ``VecNormalize`` statistics in a run directory (``--normalize`` runs only)."""
 
+ALGORITHMS: tuple[str, ...] = ("ppo", "a2c", "sac", "td3")
+"""The SB3 algorithms a run may hold (``train.algos.ALGOS``)."""
 RUN_SETTINGS: tuple[str, ...] = ("n_links", "max_step_deg", "action_mode", "schedule")
 """The env settings a PPO run fixes (``config.json``'s ``args``), in the order they are named."""
 
@@ -99,20 +102,26 @@ class PPORun:
         config: The ``config.json`` beside it, or ``None`` if there is none.
         settings: The run's :data:`RUN_SETTINGS` (empty without a ``config.json``).
         features: The run's policy input (``"kinematic"`` or ``"raw"``), or ``None``.
+        algo: The SB3 algorithm that trained it (``config.json``'s ``"algo"``; ``"ppo"``
+            without one).
+        goal: Whether it was trained on a goal id (dict observations; :class:`PPOPolicy`
+            builds them from the single env's).
     """
 
     model: Path
     config: Path | None = None
     settings: Mapping[str, Any] = field(default_factory=dict)
     features: str | None = None
+    algo: str = "ppo"
+    goal: bool = False
 
 
 def _run_config_error(config: Path, message: str) -> ValueError:
     return ValueError(f"{str(config)!r} is not the config.json of a trained run: {message}")
 
 
-def _read_run_settings(config: Path) -> tuple[dict[str, Any], str | None]:
-    """The :data:`RUN_SETTINGS` and ``features`` of a run's ``config.json``, checked."""
+def _read_run_settings(config: Path) -> tuple[dict[str, Any], str | None, str, bool]:
+    """The :data:`RUN_SETTINGS`, ``features``, algorithm and goal flag of a ``config.json``."""
     try:
         saved = json.loads(config.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -154,13 +163,17 @@ def _read_run_settings(config: Path) -> tuple[dict[str, Any], str | None]:
                 config, f"args.{name} must be one of {choices}, got {args.get(name)!r}"
             )
     features = args.get("features")
+    algo = saved.get("algo", "ppo")
+    if algo not in ALGORITHMS:
+        raise _run_config_error(config, f"its algo must be one of {ALGORITHMS}, got {algo!r}")
+    goal = str(args.get("env_id", "")).startswith("NLinkChainGoal")
     settings = {
         "n_links": n_links,
         "max_step_deg": float(step),
         "action_mode": args["action_mode"],
         "schedule": args["schedule"],
     }
-    return settings, features if isinstance(features, str) else None
+    return settings, features if isinstance(features, str) else None, algo, goal
 
 
 def read_ppo_run(path: str | Path) -> PPORun:
@@ -203,8 +216,8 @@ def read_ppo_run(path: str | Path) -> PPORun:
     refuse_symlink_loop(config, "the run's config")
     if not config.is_file():
         return PPORun(model)
-    settings, features = _read_run_settings(config)
-    return PPORun(model, config, settings, features)
+    settings, features, algo, goal = _read_run_settings(config)
+    return PPORun(model, config, settings, features, algo, goal)
 
 
 def check_model_spaces(model: Any, path: str | Path, n_links: int, action_mode: str) -> None:
@@ -227,30 +240,37 @@ def check_model_spaces(model: Any, path: str | Path, n_links: int, action_mode: 
         )
 
 
-def load_model(path: str | Path) -> Any:
-    """The SB3 ``PPO`` model of a ``model.zip``, on the CPU.
+def load_model(path: str | Path, algo: str = "ppo") -> Any:
+    """The SB3 model of a ``model.zip`` trained by ``algo`` (PPO, A2C, SAC, TD3), on the CPU.
 
-    The pickled schedules are replaced (acting needs none), so the unpickling is kept to the
-    policy class SB3 itself stores. The zip is still unpickled (``cloudpickle``): load only
-    models you trained yourself (SB3 #1831).
+    The pickled schedules and an off-policy model's replay-buffer settings are replaced (acting
+    needs neither), so the unpickling is kept to the policy class SB3 itself stores. The zip is
+    still unpickled (``cloudpickle``): load only models you trained yourself (SB3 #1831).
 
     Raises:
-        ValueError: If SB3 cannot load it (it asserts on a zip it cannot use), naming the path.
+        ValueError: If ``algo`` is not one of :data:`ALGORITHMS`, or SB3 cannot load the zip (it
+            asserts on one it cannot use), naming the path.
     """
-    from stable_baselines3 import PPO
+    import stable_baselines3
 
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo must be one of {ALGORITHMS}, got {algo!r}")
+    algorithm = getattr(stable_baselines3, algo.upper())
+    replaced: dict[str, Any] = {
+        "learning_rate": 0.0,
+        "lr_schedule": lambda _: 0.0,
+        "clip_range": 0.2,
+    }
+    if algo in ("sac", "td3"):
+        # Acting needs no replay buffer: a one-transition plain one, so that neither the
+        # buffer's memory is reserved nor HerReplayBuffer asks for the training env.
+        replaced.update({"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1})
     try:
-        return PPO.load(
-            str(path),
-            device="cpu",
-            custom_objects={
-                "learning_rate": 0.0,
-                "lr_schedule": lambda _: 0.0,
-                "clip_range": 0.2,
-            },
-        )
+        return algorithm.load(str(path), device="cpu", custom_objects=replaced)
     except Exception as exc:
-        raise ValueError(f"PPO model {str(path)!r} could not be loaded: {exc!r}") from None
+        raise ValueError(
+            f"{algo.upper()} model {str(path)!r} could not be loaded: {exc!r}"
+        ) from None
 
 
 # What a VecNormalize pickle holds (SB3 2.x, gymnasium 1.x, numpy 1.x and 2.x): the only
@@ -318,7 +338,14 @@ def load_vecnormalize(path: str | Path) -> Any:
 
 
 class PPOPolicy:
-    """A trained PPO model with its observation statistics, acting on raw env observations.
+    """A trained SB3 model (PPO, A2C, SAC, TD3) with its statistics, acting on env observations.
+
+    The observations are ``NLinkChain-v0``'s.
+    A model of a goal id (dict observations: ``observation``, ``achieved_goal``,
+    ``desired_goal``) acts on the single env's flat observation too: its dict is cut from it as
+    ``NLinkChainGoal-v0`` cuts its own (:func:`chain_env.envs.goal.goal_observation_indices`),
+    so that the evaluation runs every model in the same env; ``env_kwargs`` must then name
+    ``n_links`` and ``action_mode``.
 
     ``predict`` follows SB3's signature (``(actions, state)``), so the evaluation treats it like
     any other policy. Observations are normalised with the statistics frozen at the end of
@@ -346,10 +373,15 @@ class PPOPolicy:
         if vecnormalize is not None:
             vecnormalize.training = False
             vecnormalize.norm_reward = False
+        self._goal_rows: dict[str, Any] | None = None
+        if isinstance(model.observation_space, gymnasium.spaces.Dict):
+            self._goal_rows = _goal_rows(self.env_kwargs)
 
     @property
     def observation_space(self) -> gymnasium.spaces.Space:
-        """The observation space the model was trained on."""
+        """The space of the observations ``predict`` takes (a goal model's: the flat one)."""
+        if self._goal_rows is not None:
+            return self._goal_rows["flat"]
         return self.model.observation_space
 
     @property
@@ -387,10 +419,41 @@ class PPOPolicy:
             raise ValueError(
                 f"observation must have shape {shape} or (batch, *{shape}), got {raw.shape}"
             )
-        obs = self.normalize(raw)
+        obs = self.normalize(raw).reshape(-1, *shape)
+        batch: Any = torch.as_tensor(obs)
+        if self._goal_rows is not None:
+            batch = {key: batch[:, rows] for key, rows in self._goal_rows["keys"].items()}
         with torch.no_grad():
-            batch = torch.as_tensor(obs.reshape(-1, *shape))
             actions = self.model.policy._predict(batch, deterministic=deterministic).numpy()
         space = self.action_space
         actions = np.clip(actions.reshape(-1, *space.shape), space.low, space.high)
         return (actions[0] if single else actions), None
+
+
+def _goal_rows(env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The flat observation space and the rows of each key of a goal model's observation."""
+    from chain_env.envs.goal import goal_observation_indices
+    from chain_env.observation import ObservationLayout
+
+    if "n_links" not in env_kwargs or "action_mode" not in env_kwargs:
+        raise ValueError(
+            "a goal model (dict observations) acts on the single env's observation cut as "
+            "NLinkChainGoal-v0 cuts it, which needs env_kwargs with n_links and action_mode, "
+            f"got {sorted(env_kwargs)}"
+        )
+    cyclic = env_kwargs["action_mode"] == "cyclic"
+    layout = ObservationLayout(int(env_kwargs["n_links"]), cyclic)
+    low, high = layout.bounds()
+    keys = {
+        "observation": _torch_index(goal_observation_indices(layout.n_links, cyclic)),
+        "achieved_goal": _torch_index(np.arange(layout.end.start, layout.end.stop)),
+        "desired_goal": _torch_index(np.arange(layout.target.start, layout.target.stop)),
+    }
+    return {"flat": gymnasium.spaces.Box(low, high, dtype=np.float32), "keys": keys}
+
+
+def _torch_index(rows: npt.NDArray[np.int64]) -> Any:
+    """``rows`` as a torch index tensor."""
+    import torch
+
+    return torch.as_tensor(rows, dtype=torch.long)

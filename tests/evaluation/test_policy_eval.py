@@ -58,7 +58,7 @@ def ppo_runs(tmp_path_factory) -> dict[str, Path]:
     pytest.importorskip("stable_baselines3")
     import torch
 
-    from train.config import parse_args
+    from train.config_cli import parse_args
     from train.ppo import train
 
     torch.set_num_threads(1)

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from train.config import Args, parse_args
+from train.config import Args
+from train.config_cli import parse_args
 
 torch.set_num_threads(1)
 

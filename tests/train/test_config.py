@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 
 from chain_env.constants import MAX_CYCLES_PER_LINK
-from train import cli, config
-from train.config import Args, parse_args, read_run_args
+from train import cli, config, config_cli
+from train.config import Args
+from train.config_cli import parse_args, read_run_args
 
 
 def field_docstrings() -> dict[str, str]:
@@ -65,20 +66,23 @@ def test_help_lists_every_flag_with_its_docstring_and_exits_zero(
     out = capsys.readouterr().out
     squashed = _squash(out)
     for name, doc in field_docstrings().items():
+        if name == "algo":  # nlink-train ppo is nlink-train run with --algo ppo fixed
+            assert "--algo" not in out
+            continue
         assert "--" + name.replace("_", "-") in out, name
         assert _squash(doc) in squashed, name
     assert "nlink-train ppo" in out
-    # Every flag shows its default, --no-progress included.
-    assert out.count("(default:") == len(dataclasses.fields(Args)) + 1
+    # Every flag shows its default, --no-progress included (--algo is not a flag here).
+    assert out.count("(default:") == len(dataclasses.fields(Args))
     assert "--no-progress" in out and "--out DIR, --out-dir DIR" in out
-    assert "(default:128128)" in squashed and "(default:none)" in squashed
+    assert "(default:nonegiven)" in squashed and "(default:none)" in squashed
 
 
 def test_out_and_episodes_are_the_other_commands_spellings_with_the_old_ones_kept() -> None:
     for out, episodes in (("--out", "--episodes"), ("--out-dir", "--eval-episodes")):
         args = parse_args([out, "elsewhere", episodes, "7"])
         assert (args.out_dir, args.eval_episodes) == ("elsewhere", 7)
-    assert config.flag_of("out_dir") == "--out" and config.flag_of("n_links") == "--n-links"
+    assert config_cli.flag_of("out_dir") == "--out" and config_cli.flag_of("n_links") == "--n-links"
     # --no-progress is the command's, not a setting of the run.
     assert parse_args(["--no-progress"]) == Args()
 
@@ -257,7 +261,7 @@ def test_the_cli_works_without_the_sources() -> None:
             raise OSError("could not get source code")
 
         inspect.getsource = inspect.getsourcelines = no_source
-        from train.config import parse_args
+        from train.config_cli import parse_args
 
         args = parse_args(["--n-links", "4", "--target-kl", "none", "--net-arch", "8", "8"])
         assert (args.n_links, args.target_kl, args.net_arch) == (4, None, (8, 8)), args
@@ -315,7 +319,6 @@ def test_the_cli_works_without_the_sources() -> None:
         (["--target-kl", "nan"], "--target-kl"),
         (["--log-std-init", "inf"], "--log-std-init"),
         (["--curriculum-start", "nan"], "--curriculum-start"),
-        (["--net-arch"], "--net-arch"),
         (["--net-arch", str(10**9)], "--net-arch"),
         (["--net-arch", *["8"] * 17], "--net-arch"),
         (["--net-arch", "1.5"], "--net-arch"),
@@ -353,8 +356,12 @@ def test_validation_errors_name_the_flag_and_the_field(capsys: pytest.CaptureFix
 @pytest.mark.parametrize(("name", "bounds"), sorted(config.INT_BOUNDS.items()))
 def test_integer_bounds_are_inclusive(name: str, bounds: tuple[int, int]) -> None:
     low, high = bounds
-    # Settings that let each bound be reached alone (the rollout and cycle caps are separate).
-    roomy = {"n_links": 1, "n_steps": 1, "num_envs": 2, "batch_size": 2}
+    # Settings that let each bound be reached alone (the rollout and cycle caps are separate);
+    # an off-policy field is SAC's (TD3's policy_delay).
+    off_policy = {"buffer_size", "learning_starts", "train_freq", "gradient_steps"}
+    roomy: dict[str, object] = {"n_links": 1, "n_steps": 1, "num_envs": 2, "batch_size": 2}
+    if name in off_policy | {"n_sampled_goal", "policy_delay"}:
+        roomy = {"n_links": 1, "algo": "td3" if name == "policy_delay" else "sac"}
     fits = {"n_steps": {"num_envs": 2}, "num_envs": {"n_steps": 2}}.get(name, {})
     # batch_size's effective upper bound is one rollout (test_batch_size_is_at_most_a_rollout).
     for value in (low,) if name == "batch_size" else (low, high):
@@ -381,6 +388,7 @@ def test_every_bound_is_in_its_field_docstring() -> None:
         2**20: "2**20",
         2**16: "65536",
         10**12: "10**12",
+        10**8: "10**8",
     }
     for name, (_, high) in config.INT_BOUNDS.items():
         if name in ("batch_size",):

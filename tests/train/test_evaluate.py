@@ -25,7 +25,8 @@ from baselines.evaluation.episodes import (
 from baselines.evaluation.paired import paired_from_rows
 from chain_env.splits import SPLIT_NAMES, TEST, VALIDATION
 from train import evaluate
-from train.config import Args, SplitName, parse_args
+from train.config import Args, SplitName
+from train.config_cli import parse_args
 from train.eval_table import EVAL_TABLE, VALIDATION_CSV, eval_range
 from train.evaluate import SOLVERS, evaluate_policies, evaluate_run, solver_episodes
 

@@ -22,7 +22,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from train import SB3VecEnv, make_sb3_vec_env
-from train.config import FLOAT_BOUNDS, INT_BOUNDS, Args, flag_of, parse_args
+from train.config import FLOAT_BOUNDS, INT_BOUNDS, Args
+from train.config_cli import flag_of, parse_args
 
 FIELDS = [f.name for f in dataclasses.fields(Args)]
 BOOL_FIELDS = ["normalize", "normalize_reward", "tensorboard", "progress_bar", "overwrite"]
@@ -53,6 +54,9 @@ def valid(name: str) -> st.SearchStrategy[Any]:
     hint = typing.get_type_hints(Args)[name]
     if typing.get_origin(hint) is typing.Literal:
         return st.sampled_from(typing.get_args(hint))
+    choices = [a for a in typing.get_args(hint) if typing.get_origin(a) is typing.Literal]
+    if choices:  # Literal[...] | None: a choice, or None (the env id's or the algorithm's)
+        return st.sampled_from((*typing.get_args(choices[0]), None))
     if name in INT_BOUNDS:
         return st.integers(*INT_BOUNDS[name])
     if name in FLOAT_BOUNDS:

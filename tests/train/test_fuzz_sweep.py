@@ -22,7 +22,8 @@ import pytest
 
 from chain_env.splits import TEST, VALIDATION
 from train import cli, sweep
-from train.config import Args, parse_args
+from train.config import Args
+from train.config_cli import parse_args
 from train.eval_table import EVAL_CSV, EVAL_TABLE, VALIDATION_CSV, EvalRow, eval_range
 from train.sweep import backends
 from train.sweep.settings import run_name

@@ -19,7 +19,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from baselines.learned import N_CYCLIC_FEATURES, cyclic_joint_features, load_learned
 from train import ppo
-from train.config import Args, ArgsError, parse_args
+from train.config import Args, ArgsError
+from train.config_cli import parse_args
 from train.mixed import MixedCyclicVecEnv, export_mixed, is_mixed, make_mixed_env, mixed_groups
 from train.sb3_vec import make_sb3_vec_env
 

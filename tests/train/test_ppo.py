@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import stable_baselines3
 import torch
 
 from baselines.evaluation.cli import main as nlink_eval
@@ -21,6 +22,7 @@ from baselines.evaluation.episodes import EPISODE_COLUMNS, SUMMARY_COLUMNS
 from baselines.evaluation.paired import PAIRED_COLUMNS
 from tests.train.test_policy import observations
 from train import cli, ppo
+from train import run as train_run
 from train.config import Args
 from train.evaluate import evaluate_run
 from train.policy import load_policy
@@ -222,7 +224,7 @@ def _no_env_built(monkeypatch: pytest.MonkeyPatch) -> None:
     def refuse(args: Args) -> None:
         raise AssertionError("the training env was built before the output was checked")
 
-    monkeypatch.setattr(ppo, "make_train_env", refuse)
+    monkeypatch.setattr(train_run, "make_train_env", refuse)
 
 
 def _refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
@@ -325,7 +327,7 @@ def test_a_failed_training_is_marked_failed_and_exits_1(
     def out_of_memory(self: object, *args: object, **kwargs: object) -> None:
         raise MemoryError("Unable to allocate 74.5 GiB for an array")
 
-    monkeypatch.setattr(ppo.PPO, "learn", out_of_memory)
+    monkeypatch.setattr(stable_baselines3.PPO, "learn", out_of_memory)
     argv = ["ppo", *tiny_argv, "--out-dir", str(tmp_path), "--vec-backend", backend]
     assert cli.main(argv) == ppo.EXIT_TRAINING_FAILED == 1
     err = capsys.readouterr().err
@@ -354,7 +356,7 @@ def test_a_failure_building_the_env_is_marked_failed(
     def broken(args: Args) -> None:
         raise RuntimeError("no env today")
 
-    monkeypatch.setattr(ppo, "make_train_env", broken)
+    monkeypatch.setattr(train_run, "make_train_env", broken)
     with pytest.raises(RuntimeError, match="no env today"):
         ppo.train(tiny_args(tmp_path))
     saved = _config(tmp_path / "NLinkChain-v0__ppo__0")
@@ -373,7 +375,7 @@ def test_an_interrupted_training_is_marked_and_exits_130(
     def interrupted(self: object, *args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(ppo.PPO, "learn", interrupted)
+    monkeypatch.setattr(stable_baselines3.PPO, "learn", interrupted)
     assert cli.main(["ppo", *tiny_argv, "--out-dir", str(tmp_path)]) == 130
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "interrupted" in err and "Traceback" not in err
@@ -391,7 +393,7 @@ def test_an_interrupted_evaluation_exits_130_keeping_the_trained_run(
     def interrupted(run_dir: Path) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(ppo, "evaluate_run", interrupted)
+    monkeypatch.setattr(train_run, "evaluate_run", interrupted)
     assert cli.main(["ppo", *tiny_argv, "--out-dir", str(tmp_path)]) == 130
     assert "evaluation" in capsys.readouterr().err
     run_dir = tmp_path / "NLinkChain-v0__ppo__0"

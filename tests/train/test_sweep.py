@@ -16,7 +16,8 @@ from typing import Any
 import pytest
 
 from train import cli, ppo, sweep
-from train.config import Args, parse_args, split_progress
+from train.config import Args
+from train.config_cli import parse_args, split_progress
 from train.sweep import backends, progress, runs
 
 pytestmark = pytest.mark.skipif(
