@@ -246,10 +246,6 @@ def tune(
         ValueError: On a bad count, a curve that has no point (``curve_every`` 0), or a
             directory holding a search of other settings (named).
     """
-    from ray import tune as ray_tune
-    from ray.tune.search import ConcurrencyLimiter
-    from ray.tune.search.optuna import OptunaSearch
-
     from train.curve import curve_every
     from train.sweep.backends import ray_session
 
@@ -263,6 +259,11 @@ def tune(
     every = curve_every(base)
     if every == 0:
         raise ValueError("curve_every=0 leaves the search no metric; give it curve points")
+    _require_search()
+    from ray import tune as ray_tune
+    from ray.tune.search import ConcurrencyLimiter
+    from ray.tune.search.optuna import OptunaSearch
+
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     settings = {
@@ -317,6 +318,21 @@ def tune(
         )
         write_zoo_yaml(out / BEST_YML, {base.env_id: best_args}, header=header)
     return rows
+
+
+def _require_search() -> None:
+    """Refuse a missing Ray or Optuna, naming the extra that installs it."""
+    from train.sweep.backends import import_ray
+    from train.sweep.settings import BackendUnavailableError
+
+    import_ray()
+    try:
+        import optuna  # noqa: F401
+    except ImportError as exc:
+        raise BackendUnavailableError(
+            f"nlink-train tune needs Optuna, which is not installed ({exc}): "
+            'pip install "nlink-chain[zoo]" (in a checkout: pip install -e ".[zoo]")'
+        ) from exc
 
 
 def scheduler(base: Args, grace_points: int) -> Any:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -117,6 +118,23 @@ def test_refusals_exit_2_with_one_line_before_any_trial(
     assert status == 2
     assert len(err.strip().splitlines()) == 1 and match in err
     assert not (out / TUNE_JSON).exists()
+
+
+def test_nlink_train_tune_dispatches_here(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from train import cli
+
+    status = cli.main(["tune", "--out", str(tmp_path), "--env-id", ENV, "--num-samples", "0"])
+    assert status == 2 and "num_samples" in capsys.readouterr().err
+
+
+def test_a_missing_optuna_exits_2_naming_the_extra(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "optuna", None)  # import optuna raises ImportError
+    assert main(["--out", str(tmp_path / "s"), "--env-id", ENV]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "nlink-chain[zoo]" in err
+    assert not (tmp_path / "s").exists()
 
 
 def test_a_bad_run_flag_exits_2_naming_it(tmp_path: Path) -> None:
