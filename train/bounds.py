@@ -91,6 +91,7 @@ INT_BOUNDS: dict[str, tuple[int, int]] = {
     "eval_episodes": (0, MAX_EVAL_EPISODES),
     "eval_seed": (0, MAX_SEED),
     "eval_max_cycles": (1, MAX_EPISODE_CYCLES),
+    "eval_cycles_per_link": (1, MAX_EPISODE_CYCLES),
     "verbose": (0, 2),
     "buffer_size": (1, MAX_BUFFER_SIZE),
     "learning_starts": (0, MAX_TOTAL_TIMESTEPS),

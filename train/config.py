@@ -99,6 +99,7 @@ DEFAULT_TRAIN_CYCLES_PER_LINK = TRAINING_CYCLES_PER_LINK
 # The fields whose None means "the default", or "none", after construction too.
 _OPTIONAL = frozenset(
     {"train_cycles_per_link", "eval_max_cycles", "target_kl", "eval_seed", "curve_every"}
+    | {"eval_cycles_per_link"}
     | {"curve_max_cycles"}
 )
 
@@ -248,7 +249,9 @@ class Args:
     eval_start: StartName = "straight"
     """Start configuration of the evaluation episodes."""
     eval_max_cycles: int | None = None
-    """Evaluation episode cycle cap, 1 to 2**31 - 1 (none: the benchmark cap 10000 * n_links)."""
+    """Evaluation episode cycle cap, 1 to 2**31 - 1 (none: eval_cycles_per_link * n, or 10000 n)."""
+    eval_cycles_per_link: int | None = None
+    """Evaluation cap per link, 1 to 2**31 - 1: this * n cycles (none: the benchmark's 10000)."""
     eval_n_links: tuple[int, ...] = ()
     """Also evaluate zero-shot at these n, up to 16 of 1 to 1000 (features 'shared' only)."""
     verbose: int = 0
@@ -344,10 +347,14 @@ class Args:
         return tuple(dict.fromkeys((self.n_links, *self.eval_n_links)))
 
     def eval_cap(self, n_links: int) -> int:
-        """Evaluation cap at ``n_links``: ``eval_max_cycles`` or the benchmark's ``10000 n``."""
+        """Evaluation cap at ``n_links``: ``eval_max_cycles``, or per link times ``n_links``.
+
+        The cap per link is ``eval_cycles_per_link``, by default the benchmark's 10000.
+        """
         if self.eval_max_cycles is not None:
             return self.eval_max_cycles
-        return MAX_CYCLES_PER_LINK * n_links
+        per_link = self.eval_cycles_per_link
+        return (MAX_CYCLES_PER_LINK if per_link is None else per_link) * n_links
 
     def _validate_out_dir(self) -> None:
         out = self.out_dir
@@ -383,6 +390,19 @@ class Args:
             raise ArgsError(
                 "curriculum",
                 f"curriculum {self.curriculum!r} needs target 'random', got {self.target!r}",
+            )
+        if self.eval_cycles_per_link is not None and self.eval_max_cycles is not None:
+            raise ArgsError(
+                "eval_cycles_per_link",
+                f"eval_cycles_per_link={self.eval_cycles_per_link} and eval_max_cycles="
+                f"{self.eval_max_cycles} both set the evaluation cap: give one",
+            )
+        longest = max(self.eval_sizes)
+        if self.eval_cap(longest) > MAX_EPISODE_CYCLES:
+            raise ArgsError(
+                "eval_cycles_per_link",
+                f"eval_cycles_per_link * n_links = {self.eval_cap(longest)} (n = {longest}) "
+                f"exceeds {MAX_EPISODE_CYCLES} cycles",
             )
         if self.train_max_cycles > MAX_EPISODE_CYCLES:
             raise ArgsError(
@@ -465,7 +485,7 @@ class Args:
 
     @property
     def benchmark_max_cycles(self) -> int:
-        """Evaluation cap: ``eval_max_cycles`` or the benchmark's ``10000 n``.
+        """Evaluation cap at ``n_links``: :meth:`eval_cap` (by default the benchmark's ``10000 n``).
 
         The benchmark's cap per link (``docs/semantics.md``, "A cycle") is
         :data:`chain_env.constants.MAX_CYCLES_PER_LINK`.
