@@ -132,3 +132,16 @@ def test_a_local_sweep_over_two_algorithms_on_a_suite_id(suite_sweep: Path) -> N
     assert {r["algo"] for r in curve} == {"ppo", "a2c"} and {r["task"] for r in curve} == {ENV_ID}
     assert (suite_sweep / "figures" / f"curve__{ENV_ID}.png").read_bytes()[:4] == b"\x89PNG"
     assert f"## {ENV_ID}, PPO" in (suite_sweep / "selection.md").read_text()
+
+
+@pytest.mark.skipif(find_spec("ray") is None, reason="ray is not installed")
+def test_recording_the_node_outside_a_ray_worker_starts_no_ray(tmp_path: Path) -> None:
+    import ray
+
+    from train.sweep.backends import NODE_KEY, record_node
+
+    (tmp_path / "config.json").write_text(json.dumps({"status": "trained"}))
+    record_node(tmp_path, sent=True)
+    assert not ray.is_initialized()
+    node = json.loads((tmp_path / "config.json").read_text())[NODE_KEY]
+    assert node["node_id"] is None and node["files"] == "sent" and node["backend"] == "ray"

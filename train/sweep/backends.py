@@ -173,7 +173,8 @@ def record_node(run_dir: Path, sent: bool) -> None:
     config = json.loads(path.read_text(encoding="utf-8"))
     config[NODE_KEY] = {
         "backend": "ray",
-        "node_id": ray.get_runtime_context().get_node_id(),
+        # Outside a Ray worker (a direct call) there is no node, and asking would start Ray.
+        "node_id": ray.get_runtime_context().get_node_id() if ray.is_initialized() else None,
         "hostname": socket.gethostname(),
         "files": "sent" if sent else "written",
     }
