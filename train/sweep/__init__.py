@@ -1,18 +1,23 @@
-"""``nlink-train sweep``: a grid of PPO runs on one machine or a Ray cluster, and its leaderboard.
+"""``nlink-train sweep``: a grid of runs on one machine or a Ray cluster, and its leaderboard.
 
-A sweep trains and evaluates one ``nlink-train ppo`` run per trial of the grid ``n_links x
-max_step_deg x action_mode x seed`` (:class:`SweepConfig`; every other setting is the
-trainer's, :class:`train.config.Args`) and writes into its output directory ``DIR``
+A sweep trains and evaluates one ``nlink-train run`` per trial of the grid ``env_id x algo x
+seed`` on suite ids, or ``n_links x max_step_deg x action_mode x algo x seed`` on
+``NLinkChain-v0`` (:class:`SweepConfig`; every other setting is the trainer's,
+:class:`train.config.Args`, a setting of only some algorithms going to those) and writes into
+its output directory ``DIR``
 
-* ``DIR/runs/n<N>__<mode>__<step>deg/NLinkChain-v0__ppo__<seed>/``: one standard run
+* ``DIR/runs/<env_id>/<env_id>__<algo>__<seed>/`` or
+  ``DIR/runs/n<N>__<mode>__<step>deg/NLinkChain-v0__<algo>__<seed>/``: one standard run
   directory per trial (``model.zip``, ``config.json``, ``episodes.csv``, ``eval.csv``,
-  ``eval.md``; :mod:`train.ppo`, :mod:`train.evaluate`);
+  ``eval.md``, ``curve.csv``; :mod:`train.run`, :mod:`train.evaluate`);
 * ``DIR/runs.csv``: one row per finished run and chain length it was evaluated at (a
   size-generalising run's ``eval_n_links``) (:data:`RUN_COLUMNS`: its settings, its
   evaluation, CCD's and iCCD's on the same episodes, and its wall times), appended as each
   trial finishes and rewritten in grid order at the end;
 * ``DIR/leaderboard.csv``, ``DIR/leaderboard.md`` and ``DIR/performance_profile.png``: the
-  runs aggregated over seeds with rliable (:mod:`train.leaderboard`).
+  runs aggregated over seeds per task and algorithm with rliable (:mod:`train.leaderboard`);
+* ``DIR/curves.csv`` and ``DIR/figures/curve__<task>.png``: the runs' learning curves over
+  the seeds, CCD beside (:mod:`train.curves`).
 
 Backends (:data:`BACKENDS`): ``"local"`` runs the trials in a pool of spawned processes, one
 process per trial; ``"ray"`` runs each trial as a Ray task (``num_cpus=1``) on a local Ray
@@ -20,7 +25,8 @@ instance started for the sweep, or on the running cluster at ``ray_address``. A 
 results depend only on its :class:`~train.config.Args` (its seed included; one torch thread),
 so both give the same ``runs.csv`` rows but for the wall times (:data:`TIME_COLUMNS`). A Ray
 worker that does not see ``DIR`` (another node, no shared file system) trains in a temporary
-directory and sends the run's files back to the driver, which writes them into ``DIR``.
+directory and sends the run's files back to the driver, which writes them into ``DIR``; a
+Ray trial's ``config.json`` names its node (``"node"``).
 
 Everything is checked before any trial starts: the grid and the trainer's settings (every
 trial's ``Args`` is built first, :class:`SweepError` / :class:`~train.config.ArgsError` name
@@ -51,7 +57,9 @@ from train.sweep.driver import LOCK_NAME, SweepResult, run_sweep
 from train.sweep.runs import RUN_COLUMNS, RUNS_CSV, TIME_COLUMNS, RunRow, read_runs_csv, run_rows
 from train.sweep.settings import (
     ACTION_MODES,
+    ALGOS,
     BACKENDS,
+    ENV_IDS,
     RUNS_DIR,
     SCALE_INSTALL,
     SWEEP_FIELDS,
@@ -66,7 +74,9 @@ from train.sweep.settings import (
 
 __all__ = [
     "ACTION_MODES",
+    "ALGOS",
     "BACKENDS",
+    "ENV_IDS",
     "LOCK_NAME",
     "RUNS_CSV",
     "RUNS_DIR",
