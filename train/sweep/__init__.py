@@ -57,7 +57,6 @@ from train.sweep.driver import LOCK_NAME, SweepResult, run_sweep
 from train.sweep.runs import RUN_COLUMNS, RUNS_CSV, TIME_COLUMNS, RunRow, read_runs_csv, run_rows
 from train.sweep.settings import (
     ACTION_MODES,
-    ALGOS,
     BACKENDS,
     ENV_IDS,
     RUNS_DIR,
@@ -74,7 +73,6 @@ from train.sweep.settings import (
 
 __all__ = [
     "ACTION_MODES",
-    "ALGOS",
     "BACKENDS",
     "ENV_IDS",
     "LOCK_NAME",

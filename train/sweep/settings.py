@@ -36,7 +36,6 @@ from train.config import Args
 
 __all__ = [
     "ACTION_MODES",
-    "ALGOS",
     "BACKENDS",
     "ENV_IDS",
     "PROG",
