@@ -236,3 +236,34 @@ def test_paired_statistics_get_the_iqm_and_ccd_is_exact(tmp_path: Path) -> None:
     md = board.md_path.read_text()
     assert "Episodes of every number: 300 episodes of the test split from seed 500000" in md
     assert "| ratio to CCD IQM [95 % CI] |" in md and "| 1 (exact) |" in md
+
+
+def test_each_algorithm_gets_its_rows_per_task_beside_ccd_and_iccd(tmp_path: Path) -> None:
+    # Two suite ids x PPO and SAC: one group per env id, each algorithm's IQM, CCD once.
+    runs = []
+    for env_id, n in (("NLinkChain-n10-cyclic-v0", 10), ("NLinkChain-n20-cyclic-v0", 20)):
+        for algo, success in (("ppo", [0.2, 0.4, 0.6, 0.8]), ("sac", [0.0, 0.1, 0.1, 0.3])):
+            for seed, value in enumerate(success):
+                row = dict(_table()[0], env_id=env_id, algo=algo, n_links=n, seed=seed)
+                row.update(action_mode="cyclic", success_rate=value, cycles_median=50.0 + seed)
+                runs.append(row)
+    rows = leaderboard.leaderboard_rows(runs, reps=REPS)
+    assert [(r["env_id"], r["n_links"], r["policy"]) for r in rows] == [
+        ("NLinkChain-n10-cyclic-v0", 10, "PPO"),
+        ("NLinkChain-n10-cyclic-v0", 10, "SAC"),
+        ("NLinkChain-n10-cyclic-v0", 10, "CCD"),
+        ("NLinkChain-n10-cyclic-v0", 10, "iCCD"),
+        ("NLinkChain-n20-cyclic-v0", 20, "PPO"),
+        ("NLinkChain-n20-cyclic-v0", 20, "SAC"),
+        ("NLinkChain-n20-cyclic-v0", 20, "CCD"),
+        ("NLinkChain-n20-cyclic-v0", 20, "iCCD"),
+        ("all", "all", "PPO"),
+        ("all", "all", "SAC"),
+    ]
+    assert rows[0]["success_iqm"] == pytest.approx(0.5)  # the middle two of four seeds
+    assert rows[1]["success_iqm"] == pytest.approx(0.1)
+    assert rows[8]["runs"] == 8
+    board = leaderboard.write_leaderboard(runs, tmp_path, reps=REPS)
+    md = board.md_path.read_text()
+    assert "| NLinkChain-n20-cyclic-v0 | 20 | 10° | SAC | cyclic | 4 |" in md
+    assert board.figure.read_bytes().startswith(PNG_SIGNATURE)
