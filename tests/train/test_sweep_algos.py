@@ -85,6 +85,10 @@ def test_the_suite_grid_gives_each_algorithm_its_own_settings(tmp_path: Path) ->
     assert json.loads(sweep.settings.overrides(sac)) == {"buffer_size": 1000, "net_arch": [16, 16]}
     with pytest.raises(sweep.SweepError, match=r"n_links \(3,\) cannot be given with env_ids"):
         sweep.SweepConfig(env_ids=(ENV_ID,), n_links=(3,), seeds=(0,), total_timesteps=1)
+    with pytest.raises(TypeError, match=r"'bogus' is no train\.config\.Args field"):
+        sweep.SweepConfig(env_ids=(ENV_ID,), seeds=(0,), total_timesteps=1, trainer={"bogus": 1})
+    with pytest.raises(sweep.SweepError, match="'seed' is the sweep's own"):
+        sweep.SweepConfig(env_ids=(ENV_ID,), seeds=(0,), total_timesteps=1, trainer={"seed": 1})
 
 
 def test_the_n_links_grid_takes_algorithms_and_keeps_ppos_directories(tmp_path: Path) -> None:

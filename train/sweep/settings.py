@@ -225,6 +225,7 @@ class SweepConfig:
 
     Raises:
         SweepError: A ``ValueError`` naming the field and the bad value.
+        TypeError: A ``trainer`` key that is no :class:`~train.config.Args` field.
     """
 
     seeds: tuple[int, ...]
@@ -266,9 +267,10 @@ class SweepConfig:
             raise SweepError(f"trainer must be a mapping of Args fields, got {self.trainer!r}")
         set_(self, "trainer", MappingProxyType(dict(self.trainer)))
         for name in self.trainer:
-            if name not in _ARGS_FIELDS or name in SWEEP_FIELDS:
-                what = "is the sweep's own" if name in SWEEP_FIELDS else "is no Args field"
-                raise SweepError(f"trainer setting {name!r} {what}", "trainer")
+            if name not in _ARGS_FIELDS:
+                raise TypeError(f"trainer setting {name!r} is no train.config.Args field")
+            if name in SWEEP_FIELDS:
+                raise SweepError(f"trainer setting {name!r} is the sweep's own", "trainer")
         for name in self._overrides():
             if all(name in unused_fields(algo) for algo in self.algos):
                 readers = [a for a in ALGOS if name not in unused_fields(a)]
