@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from chain_env.arrays import short_repr
+from chain_env.constants import GOAL_EPISODE_STEPS
 from train.algos import (
     ALGO_DEFAULTS,
     ALGOS,
@@ -74,10 +75,15 @@ def resolve_fields(args: Any) -> None:
     ):
         if getattr(args, name) is None:
             setattr(args, name, on_goal if goal else plain)
+    learning_starts = args.learning_starts
     for name, value in ALGO_DEFAULTS[args.algo].items():
         given = getattr(args, name)
         if (given == ()) if name == "net_arch" else (given is None):
             setattr(args, name, value)
+    if goal and args.algo in OFF_POLICY and learning_starts is None:
+        # HerReplayBuffer samples only once an episode has ended in every env.
+        episode = suite["train_max_cycles"] if suite is not None else GOAL_EPISODE_STEPS
+        args.learning_starts = max(args.learning_starts, (episode + 1) * args.num_envs)
 
 
 def check_algo_fields(args: Any) -> None:

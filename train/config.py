@@ -193,7 +193,7 @@ class Args:
     buffer_size: int | None = None
     """SAC, TD3: replay buffer transitions, 1 to 10**8 (none: 10**6)."""
     learning_starts: int | None = None
-    """SAC, TD3: env steps before the first update, 0 to 10**12 (none: 100)."""
+    """SAC, TD3: env steps before the first update, 0 to 10**12 (none: 100; HER: an episode)."""
     tau: float | None = None
     """SAC, TD3: soft target update coefficient in (0, 1] (none: 0.005)."""
     train_freq: int | None = None

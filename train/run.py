@@ -203,12 +203,13 @@ def _callbacks(
     run_dir: Path,
     progress: bool | None = None,
     on_progress: Callable[[int], None] | None = None,
+    given: Sequence[BaseCallback] = (),
 ) -> list[BaseCallback]:
     callbacks: list[BaseCallback] = []
     if args.curriculum == "distance":
         callbacks.append(CurriculumCallback(args))
-    if args.curve_every != 0:
-        callbacks.append(CurveCallback(args, run_dir))
+    if args.curve_every != 0 and not any(isinstance(c, CurveCallback) for c in given):
+        callbacks.append(CurveCallback(args, run_dir))  # a caller's own curve replaces it
     mode = progress_mode(args, progress)
     if mode is not None or on_progress is not None:
         # PPO's lines keep the name of its own command; the others name the algorithm.
@@ -391,7 +392,8 @@ def train(
     Progress shows on stderr as :func:`progress_mode` says for ``progress`` (from Python, by
     default only with ``args.progress_bar``); ``on_progress`` is called with the timesteps done
     at the end of every rollout; ``callbacks`` are more SB3 callbacks, called after the run's
-    own.
+    own (a :class:`~train.curve.CurveCallback` among them replaces the run's, so that a tuner
+    reporting the curve's points does not evaluate twice).
 
     Raises:
         RunDirError: A ``ValueError``: the run directory holds a model and ``overwrite`` is
@@ -414,7 +416,7 @@ def train(
         start = time.perf_counter()
         model.learn(
             total_timesteps=args.total_timesteps,
-            callback=[*_callbacks(args, run_dir, progress, on_progress), *callbacks],
+            callback=[*_callbacks(args, run_dir, progress, on_progress, callbacks), *callbacks],
             tb_log_name="tensorboard",
         )
         wall = time.perf_counter() - start

@@ -214,9 +214,8 @@ def _trainable(base_json: dict[str, Any], trials_dir: str) -> Callable[[dict[str
                 }
             )
 
-        # The run's own curve is this callback's (train() adds one only for curve_every != 0).
-        quiet = dataclasses.replace(args, curve_every=0)
-        train(quiet, callbacks=[CurveCallback(args, run_dir, on_point=report)])
+        # This curve replaces the run's own (train() adds none beside a CurveCallback given).
+        train(args, callbacks=[CurveCallback(args, run_dir, on_point=report)])
 
     return run_trial
 

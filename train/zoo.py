@@ -48,6 +48,7 @@ __all__ = [
     "HYPERPARAMS_DIR",
     "KINEMATIC_EXTRACTOR",
     "REFERENCE_IDS",
+    "REFERENCE_SETTINGS",
     "args_from_zoo",
     "main",
     "reference_entries",
@@ -71,14 +72,18 @@ _PLAIN_IDS: tuple[str, ...] = (
     *(suite_id(n, "cyclic") for n in _CYCLIC_N),
 )
 _GOAL_IDS: tuple[str, ...] = tuple(suite_id(n, "joints", goal=True) for n in _GOAL_N)
-REFERENCE_IDS: Mapping[str, tuple[str, ...]] = {
-    "ppo": _PLAIN_IDS,
-    "a2c": _PLAIN_IDS,
-    "sac": (*_PLAIN_IDS, *_GOAL_IDS),
-    "td3": (*_PLAIN_IDS, *_GOAL_IDS),
+REFERENCE_IDS: Mapping[str, tuple[str, ...]] = {algo: (*_PLAIN_IDS, *_GOAL_IDS) for algo in ALGOS}
+"""The reference table's ids (docs/benchmark.md), for every algorithm: joints n = 10, 20, 50,
+cyclic n = 10, 20, 50, 100, and the goal ids n = 10, 20 (SAC and TD3 with HER)."""
+REFERENCE_SETTINGS: Mapping[str, Mapping[str, Any]] = {
+    "ppo": {"total_timesteps": 100_000},
+    "a2c": {"total_timesteps": 100_000},
+    "sac": {"total_timesteps": 10_000, "num_envs": 4},
+    "td3": {"total_timesteps": 10_000, "num_envs": 4},
 }
-"""The reference table's ids per algorithm (issue 21): joints n = 10, 20, 50, cyclic n = 10,
-20, 50, 100, and for SAC and TD3 (with HER) the goal ids n = 10, 20."""
+"""The reference table's settings beside each algorithm's defaults: the budget of env steps of
+its family (on-policy 100 000, off-policy 10 000 over 4 envs: one update per 4 transitions),
+as the sweeps of docs/benchmark.md pass them."""
 
 # Keys copied between an entry and the Args field of the same name, per algorithm (the rest:
 # _SPECIAL_KEYS). Their order is the entry's.
@@ -534,10 +539,11 @@ def _literal(node: ast.expr, key: str) -> Any:
 def reference_entries(algo: str) -> dict[str, Args]:
     """The arguments of the reference table's runs of ``algo``, per env id (:data:`REFERENCE_IDS`).
 
-    Each id at the algorithm's defaults (``Args(algo=algo, env_id=env_id)``).
+    Each id at the algorithm's defaults and the table's budget (:data:`REFERENCE_SETTINGS`).
     """
     _check_algo(algo)
-    return {env_id: Args(algo=algo, env_id=env_id) for env_id in REFERENCE_IDS[algo]}
+    extra = REFERENCE_SETTINGS[algo]
+    return {env_id: Args(algo=algo, env_id=env_id, **extra) for env_id in REFERENCE_IDS[algo]}
 
 
 def write_reference_files(out_dir: str | Path = HYPERPARAMS_DIR) -> list[Path]:

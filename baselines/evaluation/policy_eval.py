@@ -44,6 +44,7 @@ from baselines.evaluation.policy_output import RowStream, policies_markdown
 from baselines.evaluation.ppo_run import (
     RUN_CONFIG_FILE,
     RUN_SETTINGS,
+    PPOPolicy,
     PPORun,
     check_model_spaces,
     load_model,
@@ -425,9 +426,12 @@ def run_policies(
     model = None
     if run is not None:
         warnings.warn(PPO_WARNING, stacklevel=2)
-        model = load_model(run.model)
+        model = load_model(run.model, run.algo)
         settings = resolve_settings(given, run)
-        check_model_spaces(model, run.model, settings["n_links"], settings["action_mode"])
+        if run.goal:  # dict observations, cut from the single env's by PPOPolicy
+            model = PPOPolicy(model, env_kwargs=settings)
+        else:
+            check_model_spaces(model, run.model, settings["n_links"], settings["action_mode"])
     if learned and learned_policy is None:
         learned_policy = load_learned_for(settings, learned_dir)
     n_links, max_step_deg = settings["n_links"], settings["max_step_deg"]
@@ -446,7 +450,7 @@ def run_policies(
         blocks.append((LEARNED_NAME, learned_policy, kwargs, True))
     if model is not None:
         kwargs = dict(base_kwargs, schedule=settings["schedule"]) if cyclic else base_kwargs
-        blocks.append(("PPO", model, kwargs, True))
+        blocks.append((run.algo.upper(), model, kwargs, True))
     for _, _, kwargs, _ in blocks:  # the env's own checks (max_cycles), before any file
         check_env_settings(kwargs, max_cycles)
     gif_files: list[str] = []
@@ -489,7 +493,7 @@ def run_policies(
             if learned_policy is not None:
                 report_settings[LEARNED_NAME] = _learned_note(learned_policy, learned_dir)
             if run is not None:
-                report_settings["PPO"] = _ppo_note(run, settings)
+                report_settings[run.algo.upper()] = _ppo_note(run, settings)
             write_atomic(md_path, policies_markdown(summaries, report_settings))
             gifs: dict[str, Path] = {}
             if animate:

@@ -16,6 +16,7 @@ from train.zoo import (
     KINEMATIC_EXTRACTOR,
     REFERENCE_IDS,
     args_from_zoo,
+    reference_entries,
     write_reference_files,
     write_zoo_yaml,
     zoo_entry,
@@ -211,7 +212,7 @@ def test_shipped_files_are_what_the_generator_writes(tmp_path: Path) -> None:
         algo = path.stem
         assert tuple(data) == REFERENCE_IDS[algo]
         for env_id, entry in data.items():
-            assert args_from_zoo(env_id, entry, algo) == Args(algo=algo, env_id=env_id)
+            assert args_from_zoo(env_id, entry, algo) == reference_entries(algo)[env_id]
 
 
 def _zoo_train(tmp_path: Path, algo: str, env_id: str, *extra: str) -> dict:
@@ -248,8 +249,8 @@ def test_rl_zoo_trains_ppo_from_the_shipped_file(tmp_path: Path) -> None:
 def test_rl_zoo_trains_sac_with_her_from_the_shipped_file(tmp_path: Path) -> None:
     env_id = "NLinkChainGoal-n10-joints-v0"
     data = _zoo_train(
-        tmp_path, "sac", env_id, "--hyperparams", "learning_starts:50", "buffer_size:1000"
+        tmp_path, "sac", env_id, "--hyperparams", "learning_starts:210", "buffer_size:1000"
     )
     assert data["num_timesteps"] == 300
     assert data["replay_buffer_class"].__name__ == "HerReplayBuffer"
-    assert data["_n_updates"] == 250  # one a step after learning_starts
+    assert data["_n_updates"] == 23  # one a step of the 4 envs after learning_starts
