@@ -334,11 +334,15 @@ def draw_curve(rows: Sequence[Mapping[str, Any]], path: str | Path | IO[bytes], 
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m train.curves SWEEP_DIR``: draw a sweep's curves again.
+    """``python -m train.curves SWEEP_DIR [SWEEP_DIR ...] [--out DIR]``: draw curves again.
+
+    Several sweep directories (the reference table's sweeps, one per algorithm family, their
+    budgets apart) are drawn together: every run under each ``SWEEP_DIR/runs``, one figure per
+    task with every algorithm, into ``--out`` (default: the one ``SWEEP_DIR``).
 
     Returns:
-        0; 2 (one line on stderr) when ``SWEEP_DIR`` is not a directory, rliable is missing,
-        or its runs' curves cannot be aggregated.
+        0; 2 (one line on stderr) when a ``SWEEP_DIR`` is not a directory, several are given
+        without ``--out``, rliable is missing, or the runs' curves cannot be aggregated.
     """
     parser = argparse.ArgumentParser(
         prog="python -m train.curves",
@@ -346,17 +350,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         "(IQM and 95 % CIs, rliable) into SWEEP_DIR/curves.csv and draw "
         "SWEEP_DIR/figures/curve__<task>.png, CCD's success and median beside.",
     )
-    parser.add_argument("sweep_dir", type=Path, metavar="SWEEP_DIR")
+    parser.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
+    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
+                        help="Where curves.csv and figures/ go. (default: the SWEEP_DIR)")  # fmt: skip
     parser.add_argument("--bootstrap-reps", type=int, default=CURVE_BOOTSTRAP_REPS, metavar="R",
                         help=f"Bootstrap resamples of each interval. (default: "
                         f"{CURVE_BOOTSTRAP_REPS})")  # fmt: skip
     options = parser.parse_args(argv)
-    if not options.sweep_dir.is_dir():
-        parser.error(f"argument SWEEP_DIR: {str(options.sweep_dir)!r} is not a directory")
+    for sweep_dir in options.sweep_dirs:
+        if not sweep_dir.is_dir():
+            parser.error(f"argument SWEEP_DIR: {str(sweep_dir)!r} is not a directory")
+    if options.out is None and len(options.sweep_dirs) > 1:
+        parser.error("argument --out: several SWEEP_DIRs need an --out directory")
+    out = options.sweep_dirs[0] if options.out is None else options.out
+    run_dirs = None
+    if options.out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        run_dirs = sorted(
+            p.parent
+            for sweep_dir in options.sweep_dirs
+            for p in (sweep_dir / "runs").glob(f"*/*/{CONFIG_FILE}")
+        )
     if options.bootstrap_reps < 1:
         parser.error(f"argument --bootstrap-reps: must be >= 1, got {options.bootstrap_reps}")
     try:
-        result = write_curves(options.sweep_dir, reps=options.bootstrap_reps)
+        result = write_curves(out, run_dirs, reps=options.bootstrap_reps)
     except (ImportError, ValueError) as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
