@@ -351,8 +351,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "SWEEP_DIR/figures/curve__<task>.png, CCD's success and median beside.",
     )
     parser.add_argument("sweep_dirs", type=Path, nargs="+", metavar="SWEEP_DIR")
-    parser.add_argument("--out", type=Path, default=None, metavar="DIR",
-                        help="Where curves.csv and figures/ go. (default: the SWEEP_DIR)")  # fmt: skip
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="Where curves.csv and figures/ go. (default: the SWEEP_DIR)",
+    )
     parser.add_argument("--bootstrap-reps", type=int, default=CURVE_BOOTSTRAP_REPS, metavar="R",
                         help=f"Bootstrap resamples of each interval. (default: "
                         f"{CURVE_BOOTSTRAP_REPS})")  # fmt: skip
