@@ -85,6 +85,9 @@ LEADERBOARD_COLUMNS: tuple[str, ...] = (
     "cycles_iqm",
     "cycles_ci_low",
     "cycles_ci_high",
+    "updates_iqm",
+    "updates_ci_low",
+    "updates_ci_high",
     "ratio_iqm",
     "ratio_ci_low",
     "ratio_ci_high",
@@ -96,8 +99,14 @@ LEADERBOARD_COLUMNS: tuple[str, ...] = (
     "p90_ci_high",
 )
 """The columns of ``leaderboard.csv``; the interval and run counts are empty for CCD / iCCD."""
-_PAIRED = (("ratio", "median_ratio"), ("won", "share_won"), ("p90", "cycles_p90_capped"))
-"""The leaderboard's paired metrics and the ``runs.csv`` column each aggregates."""
+_PAIRED = (
+    ("updates", "joint_updates_median"),
+    ("ratio", "median_ratio"),
+    ("won", "share_won"),
+    ("p90", "cycles_p90_capped"),
+)
+"""The leaderboard's other metrics (the joint updates, then the paired ones) and the
+``runs.csv`` column each aggregates."""
 
 _BASELINES = (("CCD", "ccd"), ("iCCD", "iccd"))
 _PALETTE = ("#0072B2", "#E69F00", "#56B4E9", "#D55E00", "#F0E442", "#000000", "#999999")
@@ -367,7 +376,8 @@ def leaderboard_markdown(
         "cycles: 'cycle runs'). CCD and iCCD: exact, in cyclic mode on the same evaluation "
         "episodes. Rows 'all': an algorithm's success over every task of the mode, the "
         "bootstrap stratified by task. A joints-mode step moves every joint: compare its joint "
-        "updates (the runs' eval.md), not its cycles, with the cyclic methods. Ratio: a run's "
+        "updates (a run's median over all its episodes, unreached ones at the cap; a CCD or "
+        "iCCD cycle is one joint update), not its cycles, with the cyclic methods. Ratio: a run's "
         "median over the episodes of its cycles / CCD's on the same episode; won: its share of "
         "episodes needing strictly fewer cycles than CCD; p90 (all): its 90th percentile of "
         "the cycles with unreached episodes at the cap (baselines.evaluation.paired).",
@@ -375,9 +385,10 @@ def leaderboard_markdown(
         _episodes_line(rows_episodes),
         "",
         "| env | n | max step | policy | mode | runs | success IQM [95 % CI] | cycle runs "
-        "| median cycles IQM [95 % CI] | ratio to CCD IQM [95 % CI] | won vs CCD IQM [95 % CI] "
+        "| median cycles IQM [95 % CI] | median joint updates (all) IQM [95 % CI] "
+        "| ratio to CCD IQM [95 % CI] | won vs CCD IQM [95 % CI] "
         "| p90 cycles (all) IQM [95 % CI] |",
-        "|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
         step = row["max_step_deg"]
@@ -388,6 +399,7 @@ def leaderboard_markdown(
             f"| {row['action_mode']} | {row['runs'] if row['runs'] != '' else '-'} "
             f"| {_interval(row, 'success', _percent)} "
             f"| {row['cycles_runs'] if row['cycles_runs'] != '' else '-'} | {cycles} "
+            f"| {_interval(row, 'updates', _count)} "
             f"| {_interval(row, 'ratio', _ratio)} | {_interval(row, 'won', _percent)} "
             f"| {_interval(row, 'p90', _count)} |"
         )
