@@ -25,14 +25,15 @@ from train.run import run_dir_for
 pytestmark = pytest.mark.training
 
 PPO_TINY = ["--num-envs", "2", "--n-steps", "64", "--batch-size", "32"]
-# (algo, env id, extra flags): each algorithm once, the goal id with HER for SAC and TD3.
+# (algo, env id, extra flags): each algorithm once, TD3 on a goal id with HER (SAC's goal run
+# is the nlink-eval test's).
 CASES = [
     ("ppo", "NLinkChain-n10-cyclic-v0", PPO_TINY),
     ("a2c", "NLinkChain-n10-joints-v0", ["--num-envs", "2"]),
     ("sac", "NLinkChain-n10-joints-v0", ["--learning-starts", "50", "--batch-size", "32"]),
     ("td3", "NLinkChainGoal-n10-joints-v0", ["--learning-starts", "60", "--batch-size", "32"]),
-    ("sac", "NLinkChainGoal-n10-joints-v0", ["--learning-starts", "60", "--batch-size", "32"]),
 ]  # fmt: skip
+SAC_GOAL = ["--learning-starts", "60", "--batch-size", "32"]
 
 
 def _run(tmp_path: Path, algo: str, env_id: str, extra: list[str]) -> Path:
@@ -86,7 +87,8 @@ def test_every_algorithm_trains_draws_its_curve_and_is_evaluated(
 
 
 def test_nlink_eval_policies_evaluates_a_sac_run_of_a_goal_id(tmp_path: Path) -> None:
-    run_dir = _run(tmp_path / "runs", "sac", "NLinkChainGoal-n10-joints-v0", CASES[4][2])
+    run_dir = _run(tmp_path / "runs", "sac", "NLinkChainGoal-n10-joints-v0", SAC_GOAL)
+    assert json.loads((run_dir / "config.json").read_text())["args"]["n_sampled_goal"] == 4
     out = tmp_path / "eval"
     argv = ["policies", "--ppo", str(run_dir), "--episodes", "3", "--max-cycles", "20"]
     assert nlink_eval([*argv, "--out", str(out), "--no-progress"]) == 0
