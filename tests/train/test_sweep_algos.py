@@ -149,3 +149,36 @@ def test_recording_the_node_outside_a_ray_worker_starts_no_ray(tmp_path: Path) -
     assert not ray.is_initialized()
     node = json.loads((tmp_path / "config.json").read_text())[NODE_KEY]
     assert node["node_id"] is None and node["files"] == "sent" and node["backend"] == "ray"
+
+
+def test_the_reference_table_of_two_sweeps_is_the_leaderboard_of_their_runs(
+    suite_sweep: Path, tmp_path: Path
+) -> None:
+    from train import reference
+
+    # The sweep's runs split into one sweep per algorithm, as the two families are.
+    with (suite_sweep / sweep.RUNS_CSV).open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    header = list(rows[0])
+    parts = []
+    for algo in ("ppo", "a2c"):
+        part = tmp_path / algo
+        (part / "runs" / ENV_ID).mkdir(parents=True)
+        with (part / sweep.RUNS_CSV).open("w", newline="") as handle:
+            writer = csv.DictWriter(handle, header)
+            writer.writeheader()
+            writer.writerows(r for r in rows if r["algo"] == algo)
+        run = next(r["run"] for r in rows if r["algo"] == algo)
+        (part / run).symlink_to(suite_sweep / run)
+        parts.append(part)
+    out = tmp_path / "reference"
+    assert reference.main([*map(str, parts), "--out", str(out)]) == 0
+    assert (out / "leaderboard.csv").read_text() == (suite_sweep / "leaderboard.csv").read_text()
+    wall = (out / reference.WALL_TIMES_MD).read_text()
+    assert f"| {ENV_ID} | PPO | 1 | 256 |" in wall and f"| {ENV_ID} | A2C | 1 | 256 |" in wall
+    with (out / "curves.csv").open(newline="") as handle:
+        assert {r["algo"] for r in csv.DictReader(handle)} == {"ppo", "a2c"}
+    assert (out / "figures" / f"curve__{ENV_ID}.png").is_file()
+    with pytest.raises(SystemExit) as caught:
+        reference.main([str(tmp_path / "none"), "--out", str(out)])
+    assert caught.value.code == 2
