@@ -182,3 +182,31 @@ def test_the_reference_table_of_two_sweeps_is_the_leaderboard_of_their_runs(
     with pytest.raises(SystemExit) as caught:
         reference.main([str(tmp_path / "none"), "--out", str(out)])
     assert caught.value.code == 2
+
+
+@pytest.mark.pool
+@pytest.mark.training
+def test_a_local_sweep_of_sac_and_td3_with_her_on_a_goal_id(tmp_path: Path) -> None:
+    goal = "NLinkChainGoal-n10-joints-v0"
+    argv = ["sweep", "--env-id", goal, "--algo", "sac", "td3", "--seed", "0", "--workers", "2"]
+    argv += ["--total-timesteps", "160", "--learning-starts", "60", "--batch-size", "16"]
+    argv += ["--net-arch", "16", "16", "--episodes", "2", "--eval-max-cycles", "20"]
+    argv += [
+        "--curve-every",
+        "80",
+        "--curve-episodes",
+        "2",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+    ]
+    assert cli.main(argv) == 0
+    with (tmp_path / sweep.RUNS_CSV).open(newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    assert [(r["env_id"], r["algo"]) for r in rows] == [(goal, "sac"), (goal, "td3")]
+    for row in rows:
+        config = json.loads((tmp_path / row["run"] / "config.json").read_text())
+        assert config["status"] == "trained" and config["args"]["learning_starts"] == 60
+    with (tmp_path / "leaderboard.csv").open(newline="") as handle:
+        board = [(r["policy"], r["runs"]) for r in csv.DictReader(handle)]
+    assert board[:4] == [("SAC", "1"), ("TD3", "1"), ("CCD", ""), ("iCCD", "")]
