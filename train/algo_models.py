@@ -22,51 +22,13 @@ from stable_baselines3.common.logger import configure as configure_logger
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv
 
+from train.algos import ALGO_KWARGS
 from train.config import Args
 from train.mixed import is_mixed
 from train.policy import KinematicFeatures
 from train.shared import SharedCyclicPolicy, SharedJointsPolicy
 
-__all__ = ["ALGO_KWARGS", "build_model", "policy_kwargs"]
-
-ALGO_KWARGS: dict[str, tuple[str, ...]] = {
-    "ppo": (
-        "n_steps",
-        "batch_size",
-        "n_epochs",
-        "gamma",
-        "gae_lambda",
-        "clip_range",
-        "ent_coef",
-        "vf_coef",
-        "max_grad_norm",
-        "target_kl",
-    ),
-    "a2c": ("n_steps", "gamma", "gae_lambda", "ent_coef", "vf_coef", "max_grad_norm"),
-    "sac": (
-        "buffer_size",
-        "learning_starts",
-        "batch_size",
-        "tau",
-        "gamma",
-        "train_freq",
-        "gradient_steps",
-    ),
-    "td3": (
-        "buffer_size",
-        "learning_starts",
-        "batch_size",
-        "tau",
-        "gamma",
-        "train_freq",
-        "gradient_steps",
-        "policy_delay",
-        "target_policy_noise",
-        "target_noise_clip",
-    ),
-}
-"""The :class:`~train.config.Args` fields each algorithm's constructor takes under their own
-name (beside ``learning_rate`` and what :func:`build_model` derives)."""
+__all__ = ["build_model", "policy_kwargs"]
 
 
 def policy_kwargs(args: Args) -> dict[str, Any]:
@@ -115,8 +77,8 @@ def build_model(args: Args, venv: VecEnv, run_dir: Path) -> Any:
     if args.lr_schedule == "linear":
         lr = _linear_schedule(args.learning_rate)
     kwargs: dict[str, Any] = {name: getattr(args, name) for name in ALGO_KWARGS[args.algo]}
-    if args.algo == "sac":
-        kwargs["ent_coef"] = "auto" if args.ent_coef is None else args.ent_coef
+    if args.algo == "sac" and args.ent_coef is None:
+        kwargs["ent_coef"] = "auto"
     if args.algo == "td3" and args.action_noise_std:
         size = venv.action_space.shape[-1]
         kwargs["action_noise"] = NormalActionNoise(

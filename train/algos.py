@@ -35,6 +35,7 @@ __all__ = [
     "ALGOS",
     "ALGO_DEFAULTS",
     "ALGO_FIELDS",
+    "ALGO_KWARGS",
     "CONFIGURABLE_IDS",
     "GOAL_IDS",
     "OFF_POLICY",
@@ -134,6 +135,38 @@ ALGO_FIELDS: tuple[str, ...] = tuple(
 )
 """The :class:`~train.config.Args` fields whose ``None`` (``()`` for ``net_arch``) means the
 algorithm's default."""
+
+_OFF_POLICY_KWARGS = (
+    "buffer_size",
+    "learning_starts",
+    "batch_size",
+    "tau",
+    "gamma",
+    "train_freq",
+    "gradient_steps",
+)
+ALGO_KWARGS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {
+        "ppo": (
+            "n_steps",
+            "batch_size",
+            "n_epochs",
+            "gamma",
+            "gae_lambda",
+            "clip_range",
+            "ent_coef",
+            "vf_coef",
+            "max_grad_norm",
+            "target_kl",
+        ),
+        "a2c": ("n_steps", "gamma", "gae_lambda", "ent_coef", "vf_coef", "max_grad_norm"),
+        "sac": (*_OFF_POLICY_KWARGS, "ent_coef"),
+        "td3": (*_OFF_POLICY_KWARGS, "policy_delay", "target_policy_noise", "target_noise_clip"),
+    }
+)
+"""The :class:`~train.config.Args` fields each algorithm's SB3 constructor takes under their
+own name (beside ``learning_rate`` and what is derived: the policy, the noise, HER). SAC's
+``ent_coef`` ``None`` is SB3's ``"auto"``."""
 
 _PPO_ONLY = ("n_epochs", "clip_range", "target_kl")
 """Fields only PPO reads (``target_kl`` has no default: ``None`` is "never")."""

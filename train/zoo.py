@@ -41,7 +41,7 @@ import yaml
 from baselines.evaluation.table import write_atomic
 from chain_env.constants import TRAINING_CYCLES_PER_LINK
 from chain_env.registration import suite_id
-from train.algos import ALGOS, ON_POLICY, is_goal_id
+from train.algos import ALGO_KWARGS, ALGOS, ON_POLICY, is_goal_id
 from train.config import Args
 
 __all__ = [
@@ -85,45 +85,9 @@ REFERENCE_SETTINGS: Mapping[str, Mapping[str, Any]] = {
 its family (on-policy 100 000, off-policy 10 000 over 4 envs: one update per 4 transitions),
 as the sweeps of docs/benchmark.md pass them."""
 
-# Keys copied between an entry and the Args field of the same name, per algorithm (the rest:
-# _SPECIAL_KEYS). Their order is the entry's.
-_DIRECT_KEYS: Mapping[str, tuple[str, ...]] = {
-    "ppo": (
-        "gamma",
-        "n_steps",
-        "batch_size",
-        "n_epochs",
-        "gae_lambda",
-        "clip_range",
-        "ent_coef",
-        "vf_coef",
-        "max_grad_norm",
-        "target_kl",
-    ),
-    "a2c": ("gamma", "n_steps", "gae_lambda", "ent_coef", "vf_coef", "max_grad_norm"),
-    "sac": (
-        "gamma",
-        "buffer_size",
-        "learning_starts",
-        "batch_size",
-        "tau",
-        "train_freq",
-        "gradient_steps",
-        "ent_coef",
-    ),
-    "td3": (
-        "gamma",
-        "buffer_size",
-        "learning_starts",
-        "batch_size",
-        "tau",
-        "train_freq",
-        "gradient_steps",
-        "policy_delay",
-        "target_policy_noise",
-        "target_noise_clip",
-    ),
-}
+# Keys copied between an entry and the Args field of the same name: the constructor's own
+# (the rest: _SPECIAL_KEYS). Their order is the entry's.
+_DIRECT_KEYS = ALGO_KWARGS
 _SPECIAL_KEYS = (
     "n_timesteps",
     "policy",

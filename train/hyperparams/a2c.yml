@@ -7,8 +7,8 @@ NLinkChain-n10-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5
@@ -20,8 +20,8 @@ NLinkChain-n20-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5
@@ -33,8 +33,8 @@ NLinkChain-n50-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5
@@ -46,8 +46,8 @@ NLinkChain-n10-cyclic-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5
@@ -59,8 +59,8 @@ NLinkChain-n20-cyclic-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5
@@ -72,8 +72,8 @@ NLinkChain-n50-cyclic-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5
@@ -85,8 +85,8 @@ NLinkChain-n100-cyclic-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5
@@ -98,8 +98,8 @@ NLinkChainGoal-n10-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5
@@ -111,8 +111,8 @@ NLinkChainGoal-n20-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0007
-  gamma: 0.8
   n_steps: 5
+  gamma: 0.8
   gae_lambda: 1.0
   ent_coef: 0.0
   vf_coef: 0.5

@@ -7,10 +7,10 @@ NLinkChain-n10-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -23,10 +23,10 @@ NLinkChain-n20-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -39,10 +39,10 @@ NLinkChain-n50-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -55,10 +55,10 @@ NLinkChain-n10-cyclic-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -71,10 +71,10 @@ NLinkChain-n20-cyclic-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -87,10 +87,10 @@ NLinkChain-n50-cyclic-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -103,10 +103,10 @@ NLinkChain-n100-cyclic-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -119,10 +119,10 @@ NLinkChainGoal-n10-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0
@@ -135,10 +135,10 @@ NLinkChainGoal-n20-joints-v0:
   n_envs: 16
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   n_steps: 256
   batch_size: 1024
   n_epochs: 10
+  gamma: 0.8
   gae_lambda: 0.95
   clip_range: 0.2
   ent_coef: 0.0

@@ -7,11 +7,11 @@ NLinkChain-n10-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: dict(net_arch=[128, 128], activation_fn=nn.ReLU, log_std_init=-3.0, features_extractor_class=__import__('train.policy', fromlist=['KinematicFeatures']).KinematicFeatures, features_extractor_kwargs=dict(n_links=10))
@@ -21,11 +21,11 @@ NLinkChain-n20-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: dict(net_arch=[128, 128], activation_fn=nn.ReLU, log_std_init=-3.0, features_extractor_class=__import__('train.policy', fromlist=['KinematicFeatures']).KinematicFeatures, features_extractor_kwargs=dict(n_links=20))
@@ -35,11 +35,11 @@ NLinkChain-n50-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: dict(net_arch=[128, 128], activation_fn=nn.ReLU, log_std_init=-3.0, features_extractor_class=__import__('train.policy', fromlist=['KinematicFeatures']).KinematicFeatures, features_extractor_kwargs=dict(n_links=50))
@@ -49,11 +49,11 @@ NLinkChain-n10-cyclic-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: dict(net_arch=[128, 128], activation_fn=nn.ReLU, log_std_init=-3.0, features_extractor_class=__import__('train.policy', fromlist=['KinematicFeatures']).KinematicFeatures, features_extractor_kwargs=dict(n_links=10))
@@ -63,11 +63,11 @@ NLinkChain-n20-cyclic-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: dict(net_arch=[128, 128], activation_fn=nn.ReLU, log_std_init=-3.0, features_extractor_class=__import__('train.policy', fromlist=['KinematicFeatures']).KinematicFeatures, features_extractor_kwargs=dict(n_links=20))
@@ -77,11 +77,11 @@ NLinkChain-n50-cyclic-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: dict(net_arch=[128, 128], activation_fn=nn.ReLU, log_std_init=-3.0, features_extractor_class=__import__('train.policy', fromlist=['KinematicFeatures']).KinematicFeatures, features_extractor_kwargs=dict(n_links=50))
@@ -91,11 +91,11 @@ NLinkChain-n100-cyclic-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: dict(net_arch=[128, 128], activation_fn=nn.ReLU, log_std_init=-3.0, features_extractor_class=__import__('train.policy', fromlist=['KinematicFeatures']).KinematicFeatures, features_extractor_kwargs=dict(n_links=100))
@@ -105,11 +105,11 @@ NLinkChainGoal-n10-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 204
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   replay_buffer_class: HerReplayBuffer
@@ -121,11 +121,11 @@ NLinkChainGoal-n20-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.0003
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 204
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   replay_buffer_class: HerReplayBuffer

@@ -7,11 +7,11 @@ NLinkChain-n10-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
@@ -26,11 +26,11 @@ NLinkChain-n20-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
@@ -45,11 +45,11 @@ NLinkChain-n50-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
@@ -64,11 +64,11 @@ NLinkChain-n10-cyclic-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
@@ -83,11 +83,11 @@ NLinkChain-n20-cyclic-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
@@ -102,11 +102,11 @@ NLinkChain-n50-cyclic-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
@@ -121,11 +121,11 @@ NLinkChain-n100-cyclic-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 100
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
@@ -140,11 +140,11 @@ NLinkChainGoal-n10-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 204
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
@@ -161,11 +161,11 @@ NLinkChainGoal-n20-joints-v0:
   n_envs: 4
   normalize: false
   learning_rate: 0.001
-  gamma: 0.8
   buffer_size: 1000000
   learning_starts: 204
   batch_size: 256
   tau: 0.005
+  gamma: 0.8
   train_freq: 1
   gradient_steps: 1
   policy_delay: 2
