@@ -60,8 +60,9 @@ def test_a_sweep_runs_trials_on_both_nodes_and_gets_their_files(
 ) -> None:
     out = tmp_path / "sweep"
     argv = [
-        "sweep", "--env-id", ENV_ID, "--algo", "ppo", "a2c", "--seed", "0", "1",
-        "--total-timesteps", "128", "--episodes", "2", "--eval-max-cycles", "30",
+        "sweep", "--env-id", ENV_ID, "--algo", "ppo", "a2c", "sac", "td3", "--seed", "0",
+        "--total-timesteps", "128", "--learning-starts", "64",
+        "--episodes", "2", "--eval-max-cycles", "30",
         "--num-envs", "2", "--n-steps", "32", "--batch-size", "64", "--n-epochs", "1",
         "--net-arch", "8", "--curve-every", "64", "--curve-episodes", "2",
         "--backend", "ray", "--ray-address", cluster.address, "--workers", "2",
@@ -71,7 +72,7 @@ def test_a_sweep_runs_trials_on_both_nodes_and_gets_their_files(
     with (out / sweep.RUNS_CSV).open(newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert [(r["algo"], r["seed"]) for r in rows] == [
-        ("ppo", "0"), ("ppo", "1"), ("a2c", "0"), ("a2c", "1"),
+        ("ppo", "0"), ("a2c", "0"), ("sac", "0"), ("td3", "0"),
     ]  # fmt: skip
     nodes = {}
     for row in rows:
